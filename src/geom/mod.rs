@@ -1,0 +1,10 @@
+//! Pure geometry: curve networks, natural cubic splines, B-spline surfaces, triangle meshes,
+//! planar layout generators. No physics, no I/O.
+
+pub mod bspline;
+pub mod intersect;
+pub mod layout;
+pub mod mesh;
+pub mod network;
+pub mod scalar;
+pub mod spline;

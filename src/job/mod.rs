@@ -1,0 +1,1 @@
+//! Job manifests (TOML) and the batch runner.

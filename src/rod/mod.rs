@@ -1,0 +1,6 @@
+//! One discrete elastic rod (frames, curvature, stretch/bend/twist energies with analytic
+//! derivatives) and cross-sections / materials (2D FEM torsion).
+
+pub mod der;
+pub mod material;
+pub mod section;
