@@ -1,1 +1,6 @@
-//! (module under construction)
+//! Outputs: the project's JSON design format, metrics tables, (later) meshes, SVG and plots.
+//! Every file is written atomically.
+
+pub mod atomic;
+pub mod design_json;
+pub mod metrics;

@@ -1,1 +1,4 @@
-//! (module under construction)
+//! Pipeline stages. Each takes typed inputs and returns typed results; none does file I/O or
+//! prints. Progress is reported through `tracing` and the caller's callback.
+
+pub mod layout;

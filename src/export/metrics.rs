@@ -1,0 +1,44 @@
+//! `metrics.json`: counts, timings and (later) the Table-1 numbers of a job. The job hash it
+//! records lets a rerun skip jobs whose results are complete and whose inputs are unchanged.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+pub const METRICS_FORMAT: &str = "cshell-batch-metrics/1";
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct StageMetrics {
+    pub wall_time_s: f64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Metrics {
+    pub format: String,
+    pub job: String,
+    /// SHA-256 over the tool version, the job file and every input file it names.
+    pub job_hash: String,
+    /// Written last, after every other result file: `true` means the folder is complete.
+    pub complete: bool,
+    pub tool_version: String,
+    pub units: String,
+    pub num_joints: usize,
+    pub num_rods: usize,
+    pub num_segments: usize,
+    /// Number of design variables (excluding the target angle); `None` without a spline design.
+    pub n_q: Option<usize>,
+    pub stages: BTreeMap<String, StageMetrics>,
+    pub wall_time_s: f64,
+}
+
+/// The job hash recorded in a results folder, if the folder holds complete results.
+pub fn recorded_hash(results_dir: &Path) -> Option<String> {
+    let bytes = std::fs::read(results_dir.join("metrics.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
+    if v.get("complete")?.as_bool()? {
+        v.get("job_hash")?.as_str().map(str::to_string)
+    } else {
+        None
+    }
+}

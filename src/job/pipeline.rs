@@ -1,0 +1,222 @@
+//! Runs one validated job: builds its inputs from files, calls the stages, writes the results.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+
+use crate::design::spline_map::SplineMapOptions;
+use crate::export::atomic::{write_atomic, write_json_atomic};
+use crate::export::design_json::{design_json, MaterialOut};
+use crate::export::metrics::{Metrics, StageMetrics, METRICS_FORMAT};
+use crate::geom::network::{CurveNetwork, NetworkCurve, PlanarDesign};
+use crate::job::manifest::{Job, LayoutSource};
+use crate::stages::layout::{flat_design_from_planar, FlatDesign, LayoutOptions};
+
+/// Receives the name of each stage as it starts (the CLI shows it on the job's progress bar).
+pub trait StageObserver: Sync {
+    fn stage(&self, stage: &str);
+}
+
+/// An observer that ignores everything (tests, library use).
+pub struct Quiet;
+
+impl StageObserver for Quiet {
+    fn stage(&self, _stage: &str) {}
+}
+
+/// Default discretisation when neither the job nor the design file gives one (MATH.md §0, §1.5).
+const DEFAULT_SUBDIVISION: usize = 10;
+const DEFAULT_MULT: usize = 5;
+
+/// Builds the planar design of a job whose layout is spline based.
+fn planar_design(job: &Job) -> Result<(PlanarDesign, Option<usize>, Option<usize>)> {
+    use crate::geom::layout;
+    let icp = |n: usize, k: usize| vec![k; n];
+    Ok(match &job.layout.source {
+        LayoutSource::Reference { path } => anyhow::bail!(
+            "{}: a reference linkage carries no spline design",
+            path.display()
+        ),
+        LayoutSource::CurvesFile { path } => {
+            let file = crate::import::cshell::read_cshell_design(path)?;
+            (file.design, Some(file.subdivision), Some(file.mult))
+        }
+        LayoutSource::InlineCurves {
+            joints,
+            curves,
+            families,
+            interior_control_points,
+            offsets,
+        } => {
+            let network = CurveNetwork {
+                num_joints: joints.len(),
+                curves: curves
+                    .iter()
+                    .zip(families)
+                    .map(|(c, f)| NetworkCurve {
+                        joints: c.clone(),
+                        family: *f,
+                        interior_control_points: icp(c.len() - 1, *interior_control_points),
+                    })
+                    .collect(),
+            };
+            let mut q: Vec<f64> = joints.iter().flat_map(|p| [p[0], p[1]]).collect();
+            let m = network.num_offsets();
+            match offsets {
+                Some(o) if o.len() != m => anyhow::bail!(
+                    "{}: key `layout.offsets`: expected {m} offsets (one per interior control point), found {}",
+                    job.file.display(),
+                    o.len()
+                ),
+                Some(o) => q.extend_from_slice(o),
+                None => q.extend(std::iter::repeat_n(0.0, m)),
+            }
+            let design = PlanarDesign::new(network, q)
+                .with_context(|| format!("{}: key `layout.curves`", job.file.display()))?;
+            (design, None, None)
+        }
+        LayoutSource::Grid {
+            rows,
+            columns,
+            spacing,
+            angle_deg,
+            interior_control_points,
+            mobius,
+        } => {
+            let grid = layout::regular_grid(&layout::GridParams {
+                rows: *rows,
+                columns: *columns,
+                spacing: *spacing,
+                angle: angle_deg.to_radians(),
+                interior_control_points: *interior_control_points,
+            })?;
+            let design = match mobius {
+                Some(m) => layout::mobius_warp(
+                    &grid,
+                    &layout::Mobius {
+                        a: m.a,
+                        b: m.b,
+                        c: m.c,
+                        d: m.d,
+                    },
+                )?,
+                None => grid,
+            };
+            (design, None, None)
+        }
+        LayoutSource::Rhombus {
+            rows,
+            columns,
+            spacing,
+            interior_control_points,
+        } => (
+            layout::rhombus_grid(&layout::RhombusParams {
+                rows: *rows,
+                columns: *columns,
+                spacing: *spacing,
+                interior_control_points: *interior_control_points,
+            })?,
+            None,
+            None,
+        ),
+        LayoutSource::Radial {
+            spokes,
+            rings,
+            inner_radius,
+            outer_radius,
+            interior_control_points,
+        } => (
+            layout::radial_grid(&layout::RadialParams {
+                spokes: *spokes,
+                rings: *rings,
+                inner_radius: *inner_radius,
+                outer_radius: *outer_radius,
+                interior_control_points: *interior_control_points,
+            })?,
+            None,
+            None,
+        ),
+    })
+}
+
+/// The layout stage with its file inputs.
+pub fn build_flat_design(job: &Job) -> Result<FlatDesign> {
+    if let LayoutSource::Reference { path } = &job.layout.source {
+        let linkage = crate::import::linkage::read_reference_linkage(path)?;
+        return Ok(linkage.to_flat_design());
+    }
+    let (design, file_subdivision, file_mult) = planar_design(job)?;
+    let options = LayoutOptions {
+        spline: SplineMapOptions {
+            subdivision: job
+                .layout
+                .subdivision
+                .or(file_subdivision)
+                .unwrap_or(DEFAULT_SUBDIVISION),
+            mult: job.layout.mult.or(file_mult).unwrap_or(DEFAULT_MULT),
+        },
+        check_intersections: job.layout.check_intersections,
+    };
+    flat_design_from_planar(design, &options)
+        .with_context(|| format!("{}: key `layout`", job.file.display()))
+}
+
+/// Runs every stage of `job`, writing into `dir` (a staging folder; the caller commits it).
+/// `metrics.json` is written last and marks the folder complete.
+pub fn execute(job: &Job, dir: &Path, job_hash: &str, observer: &dyn StageObserver) -> Result<Metrics> {
+    let started = Instant::now();
+    let mut stages = BTreeMap::new();
+
+    let job_text = std::fs::read(&job.file)
+        .with_context(|| format!("cannot read job file {}", job.file.display()))?;
+    write_atomic(&dir.join("job.toml"), &job_text)?;
+
+    observer.stage("layout");
+    let t = Instant::now();
+    let flat = build_flat_design(job)?;
+    stages.insert(
+        "layout".to_string(),
+        StageMetrics {
+            wall_time_s: t.elapsed().as_secs_f64(),
+        },
+    );
+    tracing::info!(
+        joints = flat.num_joints,
+        rods = flat.num_rods,
+        segments = flat.segments.len(),
+        "layout ready"
+    );
+
+    if job.output.flat_json {
+        observer.stage("write flat.json");
+        let value = design_json(
+            &job.name,
+            job.units.name(),
+            &flat,
+            MaterialOut {
+                spec: job.material.as_ref(),
+                derived: None,
+            },
+        )?;
+        write_json_atomic(&dir.join("flat.json"), &value, job.output.pretty)?;
+    }
+
+    let metrics = Metrics {
+        format: METRICS_FORMAT.to_string(),
+        job: job.name.clone(),
+        job_hash: job_hash.to_string(),
+        complete: true,
+        tool_version: env!("CARGO_PKG_VERSION").to_string(),
+        units: job.units.name().to_string(),
+        num_joints: flat.num_joints,
+        num_rods: flat.num_rods,
+        num_segments: flat.segments.len(),
+        n_q: flat.n_q(),
+        stages,
+        wall_time_s: started.elapsed().as_secs_f64(),
+    };
+    write_json_atomic(&dir.join("metrics.json"), &metrics, true)?;
+    Ok(metrics)
+}

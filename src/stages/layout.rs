@@ -1,0 +1,128 @@
+//! The layout stage: from a planar design (topology + q) to the rest state of every rod
+//! segment (MATH.md §1), or from an imported reference linkage to the same description.
+
+use thiserror::Error;
+
+use crate::design::spline_map::{self, SplineMapOptions};
+use crate::geom::intersect::{find_self_intersection, SegmentPolyline};
+use crate::geom::network::{NetworkError, PlanarDesign};
+
+/// One rod segment of a flat design, in the reference segment order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DesignSegment {
+    pub start_joint: usize,
+    pub end_joint: usize,
+    /// Curve (rod) the segment belongs to.
+    pub rod: usize,
+    /// Rest length between the two joint centres (MATH.md §1.9).
+    pub rest_length: f64,
+    /// Rest curvature κ̄1 at the segment's interior vertices 1..S−1 (MATH.md §1.8).
+    pub rest_kappa: Vec<f64>,
+    /// The rest polyline (S + 1 points, z = 0).
+    pub rest_polyline: Vec<[f64; 3]>,
+}
+
+/// Everything later stages need from the layout.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FlatDesign {
+    pub num_joints: usize,
+    pub num_rods: usize,
+    /// Joint positions of the flat layout.
+    pub joint_positions: Vec<[f64; 3]>,
+    pub segments: Vec<DesignSegment>,
+    /// The spline design it came from, when there is one (`None` for imported linkages).
+    pub design: Option<PlanarDesign>,
+    pub subdivision: usize,
+    pub mult: Option<usize>,
+}
+
+impl FlatDesign {
+    /// Number of design variables n_q (None when the layout has no spline design).
+    pub fn n_q(&self) -> Option<usize> {
+        self.design.as_ref().map(|d| d.q.len())
+    }
+}
+
+#[derive(Debug, Error)]
+pub enum LayoutError {
+    #[error("invalid layout: {0}")]
+    Network(#[from] NetworkError),
+    #[error("spline map failed: {0}")]
+    Spline(String),
+    #[error(
+        "the planar layout intersects itself: segment {a} (joints {a_joints:?}) crosses segment {b} (joints {b_joints:?}) near ({x:.6}, {y:.6})"
+    )]
+    SelfIntersection {
+        a: usize,
+        b: usize,
+        a_joints: (usize, usize),
+        b_joints: (usize, usize),
+        x: f64,
+        y: f64,
+    },
+}
+
+/// Options of the layout stage.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LayoutOptions {
+    pub spline: SplineMapOptions,
+    pub check_intersections: bool,
+}
+
+/// Evaluates the spline map of a planar design and checks that the layout is embeddable.
+pub fn flat_design_from_planar(
+    design: PlanarDesign,
+    options: &LayoutOptions,
+) -> Result<FlatDesign, LayoutError> {
+    let map = spline_map::evaluate(&design, &options.spline)
+        .map_err(|e| LayoutError::Spline(e.to_string()))?;
+    let segs = design.network.segments();
+    let s = options.spline.subdivision;
+    let mut segments = Vec::with_capacity(segs.len());
+    for (i, seg) in segs.iter().enumerate() {
+        segments.push(DesignSegment {
+            start_joint: seg.start_joint,
+            end_joint: seg.end_joint,
+            rod: seg.curve,
+            rest_length: map.rest_state.segment_rest_length[i],
+            rest_kappa: map.rest_state.rest_kappa[i * (s - 1)..(i + 1) * (s - 1)].to_vec(),
+            rest_polyline: map.rest_polylines[i].clone(),
+        });
+    }
+    if options.check_intersections {
+        let polylines: Vec<SegmentPolyline> = segments
+            .iter()
+            .map(|seg| SegmentPolyline {
+                points: seg.rest_polyline.iter().map(|p| [p[0], p[1]]).collect(),
+                start_joint: seg.start_joint,
+                end_joint: seg.end_joint,
+                curve: seg.rod,
+            })
+            .collect();
+        if let Some(hit) = find_self_intersection(&polylines) {
+            return Err(LayoutError::SelfIntersection {
+                a: hit.segment_a,
+                b: hit.segment_b,
+                a_joints: (segments[hit.segment_a].start_joint, segments[hit.segment_a].end_joint),
+                b_joints: (segments[hit.segment_b].start_joint, segments[hit.segment_b].end_joint),
+                x: hit.point[0],
+                y: hit.point[1],
+            });
+        }
+    }
+    let joint_positions = (0..design.network.num_joints)
+        .map(|j| {
+            let p = design.joint_xy(j);
+            [p[0], p[1], 0.0]
+        })
+        .collect();
+    Ok(FlatDesign {
+        num_joints: design.network.num_joints,
+        num_rods: design.network.curves.len(),
+        joint_positions,
+        segments,
+        design: Some(design),
+        subdivision: s,
+        mult: Some(options.spline.mult),
+    })
+}

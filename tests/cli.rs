@@ -1,0 +1,409 @@
+//! End-to-end tests of the `cshell-batch` binary: the README's default job, malformed jobs
+//! (each must give one clear error line naming file and key/line, a non-zero exit, and no
+//! results), and batches with a failing job.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_cshell-batch");
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+fn data(p: &str) -> String {
+    format!("{ROOT}/tests/data/{p}")
+}
+
+fn run(args: &[&str], cwd: &Path) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .current_dir(cwd)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+const MATERIAL: &str = r#"
+[material]
+young_modulus = 2100.0
+poisson_ratio = 0.35
+cross_section = { shape = "rectangle", width = 1.0, thickness = 0.2 }
+"#;
+
+/// A small valid inline layout: two A curves and two B curves crossing at 4 joints.
+const INLINE_LAYOUT: &str = r#"
+[layout]
+source = "curves"
+joints = [[0.0, 0.0], [10.0, 0.0], [3.0, 8.0], [13.0, 8.0]]
+curves = [[0, 1], [2, 3], [0, 2], [1, 3]]
+families = ["A", "A", "B", "B"]
+interior_control_points = 1
+"#;
+
+#[test]
+fn readme_commands_are_the_tested_ones() {
+    let readme = std::fs::read_to_string(format!("{ROOT}/README.md")).expect("README.md exists");
+    assert!(
+        readme.contains("cargo run --release -- run jobs/dome02.toml"),
+        "README must give the main-job command"
+    );
+    assert!(readme.contains("cargo test"), "README must give the test command");
+    let ci = std::fs::read_to_string(format!("{ROOT}/.ci/run")).expect(".ci/run exists");
+    assert!(ci.contains("cargo test"), ".ci/run runs the README's test command");
+}
+
+#[test]
+fn default_job_runs_and_writes_complete_results() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("results");
+    let o = run(
+        &["run", "jobs/dome02.toml", "--out", out.to_str().unwrap()],
+        Path::new(ROOT),
+    );
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    let dir = out.join("dome02");
+    for f in ["job.toml", "flat.json", "metrics.json", "log.txt"] {
+        assert!(dir.join(f).is_file(), "missing {f}");
+    }
+    let metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(metrics["num_joints"], 56);
+    assert_eq!(metrics["num_rods"], 16);
+    assert_eq!(metrics["num_segments"], 96);
+    assert_eq!(metrics["n_q"], 304);
+    assert_eq!(metrics["complete"], true);
+    // Nothing but the results folder is left behind (no staging folders).
+    let entries: Vec<_> = std::fs::read_dir(&out).unwrap().collect();
+    assert_eq!(entries.len(), 1);
+    assert!(stdout(&o).contains("dome02"));
+
+    // A second run skips the job: the results are complete and nothing changed.
+    let o2 = run(
+        &["run", "jobs/dome02.toml", "--out", out.to_str().unwrap()],
+        Path::new(ROOT),
+    );
+    assert!(o2.status.success());
+    assert!(stdout(&o2).contains("skipped"), "{}", stdout(&o2));
+    // --force reruns it.
+    let o3 = run(
+        &["run", "jobs/dome02.toml", "--out", out.to_str().unwrap(), "--force"],
+        Path::new(ROOT),
+    );
+    assert!(o3.status.success());
+    assert!(stdout(&o3).contains("done"), "{}", stdout(&o3));
+}
+
+#[test]
+fn curves_job_reproduces_the_reference_rest_state() {
+    // flat.json of a `layout.source = "curves"` job must carry the reference rest quantities
+    // (dome02 flat_initial: per-segment rest lengths and rest κ̄1 at interior vertices).
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let job = tmp.path().join("d.toml");
+    std::fs::write(
+        &job,
+        format!(
+            "name = \"d\"\n{MATERIAL}\n[layout]\nsource = \"curves\"\npath = \"{}\"\n",
+            data("dome02/cshell_initial.json.gz")
+        ),
+    )
+    .unwrap();
+    let o = run(&["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()], tmp.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let flat: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("d/flat.json")).unwrap()).unwrap();
+    let reference = cshell_batch::import::linkage::read_reference_linkage(Path::new(&data(
+        "dome02/flat_initial.json.gz",
+    )))
+    .unwrap();
+    let segs = flat["segments"].as_array().unwrap();
+    assert_eq!(segs.len(), reference.segments.len());
+    let mut max_rel = 0.0f64;
+    for (s, (ours, theirs)) in segs.iter().zip(&reference.segments).enumerate() {
+        assert_eq!(ours["start_joint"].as_u64().unwrap() as usize, theirs.start_joint.unwrap());
+        assert_eq!(ours["end_joint"].as_u64().unwrap() as usize, theirs.end_joint.unwrap());
+        let l = ours["rest_length"].as_f64().unwrap();
+        let l_ref = reference.per_segment_rest_length[s];
+        max_rel = max_rel.max((l - l_ref).abs() / l_ref);
+        let kappa = ours["rest_kappa"].as_array().unwrap();
+        let nv = theirs.rod.rest_kappas.len();
+        assert_eq!(kappa.len(), nv - 2);
+        for (v, k) in kappa.iter().enumerate() {
+            let k_ref = theirs.rod.rest_kappas[v + 1][0];
+            // Curvatures pass through zero: compare relative to the segment's curvature scale.
+            let scale = theirs.rod.rest_kappas.iter().map(|k| k[0].abs()).fold(1e-3, f64::max);
+            max_rel = max_rel.max((k.as_f64().unwrap() - k_ref).abs() / scale);
+        }
+    }
+    // MATH.md §1 was verified to 4e-14 absolute by an independent re-implementation.
+    assert!(max_rel <= 1e-10, "max relative deviation {max_rel:e}");
+}
+
+#[test]
+fn reference_linkage_job_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let job = tmp.path().join("ref.toml");
+    std::fs::write(
+        &job,
+        format!(
+            "name = \"ref\"\n[layout]\nsource = \"reference\"\npath = \"{}\"\n",
+            data("dome02/flat_initial.json.gz")
+        ),
+    )
+    .unwrap();
+    let o = run(&["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()], tmp.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("ref/metrics.json")).unwrap()).unwrap();
+    assert_eq!(m["num_joints"], 56);
+    assert_eq!(m["num_rods"], 16);
+    assert!(m["n_q"].is_null());
+}
+
+/// Every malformed job: (file name, body, text the error line must contain).
+fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
+    let curves_path = data("dome02/cshell_initial.json.gz");
+    vec![
+        (
+            "unknown_top_key",
+            format!("name = \"x\"\ncolour = \"red\"\n{MATERIAL}{INLINE_LAYOUT}"),
+            "colour",
+        ),
+        (
+            "unknown_material_key",
+            format!("name = \"x\"\n{}\nhardness = 3\n{INLINE_LAYOUT}", MATERIAL.trim_end()),
+            "hardness",
+        ),
+        (
+            "wrong_type",
+            format!(
+                "name = \"x\"\n[material]\nyoung_modulus = \"stiff\"\npoisson_ratio = 0.35\n{INLINE_LAYOUT}"
+            ),
+            "young_modulus",
+        ),
+        (
+            "syntax_error",
+            format!("name = \"x\n{MATERIAL}{INLINE_LAYOUT}"),
+            ":1:",
+        ),
+        (
+            "missing_layout",
+            format!("name = \"x\"\n{MATERIAL}"),
+            "layout",
+        ),
+        (
+            "missing_file",
+            format!("name = \"x\"\n{MATERIAL}\n[layout]\nsource = \"curves\"\npath = \"no/such/file.json\"\n"),
+            "layout.path",
+        ),
+        (
+            "negative_modulus",
+            format!("name = \"x\"\n{}{INLINE_LAYOUT}", MATERIAL.replace("2100.0", "-5.0")),
+            "material.young_modulus",
+        ),
+        (
+            "poisson_too_large",
+            format!("name = \"x\"\n{}{INLINE_LAYOUT}", MATERIAL.replace("0.35", "0.7")),
+            "material.poisson_ratio",
+        ),
+        (
+            "nan_value",
+            format!("name = \"x\"\n{}{INLINE_LAYOUT}", MATERIAL.replace("width = 1.0", "width = nan")),
+            "material.cross_section.width",
+        ),
+        (
+            "infinite_value",
+            format!("name = \"x\"\n{}{INLINE_LAYOUT}", MATERIAL.replace("2100.0", "inf")),
+            "material.young_modulus",
+        ),
+        (
+            "empty_layout",
+            format!("name = \"x\"\n{MATERIAL}\n[layout]\nsource = \"curves\"\njoints = []\ncurves = []\nfamilies = []\n"),
+            "layout.curves",
+        ),
+        (
+            "one_joint_curve",
+            format!(
+                "name = \"x\"\n{MATERIAL}\n[layout]\nsource = \"curves\"\njoints = [[0.0, 0.0], [1.0, 0.0]]\ncurves = [[0, 1], [1]]\nfamilies = [\"A\", \"B\"]\n"
+            ),
+            "layout.curves[1]",
+        ),
+        (
+            "joint_out_of_range",
+            format!(
+                "name = \"x\"\n{MATERIAL}\n[layout]\nsource = \"curves\"\njoints = [[0.0, 0.0], [1.0, 0.0]]\ncurves = [[0, 7]]\nfamilies = [\"A\"]\n"
+            ),
+            "layout.curves[0]",
+        ),
+        (
+            // Two A curves cross between joints: the planar layout cannot be cut flat.
+            "self_intersecting",
+            format!(
+                "name = \"x\"\n{MATERIAL}\n[layout]\nsource = \"curves\"\n\
+                 joints = [[0.0, 0.0], [10.0, 10.0], [0.0, 10.0], [10.0, 0.0]]\n\
+                 curves = [[0, 1], [2, 3], [0, 2], [1, 3]]\n\
+                 families = [\"A\", \"A\", \"B\", \"B\"]\n"
+            ),
+            "intersects itself",
+        ),
+        (
+            "unknown_source",
+            format!("name = \"x\"\n{MATERIAL}\n[layout]\nsource = \"magic\"\n"),
+            "layout.source",
+        ),
+        (
+            "key_of_other_source",
+            format!("name = \"x\"\n{MATERIAL}\n[layout]\nsource = \"curves\"\npath = \"{curves_path}\"\nrows = 4\n"),
+            "layout.rows",
+        ),
+        (
+            "grid_one_row",
+            format!("name = \"x\"\n{MATERIAL}\n[layout]\nsource = \"grid\"\nrows = 1\ncolumns = 4\nspacing = 5.0\n"),
+            "layout.rows",
+        ),
+        (
+            "zero_spacing",
+            format!("name = \"x\"\n{MATERIAL}\n[layout]\nsource = \"grid\"\nrows = 3\ncolumns = 4\nspacing = 0.0\n"),
+            "layout.spacing",
+        ),
+        (
+            "subdivision_too_small",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}subdivision = 2\n"),
+            "layout.subdivision",
+        ),
+        (
+            "stage_not_available",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[optimise]\nw_t = 1e4\n"),
+            "optimise",
+        ),
+        (
+            "bad_name",
+            format!("name = \"../escape\"\n{MATERIAL}{INLINE_LAYOUT}"),
+            "name",
+        ),
+        (
+            "unknown_shape",
+            format!("name = \"x\"\n{}{INLINE_LAYOUT}", MATERIAL.replace("rectangle", "hexagon")),
+            "material.cross_section.shape",
+        ),
+        (
+            "missing_material",
+            format!("name = \"x\"\n{INLINE_LAYOUT}"),
+            "material",
+        ),
+        (
+            "wrong_family",
+            format!("name = \"x\"\n{MATERIAL}{}", INLINE_LAYOUT.replace("\"B\", \"B\"", "\"B\", \"C\"")),
+            "layout.families[3]",
+        ),
+    ]
+}
+
+#[test]
+fn malformed_jobs_give_one_clear_error_and_no_results() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cases = malformed_jobs();
+    assert!(cases.len() >= 15);
+    for (name, body, needle) in cases {
+        let file = tmp.path().join(format!("{name}.toml"));
+        std::fs::write(&file, &body).unwrap();
+        let out = tmp.path().join(format!("results-{name}"));
+        let o = run(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()], tmp.path());
+        assert!(!o.status.success(), "{name}: must fail");
+        let err = stderr(&o);
+        let error_lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
+        assert_eq!(error_lines.len(), 1, "{name}: one error line expected, got:\n{err}");
+        let line = error_lines[0];
+        assert!(line.contains(&format!("{name}.toml")), "{name}: error names the file: {line}");
+        assert!(line.contains(needle), "{name}: error mentions `{needle}`: {line}");
+        // The error points at a place: `file:line:col`, or names the key.
+        let after = line.split(&format!("{name}.toml")).nth(1).unwrap_or("");
+        let has_line = after.starts_with(':')
+            && after[1..].chars().next().is_some_and(|c| c.is_ascii_digit());
+        assert!(
+            has_line || line.contains("key `"),
+            "{name}: error gives a line or a key: {line}"
+        );
+        // No results for the failed job.
+        let job_dir = out.join("x");
+        assert!(
+            !job_dir.exists() || std::fs::read_dir(&job_dir).unwrap().next().is_none(),
+            "{name}: left files in {}",
+            job_dir.display()
+        );
+        // `check` rejects it the same way.
+        let c = run(&["check", file.to_str().unwrap()], tmp.path());
+        assert!(!c.status.success(), "{name}: check must fail");
+    }
+}
+
+#[test]
+fn batch_with_a_broken_job_finishes_the_others_and_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let jobs = tmp.path().join("jobs");
+    std::fs::create_dir_all(&jobs).unwrap();
+    let good = |n: &str| format!("name = \"{n}\"\n{MATERIAL}{INLINE_LAYOUT}");
+    std::fs::write(jobs.join("a.toml"), good("a")).unwrap();
+    std::fs::write(
+        jobs.join("b.toml"),
+        format!("name = \"b\"\n{}{INLINE_LAYOUT}", MATERIAL.replace("0.35", "0.9")),
+    )
+    .unwrap();
+    std::fs::write(jobs.join("c.toml"), good("c")).unwrap();
+    let out = tmp.path().join("results");
+    let args = ["run", jobs.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "2"];
+    let o = run(&args, tmp.path());
+    assert!(!o.status.success(), "a failed job makes the batch fail");
+    let err = stderr(&o);
+    assert!(err.contains("1 of 3 job(s) failed: b"), "{err}");
+    assert!(out.join("a/metrics.json").is_file());
+    assert!(out.join("c/metrics.json").is_file());
+    assert!(!out.join("b").exists());
+
+    // Rerun: a and c are skipped, b still fails.
+    let o2 = run(&args, tmp.path());
+    assert!(!o2.status.success());
+    let summary = stdout(&o2);
+    let status_of = |job: &str| -> String {
+        summary
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(job))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .unwrap_or("")
+            .to_string()
+    };
+    assert_eq!(status_of("a"), "skipped", "{summary}");
+    assert_eq!(status_of("c"), "skipped", "{summary}");
+    assert_eq!(status_of("b"), "FAILED", "{summary}");
+
+    // Changing a job file reruns that job only.
+    std::fs::write(jobs.join("c.toml"), good("c") + "\n# edited\n").unwrap();
+    let o3 = run(&args, tmp.path());
+    let summary = stdout(&o3);
+    assert!(summary.lines().any(|l| l.starts_with("c ") && l.contains("done")), "{summary}");
+}
+
+#[test]
+fn duplicate_job_names_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = tmp.path().join("one.toml");
+    let b = tmp.path().join("two.toml");
+    let body = format!("name = \"same\"\n{MATERIAL}{INLINE_LAYOUT}");
+    std::fs::write(&a, &body).unwrap();
+    std::fs::write(&b, &body).unwrap();
+    let out: PathBuf = tmp.path().join("r");
+    let o = run(
+        &["run", a.to_str().unwrap(), b.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        tmp.path(),
+    );
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("already used"), "{}", stderr(&o));
+    assert!(out.join("same/metrics.json").is_file());
+}
