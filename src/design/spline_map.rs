@@ -686,13 +686,17 @@ impl SplineMap {
                 });
             }
         }
-        let t_knots: Vec<T> = (0..n).map(|i| T::from_f64(i as f64 / nm1)).collect();
+        // Uniform parameters as i·(1/(n−1)) (numpy-linspace order, like the reference): only
+        // round-off depends on it, but it decides the side of a knot a sample falls on (§1.4).
+        let t_knots: Vec<T> = (0..n)
+            .map(|i| T::from_f64(i as f64 * (1.0 / nm1)))
+            .collect();
         let u = NaturalCubicSpline::new(&t_knots, &cps).map_err(spline_err)?;
 
         // §1.5 steps 2–4: oversample U, normalised cumulative chord lengths, spline C.
         let nq = (n - 1) * mu;
         let qs: Vec<[T; 2]> = (0..=nq)
-            .map(|k| u.eval(T::from_f64(k as f64 / nq as f64)))
+            .map(|k| u.eval(T::from_f64(k as f64 * (1.0 / nq as f64))))
             .collect();
         let mut zeta = Vec::with_capacity(nq + 1);
         zeta.push(T::zero());
@@ -713,7 +717,11 @@ impl SplineMap {
         let cs = NaturalCubicSpline::new(&refined_s, &qs).map_err(spline_err)?;
 
         // §1.6 sample parameters.
-        let s_joint: Vec<T> = layout.joint_pos.iter().map(|&j| refined_s[j * mu]).collect();
+        let s_joint: Vec<T> = layout
+            .joint_pos
+            .iter()
+            .map(|&j| refined_s[j * mu])
+            .collect();
         let ell: Vec<T> = (0..m).map(|k| s_joint[k + 1] - s_joint[k]).collect();
         for (k, l) in ell.iter().enumerate() {
             if is_degenerate(l.value(), 1.0) {
@@ -767,8 +775,8 @@ impl SplineMap {
         // §1.9 segment lengths: 19 chords of U between the joints' uniform parameters.
         let mut lengths = Vec::with_capacity(m);
         for k in 0..m {
-            let ta = layout.joint_pos[k] as f64 / nm1;
-            let tb = layout.joint_pos[k + 1] as f64 / nm1;
+            let ta = t_knots[layout.joint_pos[k]].value();
+            let tb = t_knots[layout.joint_pos[k + 1]].value();
             let step = (tb - ta) / 19.0;
             let mut prev = u.eval(T::from_f64(ta));
             let mut len = T::zero();
@@ -825,7 +833,9 @@ fn curve_control_points<T: Scalar>(
             let tau = [(b[0] - a[0]) / len, (b[1] - a[1]) / len];
             let nu = [-tau[1], tau[0]];
             for (i, &o) in seg.offsets.iter().enumerate() {
-                let lam = (i + 1) as f64 / (n + 1) as f64;
+                // λ_m = m·(1/(n+1)) rather than m/(n+1): the reference's evaluation order
+                // (numpy linspace), which reproduces its control points bit for bit.
+                let lam = (i + 1) as f64 * (1.0 / (n + 1) as f64);
                 let o = z[o];
                 pts.push([
                     a[0] * (1.0 - lam) + b[0] * lam + nu[0] * o,
@@ -940,5 +950,6 @@ fn polygon_length<T: Scalar>(pts: &[[T; 2]]) -> f64 {
 /// root there would give meaningless (or infinite) derivatives.
 #[inline]
 fn is_degenerate(len: f64, scale: f64) -> bool {
-    !(len > 1e-14 * scale) || !len.is_finite()
+    // `is_finite` is false for NaN, so NaN lengths count as degenerate too.
+    !len.is_finite() || len <= 1e-14 * scale
 }

@@ -123,8 +123,8 @@ impl<const N: usize> Dual<N> {
     #[inline(always)]
     fn chain2(re: f64, x: &Self, a: f64, y: &Self, b: f64) -> Self {
         let mut eps = [0.0; N];
-        for i in 0..N {
-            eps[i] = a * x.eps[i] + b * y.eps[i];
+        for ((e, xe), ye) in eps.iter_mut().zip(&x.eps).zip(&y.eps) {
+            *e = a * xe + b * ye;
         }
         Dual { re, eps }
     }
@@ -145,8 +145,8 @@ impl<const N: usize> Add for Dual<N> {
     #[inline(always)]
     fn add(mut self, rhs: Self) -> Self {
         self.re += rhs.re;
-        for i in 0..N {
-            self.eps[i] += rhs.eps[i];
+        for (e, r) in self.eps.iter_mut().zip(&rhs.eps) {
+            *e += r;
         }
         self
     }
@@ -157,8 +157,8 @@ impl<const N: usize> Sub for Dual<N> {
     #[inline(always)]
     fn sub(mut self, rhs: Self) -> Self {
         self.re -= rhs.re;
-        for i in 0..N {
-            self.eps[i] -= rhs.eps[i];
+        for (e, r) in self.eps.iter_mut().zip(&rhs.eps) {
+            *e -= r;
         }
         self
     }

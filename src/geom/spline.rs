@@ -185,7 +185,7 @@ fn solve_knot_derivatives<T: Scalar, const D: usize>(h: &[T], delta: &[[T; D]]) 
     for i in (0..n - 1).rev() {
         let next = dp[i + 1];
         for j in 0..D {
-            dp[i][j] = dp[i][j] - cp[i] * next[j];
+            dp[i][j] -= cp[i] * next[j];
         }
     }
     dp
@@ -273,7 +273,10 @@ mod tests {
         let d2a = s.second_derivative(0.0);
         let d2b = s.second_derivative(1.0);
         for c in 0..2 {
-            assert!(d2a[c].abs() < 1e-11 && d2b[c].abs() < 1e-11, "{d2a:?} {d2b:?}");
+            assert!(
+                d2a[c].abs() < 1e-11 && d2b[c].abs() < 1e-11,
+                "{d2a:?} {d2b:?}"
+            );
         }
         // C1 and C2 continuity at interior knots: compare the left piece at its right end with
         // the right piece at its left end.

@@ -170,7 +170,9 @@ fn check_network(network: &CurveNetwork) -> Result<(), String> {
     for (c, curve) in network.curves.iter().enumerate() {
         let m = curve.joints.len();
         if m < 2 {
-            return Err(format!("curve {c} has {m} joint(s); at least two are needed"));
+            return Err(format!(
+                "curve {c} has {m} joint(s); at least two are needed"
+            ));
         }
         if curve.interior_control_points.len() != m - 1 {
             return Err(format!(
@@ -237,11 +239,10 @@ fn convert_mesh(m: RawMesh, num_joints: usize) -> Result<TargetMesh, String> {
     if let Some(i) = m.v.iter().position(|v| v.iter().any(|c| !c.is_finite())) {
         return Err(format!("target mesh vertex {i} is not finite"));
     }
-    if let Some((i, f)) = m
-        .f
-        .iter()
-        .enumerate()
-        .find(|(_, f)| f.iter().any(|&k| k >= m.v.len()))
+    if let Some((i, f)) =
+        m.f.iter()
+            .enumerate()
+            .find(|(_, f)| f.iter().any(|&k| k >= m.v.len()))
     {
         return Err(format!(
             "target mesh face {i} = {f:?} refers past the {} vertices",
@@ -278,7 +279,7 @@ pub(crate) mod test_vectors {
 
     use serde::Deserialize;
 
-    use crate::import::{read_json, ImportError};
+    use crate::import::ImportError;
 
     /// One expanded curve of the test vectors.
     #[derive(Deserialize, Debug)]
@@ -311,7 +312,183 @@ pub(crate) mod test_vectors {
     }
 
     pub fn read(path: &Path) -> Result<SplineTestVectors, ImportError> {
-        read_json(path)
+        read_json_exact(path)
+    }
+
+    /// Reads a C-shell design file with exactly rounded floats (see [`parse_json_exact`]).
+    pub fn read_cshell_design_exact(path: &Path) -> Result<super::CShellDesignFile, ImportError> {
+        super::convert(path, read_json_exact(path)?)
+    }
+
+    /// Like `read_json`, but every number goes through `str::parse::<f64>` (correctly rounded).
+    /// serde_json without its `float_roundtrip` feature (not enabled in Cargo.toml) parses
+    /// about one float in ten 1 ulp off; bit-level comparisons with the reference need exact
+    /// inputs.
+    pub fn read_json_exact<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ImportError> {
+        let bytes = crate::import::read_maybe_gz(path)?;
+        let text = std::str::from_utf8(&bytes)
+            .map_err(|e| ImportError::content(path, format!("not UTF-8: {e}")))?;
+        let value = parse_json_exact(text).map_err(|m| ImportError::content(path, m))?;
+        serde_json::from_value(value).map_err(|source| ImportError::Json {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+
+    /// A small JSON parser producing `serde_json::Value` with correctly rounded numbers.
+    pub fn parse_json_exact(text: &str) -> Result<serde_json::Value, String> {
+        let mut p = Parser {
+            s: text.as_bytes(),
+            i: 0,
+        };
+        let v = p.value()?;
+        p.ws();
+        if p.i != p.s.len() {
+            return Err(format!("trailing characters at byte {}", p.i));
+        }
+        Ok(v)
+    }
+
+    struct Parser<'a> {
+        s: &'a [u8],
+        i: usize,
+    }
+
+    impl Parser<'_> {
+        fn ws(&mut self) {
+            while self.i < self.s.len() && self.s[self.i].is_ascii_whitespace() {
+                self.i += 1;
+            }
+        }
+        fn peek(&mut self) -> Result<u8, String> {
+            self.ws();
+            self.s
+                .get(self.i)
+                .copied()
+                .ok_or_else(|| "unexpected end".to_string())
+        }
+        fn expect(&mut self, c: u8) -> Result<(), String> {
+            if self.peek()? != c {
+                return Err(format!("expected {:?} at byte {}", c as char, self.i));
+            }
+            self.i += 1;
+            Ok(())
+        }
+        fn literal(
+            &mut self,
+            word: &str,
+            v: serde_json::Value,
+        ) -> Result<serde_json::Value, String> {
+            if self.s[self.i..].starts_with(word.as_bytes()) {
+                self.i += word.len();
+                Ok(v)
+            } else {
+                Err(format!("bad literal at byte {}", self.i))
+            }
+        }
+        fn value(&mut self) -> Result<serde_json::Value, String> {
+            use serde_json::Value;
+            match self.peek()? {
+                b'{' => {
+                    self.i += 1;
+                    let mut map = serde_json::Map::new();
+                    if self.peek()? == b'}' {
+                        self.i += 1;
+                        return Ok(Value::Object(map));
+                    }
+                    loop {
+                        let key = self.string()?;
+                        self.expect(b':')?;
+                        let v = self.value()?;
+                        map.insert(key, v);
+                        match self.peek()? {
+                            b',' => self.i += 1,
+                            b'}' => {
+                                self.i += 1;
+                                return Ok(Value::Object(map));
+                            }
+                            _ => return Err(format!("bad object at byte {}", self.i)),
+                        }
+                    }
+                }
+                b'[' => {
+                    self.i += 1;
+                    let mut arr = Vec::new();
+                    if self.peek()? == b']' {
+                        self.i += 1;
+                        return Ok(Value::Array(arr));
+                    }
+                    loop {
+                        arr.push(self.value()?);
+                        match self.peek()? {
+                            b',' => self.i += 1,
+                            b']' => {
+                                self.i += 1;
+                                return Ok(Value::Array(arr));
+                            }
+                            _ => return Err(format!("bad array at byte {}", self.i)),
+                        }
+                    }
+                }
+                b'"' => Ok(Value::String(self.string()?)),
+                b't' => self.literal("true", Value::Bool(true)),
+                b'f' => self.literal("false", Value::Bool(false)),
+                b'n' => self.literal("null", Value::Null),
+                _ => self.number(),
+            }
+        }
+        fn string(&mut self) -> Result<String, String> {
+            self.expect(b'"')?;
+            let start = self.i;
+            let mut escaped = false;
+            while self.i < self.s.len() {
+                match self.s[self.i] {
+                    b'\\' => {
+                        escaped = true;
+                        self.i += 2;
+                    }
+                    b'"' => {
+                        let raw = &self.s[start..self.i];
+                        self.i += 1;
+                        let raw = std::str::from_utf8(raw).map_err(|e| e.to_string())?;
+                        if !escaped {
+                            return Ok(raw.to_string());
+                        }
+                        // Rare (notes only): let serde_json decode the escapes.
+                        return serde_json::from_str(&format!("\"{raw}\""))
+                            .map_err(|e| e.to_string());
+                    }
+                    _ => self.i += 1,
+                }
+            }
+            Err("unterminated string".into())
+        }
+        fn number(&mut self) -> Result<serde_json::Value, String> {
+            let start = self.i;
+            while self.i < self.s.len()
+                && matches!(
+                    self.s[self.i],
+                    b'0'..=b'9' | b'-' | b'+' | b'.' | b'e' | b'E'
+                )
+            {
+                self.i += 1;
+            }
+            let tok = std::str::from_utf8(&self.s[start..self.i]).map_err(|e| e.to_string())?;
+            if !tok.contains(['.', 'e', 'E']) {
+                if let Ok(u) = tok.parse::<u64>() {
+                    return Ok(u.into());
+                }
+                if let Ok(i) = tok.parse::<i64>() {
+                    return Ok(i.into());
+                }
+            }
+            let f: f64 = tok
+                .parse()
+                .map_err(|_| format!("bad number {tok:?} at byte {start}"))?;
+            serde_json::Number::from_f64(f)
+                .map(serde_json::Value::Number)
+                .ok_or_else(|| format!("non-finite number at byte {start}"))
+        }
     }
 
     #[derive(Deserialize)]
@@ -325,7 +502,7 @@ pub(crate) mod test_vectors {
 
     /// `derived.design_parameters` of a linkage file (e.g. `flat_initial.json.gz`).
     pub fn read_linkage_design_parameters(path: &Path) -> Result<Vec<f64>, ImportError> {
-        let l: LinkageDerived = read_json(path)?;
+        let l: LinkageDerived = read_json_exact(path)?;
         Ok(l.derived.design_parameters)
     }
 }
@@ -346,8 +523,28 @@ mod tests {
         // E0 are the values printed in VALIDATION.md (alphaTar is stored one ulp below the
         // deployed state's ᾱ_t 1.3603544683194606, hence the 1e-15 tolerance).
         let cases = [
-            ("dome02", 56, 16, 96, 304, 1.3603544683194606, 0.7250370068633527, 1166, 2220),
-            ("shell02", 90, 156, 156, 804, 1.4094702558893750, 1.475777572553627, 2565, 4965),
+            (
+                "dome02",
+                56,
+                16,
+                96,
+                304,
+                1.3603544683194606,
+                0.7250370068633527,
+                1166,
+                2220,
+            ),
+            (
+                "shell02",
+                90,
+                156,
+                156,
+                804,
+                1.409470255889375,
+                1.475777572553627,
+                2565,
+                4965,
+            ),
         ];
         for (model, nj, nc, ns, nq, alpha, e0, nv, nf) in cases {
             let f = read_cshell_design(&data(&format!("{model}/cshell_initial.json.gz")))
@@ -365,6 +562,42 @@ mod tests {
             assert_eq!((mesh.vertices.len(), mesh.faces.len()), (nv, nf));
             assert_eq!(mesh.target_joints.len(), nj);
         }
+    }
+
+    #[test]
+    fn exact_json_parser_round_trips_and_agrees_with_serde() {
+        use test_vectors::parse_json_exact;
+        // Shortest round-trip representations (Rust's `{:?}` for f64) must parse back to the
+        // same bits; serde_json without `float_roundtrip` may be 1 ulp off, never more.
+        let xs = [
+            12.339629155069845,
+            0.1,
+            -2.5e-300,
+            6.02214076e23,
+            9.029561858231022,
+            1e-320,
+        ];
+        let text = format!(
+            r#"{{"a": [{}], "s": "x\"y", "n": null, "b": [true, false], "i": -3, "u": 7}}"#,
+            xs.iter()
+                .map(|x| format!("{x:?}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        let v = parse_json_exact(&text).expect("valid JSON");
+        let serde: serde_json::Value = serde_json::from_str(&text).expect("valid JSON");
+        for (i, x) in xs.iter().enumerate() {
+            assert_eq!(v["a"][i].as_f64(), Some(*x));
+            let s = serde["a"][i].as_f64().expect("number");
+            assert!((s - x).abs() <= f64::EPSILON * x.abs() || s == *x);
+        }
+        assert_eq!(v["s"], "x\"y");
+        assert_eq!(v["i"], serde["i"]);
+        assert_eq!(v["u"], serde["u"]);
+        assert_eq!(v["b"], serde["b"]);
+        assert!(v["n"].is_null());
+        assert!(parse_json_exact("[1, 2").is_err());
+        assert!(parse_json_exact("{} x").is_err());
     }
 
     #[test]
@@ -388,8 +621,14 @@ mod tests {
         assert_eq!(f.target_mesh, None);
 
         let cases = [
-            (base("[[0,1],[1,0]]", "[0,0,1]", "[0,1]"), "fullCurvesDoF has 3"),
-            (base("[[0,1],[1,0]]", "[0,0,1,0]", "[0,2]"), "curvesFamily[1] = 2"),
+            (
+                base("[[0,1],[1,0]]", "[0,0,1]", "[0,1]"),
+                "fullCurvesDoF has 3",
+            ),
+            (
+                base("[[0,1],[1,0]]", "[0,0,1,0]", "[0,2]"),
+                "curvesFamily[1] = 2",
+            ),
             (base("[[0,2],[1,0]]", "[0,0,1,0]", "[0,1]"), "names joint 2"),
             (base("[[0,1],[1,0]]", "[0,0,0,0]", "[0,1]"), "coincide"),
             (base("[[0,1],[1,0]]", "[0,0,1,0]", "[0,0]"), "incidence"),
@@ -403,7 +642,10 @@ mod tests {
                 other => panic!("case {i}: expected a content error, got {other:?}"),
             }
         }
-        let p = write("fmt.json", &base("[[0,1],[1,0]]", "[0,0,1,0]", "[0,1]").replace("/1", "/9"));
+        let p = write(
+            "fmt.json",
+            &base("[[0,1],[1,0]]", "[0,0,1,0]", "[0,1]").replace("/1", "/9"),
+        );
         assert!(matches!(
             read_cshell_design(&p),
             Err(ImportError::Content { .. })

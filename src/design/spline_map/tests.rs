@@ -7,15 +7,17 @@ use std::time::Instant;
 use super::*;
 use crate::geom::network::{Family, NetworkCurve};
 use crate::import::cshell::test_vectors::{self, SplineTestVectors};
-use crate::import::cshell::{read_cshell_design, CShellDesignFile};
+use crate::import::cshell::CShellDesignFile;
 
 fn data(rel: &str) -> PathBuf {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data")).join(rel)
 }
 
 fn load(model: &str) -> (CShellDesignFile, SplineTestVectors, SplineMap) {
-    let design = read_cshell_design(&data(&format!("{model}/cshell_initial.json.gz")))
-        .expect("reference design reads");
+    // Exactly rounded parsing, so bit-level agreement with the reference is observable.
+    let design =
+        test_vectors::read_cshell_design_exact(&data(&format!("{model}/cshell_initial.json.gz")))
+            .expect("reference design reads");
     let tv = test_vectors::read(&data(&format!(
         "{model}/spline_pipeline_test_vectors.json.gz"
     )))
@@ -46,19 +48,36 @@ fn max_abs_diff3(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
 
 /// Control points, `curves_with_cp` and the expanded per-curve intermediates of both models.
 /// VALIDATION.md §3 demands exact control points and ≤ 1e-12 absolute on the intermediates.
-/// The control points are compared to 1e-14 absolute (a few ulps of coordinates of size ~40)
-/// instead of bitwise: the formula `(1 − λ)C_a + λC_b + oν` admits several evaluation orders
-/// and the reference's is not documented.
+/// Control points are bit-identical for dome02; for shell02 two coordinates (of 1248) differ
+/// by 1 ulp, presumably because the reference's chord norm uses a fused/BLAS dot product, so
+/// the assertion allows 1 ulp (relative 2.2e-16) per coordinate.
 #[test]
 fn reference_intermediates_match_test_vectors() {
     for model in ["dome02", "shell02"] {
         let (design, tv, map) = load(model);
         assert_eq!((tv.subdivision, tv.mult), (10, 5));
         assert!(tv.format.contains("spline-pipeline") && tv.model == model);
-        let cps = map.control_points(&design.design.q).expect("control points");
+        let cps = map
+            .control_points(&design.design.q)
+            .expect("control points");
         let cp_err = max_abs_diff3(&cps, &tv.control_points);
+        let coords = cps
+            .iter()
+            .zip(&tv.control_points)
+            .flat_map(|(a, b)| a.iter().zip(b));
+        let (mut differing, mut max_ulps) = (0, 0.0f64);
+        for (a, b) in coords {
+            if a != b {
+                differing += 1;
+                max_ulps = max_ulps.max((a - b).abs() / (f64::EPSILON * a.abs().max(b.abs())));
+            }
+        }
         for (c, ids) in tv.curves_with_cp.iter().enumerate() {
-            assert_eq!(map.curve_control_point_ids(c), &ids[..], "curves_with_cp[{c}]");
+            assert_eq!(
+                map.curve_control_point_ids(c),
+                &ids[..],
+                "curves_with_cp[{c}]"
+            );
         }
         let mut worst = [0.0f64; 6];
         for ec in &tv.curves {
@@ -66,7 +85,10 @@ fn reference_intermediates_match_test_vectors() {
                 .inspect_curve(&design.design.q, ec.curve_index)
                 .expect("inspect");
             assert_eq!(ins.control_point_ids, ec.control_point_indices);
-            assert_eq!(ins.joint_positions_in_cp_list, ec.joint_positions_in_cp_list);
+            assert_eq!(
+                ins.joint_positions_in_cp_list,
+                ec.joint_positions_in_cp_list
+            );
             let errs = [
                 max_abs_diff(&ins.s_knots, &ec.s_knots),
                 max_abs_diff(&ins.refined_s, &ec.refined_s),
@@ -86,11 +108,14 @@ fn reference_intermediates_match_test_vectors() {
             }
         }
         println!(
-            "{model}: control points {cp_err:.2e}; sKnots {:.2e}, refinedS {:.2e}, discS {:.2e}, \
+            "{model}: control points {cp_err:.2e} ({differing} coordinates differ, ≤ {max_ulps:.2} ulp); sKnots {:.2e}, refinedS {:.2e}, discS {:.2e}, \
              samples before {:.2e}, after {:.2e}, kappas {:.2e}",
             worst[0], worst[1], worst[2], worst[3], worst[4], worst[5]
         );
-        assert!(cp_err <= 1e-14, "{model}: control points differ by {cp_err}");
+        assert!(
+            max_ulps <= 1.0,
+            "{model}: control points differ by {max_ulps} ulp"
+        );
         for (name, e) in ["sKnots", "refinedS", "discS", "before", "after", "kappa"]
             .iter()
             .zip(worst)
@@ -116,8 +141,10 @@ fn design_parameters_match_reference() {
         assert_eq!(p.len(), np);
         assert_eq!(map.num_params(), np);
         let nk = map.num_segments() * 9;
-        for (name, reference) in [("test vectors", &tv.design_parameters), ("flat_initial", &flat)]
-        {
+        for (name, reference) in [
+            ("test vectors", &tv.design_parameters),
+            ("flat_initial", &flat),
+        ] {
             let (ek, el) = (
                 max_abs_diff(&p[..nk], &reference[..nk]),
                 max_abs_diff(&p[nk..], &reference[nk..]),
@@ -159,9 +186,8 @@ fn evaluation_outputs_are_consistent() {
                 // Straightened joint edge centred on the joint: X_i = (X_{i−1} + X_{i+1})/2 to
                 // round-off of coordinates ~40 (1e-13).
                 let i = 1 + k * s;
-                for d in 0..2 {
-                    let mid = 0.5 * (x[i - 1][d] + x[i + 1][d]);
-                    assert!((mid - x[i][d]).abs() < 1e-13);
+                for ((a, b), xi) in x[i - 1].iter().zip(&x[i + 1]).zip(&x[i]) {
+                    assert!((0.5 * (a + b) - xi).abs() < 1e-13);
                 }
             }
         }
@@ -268,18 +294,22 @@ fn curvature_sign_and_total_turning() {
 
 /// The dual-number path gives bit-identical values to the f64 path (same operations), and the
 /// Jacobian matches central finite differences (step 1e-6, as VALIDATION.md §3) for every
-/// column of both models. Tolerance: per column, ‖J_col − FD_col‖₂ ≤ 1e-6·‖FD_col‖₂ + 1e-9.
-/// The FD truncation error is O(h²·p''') ~ 1e-12 and its round-off ~ ε·|p|/h ≈ 1e-16·40/1e-6
-/// ≈ 4e-9 per length entry at worst (lengths are ~5–40), ~1e-11 for curvatures; the absolute
-/// floor 1e-9·√rows covers round-off in columns with tiny derivatives. The largest relative
-/// error seen is printed.
+/// column of both models. Tolerance: per column, ‖J_col − FD_col‖₂ ≤ 1e-6·‖FD_col‖₂ + 1e-9·√rows.
+/// At h = 1e-6 the FD error is round-off dominated (≈ ε·|p|/h, lengths are ~5–40): a step sweep
+/// gave max column-relative errors 6.4e-6 / 7.2e-7 / 6.5e-8 / 6.7e-9 / 1.7e-9 / 1.5e-7 for
+/// h = 1e-8 … 1e-3 on dome02 (shell02: 1.1e-5 … 1.1e-8 at 1e-5, then truncation grows), the
+/// V shape of a correct derivative. The absolute floor covers columns with tiny derivatives.
 #[test]
 fn jacobian_matches_central_differences() {
     for model in ["dome02", "shell02"] {
         let (design, _, map) = load(model);
         let q = design.design.q.clone();
         let (p, jac) = map.p_and_jacobian(&q).expect("jacobian");
-        assert_eq!(p, map.p(&q).expect("p"), "dual values must equal f64 values");
+        assert_eq!(
+            p,
+            map.p(&q).expect("p"),
+            "dual values must equal f64 values"
+        );
         assert_eq!(jac.nrows, p.len());
         assert_eq!(jac.ncols, q.len());
         let h = 1e-6;
@@ -314,9 +344,13 @@ fn jacobian_matches_central_differences() {
         );
         // Locality (§1.13): an entry outside a curve's own variables is never stored, and
         // J·x equals the explicit sum (consistency of the CSR helpers).
-        let x: Vec<f64> = (0..q.len()).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
+        let x: Vec<f64> = (0..q.len())
+            .map(|i| ((i * 7919) % 13) as f64 - 6.0)
+            .collect();
         let jx = jac.mul_vec(&x);
-        let y: Vec<f64> = (0..p.len()).map(|i| ((i * 104729) % 11) as f64 - 5.0).collect();
+        let y: Vec<f64> = (0..p.len())
+            .map(|i| ((i * 104729) % 11) as f64 - 5.0)
+            .collect();
         let jty = jac.transpose_mul_vec(&y);
         let lhs: f64 = jx.iter().zip(&y).map(|(a, b)| a * b).sum();
         let rhs: f64 = jty.iter().zip(&x).map(|(a, b)| a * b).sum();
@@ -355,7 +389,10 @@ fn degenerate_input_is_rejected() {
     let map = SplineMap::new(&network, SplineMapOptions::default()).expect("map");
     assert!(matches!(
         map.p(&[0.0, 0.0, 0.0, 0.0, 1.0]),
-        Err(SplineMapError::ZeroChord { curve: 0, segment: 0 })
+        Err(SplineMapError::ZeroChord {
+            curve: 0,
+            segment: 0
+        })
     ));
     assert!(matches!(
         map.p(&[0.0, 0.0, 1.0]),
