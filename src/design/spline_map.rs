@@ -556,6 +556,7 @@ impl SplineMap {
 
     /// Like [`SplineMap::p_and_jacobian`], writing into `p` (length `n_p`) and into the values
     /// of a pattern from [`SplineMap::jacobian_pattern`], so repeated evaluations reuse them.
+    /// Panics if a buffer has the wrong length (a programming error, not an input error).
     pub fn p_and_jacobian_into(
         &self,
         q: &[f64],

@@ -8,6 +8,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use super::{read_json, ImportError};
+use crate::design::spline_map::SplineMapOptions;
 use crate::geom::network::{CurveNetwork, Family, NetworkCurve, PlanarDesign};
 
 /// The `format` tag this reader accepts.
@@ -39,6 +40,16 @@ pub struct CShellDesignFile {
     pub init_e0: Option<f64>,
     /// `targetMesh` (or, if absent, `attractionMesh`), if stored.
     pub target_mesh: Option<TargetMesh>,
+}
+
+impl CShellDesignFile {
+    /// The spline-map settings stored in the file (`subdivision`, `mult`).
+    pub fn spline_map_options(&self) -> SplineMapOptions {
+        SplineMapOptions {
+            subdivision: self.subdivision,
+            mult: self.mult,
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -556,6 +567,7 @@ mod tests {
             assert_eq!(net.num_design_vars(), nq);
             assert_eq!(f.design.q.len(), nq);
             assert_eq!((f.mult, f.subdivision), (5, 10));
+            assert_eq!(f.spline_map_options(), SplineMapOptions::default());
             assert!((f.alpha_target - alpha).abs() < 1e-15);
             assert_eq!(f.init_e0, Some(e0));
             let mesh = f.target_mesh.expect("target mesh present");

@@ -22,11 +22,8 @@ fn load(model: &str) -> (CShellDesignFile, SplineTestVectors, SplineMap) {
         "{model}/spline_pipeline_test_vectors.json.gz"
     )))
     .expect("test vectors read");
-    let opts = SplineMapOptions {
-        subdivision: design.subdivision,
-        mult: design.mult,
-    };
-    let map = SplineMap::for_design(&design.design, opts).expect("map builds");
+    let map =
+        SplineMap::for_design(&design.design, design.spline_map_options()).expect("map builds");
     (design, tv, map)
 }
 
@@ -200,9 +197,9 @@ fn evaluation_outputs_are_consistent() {
 /// parameters follow the closed form of §1.6. Values are O(1)–O(10), so 1e-13 covers round-off.
 #[test]
 fn straight_curve_analytic() {
-    // Joints 0, 1, 2 on the x axis at x = 0, 3, 6 (curve A), plus a B curve 2 → 0 → … is not
-    // needed by the spline map; one curve with two segments and 2 interior points each, zero
-    // offsets so all control points are equally spaced (spacing 1).
+    // Joints 0, 1, 2 on the x axis at x = 0, 3, 6; one curve with two segments and 2 interior
+    // points each, zero offsets, so all 7 control points are equally spaced (spacing 1). The
+    // spline map needs no B curves, so the network is not a valid C-shell, on purpose.
     let network = CurveNetwork {
         num_joints: 3,
         curves: vec![NetworkCurve {
