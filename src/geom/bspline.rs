@@ -543,9 +543,9 @@ mod tests {
             let e = s.evaluate(u, v).unwrap();
             let fu = (s.point(u + h, v).unwrap() - s.point(u - h, v).unwrap()) / (2.0 * h);
             let fv = (s.point(u, v + h).unwrap() - s.point(u, v - h).unwrap()) / (2.0 * h);
-            // Central differences: truncation O(h²·|S'''|) ~ 1e-12·(scale ~ 1e3 from the
-            // knot density) plus round-off ~ 1e-16·|S|/h ~ 1e-9; 1e-6 relative is safe and still
-            // far below any formula error (which would be O(1)).
+            // Central differences: truncation h²/6·|S'''| ≲ 1e-12·1e3 (third derivatives of
+            // these nets with knot spacing ≥ 1/4) plus round-off ε|S|/h ≈ 1e-16·10/1e-6, both
+            // ~1e-9; 1e-6 relative leaves margin and is far below any formula error (O(1)).
             let scale = 1.0 + e.du.norm().max(e.dv.norm());
             assert!((fu - e.du).norm() < 1e-6 * scale, "S_u {fu} vs {}", e.du);
             assert!((fv - e.dv).norm() < 1e-6 * scale, "S_v {fv} vs {}", e.dv);

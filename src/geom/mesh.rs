@@ -110,7 +110,7 @@ impl TriMesh {
         &self.faces
     }
 
-    /// Axis-aligned bounding box `(min, max)` of the vertices referenced or not.
+    /// Axis-aligned bounding box `(min, max)` of all vertices.
     pub fn bbox(&self) -> (Vector3<f64>, Vector3<f64>) {
         bbox(&self.vertices)
     }
