@@ -331,7 +331,8 @@ impl MobiusMap {
             .all(|z| z.re.is_finite() && z.im.is_finite());
         let det = a * d - b * c;
         let scale = a.norm() * d.norm() + b.norm() * c.norm();
-        if !finite || !(det.norm() > 1e-14 * scale) {
+        let regular = det.norm() > 1e-14 * scale;
+        if !finite || !regular {
             return Err(LayoutError::SingularMobius);
         }
         Ok(MobiusMap { a, b, c, d })
@@ -435,10 +436,8 @@ fn chord_fraction_param(
 /// the left normal.
 fn curve_offsets(
     curve: &dyn Fn(f64) -> C64,
-    t0: f64,
-    t1: f64,
-    wa: C64,
-    wb: C64,
+    (t0, t1): (f64, f64),
+    (wa, wb): (C64, C64),
     n: usize,
     segment: usize,
     out: &mut Vec<f64>,
@@ -488,7 +487,8 @@ pub fn mobius_transform(
         let radius = z.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
         let distance = (pole - c).norm() - radius;
         let required = 0.1 * radius;
-        if !(distance >= required) {
+        let clear = distance >= required; // false for NaN too
+        if !clear {
             return Err(LayoutError::PoleTooClose { distance, required });
         }
     }
@@ -505,10 +505,8 @@ pub fn mobius_transform(
         };
         curve_offsets(
             &curve,
-            0.0,
-            1.0,
-            w[seg.start_joint],
-            w[seg.end_joint],
+            (0.0, 1.0),
+            (w[seg.start_joint], w[seg.end_joint]),
             seg.num_offsets,
             s,
             &mut q,
@@ -658,10 +656,8 @@ pub fn ring_copy(p: &RingCopy) -> Result<PlanarDesign, LayoutError> {
             let (ja, jb) = (curve.joints[s], curve.joints[s + 1]);
             curve_offsets(
                 &f,
-                params[c][s],
-                params[c][s + 1],
-                joint(ja, &q),
-                joint(jb, &q),
+                (params[c][s], params[c][s + 1]),
+                (joint(ja, &q), joint(jb, &q)),
                 curve.interior_control_points[s],
                 seg_index,
                 &mut offsets,
@@ -753,11 +749,505 @@ fn refine_hit(ca: &dyn Fn(f64) -> C64, cb: &dyn Fn(f64) -> C64, h: &mut Hit, sca
         let dtb = (-ja.re * r.im + ja.im * r.re) / det;
         let (nt, ntb) = ((h.t + dt).clamp(0.0, 1.0), (h.tb + dtb).clamp(0.0, 1.0));
         let nr = resid(nt, ntb);
-        if !(nr.norm() < r.norm()) {
+        let improved = nr.norm() < r.norm();
+        if !improved {
             break;
         }
         h.t = nt;
         h.tb = ntb;
         r = nr;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::intersect::{design_segments, first_crossing};
+    use std::f64::consts::PI;
+
+    fn c(re: f64, im: f64) -> C64 {
+        C64::new(re, im)
+    }
+
+    fn joint(d: &PlanarDesign, j: usize) -> C64 {
+        let p = d.joint_xy(j);
+        c(p[0], p[1])
+    }
+
+    /// Valence histogram `[#valence 0, 1, 2, 3, 4]`.
+    fn valence_histogram(d: &PlanarDesign) -> [usize; 5] {
+        let mut h = [0; 5];
+        for v in d.network.joint_valence() {
+            h[v.min(4)] += 1;
+        }
+        h
+    }
+
+    /// No forbidden contact between control polygons (zero radius: polygons may meet only
+    /// exactly at their joints, which are bit-identical end points).
+    fn assert_embedded(d: &PlanarDesign) {
+        let polys = control_polygons(d);
+        let segs = design_segments(d, &polys).unwrap();
+        assert_eq!(first_crossing(&segs, 0.0).unwrap(), None);
+    }
+
+    #[test]
+    fn regular_grid_counts_valences_and_geometry() {
+        let p = RegularGrid {
+            n_u: 4,
+            n_v: 5,
+            spacing_u: 2.0,
+            spacing_v: 1.5,
+            angle: 1.2,
+            interior_control_points: 2,
+        };
+        let d = regular_grid(&p).unwrap();
+        let net = &d.network;
+        assert_eq!(net.num_joints, 20);
+        assert_eq!(net.curves.len(), 9);
+        assert_eq!(net.num_segments(), 4 * 4 + 5 * 3);
+        assert_eq!(d.q.len(), 2 * 20 + 2 * 31);
+        // Corners 2, other boundary joints 3, interior 4 (§12.1).
+        assert_eq!(valence_histogram(&d), [0, 0, 4, 10, 6]);
+        assert!(d.offsets().iter().all(|&o| o == 0.0));
+        // Joint (i, k) = i·n_v + k; A rows along x with spacing_v, B columns at `angle`.
+        let along_a = joint(&d, 2 * 5 + 3) - joint(&d, 2 * 5 + 2);
+        let along_b = joint(&d, 3 * 5 + 2) - joint(&d, 2 * 5 + 2);
+        // Sums of a few products of O(1) numbers: round-off ~1e-15.
+        assert!((along_a - c(1.5, 0.0)).norm() < 1e-14);
+        assert!((along_b.norm() - 2.0).abs() < 1e-14);
+        assert!(((along_b / along_a).arg() - 1.2).abs() < 1e-14);
+        assert_eq!(net.curves[0].joints, vec![0, 1, 2, 3, 4]);
+        assert_eq!(net.curves[4].joints, vec![0, 5, 10, 15]);
+        assert_eq!(net.curves[4].family, Family::B);
+        assert_embedded(&d);
+        assert!(matches!(
+            regular_grid(&RegularGrid {
+                angle: PI,
+                ..p.clone()
+            }),
+            Err(LayoutError::InvalidParameter { name: "angle", .. })
+        ));
+        assert!(regular_grid(&RegularGrid {
+            n_u: 1,
+            ..p.clone()
+        })
+        .is_err());
+        assert!(regular_grid(&RegularGrid {
+            spacing_u: f64::NAN,
+            ..p
+        })
+        .is_err());
+    }
+
+    #[test]
+    fn rhombus_counts_and_valences() {
+        let d = rhombus_grid(&RhombusGrid {
+            n_x: 6,
+            n_y: 6,
+            spacing_x: 1.0,
+            spacing_y: 1.0,
+            interior_control_points: 1,
+        })
+        .unwrap();
+        // 25 even lattice points of 7 × 7 minus the 4 corners that would be alone on a curve.
+        assert_eq!(d.network.num_joints, 21);
+        // A lines a − b ∈ {−4..4 step 2}, B lines a + b ∈ {2..10 step 2}.
+        assert_eq!(d.network.curves.len(), 10);
+        // 8 side joints valence 2, 4 neighbours of removed corners valence 3, 9 interior 4.
+        assert_eq!(valence_histogram(&d), [0, 0, 8, 4, 9]);
+        // Equal spacings: the A direction (1, 1) and B direction (1, −1) are orthogonal.
+        let a = &d.network.curves[2];
+        let b = &d.network.curves[7];
+        let ta = joint(&d, a.joints[1]) - joint(&d, a.joints[0]);
+        let tb = joint(&d, b.joints[1]) - joint(&d, b.joints[0]);
+        assert!((ta.re * tb.re + ta.im * tb.im).abs() < 1e-14);
+        assert_embedded(&d);
+    }
+
+    #[test]
+    fn radial_22_by_11_matches_torus_counts() {
+        let d = radial_grid(&RadialGrid {
+            num_spokes: 22,
+            num_rings: 11,
+            inner_radius: 10.0,
+            outer_radius: 30.0,
+            twist: 0.0,
+            interior_control_points: 1,
+        })
+        .unwrap();
+        let net = &d.network;
+        // torus_symmetric: 242 joints, 44 rods of 11 joints, 44 valence-2 joints (§12.1).
+        assert_eq!(net.num_joints, 242);
+        assert_eq!(net.curves.len(), 44);
+        assert!(net.curves.iter().all(|c| c.joints.len() == 11));
+        assert_eq!(valence_histogram(&d), [0, 0, 44, 0, 198]);
+        assert_eq!(net.num_segments(), 440);
+        // A curves turn by +π/N per ring, B curves by −π/N; radii as specified.
+        let a0 = &net.curves[0];
+        let b0 = &net.curves[22];
+        for r in 0..10 {
+            let da = (joint(&d, a0.joints[r + 1]) / joint(&d, a0.joints[r])).arg();
+            let db = (joint(&d, b0.joints[r + 1]) / joint(&d, b0.joints[r])).arg();
+            assert!((da - PI / 22.0).abs() < 1e-14 && (db + PI / 22.0).abs() < 1e-14);
+            assert!((joint(&d, a0.joints[r]).norm() - (10.0 + 2.0 * r as f64)).abs() < 1e-13);
+        }
+        assert_embedded(&d);
+    }
+
+    #[test]
+    fn spec_radial_indexing_with_aligned_rings_is_not_an_embedding() {
+        // Why radial_grid deviates from §12.1 as written: rings at equal angles with A curves
+        // visiting (r, a + r) and B curves (r, b − r) put both diagonals into every cell, so A
+        // and B segments cross without a joint. The intersection test must find that.
+        let (n, nr) = (8, 3);
+        let xy: Vec<[f64; 2]> = (0..nr)
+            .flat_map(|r| {
+                (0..n).map(move |k| {
+                    let (rho, phi) = (1.0 + r as f64, 2.0 * PI * k as f64 / n as f64);
+                    [rho * phi.cos(), rho * phi.sin()]
+                })
+            })
+            .collect();
+        let mut curves = Vec::new();
+        for a in 0..n {
+            curves.push(((0..nr).map(|r| r * n + (a + r) % n).collect(), Family::A));
+        }
+        for b in 0..n {
+            curves.push((
+                (0..nr).map(|r| r * n + (b + n - r) % n).collect(),
+                Family::B,
+            ));
+        }
+        let d = straight_design(n * nr, curves, 0, xy).unwrap();
+        let polys = control_polygons(&d);
+        let segs = design_segments(&d, &polys).unwrap();
+        let hit = first_crossing(&segs, 1e-6)
+            .unwrap()
+            .expect("crossing expected");
+        let (sa, sb) = (segs[hit.segment_a], segs[hit.segment_b]);
+        assert_ne!(
+            d.network.curves[sa.curve].family,
+            d.network.curves[sb.curve].family
+        );
+    }
+
+    #[test]
+    fn planted_crossing_is_found() {
+        let mut d = regular_grid(&RegularGrid {
+            n_u: 4,
+            n_v: 4,
+            interior_control_points: 1,
+            ..RegularGrid::default()
+        })
+        .unwrap();
+        // Segment 4 = row 1, joints 5 → 6 (A). Offset 1.5 along its left normal (+y) pushes the
+        // control point across row 2, one unit above.
+        let seg = d.network.segments()[4];
+        assert_eq!((seg.start_joint, seg.end_joint), (5, 6));
+        let k = 2 * d.network.num_joints + seg.first_offset;
+        d.q[k] = 1.5;
+        let polys = control_polygons(&d);
+        let segs = design_segments(&d, &polys).unwrap();
+        let hit = first_crossing(&segs, 0.05)
+            .unwrap()
+            .expect("planted crossing");
+        // Segments of row 2 are 6, 7, 8; the polygon's first edge (slope 3 from joint 5) crosses
+        // segment 7 (joints 9 → 10) at joint 5 + (1/3, 1).
+        assert_eq!(
+            (hit.segment_a, hit.segment_b, hit.edge_a, hit.edge_b),
+            (4, 7, 0, 0)
+        );
+        let j5 = d.joint_xy(5);
+        assert!((hit.point[0] - (j5[0] + 1.0 / 3.0)).abs() < 1e-14);
+        assert!((hit.point[1] - (j5[1] + 1.0)).abs() < 1e-14);
+        d.q[k] = 0.4;
+        let polys = control_polygons(&d);
+        assert_eq!(
+            first_crossing(&design_segments(&d, &polys).unwrap(), 0.0).unwrap(),
+            None
+        );
+    }
+
+    #[test]
+    fn radial_validation() {
+        let p = RadialGrid {
+            num_spokes: 8,
+            num_rings: 3,
+            inner_radius: 1.0,
+            outer_radius: 2.0,
+            twist: 0.1,
+            interior_control_points: 1,
+        };
+        assert!(radial_grid(&p).is_ok());
+        assert!(radial_grid(&RadialGrid {
+            num_spokes: 2,
+            ..p.clone()
+        })
+        .is_err());
+        assert!(radial_grid(&RadialGrid {
+            outer_radius: 1.0,
+            ..p.clone()
+        })
+        .is_err());
+        assert!(radial_grid(&RadialGrid {
+            inner_radius: 0.0,
+            ..p
+        })
+        .is_err());
+    }
+
+    /// Tangent at `z1` of the circle (or line) through `z1, z2, z3`, oriented towards `z2`:
+    /// `(z2 − z1)(z3 − z1)/(z3 − z2)` (exact for lines too, no centre needed).
+    fn circle_tangent(z1: C64, z2: C64, z3: C64) -> C64 {
+        let t = (z2 - z1) * (z3 - z1) / (z3 - z2);
+        t / t.norm()
+    }
+
+    /// Per joint: unit tangents of the A and B curves leaving (or, at curve ends, entering) it,
+    /// computed from each segment's polygon (start, first control point, end).
+    fn joint_tangents(d: &PlanarDesign) -> Vec<[Option<C64>; 2]> {
+        let polys = control_polygons(d);
+        let mut out = vec![[None, None]; d.network.num_joints];
+        for (seg, poly) in d.network.segments().iter().zip(&polys) {
+            let fam = d.network.curves[seg.curve].family.index();
+            let p: Vec<C64> = poly.iter().map(|x| c(x[0], x[1])).collect();
+            let n = p.len();
+            let start = circle_tangent(p[0], p[1], p[n - 1]);
+            out[seg.start_joint][fam] = Some(start);
+            if out[seg.end_joint][fam].is_none() {
+                out[seg.end_joint][fam] = Some(-circle_tangent(p[n - 1], p[n - 2], p[0]));
+            }
+        }
+        out
+    }
+
+    fn test_map() -> MobiusMap {
+        MobiusMap::new(c(1.0, 0.2), c(0.3, 0.1), c(0.06, 0.03), c(1.0, 0.0)).unwrap()
+    }
+
+    #[test]
+    fn mobius_preserves_joint_angles() {
+        let grid = regular_grid(&RegularGrid {
+            n_u: 6,
+            n_v: 6,
+            angle: 1.1,
+            interior_control_points: 1,
+            ..RegularGrid::default()
+        })
+        .unwrap();
+        let map = test_map();
+        let warped = mobius_transform(&grid, &map).unwrap();
+        // The warp bends the beams noticeably (offsets up to ~1e-2 of a unit segment).
+        let max_off = warped.offsets().iter().fold(0.0f64, |m, o| m.max(o.abs()));
+        assert!(max_off > 1e-3, "offsets {max_off}");
+        let before = joint_tangents(&grid);
+        let after = joint_tangents(&warped);
+        let mut worst = 0.0f64;
+        for (j, (b, a)) in before.iter().zip(&after).enumerate() {
+            let (Some(ba), Some(bb), Some(aa), Some(ab)) = (b[0], b[1], a[0], a[1]) else {
+                panic!("joint {j} lacks a tangent");
+            };
+            // Conformal and orientation preserving: signed angles equal. Each tangent comes from
+            // a 3-point circle through exact image points found by bisection to ~1e-16, so the
+            // angles agree to ~1e-13; 1e-9 is the contract of §12.2.
+            let d_angle = (bb / ba).arg() - (ab / aa).arg();
+            assert!(d_angle.abs() < 1e-9, "joint {j}: {d_angle}");
+            worst = worst.max(d_angle.abs());
+        }
+        eprintln!("Möbius: max joint-angle change {worst:e}, max |offset| {max_off:e}");
+        // Joints are the images of the joints.
+        for j in 0..grid.network.num_joints {
+            let w = map.apply(joint(&grid, j)).unwrap();
+            assert!((w - joint(&warped, j)).norm() < 1e-14);
+        }
+        assert_embedded(&warped);
+    }
+
+    #[test]
+    fn mobius_control_points_lie_on_image_arcs() {
+        let grid = regular_grid(&RegularGrid {
+            n_u: 5,
+            n_v: 4,
+            interior_control_points: 3,
+            ..RegularGrid::default()
+        })
+        .unwrap();
+        let map = test_map();
+        let warped = mobius_transform(&grid, &map).unwrap();
+        let inv = map.inverse();
+        for (seg, poly) in warped
+            .network
+            .segments()
+            .iter()
+            .zip(control_polygons(&warped))
+        {
+            let (za, zb) = (joint(&grid, seg.start_joint), joint(&grid, seg.end_joint));
+            for p in &poly[1..poly.len() - 1] {
+                // Pull the control point back: it must be on the original straight segment.
+                let z = inv.apply(c(p[0], p[1])).unwrap();
+                let s = (z - za) / (zb - za);
+                assert!(s.im.abs() < 1e-13, "off the line by {}", s.im);
+                assert!(s.re > 0.0 && s.re < 1.0);
+            }
+        }
+    }
+
+    #[test]
+    fn mobius_errors_and_three_point_construction() {
+        let grid = regular_grid(&RegularGrid::default()).unwrap();
+        // Pole −d/c = 0.5 lies inside the layout.
+        let bad = MobiusMap::new(c(1.0, 0.0), c(0.0, 0.0), c(1.0, 0.0), c(-0.5, 0.0)).unwrap();
+        assert!(matches!(
+            mobius_transform(&grid, &bad),
+            Err(LayoutError::PoleTooClose { .. })
+        ));
+        assert_eq!(
+            MobiusMap::new(c(1.0, 0.0), c(1.0, 0.0), c(1.0, 0.0), c(1.0, 0.0)),
+            Err(LayoutError::SingularMobius)
+        );
+        let warped = mobius_transform(&grid, &test_map()).unwrap();
+        assert!(matches!(
+            mobius_transform(&warped, &test_map()),
+            Err(LayoutError::NotStraight { .. })
+        ));
+        // Three-point correspondence: f(z_k) = w_k (round-off of a few complex products).
+        let z = [c(0.0, 0.0), c(1.0, 0.0), c(0.0, 2.0)];
+        let w = [c(0.1, 0.0), c(1.2, 0.3), c(-0.2, 2.5)];
+        let f = MobiusMap::from_three_points(z, w).unwrap();
+        for k in 0..3 {
+            assert!((f.apply(z[k]).unwrap() - w[k]).norm() < 1e-14);
+        }
+        // Identity from identical triples; derivative by central differences.
+        let id = MobiusMap::from_three_points(z, z).unwrap();
+        assert!((id.apply(c(0.3, -0.7)).unwrap() - c(0.3, -0.7)).norm() < 1e-14);
+        let m = test_map();
+        let z0 = c(0.4, 0.3);
+        let h = 1e-6;
+        let fd = (m.apply(z0 + h).unwrap() - m.apply(z0 - h).unwrap()) / (2.0 * h);
+        // O(h²|f'''|) + round-off ε/h: 1e-9 is ample.
+        assert!((fd - m.derivative(z0)).norm() < 1e-9);
+    }
+
+    fn spiral(n: usize, nr: usize, square: bool) -> impl Fn(f64) -> [f64; 2] {
+        move |t: f64| {
+            let rho = if square {
+                10.0 + 10.0 * t * t
+            } else {
+                10.0 + 10.0 * t
+            };
+            let phi = t * (nr - 1) as f64 * PI / n as f64;
+            [rho * phi.cos(), rho * phi.sin()]
+        }
+    }
+
+    #[test]
+    fn ring_copy_of_linear_spiral_reproduces_radial_joints() {
+        let (n, nr) = (12, 5);
+        let g = spiral(n, nr, false);
+        let d = ring_copy(&RingCopy {
+            generator: &g,
+            copies: n,
+            samples: 200,
+            interior_control_points: 2,
+        })
+        .unwrap();
+        let radial = radial_grid(&RadialGrid {
+            num_spokes: n,
+            num_rings: nr,
+            inner_radius: 10.0,
+            outer_radius: 20.0,
+            twist: 0.0,
+            interior_control_points: 2,
+        })
+        .unwrap();
+        assert_eq!(d.network.num_joints, n * nr);
+        assert_eq!(d.network.curves.len(), 2 * n);
+        assert_eq!(valence_histogram(&d), valence_histogram(&radial));
+        // Ring-copy joint r·N + a is radial joint (r, a + r): A_a meets the rings at angles
+        // (2a + r)π/N. Newton-refined intersections: residual ≤ 1e-15·scale, FD Jacobian only
+        // slows convergence, so 1e-9 is a loose bound.
+        let mut worst = 0.0f64;
+        for r in 0..nr {
+            for a in 0..n {
+                let ours = joint(&d, r * n + a);
+                let theirs = joint(&radial, r * n + (a + r) % n);
+                assert!(
+                    (ours - theirs).norm() < 1e-9,
+                    "joint ({r},{a}): {ours} vs {theirs}"
+                );
+                worst = worst.max((ours - theirs).norm());
+            }
+        }
+        let mut worst_cp = 0.0f64;
+        // Same curves (as joint sequences, after the index map) → same topology.
+        let map_j = |j: usize| (j / n) * n + (j % n + j / n) % n;
+        for (c1, c2) in d.network.curves.iter().zip(&radial.network.curves) {
+            let mapped: Vec<usize> = c1.joints.iter().map(|&j| map_j(j)).collect();
+            assert_eq!(mapped, c2.joints);
+        }
+        // Interior control points lie on the spiral copies: radius gives t, then the angle must
+        // match (bisection to ~1e-16 in t: 1e-10 is safe).
+        for (seg, poly) in d.network.segments().iter().zip(control_polygons(&d)) {
+            let curve = &d.network.curves[seg.curve];
+            let k = seg.curve % n;
+            for p in &poly[1..poly.len() - 1] {
+                let z = c(p[0], p[1]);
+                let t = (z.norm() - 10.0) / 10.0;
+                let phi = t * (nr - 1) as f64 * PI / n as f64;
+                let base = 2.0 * PI * k as f64 / n as f64;
+                let expect = if curve.family == Family::A {
+                    base + phi
+                } else {
+                    base - phi
+                };
+                let diff = (z / C64::from_polar(1.0, expect)).arg();
+                assert!(diff.abs() < 1e-10, "control point off the curve by {diff}");
+                worst_cp = worst_cp.max(diff.abs());
+            }
+        }
+        eprintln!(
+            "ring copy: max joint error {worst:e}, max control-point angle error {worst_cp:e}"
+        );
+        assert_embedded(&d);
+    }
+
+    #[test]
+    fn ring_copy_of_curved_generator() {
+        let (n, nr) = (10, 4);
+        let g = spiral(n, nr, true);
+        let d = ring_copy(&RingCopy {
+            generator: &g,
+            copies: n,
+            samples: 300,
+            interior_control_points: 1,
+        })
+        .unwrap();
+        // ρ(t) = 10 + 10t² is the same for A and B, so joints sit at t = r/(n_r − 1).
+        for r in 0..nr {
+            let t = r as f64 / (nr - 1) as f64;
+            for a in 0..n {
+                assert!((joint(&d, r * n + a).norm() - (10.0 + 10.0 * t * t)).abs() < 1e-9);
+            }
+        }
+        assert!(d.offsets().iter().any(|o| o.abs() > 1e-3));
+        assert_embedded(&d);
+        assert!(ring_copy(&RingCopy {
+            generator: &g,
+            copies: 1,
+            samples: 300,
+            interior_control_points: 1
+        })
+        .is_err());
+        let nan = |_t: f64| [f64::NAN, 0.0];
+        assert!(matches!(
+            ring_copy(&RingCopy {
+                generator: &nan,
+                copies: 6,
+                samples: 20,
+                interior_control_points: 1
+            }),
+            Err(LayoutError::NonFiniteGenerator { .. })
+        ));
     }
 }

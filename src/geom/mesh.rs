@@ -248,14 +248,8 @@ fn segment_param(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     if len2 <= 0.0 {
         return 0.0;
     }
-    let t = (p - a).dot(&ab) / len2;
-    if t <= 0.0 {
-        0.0
-    } else if t >= 1.0 {
-        1.0
-    } else {
-        t
-    }
+    // Finite because len2 > 0; clamp returns exactly 0 or 1 at the ends (vertex regions).
+    ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
 }
 
 /// Exact closest point of triangle `abc` to `p` by Voronoi-region tests (Ericson, Real-Time

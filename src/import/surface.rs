@@ -119,7 +119,7 @@ pub fn read_mesh_json(path: &Path) -> Result<MeshWithTargets, ImportError> {
             format!("format is {:?}, expected {MESH_FORMAT:?}", file.format),
         ));
     }
-    if file.target_jp.len() % 3 != 0 {
+    if !file.target_jp.len().is_multiple_of(3) {
         return Err(ImportError::content(
             path,
             format!(
