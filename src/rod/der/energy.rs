@@ -86,6 +86,7 @@ pub(super) struct Local {
 
 /// Gradient of `σ = s·kb` for a fixed vector `s`, in edge variables (θ entries zero).
 #[inline]
+#[allow(clippy::too_many_arguments)] // plain geometric scalars, called before `Local` exists
 pub(super) fn sigma_grad(
     loc_ta: &V3,
     loc_tb: &V3,
@@ -391,30 +392,32 @@ pub(super) fn map_gradient(g8: &Vec8) -> Vec11 {
     g
 }
 
-/// The fixed 8 × 11 matrix `D` with `(e_a, e_b, θ_a, θ_b) = D (x_{i−1}, x_i, x_{i+1}, θ_{i−1}, θ_i)`.
-fn edge_map() -> SMatrix<f64, 8, 11> {
-    let mut d = SMatrix::<f64, 8, 11>::zeros();
-    for k in 0..3 {
-        d[(k, k)] = -1.0;
-        d[(k, 3 + k)] = 1.0;
-        d[(3 + k, 3 + k)] = -1.0;
-        d[(3 + k, 6 + k)] = 1.0;
-    }
-    d[(6, 9)] = 1.0;
-    d[(7, 10)] = 1.0;
-    d
-}
-
-/// Map an edge-variable Hessian to vertex variables: `Dᵀ H D`.
+/// Map an edge-variable Hessian to vertex variables: `Dᵀ H D`, written out by blocks since
+/// `D` only has entries ±1 (x-blocks `A = H_aa`, `B = H_ab`, `C = H_bb`).
 #[inline]
 pub(super) fn map_hessian(h8: &Mat8) -> Mat11 {
-    let d = edge_map();
-    d.transpose() * h8 * d
-}
-
-/// Map a vertex-variable vector to edge variables (`D v`), used by Jacobian-vector products.
-#[allow(dead_code)]
-#[inline]
-pub(super) fn to_edge_vars(v: &Vec11) -> Vec8 {
-    edge_map() * v
+    let a = h8.fixed_view::<3, 3>(0, 0).into_owned();
+    let b = h8.fixed_view::<3, 3>(0, 3).into_owned();
+    let c = h8.fixed_view::<3, 3>(3, 3).into_owned();
+    let bt = b.transpose();
+    let xx = [
+        [a, b - a, -b],
+        [bt - a, a - b - bt + c, b - c],
+        [-bt, bt - c, c],
+    ];
+    let ta = h8.fixed_view::<3, 2>(0, 6).into_owned();
+    let tb = h8.fixed_view::<3, 2>(3, 6).into_owned();
+    let xt = [-ta, ta - tb, tb];
+    let mut h = Mat11::zeros();
+    for p in 0..3 {
+        for q in 0..3 {
+            h.fixed_view_mut::<3, 3>(3 * p, 3 * q).copy_from(&xx[p][q]);
+        }
+        h.fixed_view_mut::<3, 2>(3 * p, 9).copy_from(&xt[p]);
+        h.fixed_view_mut::<2, 3>(9, 3 * p)
+            .copy_from(&xt[p].transpose());
+    }
+    h.fixed_view_mut::<2, 2>(9, 9)
+        .copy_from(&h8.fixed_view::<2, 2>(6, 6));
+    h
 }

@@ -136,10 +136,9 @@ fn sigma_hessian(loc: &Local, s: &V3) -> Mat6 {
     h
 }
 
-/// Hessian (in edge variables) of `kb·d` where `d` is a director of corner edge `c`, including
-/// its dependence on `e_c` through the time-parallel transport (at the source).
-fn kb_dot_director_hessian(loc: &Local, c: usize, d: &V3) -> Mat6 {
-    let mut h = sigma_hessian(loc, d);
+/// The part of `∇²(kb·d)` (block `e_c e_c`) that comes from `d` being a director of corner edge
+/// `c`: the transport's second-order term plus the product-rule cross term (at the source).
+fn director_terms(loc: &Local, c: usize, d: &V3) -> M3 {
     let (t, l) = if c == 0 {
         (loc.ta, loc.la)
     } else {
@@ -149,36 +148,38 @@ fn kb_dot_director_hessian(loc: &Local, c: usize, d: &V3) -> Mat6 {
     let p = M3::identity() - t * t.transpose();
     let kt = kb.cross(&t);
     let dt = d.cross(&t);
-    let frame = (-p * kb.dot(d) + (kt * dt.transpose() + dt * kt.transpose()) * 0.5) / (l * l);
-    let cross = (kb * d.transpose() + d * kb.transpose()) / (l * l);
-    let mut blk = h.fixed_view_mut::<3, 3>(3 * c, 3 * c);
-    blk += frame + cross;
-    h
+    let frame = -p * kb.dot(d) + (kt * dt.transpose() + dt * kt.transpose()) * 0.5;
+    let cross = kb * d.transpose() + d * kb.transpose();
+    (frame + cross) / (l * l)
 }
 
 impl ElasticRod {
-    /// Hessians of `κ1^{(c)}` and `κ2^{(c)}` in edge variables, at the source frame.
-    fn kappa_hessians(loc: &Local, c: usize) -> [Mat8; 2] {
-        let h1e = kb_dot_director_hessian(loc, c, &loc.d2[c]);
-        let h2e = -kb_dot_director_hessian(loc, c, &loc.d1[c]);
-        let mut h1 = Mat8::zeros();
-        let mut h2 = Mat8::zeros();
-        h1.fixed_view_mut::<6, 6>(0, 0).copy_from(&h1e);
-        h2.fixed_view_mut::<6, 6>(0, 0).copy_from(&h2e);
-        let th = 6 + c;
-        // ∂κ1/∂θ = κ2 and ∂κ2/∂θ = −κ1 hold identically, so the mixed second derivatives are
-        // the (spatial) gradients of κ2 and −κ1.
-        for r in 0..6 {
-            let g2 = loc.dkappa[c][1][r];
-            let g1 = loc.dkappa[c][0][r];
-            h1[(r, th)] = g2;
-            h1[(th, r)] = g2;
-            h2[(r, th)] = -g1;
-            h2[(th, r)] = -g1;
+    /// `Σ_{c,k} w[c][k] ∇²κ_k^{(c)}` in edge variables, at the source frame.
+    ///
+    /// Every piece of `∇²(kb·d)` is linear in `d`, and `κ1 = kb·d2`, `κ2 = −kb·d1`, so the weighted
+    /// sum needs one `sigma_hessian` with `Σ_c (w_c1 d2_c − w_c2 d1_c)` instead of four.
+    fn weighted_kappa_hessian(loc: &Local, w: &[[f64; 2]; 2]) -> Mat8 {
+        let sc = [
+            loc.d2[0] * w[0][0] - loc.d1[0] * w[0][1],
+            loc.d2[1] * w[1][0] - loc.d1[1] * w[1][1],
+        ];
+        let mut h = Mat8::zeros();
+        h.fixed_view_mut::<6, 6>(0, 0)
+            .copy_from(&sigma_hessian(loc, &(sc[0] + sc[1])));
+        for c in 0..2 {
+            let mut blk = h.fixed_view_mut::<3, 3>(3 * c, 3 * c);
+            blk += director_terms(loc, c, &sc[c]);
+            let th = 6 + c;
+            // ∂κ1/∂θ = κ2 and ∂κ2/∂θ = −κ1 hold identically, so the mixed second derivatives
+            // are the (spatial) gradients of κ2 and −κ1, and ∂²κ/∂θ² = −κ.
+            for r in 0..6 {
+                let v = w[c][0] * loc.dkappa[c][1][r] - w[c][1] * loc.dkappa[c][0][r];
+                h[(r, th)] += v;
+                h[(th, r)] += v;
+            }
+            h[(th, th)] -= w[c][0] * loc.kappa[c].x + w[c][1] * loc.kappa[c].y;
         }
-        h1[(th, th)] = -loc.kappa[c].x;
-        h2[(th, th)] = -loc.kappa[c].y;
-        [h1, h2]
+        h
     }
 
     /// Hessian of the reference twist in edge variables at the source frame.
@@ -205,12 +206,7 @@ impl ElasticRod {
         let (_, dt) = Self::twist_coeffs(loc);
         let mut h = (loc.dm * loc.dm.transpose()) * (2.0 * loc.beta / loc.lbar)
             + Self::twist_hessian(loc) * dt;
-        let kh = [Self::kappa_hessians(loc, 0), Self::kappa_hessians(loc, 1)];
-        for c in 0..2 {
-            for k in 0..2 {
-                h += kh[c][k] * bc.d[c][k];
-            }
-        }
+        h += Self::weighted_kappa_hessian(loc, &bc.d);
         match self.model {
             BendingModel::Bergou2008 => {
                 let l2 = loc.lbar * loc.lbar;
@@ -244,6 +240,42 @@ impl ElasticRod {
             let h = map_hessian(&self.stencil_hess8(&loc));
             scatter(sink, &self.stencil_dofs(i), &h);
         }
+    }
+
+    /// One pass over all stencils: returns the energy, overwrites `grad` (length `num_dofs()`)
+    /// with the exact gradient and scatters the source-frame Hessian into `sink`. Cheaper than
+    /// separate calls because each stencil's geometry is evaluated once.
+    pub fn energy_gradient_hessian<S: HessianSink + ?Sized>(
+        &self,
+        grad: &mut [f64],
+        sink: &mut S,
+    ) -> Result<f64, super::DerError> {
+        super::check_len("gradient output", self.num_dofs(), grad.len())?;
+        if self.has_invalid_rest_lengths() {
+            return Ok(f64::INFINITY);
+        }
+        grad.fill(0.0);
+        let mut energy = 0.0;
+        for j in 0..self.num_edges() {
+            let s = self.stretch_stencil(j, true);
+            energy += s.energy;
+            for (q, &d) in s.dofs.iter().enumerate() {
+                grad[d] += s.gradient[q];
+            }
+            scatter(sink, &s.dofs, &s.hessian);
+        }
+        for i in 1..self.num_vertices() - 1 {
+            let loc = self.local(i);
+            let (eb, et, g8) = self.stencil_grad8(&loc);
+            energy += eb + et;
+            let g = super::energy::map_gradient(&g8);
+            let dofs = self.stencil_dofs(i);
+            for (q, &d) in dofs.iter().enumerate() {
+                grad[d] += g[q];
+            }
+            scatter(sink, &dofs, &map_hessian(&self.stencil_hess8(&loc)));
+        }
+        Ok(energy)
     }
 
     /// Dense Hessian (for tests and small rods).

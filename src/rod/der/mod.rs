@@ -10,6 +10,10 @@
 //! bending + twisting) on fixed-size arrays, so assembly is linear, allocation-free and every
 //! stencil can be evaluated independently (in parallel) by a caller such as the linkage.
 
+// The stencil code indexes corners `c`, components `k` and local DOFs exactly as the formulas
+// of MATH.md §2 do; iterator rewrites would obscure that correspondence.
+#![allow(clippy::needless_range_loop)]
+
 mod energy;
 pub mod frame;
 mod hessian;
@@ -177,7 +181,7 @@ impl ElasticRod {
         let mut rest_len = Vec::with_capacity(ne);
         for j in 0..ne {
             let l = (rest_points[j + 1] - rest_points[j]).norm();
-            if !(l > 0.0) {
+            if l <= 0.0 || !l.is_finite() {
                 return Err(DerError::DegenerateRestEdge(j));
             }
             rest_len.push(l);
@@ -569,7 +573,7 @@ impl ElasticRod {
 
     /// `true` if some rest length is `≤ 0` (or NaN): the energy is then `+∞` (§2.6).
     pub fn has_invalid_rest_lengths(&self) -> bool {
-        self.rest_len.iter().any(|&l| !(l > 0.0))
+        self.rest_len.iter().any(|&l| l <= 0.0 || l.is_nan())
     }
 
     /// Lumped (diagonal) mass matrix of §2.9: edge `j` adds `½ ρ_j ē_j A` to the three coordinates

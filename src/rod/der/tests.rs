@@ -521,12 +521,35 @@ fn timing_10k_vertices() {
     let t2 = std::time::Instant::now();
     rod.hessian_into(&mut sink);
     let t3 = std::time::Instant::now();
+    // Summing sink: the cost of the stencil computations without memory traffic.
+    struct Sum(f64);
+    impl HessianSink for Sum {
+        fn add(&mut self, _: usize, _: usize, v: f64) {
+            self.0 += v;
+        }
+    }
+    let mut sum = Sum(0.0);
+    // Best of 5: the machine is shared, single runs are noisy.
+    let mut best = f64::INFINITY;
+    let mut e2 = 0.0;
+    for _ in 0..5 {
+        let t4 = std::time::Instant::now();
+        e2 = rod
+            .energy_gradient_hessian(&mut g, &mut sum)
+            .expect("assembly");
+        best = best.min((std::time::Instant::now() - t4).as_secs_f64() * 1e3);
+    }
+    let ms = |a: std::time::Instant, b: std::time::Instant| (b - a).as_secs_f64() * 1e3;
     println!(
-        "nv = {nv}: energy {:.2} ms, gradient {:.2} ms, Hessian ({} triplets) {:.2} ms  (E = {e:.3e})",
-        (t1 - t0).as_secs_f64() * 1e3,
-        (t2 - t1).as_secs_f64() * 1e3,
+        "nv = {nv}: energy {:.2} ms, gradient {:.2} ms, Hessian into triplets ({} entries) {:.2} ms, \
+         fused energy+gradient+Hessian into a summing sink {:.2} ms (best of 5) (E = {e:.3e})",
+        ms(t0, t1),
+        ms(t1, t2),
         sink.triplets.len(),
-        (t3 - t2).as_secs_f64() * 1e3
+        ms(t2, t3),
+        best,
     );
     assert_eq!(sink.triplets.len(), 36 * (nv - 1) + 121 * (nv - 2));
+    // The fused pass sums the same terms in a different order: equal to round-off.
+    assert!((e2 - e).abs() < 1e-12 * e);
 }
