@@ -24,7 +24,7 @@ mod autodiff;
 #[cfg(test)]
 mod tests;
 
-pub use energy::{BendTwistStencil, StretchStencil};
+pub use energy::{BendTwistStencil, Mat11, StretchStencil, Vec11};
 pub use hessian::{DenseSink, HessianSink, TripletSink};
 
 use nalgebra::{Matrix3, Vector2, Vector3};

@@ -553,3 +553,49 @@ fn timing_10k_vertices() {
     // The fused pass sums the same terms in a different order: equal to round-off.
     assert!((e2 - e).abs() < 1e-12 * e);
 }
+
+/// Step sweep of the finite-difference gradient check over 1e-8…1e-2 (VALIDATION §5): prints the
+/// V-shaped error curve and asserts that its minimum is far below the 1e-6 bound, i.e. that the
+/// agreement is limited by truncation/round-off and not by a wrong term (which would flatten the
+/// V at an O(1)·h⁰ level).
+#[test]
+fn gradient_fd_step_sweep() {
+    let mut rod = random_rod(6, 61, BendingModel::Bergou2008, true);
+    let g = rod.gradient();
+    let x0 = rod.dofs();
+    let mut best = f64::INFINITY;
+    for e in -8..=-2 {
+        let h = 10f64.powi(e);
+        let mut err: f64 = 0.0;
+        for k in 0..x0.len() {
+            let mut xp = x0.clone();
+            xp[k] += h;
+            let ep = energy_at(&mut rod, &xp);
+            xp[k] -= 2.0 * h;
+            let em = energy_at(&mut rod, &xp);
+            err = err.max(((ep - em) / (2.0 * h) - g[k]).abs());
+        }
+        let rel = err / max_abs(&g);
+        best = best.min(rel);
+        println!("step 1e{e}: gradient FD rel err {rel:.2e}");
+    }
+    assert!(best < 1e-8);
+}
+
+/// Stencils are independent read-only evaluations: a parallel evaluation with rayon gives
+/// bit-identical blocks (exact equality) to the serial one.
+#[test]
+fn stencils_evaluate_in_parallel() {
+    use rayon::prelude::*;
+    let rod = random_rod(40, 71, BendingModel::Bergou2008, false);
+    let par: Vec<BendTwistStencil> = (1..rod.num_vertices() - 1)
+        .into_par_iter()
+        .map(|i| rod.bend_twist_stencil(i, true))
+        .collect();
+    for (k, s) in par.iter().enumerate() {
+        let t = rod.bend_twist_stencil(k + 1, true);
+        assert_eq!(s.gradient, t.gradient);
+        assert_eq!(s.hessian, t.hessian);
+        assert_eq!(s.dofs, t.dofs);
+    }
+}
