@@ -446,6 +446,14 @@ impl ElasticRod {
         check_len("stretch stiffness", self.num_edges(), stretch.len())?;
         check_len("bend stiffness", self.num_vertices(), bend.len())?;
         check_len("twist stiffness", self.num_vertices(), twist.len())?;
+        check_finite(
+            "stiffnesses",
+            stretch
+                .iter()
+                .copied()
+                .chain(bend.iter().flat_map(|b| [b.x, b.y]))
+                .chain(twist.iter().copied()),
+        )?;
         self.stretch_k.copy_from_slice(stretch);
         self.bend_k.copy_from_slice(bend);
         self.twist_k.copy_from_slice(twist);
