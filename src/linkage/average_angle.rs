@@ -65,19 +65,13 @@ impl AverageAngleMap {
     }
 
     /// The entries of column `k` of `A` as (row, value) pairs (rows index actuated joints).
-    pub fn column(&self, k: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
+    pub fn column(&self, k: usize) -> Vec<(usize, f64)> {
         let n = self.actuated.len();
-        let (first, second): (Option<(usize, f64)>, Option<(usize, f64)>) = if k + 1 < n {
-            (Some((k, 1.0)), Some((k + 1, -1.0)))
+        if k + 1 < n {
+            vec![(k, 1.0), (k + 1, -1.0)]
         } else {
-            (None, None)
-        };
-        let all = (k + 1 == n)
-            .then_some(0..n)
-            .into_iter()
-            .flatten()
-            .map(|r| (r, 1.0));
-        first.into_iter().chain(second).chain(all)
+            (0..n).map(|r| (r, 1.0)).collect()
+        }
     }
 }
 

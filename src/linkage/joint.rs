@@ -138,21 +138,21 @@ impl JointState {
         let dt_dalpha = n.cross(&t) * (0.5 * sign);
         d.jacobian[ALPHA] = dt_dalpha * len;
         d.jacobian[len_slot] = t;
-        for a in 0..3 {
-            d.jacobian[OMEGA + a] = basis[a].cross(&e);
+        for (a, ea) in basis.iter().enumerate() {
+            d.jacobian[OMEGA + a] = ea.cross(&e);
         }
-        for a in 0..3 {
-            for b in 0..3 {
-                let mut h = basis[a] * e[b] * 0.5 + basis[b] * e[a] * 0.5;
+        for (a, ea) in basis.iter().enumerate() {
+            for (b, eb) in basis.iter().enumerate() {
+                let mut h = ea * e[b] * 0.5 + eb * e[a] * 0.5;
                 if a == b {
                     h -= e;
                 }
                 d.hessian[OMEGA + a][OMEGA + b] = h;
             }
-            let h_alpha = basis[a].cross(&d.jacobian[ALPHA]);
+            let h_alpha = ea.cross(&d.jacobian[ALPHA]);
             d.hessian[OMEGA + a][ALPHA] = h_alpha;
             d.hessian[ALPHA][OMEGA + a] = h_alpha;
-            let h_len = basis[a].cross(&t);
+            let h_len = ea.cross(&t);
             d.hessian[OMEGA + a][len_slot] = h_len;
             d.hessian[len_slot][OMEGA + a] = h_len;
         }
@@ -169,10 +169,10 @@ impl JointState {
         let n = self.source_normal;
         let mut d = VectorDerivatives::zero(n);
         let basis = [Vector3::x(), Vector3::y(), Vector3::z()];
-        for a in 0..3 {
-            d.jacobian[OMEGA + a] = basis[a].cross(&n);
-            for b in 0..3 {
-                let mut h = basis[a] * n[b] * 0.5 + basis[b] * n[a] * 0.5;
+        for (a, ea) in basis.iter().enumerate() {
+            d.jacobian[OMEGA + a] = ea.cross(&n);
+            for (b, eb) in basis.iter().enumerate() {
+                let mut h = ea * n[b] * 0.5 + eb * n[a] * 0.5;
                 if a == b {
                     h -= n;
                 }
