@@ -240,6 +240,7 @@ impl Direction {
 /// Point and first partial derivatives of a surface at `(u, v)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SurfacePoint {
+    /// S(u, v).
     pub point: Vector3<f64>,
     /// ∂S/∂u.
     pub du: Vector3<f64>,
@@ -342,6 +343,7 @@ impl BSplineSurface {
         Self::clamped_uniform(3, 3, n_u, n_v, control)
     }
 
+    /// Degrees `(p, q)` in u and v.
     pub fn degrees(&self) -> (usize, usize) {
         (self.u.degree, self.v.degree)
     }
@@ -351,10 +353,12 @@ impl BSplineSurface {
         (self.u.n, self.v.n)
     }
 
+    /// Knot vector in u (`n_u + p + 1` knots).
     pub fn knots_u(&self) -> &[f64] {
         &self.u.knots
     }
 
+    /// Knot vector in v (`n_v + q + 1` knots).
     pub fn knots_v(&self) -> &[f64] {
         &self.v.knots
     }
@@ -364,6 +368,7 @@ impl BSplineSurface {
         &self.control
     }
 
+    /// NURBS weights (u-major), `None` for a polynomial surface.
     pub fn weights(&self) -> Option<&[f64]> {
         self.weights.as_deref()
     }

@@ -19,6 +19,7 @@ use super::network::PlanarDesign;
 /// One segment's polyline with its topology.
 #[derive(Clone, Copy, Debug)]
 pub struct SegmentPolyline<'a> {
+    /// Curve the segment belongs to.
     pub curve: usize,
     pub start_joint: usize,
     pub end_joint: usize,

@@ -163,11 +163,14 @@ pub fn regular_grid(p: &RegularGrid) -> Result<PlanarDesign, LayoutError> {
 /// are numbered row by row (`b`, then `a`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct RhombusGrid {
+    /// Lattice extent in x (`a = 0..=n_x`), ≥ 2.
     pub n_x: usize,
+    /// Lattice extent in y (`b = 0..=n_y`), ≥ 2.
     pub n_y: usize,
     /// Half-diagonal lengths of a lattice rhombus; equal values give a square lattice (90°).
     pub spacing_x: f64,
     pub spacing_y: f64,
+    /// Interior control points per segment.
     pub interior_control_points: usize,
 }
 
@@ -242,10 +245,13 @@ pub struct RadialGrid {
     pub num_spokes: usize,
     /// Number of rings `n_r` (≥ 2).
     pub num_rings: usize,
+    /// Radius of ring 0 (> 0).
     pub inner_radius: f64,
+    /// Radius of the last ring (> inner_radius).
     pub outer_radius: f64,
     /// Extra rotation per ring (radians); 0 gives mirror-symmetric families.
     pub twist: f64,
+    /// Interior control points per segment.
     pub interior_control_points: usize,
 }
 
@@ -365,6 +371,7 @@ impl MobiusMap {
         (self.a * self.d - self.b * self.c) / (den * den)
     }
 
+    /// The inverse map (adjugate matrix; same projective map up to scale).
     pub fn inverse(&self) -> MobiusMap {
         MobiusMap {
             a: self.d,
@@ -462,6 +469,8 @@ pub fn mobius_transform(
     map: &MobiusMap,
 ) -> Result<PlanarDesign, LayoutError> {
     let map = MobiusMap::new(map.a, map.b, map.c, map.d)?;
+    // PlanarDesign's fields are public, so re-check its invariants before indexing into q.
+    let design = &PlanarDesign::new(design.network.clone(), design.q.clone())?;
     let segments = design.network.segments();
     for (s, seg) in segments.iter().enumerate() {
         let o = &design.offsets()[seg.first_offset..seg.first_offset + seg.num_offsets];
@@ -523,6 +532,7 @@ pub struct RingCopy<'a> {
     pub copies: usize,
     /// Polyline samples of the generator used to find intersections before refinement (≥ 8).
     pub samples: usize,
+    /// Interior control points per segment.
     pub interior_control_points: usize,
 }
 

@@ -48,16 +48,20 @@ pub enum Region {
 /// Result of a closest-point query.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MeshClosestPoint {
+    /// Closest point on the mesh.
     pub point: Vector3<f64>,
+    /// `|p − point|²`.
     pub squared_distance: f64,
     /// Face on which the closest point was found (the smallest index among exact ties).
     pub face: usize,
+    /// Face interior, edge or vertex (§6.3).
     pub region: Region,
     /// Barycentric coordinates of `point` in `face` (exact zeros off the face interior).
     pub barycentric: [f64; 3],
 }
 
 impl MeshClosestPoint {
+    /// Euclidean distance `|p − point|`.
     pub fn distance(&self) -> f64 {
         self.squared_distance.sqrt()
     }
@@ -102,10 +106,12 @@ impl TriMesh {
         )
     }
 
+    /// Vertex positions.
     pub fn vertices(&self) -> &[Vector3<f64>] {
         &self.vertices
     }
 
+    /// Faces as vertex-index triples.
     pub fn faces(&self) -> &[[usize; 3]] {
         &self.faces
     }
@@ -374,6 +380,7 @@ impl ClosestPointTree {
         ClosestPointTree { mesh, nodes, order }
     }
 
+    /// The mesh the tree was built on.
     pub fn mesh(&self) -> &TriMesh {
         &self.mesh
     }
@@ -517,8 +524,10 @@ fn build_node(
 /// Summary statistics of distances to a target (§11.2).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DeviationStats {
+    /// Number of samples.
     pub count: usize,
     pub mean: f64,
+    /// 50th percentile (same interpolation as the others).
     pub median: f64,
     /// Population standard deviation (divide by N).
     pub std: f64,

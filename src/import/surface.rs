@@ -16,8 +16,11 @@ const MESH_FORMAT: &str = "cshells-mesh-json/1";
 /// A control net as stored: `n_u × n_v` points, u-major (index `iu·n_v + iv`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ControlNet {
+    /// Control points in u.
     pub n_u: usize,
+    /// Control points in v.
     pub n_v: usize,
+    /// u-major control points.
     pub points: Vec<Vector3<f64>>,
 }
 
@@ -94,6 +97,7 @@ pub fn read_control_net(path: &Path) -> Result<ControlNet, ImportError> {
 /// A target mesh with target joint positions.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MeshWithTargets {
+    /// The validated triangle mesh (`V`, `F`).
     pub mesh: TriMesh,
     /// Target joint positions (`targetJP`, flattened triples in the file).
     pub target_joints: Vec<Vector3<f64>>,
