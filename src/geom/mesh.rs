@@ -890,6 +890,10 @@ mod tests {
             (s.p5, "5"),
         ] {
             let reference = r[key].as_f64().unwrap();
+            eprintln!(
+                "target deviation {key}: rel. diff {:e}",
+                (ours - reference).abs() / reference
+            );
             assert!(
                 (ours - reference).abs() <= 1e-9 * reference,
                 "{key}: {ours} vs {reference}"
