@@ -1,0 +1,796 @@
+//! Quality triangulation of simple (possibly non-convex) polygons.
+//!
+//! Algorithm: incremental Bowyer–Watson Delaunay triangulation inside a large super-triangle, made
+//! *conforming* to the polygon by splitting boundary segments that are missing or encroached
+//! (a triangle apex inside the segment's diametral circle), then Ruppert-style refinement:
+//! circumcentres of interior triangles that are too large or have an angle below the bound are
+//! inserted, unless they encroach a segment, in which case that segment is split instead. The
+//! result is a Delaunay mesh whose edges contain the polygon edges, graded from fine boundary
+//! detail to the area bound in the interior (the reference uses the mesher "Triangle" with the
+//! same two criteria, MATH.md §3.2).
+//!
+//! Everything is deterministic: points are inserted in a fixed order and hash maps are only used
+//! for lookups, never iterated.
+//!
+//! Cavity search is brute force over all triangles, with a cached circumcircle as a quick reject.
+//! For the section meshes needed here (≤ ~10⁴ triangles) that costs milliseconds and avoids the
+//! bookkeeping of point location.
+
+use std::collections::{HashMap, VecDeque};
+
+use nalgebra::Vector2;
+use thiserror::Error;
+
+use super::polygon::{contains, orient};
+
+type V2 = Vector2<f64>;
+
+/// Meshing failures (the input polygon is assumed valid and counter-clockwise).
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum MeshError {
+    #[error("invalid mesh parameters: {0}")]
+    Params(String),
+    #[error("mesh refinement exceeded {0} vertices (polygon too detailed or angles too acute)")]
+    TooManyVertices(usize),
+    #[error("triangulation failed: {0}")]
+    Degenerate(String),
+}
+
+/// Quality bounds for [`triangulate`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MeshParams {
+    /// Upper bound on the area of every triangle.
+    pub max_area: f64,
+    /// Angle bound (degrees): triangles with a smaller angle are refined. Ruppert's algorithm
+    /// terminates for bounds up to ≈ 20.7° when the polygon has no angle below 60°; acute inputs
+    /// stop improving once `max_vertices / 2` is reached.
+    pub min_angle_deg: f64,
+    /// Hard cap on the vertex count (guards against runaway refinement).
+    pub max_vertices: usize,
+}
+
+/// A triangle mesh of a polygon.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TriMesh {
+    /// Vertex positions.
+    pub vertices: Vec<V2>,
+    /// Counter-clockwise vertex triples.
+    pub triangles: Vec<[usize; 3]>,
+    /// Boundary vertices in counter-clockwise order along the polygon (the polygon corners plus
+    /// every inserted boundary point), starting at the polygon's first vertex.
+    pub boundary: Vec<usize>,
+}
+
+impl TriMesh {
+    /// Smallest interior angle over all triangles, in degrees.
+    pub fn min_angle_deg(&self) -> f64 {
+        let mut m = f64::INFINITY;
+        for t in &self.triangles {
+            for k in 0..3 {
+                let a = self.vertices[t[k]];
+                let b = self.vertices[t[(k + 1) % 3]];
+                let c = self.vertices[t[(k + 2) % 3]];
+                let (u, v) = (b - a, c - a);
+                let ang = u.angle(&v).to_degrees();
+                m = m.min(ang);
+            }
+        }
+        m
+    }
+
+    /// Largest triangle area.
+    pub fn max_area(&self) -> f64 {
+        self.triangles
+            .iter()
+            .map(|t| {
+                0.5 * orient(
+                    self.vertices[t[0]],
+                    self.vertices[t[1]],
+                    self.vertices[t[2]],
+                )
+            })
+            .fold(0.0, f64::max)
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Tri {
+    v: [usize; 3],
+    cc: V2,
+    r2: f64,
+    alive: bool,
+}
+
+fn circumcircle(a: V2, b: V2, c: V2) -> (V2, f64) {
+    // Relative to a for accuracy.
+    let (u, w) = (b - a, c - a);
+    let d = 2.0 * (u.x * w.y - u.y * w.x);
+    let (u2, w2) = (u.norm_squared(), w.norm_squared());
+    let ox = (w.y * u2 - u.y * w2) / d;
+    let oy = (u.x * w2 - w.x * u2) / d;
+    let o = V2::new(ox, oy);
+    (a + o, o.norm_squared())
+}
+
+/// Is `p` strictly inside the circumcircle of the counter-clockwise triangle `(a, b, c)`?
+/// Determinant evaluated relative to `p`, which keeps it accurate for nearby points.
+fn in_circle(a: V2, b: V2, c: V2, p: V2) -> bool {
+    let (ad, bd, cd) = (a - p, b - p, c - p);
+    let det = ad.norm_squared() * (bd.x * cd.y - cd.x * bd.y)
+        + bd.norm_squared() * (cd.x * ad.y - ad.x * cd.y)
+        + cd.norm_squared() * (ad.x * bd.y - bd.x * ad.y);
+    det > 0.0
+}
+
+struct Delaunay {
+    pts: Vec<V2>,
+    tris: Vec<Tri>,
+    /// Directed edge (u, v) → the triangle that has it (counter-clockwise).
+    edges: HashMap<(usize, usize), usize>,
+    dead: usize,
+    /// Scratch: per-triangle stamp for cavity membership.
+    stamp: Vec<u32>,
+    cur: u32,
+    /// Length scale for tolerances.
+    scale: f64,
+}
+
+/// Outcome of a point insertion.
+struct Inserted {
+    vertex: usize,
+    /// Vertex triples of the triangles removed.
+    removed: Vec<[usize; 3]>,
+    /// Indices of the triangles created.
+    created: Vec<usize>,
+}
+
+impl Delaunay {
+    fn new(lo: V2, hi: V2) -> Self {
+        let c = 0.5 * (lo + hi);
+        let d = (hi - lo).norm().max(f64::MIN_POSITIVE);
+        // Far enough that no circumcircle of real points reaches the super vertices in practice,
+        // close enough that rounding in the super triangle's circumcircle stays harmless.
+        let s = 50.0 * d;
+        let pts = vec![
+            V2::new(c.x - s, c.y - s),
+            V2::new(c.x + s, c.y - s),
+            V2::new(c.x, c.y + s),
+        ];
+        let mut dt = Delaunay {
+            pts,
+            tris: Vec::new(),
+            edges: HashMap::new(),
+            dead: 0,
+            stamp: Vec::new(),
+            cur: 0,
+            scale: d,
+        };
+        dt.add_tri([0, 1, 2]);
+        dt
+    }
+
+    fn add_tri(&mut self, v: [usize; 3]) -> usize {
+        let (cc, r2) = circumcircle(self.pts[v[0]], self.pts[v[1]], self.pts[v[2]]);
+        let id = self.tris.len();
+        self.tris.push(Tri {
+            v,
+            cc,
+            r2,
+            alive: true,
+        });
+        self.stamp.push(0);
+        for k in 0..3 {
+            self.edges.insert((v[k], v[(k + 1) % 3]), id);
+        }
+        id
+    }
+
+    fn kill_tri(&mut self, id: usize) {
+        let v = self.tris[id].v;
+        self.tris[id].alive = false;
+        self.dead += 1;
+        for k in 0..3 {
+            let e = (v[k], v[(k + 1) % 3]);
+            if self.edges.get(&e) == Some(&id) {
+                self.edges.remove(&e);
+            }
+        }
+    }
+
+    /// Drops dead triangles once they dominate, so the brute-force scans stay proportional to
+    /// the live mesh. Triangle indices change; callers keep vertex triples, not indices.
+    fn maybe_compact(&mut self) {
+        if self.dead < 1024 || self.dead * 2 < self.tris.len() {
+            return;
+        }
+        self.tris.retain(|t| t.alive);
+        self.dead = 0;
+        self.stamp = vec![0; self.tris.len()];
+        self.cur = 0;
+        self.edges.clear();
+        for (id, t) in self.tris.iter().enumerate() {
+            for k in 0..3 {
+                self.edges.insert((t.v[k], t.v[(k + 1) % 3]), id);
+            }
+        }
+    }
+
+    /// Index of the live triangle with vertices `v` (any rotation), if it still exists.
+    fn find_tri(&self, v: [usize; 3]) -> Option<usize> {
+        let id = *self.edges.get(&(v[0], v[1]))?;
+        let t = &self.tris[id];
+        (t.alive && t.v.contains(&v[2])).then_some(id)
+    }
+
+    fn next_stamp(&mut self) -> u32 {
+        self.cur = self.cur.wrapping_add(1);
+        if self.cur == 0 {
+            self.stamp.iter_mut().for_each(|s| *s = 0);
+            self.cur = 1;
+        }
+        self.cur
+    }
+
+    /// Inserts `p`; returns `None` when `p` coincides with an existing vertex of the cavity or no
+    /// valid cavity exists (then nothing changed).
+    fn insert(&mut self, p: V2) -> Option<Inserted> {
+        let tol = 1e-13 * self.scale;
+        let mark = self.next_stamp();
+        let mut cavity: Vec<usize> = Vec::new();
+        for (id, t) in self.tris.iter().enumerate() {
+            if !t.alive {
+                continue;
+            }
+            let d2 = (p - t.cc).norm_squared();
+            if d2 > t.r2 * (1.0 + 1e-9) {
+                continue;
+            }
+            let [a, b, c] = t.v;
+            if in_circle(self.pts[a], self.pts[b], self.pts[c], p) {
+                cavity.push(id);
+            }
+        }
+        for &id in &cavity {
+            self.stamp[id] = mark;
+        }
+        // Make the cavity star-shaped with respect to p: rounding in the in-circle test can
+        // otherwise leave a boundary edge that p does not see, producing inverted triangles.
+        let mut boundary: Vec<(usize, usize)>;
+        let mut guard = 0;
+        loop {
+            guard += 1;
+            if guard > 1000 || cavity.is_empty() {
+                for &id in &cavity {
+                    self.stamp[id] = 0;
+                }
+                return None;
+            }
+            boundary = Vec::new();
+            let mut fix: Option<(usize, Option<usize>)> = None; // (remove, add)
+            'outer: for &id in &cavity {
+                let v = self.tris[id].v;
+                for k in 0..3 {
+                    let (u, w) = (v[k], v[(k + 1) % 3]);
+                    let nb = self.edges.get(&(w, u)).copied();
+                    let inside = nb.is_some_and(|n| self.stamp[n] == mark);
+                    if inside {
+                        continue;
+                    }
+                    let o = orient(self.pts[u], self.pts[w], p);
+                    if o <= tol * (self.pts[w] - self.pts[u]).norm() {
+                        let [a, b, c] = v;
+                        let contains_p = orient(self.pts[a], self.pts[b], p) >= -tol * self.scale
+                            && orient(self.pts[b], self.pts[c], p) >= -tol * self.scale
+                            && orient(self.pts[c], self.pts[a], p) >= -tol * self.scale;
+                        fix = Some(if contains_p {
+                            (usize::MAX, nb)
+                        } else {
+                            (id, None)
+                        });
+                        break 'outer;
+                    }
+                    boundary.push((u, w));
+                }
+            }
+            match fix {
+                None => break,
+                Some((rm, add)) => {
+                    if rm != usize::MAX {
+                        self.stamp[rm] = 0;
+                        cavity.retain(|&c| c != rm);
+                    } else if let Some(n) = add {
+                        self.stamp[n] = mark;
+                        cavity.push(n);
+                    } else {
+                        // p on the outer hull edge: cannot happen inside the super triangle.
+                        for &id in &cavity {
+                            self.stamp[id] = 0;
+                        }
+                        return None;
+                    }
+                }
+            }
+        }
+        // Reject duplicates: p (nearly) equal to a cavity vertex.
+        for &(u, _) in &boundary {
+            if (self.pts[u] - p).norm() <= 1e-12 * self.scale {
+                for &id in &cavity {
+                    self.stamp[id] = 0;
+                }
+                return None;
+            }
+        }
+        let vertex = self.pts.len();
+        self.pts.push(p);
+        let mut removed = Vec::with_capacity(cavity.len());
+        for &id in &cavity {
+            removed.push(self.tris[id].v);
+            self.kill_tri(id);
+        }
+        let mut created = Vec::with_capacity(boundary.len());
+        for (u, w) in boundary {
+            created.push(self.add_tri([u, w, vertex]));
+        }
+        Some(Inserted {
+            vertex,
+            removed,
+            created,
+        })
+    }
+}
+
+/// Boundary segment bookkeeping (directed counter-clockwise, interior on the left).
+struct Segments {
+    list: Vec<(usize, usize, bool)>, // (a, b, alive)
+    index: HashMap<(usize, usize), usize>,
+}
+
+impl Segments {
+    fn add(&mut self, a: usize, b: usize) -> usize {
+        let id = self.list.len();
+        self.list.push((a, b, true));
+        self.index.insert((a, b), id);
+        id
+    }
+    fn remove(&mut self, id: usize) {
+        let (a, b, _) = self.list[id];
+        self.list[id].2 = false;
+        self.index.remove(&(a, b));
+    }
+}
+
+struct Mesher<'a> {
+    dt: Delaunay,
+    segs: Segments,
+    poly: &'a [V2],
+    /// Vertex ids of the polygon corners (for concentric-shell splitting at acute corners).
+    corner_angle: HashMap<usize, f64>,
+    seg_queue: VecDeque<usize>,
+    max_vertices: usize,
+    /// Triangles created since the refinement loop last looked (candidates for refinement).
+    recent: Vec<usize>,
+}
+
+impl Mesher<'_> {
+    /// After an insertion, re-examine every segment whose incident triangles changed.
+    fn touch_segments(&mut self, ins: &Inserted) {
+        for v in &ins.removed {
+            for k in 0..3 {
+                let (a, b) = (v[k], v[(k + 1) % 3]);
+                for e in [(a, b), (b, a)] {
+                    if let Some(&s) = self.segs.index.get(&e) {
+                        self.seg_queue.push_back(s);
+                    }
+                }
+            }
+        }
+    }
+
+    fn check_vertices(&self) -> Result<(), MeshError> {
+        if self.dt.pts.len() > self.max_vertices {
+            Err(MeshError::TooManyVertices(self.max_vertices))
+        } else {
+            Ok(())
+        }
+    }
+
+    /// Split point of segment (a, b): the midpoint, except next to an acute polygon corner where
+    /// the split lies on a circle of power-of-two radius around the corner ("concentric shells",
+    /// Ruppert/Shewchuk), which prevents endless mutual encroachment of the two corner edges.
+    fn split_point(&self, a: usize, b: usize) -> V2 {
+        let (pa, pb) = (self.dt.pts[a], self.dt.pts[b]);
+        let l = (pb - pa).norm();
+        let acute = |v: usize| self.corner_angle.get(&v).is_some_and(|&ang| ang < 60.0);
+        let (ca, cb) = (acute(a), acute(b));
+        if ca != cb {
+            let (corner, other) = if ca { (pa, pb) } else { (pb, pa) };
+            let unit = self.dt.scale * 2f64.powi(-30);
+            let target = 0.5 * l;
+            let k = (target / unit).log2().round();
+            let mut r = unit * 2f64.powf(k);
+            if r >= 0.75 * l || r <= 0.25 * l {
+                r = target;
+            }
+            return corner + (other - corner) * (r / l);
+        }
+        0.5 * (pa + pb)
+    }
+
+    fn split_segment(&mut self, s: usize) -> Result<(), MeshError> {
+        let (a, b, alive) = self.segs.list[s];
+        if !alive {
+            return Ok(());
+        }
+        let m = self.split_point(a, b);
+        let ins = self.dt.insert(m).ok_or_else(|| {
+            MeshError::Degenerate(format!(
+                "could not split boundary segment {:?} -> {:?} at {:?} ({} vertices)",
+                self.dt.pts[a],
+                self.dt.pts[b],
+                m,
+                self.dt.pts.len()
+            ))
+        })?;
+        self.segs.remove(s);
+        let s1 = self.segs.add(a, ins.vertex);
+        let s2 = self.segs.add(ins.vertex, b);
+        self.seg_queue.push_back(s1);
+        self.seg_queue.push_back(s2);
+        self.touch_segments(&ins);
+        self.recent.extend(ins.created.iter().copied());
+        self.check_vertices()
+    }
+
+    /// Is segment s present in the triangulation and free of encroachment by its inner apex?
+    fn segment_ok(&self, s: usize) -> bool {
+        let (a, b, alive) = self.segs.list[s];
+        if !alive {
+            return true;
+        }
+        let Some(&t) = self.dt.edges.get(&(a, b)) else {
+            return false;
+        };
+        let v = self.dt.tris[t].v;
+        let c = v.into_iter().find(|&x| x != a && x != b).unwrap_or(a);
+        let (pa, pb, pc) = (self.dt.pts[a], self.dt.pts[b], self.dt.pts[c]);
+        // Apex strictly inside the diametral circle ⇔ obtuse angle at the apex.
+        (pa - pc).dot(&(pb - pc)) >= 0.0
+    }
+
+    fn drain_segments(&mut self) -> Result<(), MeshError> {
+        while let Some(s) = self.seg_queue.pop_front() {
+            if !self.segment_ok(s) {
+                self.split_segment(s)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Is the smallest angle of `t` at a vertex whose two incident triangle edges are both
+    /// boundary segments?
+    fn skinny_at_segment_corner(&self, t: &Tri) -> bool {
+        let v = t.v;
+        let p = [self.dt.pts[v[0]], self.dt.pts[v[1]], self.dt.pts[v[2]]];
+        // The smallest angle is opposite the shortest edge; edge k joins v[k+1] and v[k+2].
+        let len = |k: usize| (p[(k + 1) % 3] - p[(k + 2) % 3]).norm_squared();
+        let k = (0..3)
+            .min_by(|&i, &j| len(i).total_cmp(&len(j)))
+            .unwrap_or(0);
+        let is_seg = |a: usize, b: usize| {
+            self.segs.index.contains_key(&(a, b)) || self.segs.index.contains_key(&(b, a))
+        };
+        is_seg(v[k], v[(k + 1) % 3]) && is_seg(v[k], v[(k + 2) % 3])
+    }
+
+    fn is_interior(&self, v: [usize; 3]) -> bool {
+        if v.iter().any(|&x| x < 3) {
+            return false;
+        }
+        let c = (self.dt.pts[v[0]] + self.dt.pts[v[1]] + self.dt.pts[v[2]]) / 3.0;
+        contains(self.poly, c)
+    }
+}
+
+/// Triangulates a valid, counter-clockwise simple polygon (see
+/// [`super::polygon::validate_simple_polygon`]) with the given quality bounds.
+pub fn triangulate(poly: &[V2], params: &MeshParams) -> Result<TriMesh, MeshError> {
+    if !(params.max_area.is_finite() && params.max_area > 0.0) {
+        return Err(MeshError::Params(format!(
+            "max_area must be positive, got {}",
+            params.max_area
+        )));
+    }
+    if !(params.min_angle_deg >= 0.0 && params.min_angle_deg <= 30.0) {
+        return Err(MeshError::Params(format!(
+            "min_angle_deg must lie in [0, 30], got {}",
+            params.min_angle_deg
+        )));
+    }
+    let n = poly.len();
+    if n < 3 {
+        return Err(MeshError::Params(
+            "polygon has fewer than 3 vertices".into(),
+        ));
+    }
+    let (mut lo, mut hi) = (poly[0], poly[0]);
+    for p in poly {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let mut m = Mesher {
+        dt: Delaunay::new(lo, hi),
+        segs: Segments {
+            list: Vec::new(),
+            index: HashMap::new(),
+        },
+        poly,
+        corner_angle: HashMap::new(),
+        seg_queue: VecDeque::new(),
+        max_vertices: params.max_vertices.max(n + 3),
+        recent: Vec::new(),
+    };
+    let mut ids = Vec::with_capacity(n);
+    for &p in poly {
+        let ins =
+            m.dt.insert(p)
+                .ok_or_else(|| MeshError::Degenerate("duplicate polygon vertex".into()))?;
+        ids.push(ins.vertex);
+    }
+    for i in 0..n {
+        let (prev, cur, next) = (poly[(i + n - 1) % n], poly[i], poly[(i + 1) % n]);
+        // Interior angle at a CCW corner.
+        let (u, w) = (next - cur, prev - cur);
+        let mut ang = w.y.atan2(w.x) - u.y.atan2(u.x);
+        if ang < 0.0 {
+            ang += std::f64::consts::TAU;
+        }
+        m.corner_angle.insert(ids[i], ang.to_degrees());
+    }
+    for i in 0..n {
+        let s = m.segs.add(ids[i], ids[(i + 1) % n]);
+        m.seg_queue.push_back(s);
+    }
+    m.drain_segments()?;
+    m.recent.clear();
+
+    // Ruppert refinement.
+    let sin_min = params.min_angle_deg.to_radians().sin();
+    let bad = |dt: &Delaunay, t: &Tri, quality: bool| -> bool {
+        let [a, b, c] = t.v;
+        let (pa, pb, pc) = (dt.pts[a], dt.pts[b], dt.pts[c]);
+        let area = 0.5 * orient(pa, pb, pc);
+        if area > params.max_area {
+            return true;
+        }
+        if !quality {
+            return false;
+        }
+        let lmin2 = (pb - pa)
+            .norm_squared()
+            .min((pc - pb).norm_squared())
+            .min((pa - pc).norm_squared());
+        // Smallest angle θ satisfies sin θ = l_min / (2R).
+        lmin2 < 4.0 * t.r2 * sin_min * sin_min * (1.0 - 1e-12)
+    };
+    let mut queue: VecDeque<[usize; 3]> = VecDeque::new();
+    for t in m.dt.tris.iter().filter(|t| t.alive) {
+        if m.is_interior(t.v) && bad(&m.dt, t, true) {
+            queue.push_back(t.v);
+        }
+    }
+    // Quality refinement stops at half the cap (acute inputs may never satisfy the angle bound);
+    // the area bound is always enforced.
+    let quality_cap = m.max_vertices / 2;
+    while let Some(v) = queue.pop_front() {
+        let Some(id) = m.dt.find_tri(v) else {
+            continue;
+        };
+        let quality = m.dt.pts.len() < quality_cap;
+        let t = m.dt.tris[id];
+        if !bad(&m.dt, &t, quality) {
+            continue;
+        }
+        let area_bad = bad(&m.dt, &t, false);
+        if !area_bad && m.skinny_at_segment_corner(&t) {
+            // A small angle between two boundary segments is an input feature (an acute polygon
+            // corner, after splitting): refining it would cascade into the corner forever.
+            continue;
+        }
+        let c = t.cc;
+        // Segments encroached by the circumcentre are split instead of inserting it.
+        let mut enc: Vec<usize> = Vec::new();
+        let mut too_short = false;
+        for (s, &(a, b, alive)) in m.segs.list.iter().enumerate() {
+            if !alive {
+                continue;
+            }
+            let (pa, pb) = (m.dt.pts[a], m.dt.pts[b]);
+            if (pa - c).dot(&(pb - c)) < 0.0 {
+                enc.push(s);
+                too_short |= (pb - pa).norm() < 1e-4 * m.dt.scale;
+            }
+        }
+        if too_short && !area_bad {
+            // Quality-only refinement that would split ever-shorter boundary segments (happens
+            // near acute corners): give up on this triangle's angle instead.
+            continue;
+        }
+        if !enc.is_empty() {
+            for s in enc {
+                m.split_segment(s)?;
+            }
+            m.drain_segments()?;
+            queue.push_back(v);
+        } else {
+            if !contains(poly, c) {
+                // Cannot happen for a conforming mesh without encroached segments; skip safely.
+                continue;
+            }
+            match m.dt.insert(c) {
+                Some(ins) => {
+                    m.touch_segments(&ins);
+                    m.recent.extend(ins.created.iter().copied());
+                    m.check_vertices()?;
+                    m.drain_segments()?;
+                }
+                None => continue,
+            }
+        }
+        let quality = m.dt.pts.len() < quality_cap;
+        for id in std::mem::take(&mut m.recent) {
+            let t = m.dt.tris[id];
+            if t.alive && m.is_interior(t.v) && bad(&m.dt, &t, quality) {
+                queue.push_back(t.v);
+            }
+        }
+        m.dt.maybe_compact();
+    }
+
+    // Extract the interior triangles and renumber vertices (dropping the super vertices).
+    let mut map = vec![usize::MAX; m.dt.pts.len()];
+    let mut vertices = Vec::new();
+    let mut triangles = Vec::new();
+    for t in m.dt.tris.iter().filter(|t| t.alive) {
+        if !m.is_interior(t.v) {
+            continue;
+        }
+        let mut tri = [0; 3];
+        for k in 0..3 {
+            let g = t.v[k];
+            if map[g] == usize::MAX {
+                map[g] = vertices.len();
+                vertices.push(m.dt.pts[g]);
+            }
+            tri[k] = map[g];
+        }
+        triangles.push(tri);
+    }
+    // Walk the boundary chain from the first polygon corner.
+    let mut next: HashMap<usize, usize> = HashMap::new();
+    for &(a, b, alive) in &m.segs.list {
+        if alive {
+            next.insert(a, b);
+        }
+    }
+    let mut boundary = Vec::with_capacity(next.len());
+    let mut cur = ids[0];
+    loop {
+        let local = map[cur];
+        if local == usize::MAX {
+            return Err(MeshError::Degenerate(
+                "boundary vertex not used by any interior triangle".into(),
+            ));
+        }
+        boundary.push(local);
+        cur = *next
+            .get(&cur)
+            .ok_or_else(|| MeshError::Degenerate("broken boundary chain".into()))?;
+        if cur == ids[0] {
+            break;
+        }
+        if boundary.len() > next.len() {
+            return Err(MeshError::Degenerate(
+                "boundary chain does not close".into(),
+            ));
+        }
+    }
+    Ok(TriMesh {
+        vertices,
+        triangles,
+        boundary,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rod::section::polygon::signed_area;
+
+    fn v(x: f64, y: f64) -> V2 {
+        V2::new(x, y)
+    }
+
+    fn check_mesh(poly: &[V2], params: &MeshParams) -> TriMesh {
+        let mesh = triangulate(poly, params).unwrap();
+        let area: f64 = mesh
+            .triangles
+            .iter()
+            .map(|t| {
+                0.5 * orient(
+                    mesh.vertices[t[0]],
+                    mesh.vertices[t[1]],
+                    mesh.vertices[t[2]],
+                )
+            })
+            .sum();
+        // Conforming mesh: triangle areas sum to the polygon area up to rounding (1e-13 relative
+        // allows ~10⁴ additions of ulp-level errors).
+        let a = signed_area(poly);
+        assert!((area - a).abs() < 1e-13 * a, "area {area} vs {a}");
+        // Every triangle positive (no inverted elements).
+        for t in &mesh.triangles {
+            assert!(
+                orient(
+                    mesh.vertices[t[0]],
+                    mesh.vertices[t[1]],
+                    mesh.vertices[t[2]]
+                ) > 0.0
+            );
+        }
+        // Every edge is shared by at most two triangles; boundary edges (count 1) are exactly the
+        // boundary chain.
+        let mut count: HashMap<(usize, usize), usize> = HashMap::new();
+        for t in &mesh.triangles {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                *count.entry((a.min(b), a.max(b))).or_insert(0) += 1;
+            }
+        }
+        let nb = count.values().filter(|&&c| c == 1).count();
+        assert!(count.values().all(|&c| c <= 2));
+        assert_eq!(nb, mesh.boundary.len());
+        assert!(mesh.max_area() <= params.max_area);
+        mesh
+    }
+
+    #[test]
+    fn rectangle_mesh_meets_quality_bounds() {
+        let poly = [v(-0.5, -0.1), v(0.5, -0.1), v(0.5, 0.1), v(-0.5, 0.1)];
+        let params = MeshParams {
+            max_area: 2e-4,
+            min_angle_deg: 20.0,
+            max_vertices: 100_000,
+        };
+        let mesh = check_mesh(&poly, &params);
+        assert!(
+            mesh.min_angle_deg() >= 20.0 - 1e-9,
+            "{}",
+            mesh.min_angle_deg()
+        );
+        // Determinism: a second run gives the identical mesh.
+        assert_eq!(mesh, triangulate(&poly, &params).unwrap());
+    }
+
+    #[test]
+    fn l_shape_and_acute_polygon_mesh() {
+        let l = [
+            v(0.0, 0.0),
+            v(1.0, 0.0),
+            v(1.0, 0.2),
+            v(0.2, 0.2),
+            v(0.2, 1.0),
+            v(0.0, 1.0),
+        ];
+        let params = MeshParams {
+            max_area: 1e-3,
+            min_angle_deg: 20.0,
+            max_vertices: 100_000,
+        };
+        let mesh = check_mesh(&l, &params);
+        assert!(mesh.min_angle_deg() >= 20.0 - 1e-9);
+        // A thin wedge with a 10° tip: only conformity and the area bound are guaranteed.
+        let a = 10f64.to_radians();
+        let wedge = [v(0.0, 0.0), v(1.0, 0.0), v(a.cos(), a.sin())];
+        check_mesh(&wedge, &params);
+    }
+}
