@@ -16,14 +16,101 @@
 //! For the section meshes needed here (≤ ~10⁴ triangles) that costs milliseconds and avoids the
 //! bookkeeping of point location.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use nalgebra::Vector2;
 use thiserror::Error;
 
-use super::polygon::{contains, orient};
+use super::polygon::orient;
 
 type V2 = Vector2<f64>;
+
+/// Multiplicative hasher for integer keys (the FxHash mixing step). The maps here are keyed by
+/// vertex ids and sit in the innermost loops, where SipHash dominated the run time; hash-flooding
+/// resistance is irrelevant for internally generated keys.
+#[derive(Default, Clone, Copy)]
+struct IdHasher(u64);
+
+impl Hasher for IdHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(u64::from(b));
+        }
+    }
+    fn write_u64(&mut self, x: u64) {
+        self.0 = (self.0.rotate_left(5) ^ x).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    fn write_usize(&mut self, x: usize) {
+        self.write_u64(x as u64);
+    }
+}
+
+type HashMap<K, V> = std::collections::HashMap<K, V, BuildHasherDefault<IdHasher>>;
+
+/// Even–odd point-in-polygon with the polygon edges bucketed into horizontal slabs, so a query
+/// only tests the edges spanning its y (the test runs for every new triangle).
+struct PolyIndex<'a> {
+    poly: &'a [V2],
+    y0: f64,
+    inv_dy: f64,
+    slabs: Vec<Vec<usize>>,
+}
+
+impl<'a> PolyIndex<'a> {
+    fn new(poly: &'a [V2]) -> Self {
+        let n = poly.len();
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for p in poly {
+            lo = lo.min(p.y);
+            hi = hi.max(p.y);
+        }
+        let ns = (n / 4).clamp(1, 256);
+        let dy = ((hi - lo) / ns as f64).max(f64::MIN_POSITIVE);
+        let mut slabs = vec![Vec::new(); ns];
+        let slab = |y: f64| (((y - lo) / dy).floor().max(0.0) as usize).min(ns - 1);
+        for i in 0..n {
+            let (a, b) = (poly[i], poly[(i + 1) % n]);
+            for s in slabs
+                .iter_mut()
+                .take(slab(a.y.max(b.y)) + 1)
+                .skip(slab(a.y.min(b.y)))
+            {
+                s.push(i);
+            }
+        }
+        PolyIndex {
+            poly,
+            y0: lo,
+            inv_dy: 1.0 / dy,
+            slabs,
+        }
+    }
+
+    fn contains(&self, p: V2) -> bool {
+        let ns = self.slabs.len();
+        let f = (p.y - self.y0) * self.inv_dy;
+        if !(f >= 0.0 && f < ns as f64 + 1.0) {
+            return false;
+        }
+        let s = (f.floor() as usize).min(ns - 1);
+        let n = self.poly.len();
+        let mut inside = false;
+        for &i in &self.slabs[s] {
+            let (a, b) = (self.poly[i], self.poly[(i + 1) % n]);
+            if (a.y > p.y) != (b.y > p.y) {
+                let x = a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x);
+                if p.x < x {
+                    inside = !inside;
+                }
+            }
+        }
+        inside
+    }
+}
 
 /// Meshing failures (the input polygon is assumed valid and counter-clockwise).
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -131,6 +218,8 @@ struct Delaunay {
     /// Scratch: per-triangle stamp for cavity membership.
     stamp: Vec<u32>,
     cur: u32,
+    /// Starting triangle for point location (the last one created).
+    hint: usize,
     /// Length scale for tolerances.
     scale: f64,
 }
@@ -159,10 +248,11 @@ impl Delaunay {
         let mut dt = Delaunay {
             pts,
             tris: Vec::new(),
-            edges: HashMap::new(),
+            edges: HashMap::default(),
             dead: 0,
             stamp: Vec::new(),
             cur: 0,
+            hint: 0,
             scale: d,
         };
         dt.add_tri([0, 1, 2]);
@@ -231,23 +321,92 @@ impl Delaunay {
         self.cur
     }
 
+    /// Visibility walk from the most recently created triangle to the triangle containing `p`
+    /// (terminates on Delaunay triangulations). `None` if the walk leaves the super triangle or
+    /// does not settle.
+    fn locate(&self, p: V2) -> Option<usize> {
+        let mut t = self.hint;
+        if t >= self.tris.len() || !self.tris[t].alive {
+            t = self.tris.iter().rposition(|t| t.alive)?;
+        }
+        let mut prev = usize::MAX;
+        for _ in 0..self.tris.len() + 16 {
+            let v = self.tris[t].v;
+            let mut next = None;
+            for k in 0..3 {
+                let (u, w) = (v[k], v[(k + 1) % 3]);
+                if orient(self.pts[u], self.pts[w], p) < 0.0 {
+                    let n = *self.edges.get(&(w, u))?;
+                    // Avoid stepping straight back (possible with rounding at a shared edge).
+                    if n != prev {
+                        next = Some(n);
+                        break;
+                    }
+                }
+            }
+            match next {
+                None => return Some(t),
+                Some(n) => {
+                    prev = t;
+                    t = n;
+                }
+            }
+        }
+        None
+    }
+
     /// Inserts `p`; returns `None` when `p` coincides with an existing vertex of the cavity or no
     /// valid cavity exists (then nothing changed).
     fn insert(&mut self, p: V2) -> Option<Inserted> {
+        self.insert_near(p, self.hint)
+    }
+
+    /// As [`Self::insert`], starting point location at triangle `start` (e.g. the triangle
+    /// whose circumcentre is inserted).
+    fn insert_near(&mut self, p: V2, start: usize) -> Option<Inserted> {
+        self.hint = start;
         let tol = 1e-13 * self.scale;
         let mark = self.next_stamp();
         let mut cavity: Vec<usize> = Vec::new();
-        for (id, t) in self.tris.iter().enumerate() {
-            if !t.alive {
-                continue;
+        match self.locate(p) {
+            Some(t0) => {
+                // Grow the cavity from the containing triangle across edges whose far triangle
+                // also has p in its circumcircle (connected by construction).
+                cavity.push(t0);
+                self.stamp[t0] = mark;
+                let mut i = 0;
+                while i < cavity.len() {
+                    let v = self.tris[cavity[i]].v;
+                    i += 1;
+                    for k in 0..3 {
+                        let (u, w) = (v[k], v[(k + 1) % 3]);
+                        if let Some(&n) = self.edges.get(&(w, u)) {
+                            if self.stamp[n] != mark {
+                                let [a, b, c] = self.tris[n].v;
+                                if in_circle(self.pts[a], self.pts[b], self.pts[c], p) {
+                                    self.stamp[n] = mark;
+                                    cavity.push(n);
+                                }
+                            }
+                        }
+                    }
+                }
             }
-            let d2 = (p - t.cc).norm_squared();
-            if d2 > t.r2 * (1.0 + 1e-9) {
-                continue;
-            }
-            let [a, b, c] = t.v;
-            if in_circle(self.pts[a], self.pts[b], self.pts[c], p) {
-                cavity.push(id);
+            None => {
+                // Walk failed (only conceivable through rounding): brute-force fallback.
+                for (id, t) in self.tris.iter().enumerate() {
+                    if !t.alive {
+                        continue;
+                    }
+                    let d2 = (p - t.cc).norm_squared();
+                    if d2 > t.r2 * (1.0 + 1e-9) {
+                        continue;
+                    }
+                    let [a, b, c] = t.v;
+                    if in_circle(self.pts[a], self.pts[b], self.pts[c], p) {
+                        cavity.push(id);
+                    }
+                }
             }
         }
         for &id in &cavity {
@@ -331,6 +490,9 @@ impl Delaunay {
         for (u, w) in boundary {
             created.push(self.add_tri([u, w, vertex]));
         }
+        if let Some(&last) = created.last() {
+            self.hint = last;
+        }
         Some(Inserted {
             vertex,
             removed,
@@ -362,7 +524,7 @@ impl Segments {
 struct Mesher<'a> {
     dt: Delaunay,
     segs: Segments,
-    poly: &'a [V2],
+    inside: PolyIndex<'a>,
     /// Vertex ids of the polygon corners (for concentric-shell splitting at acute corners).
     corner_angle: HashMap<usize, f64>,
     seg_queue: VecDeque<usize>,
@@ -422,7 +584,8 @@ impl Mesher<'_> {
             return Ok(());
         }
         let m = self.split_point(a, b);
-        let ins = self.dt.insert(m).ok_or_else(|| {
+        let start = self.dt.edges.get(&(a, b)).copied().unwrap_or(self.dt.hint);
+        let ins = self.dt.insert_near(m, start).ok_or_else(|| {
             MeshError::Degenerate(format!(
                 "could not split boundary segment {:?} -> {:?} at {:?} ({} vertices)",
                 self.dt.pts[a],
@@ -487,7 +650,7 @@ impl Mesher<'_> {
             return false;
         }
         let c = (self.dt.pts[v[0]] + self.dt.pts[v[1]] + self.dt.pts[v[2]]) / 3.0;
-        contains(self.poly, c)
+        self.inside.contains(c)
     }
 }
 
@@ -521,10 +684,10 @@ pub fn triangulate(poly: &[V2], params: &MeshParams) -> Result<TriMesh, MeshErro
         dt: Delaunay::new(lo, hi),
         segs: Segments {
             list: Vec::new(),
-            index: HashMap::new(),
+            index: HashMap::default(),
         },
-        poly,
-        corner_angle: HashMap::new(),
+        inside: PolyIndex::new(poly),
+        corner_angle: HashMap::default(),
         seg_queue: VecDeque::new(),
         max_vertices: params.max_vertices.max(n + 3),
         recent: Vec::new(),
@@ -622,11 +785,11 @@ pub fn triangulate(poly: &[V2], params: &MeshParams) -> Result<TriMesh, MeshErro
             m.drain_segments()?;
             queue.push_back(v);
         } else {
-            if !contains(poly, c) {
+            if !m.inside.contains(c) {
                 // Cannot happen for a conforming mesh without encroached segments; skip safely.
                 continue;
             }
-            match m.dt.insert(c) {
+            match m.dt.insert_near(c, id) {
                 Some(ins) => {
                     m.touch_segments(&ins);
                     m.recent.extend(ins.created.iter().copied());
@@ -655,18 +818,17 @@ pub fn triangulate(poly: &[V2], params: &MeshParams) -> Result<TriMesh, MeshErro
             continue;
         }
         let mut tri = [0; 3];
-        for k in 0..3 {
-            let g = t.v[k];
+        for (slot, &g) in tri.iter_mut().zip(&t.v) {
             if map[g] == usize::MAX {
                 map[g] = vertices.len();
                 vertices.push(m.dt.pts[g]);
             }
-            tri[k] = map[g];
+            *slot = map[g];
         }
         triangles.push(tri);
     }
     // Walk the boundary chain from the first polygon corner.
-    let mut next: HashMap<usize, usize> = HashMap::new();
+    let mut next: HashMap<usize, usize> = HashMap::default();
     for &(a, b, alive) in &m.segs.list {
         if alive {
             next.insert(a, b);
@@ -739,7 +901,7 @@ mod tests {
         }
         // Every edge is shared by at most two triangles; boundary edges (count 1) are exactly the
         // boundary chain.
-        let mut count: HashMap<(usize, usize), usize> = HashMap::new();
+        let mut count: HashMap<(usize, usize), usize> = HashMap::default();
         for t in &mesh.triangles {
             for k in 0..3 {
                 let (a, b) = (t[k], t[(k + 1) % 3]);
@@ -792,5 +954,21 @@ mod tests {
         let a = 10f64.to_radians();
         let wedge = [v(0.0, 0.0), v(1.0, 0.0), v(a.cos(), a.sin())];
         check_mesh(&wedge, &params);
+        // A five-pointed star: 36° tips and re-entrant corners.
+        let star: Vec<V2> = (0..10)
+            .map(|i| {
+                let r = if i % 2 == 0 { 1.0 } else { 0.382 };
+                let t = std::f64::consts::PI * i as f64 / 5.0;
+                v(r * t.cos(), r * t.sin())
+            })
+            .collect();
+        let mesh = check_mesh(&star, &params);
+        // 36° tips are below Ruppert's 60° guarantee, but the concentric-shell splits still
+        // reach the 20° bound here (measured 26.2°).
+        assert!(
+            mesh.min_angle_deg() >= 20.0 - 1e-9,
+            "{}",
+            mesh.min_angle_deg()
+        );
     }
 }

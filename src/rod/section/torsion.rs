@@ -222,10 +222,12 @@ mod tests {
 
     #[test]
     fn disc_has_zero_warping_and_polar_moment() {
-        // For a disc ψ ≡ 0 and J = I_p = π R⁴ / 2 of the inscribed polygon. The FEM reproduces the
-        // exact discrete solution ψ = 0 (the load vanishes node by node only in the limit, so
-        // compare J with the polygon's exact polar moment to 1e-6 relative: the mismatch is the
-        // warping induced by the polygonal boundary, O(h²)-small).
+        // For a regular polygon centred at the origin the P2 load vector vanishes identically:
+        // on every edge the Neumann datum (y, −x)·n is linear and odd about the edge midpoint, so
+        // only the endpoint values of a test function enter, and those contributions telescope
+        // around the polygon. The discrete warping is then exactly zero and J_h equals the
+        // polygon's polar moment to rounding (1e-12 relative). This checks the load assembly and
+        // the exact quadrature of J independently of the mesh.
         let n = 200;
         let poly: Vec<V2> = (0..n)
             .map(|i| {
@@ -245,9 +247,11 @@ mod tests {
         let tor = solve_torsion(&mesh).unwrap();
         let m = crate::rod::section::polygon::moments(&poly);
         let ip = m.mxx + m.myy;
-        assert!((tor.j - ip).abs() < 1e-6 * ip, "J {} vs Ip {}", tor.j, ip);
-        // J ≤ I_p always (warping relieves stiffness); the FEM is an upper bound of the exact J
-        // of the polygon, which itself is ≤ I_p.
+        assert!((tor.j - ip).abs() < 1e-12 * ip, "J {} vs Ip {}", tor.j, ip);
+        let max_psi = tor.warping.iter().fold(0.0f64, |m, &p| m.max(p.abs()));
+        assert!(max_psi < 1e-12, "{max_psi}");
+        // J ≤ I_p always: ψ = 0 is admissible in min ∫|∇ψ + (−y, x)|², and the minimiser can only
+        // do better.
         assert!(tor.j <= ip * (1.0 + 1e-12));
     }
 }
