@@ -744,7 +744,15 @@ pub fn triangulate(poly: &[V2], params: &MeshParams) -> Result<TriMesh, MeshErro
     // Quality refinement stops at half the cap (acute inputs may never satisfy the angle bound);
     // the area bound is always enforced.
     let quality_cap = m.max_vertices / 2;
+    let mut warned = false;
     while let Some(v) = queue.pop_front() {
+        if !warned && m.dt.pts.len() >= quality_cap {
+            warned = true;
+            tracing::warn!(
+                "section mesh: angle refinement stopped at {} vertices; only the area bound is enforced",
+                m.dt.pts.len()
+            );
+        }
         let Some(id) = m.dt.find_tri(v) else {
             continue;
         };
