@@ -85,23 +85,20 @@ fn planar_design(job: &Job) -> Result<(PlanarDesign, Option<usize>, Option<usize
             interior_control_points,
             mobius,
         } => {
-            let grid = layout::regular_grid(&layout::GridParams {
-                rows: *rows,
-                columns: *columns,
-                spacing: *spacing,
+            let grid = layout::regular_grid(&layout::RegularGrid {
+                n_u: *rows,
+                n_v: *columns,
+                spacing_u: *spacing,
+                spacing_v: *spacing,
                 angle: angle_deg.to_radians(),
                 interior_control_points: *interior_control_points,
             })?;
             let design = match mobius {
-                Some(m) => layout::mobius_warp(
-                    &grid,
-                    &layout::Mobius {
-                        a: m.a,
-                        b: m.b,
-                        c: m.c,
-                        d: m.d,
-                    },
-                )?,
+                Some(m) => {
+                    let c = |v: [f64; 2]| nalgebra::Complex::new(v[0], v[1]);
+                    let map = layout::MobiusMap::new(c(m.a), c(m.b), c(m.c), c(m.d))?;
+                    layout::mobius_transform(&grid, &map)?
+                }
                 None => grid,
             };
             (design, None, None)
@@ -112,10 +109,11 @@ fn planar_design(job: &Job) -> Result<(PlanarDesign, Option<usize>, Option<usize
             spacing,
             interior_control_points,
         } => (
-            layout::rhombus_grid(&layout::RhombusParams {
-                rows: *rows,
-                columns: *columns,
-                spacing: *spacing,
+            layout::rhombus_grid(&layout::RhombusGrid {
+                n_x: *columns,
+                n_y: *rows,
+                spacing_x: *spacing,
+                spacing_y: *spacing,
                 interior_control_points: *interior_control_points,
             })?,
             None,
@@ -128,11 +126,12 @@ fn planar_design(job: &Job) -> Result<(PlanarDesign, Option<usize>, Option<usize
             outer_radius,
             interior_control_points,
         } => (
-            layout::radial_grid(&layout::RadialParams {
-                spokes: *spokes,
-                rings: *rings,
+            layout::radial_grid(&layout::RadialGrid {
+                num_spokes: *spokes,
+                num_rings: *rings,
                 inner_radius: *inner_radius,
                 outer_radius: *outer_radius,
+                twist: 0.0,
                 interior_control_points: *interior_control_points,
             })?,
             None,

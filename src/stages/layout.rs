@@ -3,8 +3,8 @@
 
 use thiserror::Error;
 
-use crate::design::spline_map::{self, SplineMapOptions};
-use crate::geom::intersect::{find_self_intersection, SegmentPolyline};
+use crate::design::spline_map::{SplineMap, SplineMapOptions};
+use crate::geom::intersect::{design_segments, first_crossing};
 use crate::geom::network::{NetworkError, PlanarDesign};
 
 /// One rod segment of a flat design, in the reference segment order.
@@ -74,7 +74,8 @@ pub fn flat_design_from_planar(
     design: PlanarDesign,
     options: &LayoutOptions,
 ) -> Result<FlatDesign, LayoutError> {
-    let map = spline_map::evaluate(&design, &options.spline)
+    let map = SplineMap::for_design(&design, options.spline)
+        .and_then(|m| m.evaluate(&design.q))
         .map_err(|e| LayoutError::Spline(e.to_string()))?;
     let segs = design.network.segments();
     let s = options.spline.subdivision;
@@ -84,27 +85,39 @@ pub fn flat_design_from_planar(
             start_joint: seg.start_joint,
             end_joint: seg.end_joint,
             rod: seg.curve,
-            rest_length: map.rest_state.segment_rest_length[i],
-            rest_kappa: map.rest_state.rest_kappa[i * (s - 1)..(i + 1) * (s - 1)].to_vec(),
-            rest_polyline: map.rest_polylines[i].clone(),
+            rest_length: map.rest.segment_rest_length[i],
+            rest_kappa: map.rest.rest_kappa[i * (s - 1)..(i + 1) * (s - 1)].to_vec(),
+            rest_polyline: map.segment_rest_polylines[i].clone(),
         });
     }
     if options.check_intersections {
-        let polylines: Vec<SegmentPolyline> = segments
+        let polylines: Vec<Vec<[f64; 2]>> = segments
             .iter()
-            .map(|seg| SegmentPolyline {
-                points: seg.rest_polyline.iter().map(|p| [p[0], p[1]]).collect(),
-                start_joint: seg.start_joint,
-                end_joint: seg.end_joint,
-                curve: seg.rod,
-            })
+            .map(|seg| seg.rest_polyline.iter().map(|p| [p[0], p[1]]).collect())
             .collect();
-        if let Some(hit) = find_self_intersection(&polylines) {
+        // The two rods cross at every joint, inside their joint edges; crossings are allowed
+        // within one joint-edge length of the joint (the shortest edge of the layout), so a
+        // beam that comes back and crosses another further out is caught.
+        let joint_radius = segments
+            .iter()
+            .map(|seg| seg.rest_length / (s - 1) as f64)
+            .fold(f64::INFINITY, f64::min);
+        let polys = design_segments(&design, &polylines)
+            .map_err(|e| LayoutError::Spline(e.to_string()))?;
+        let hit = first_crossing(&polys, joint_radius)
+            .map_err(|e| LayoutError::Spline(e.to_string()))?;
+        if let Some(hit) = hit {
             return Err(LayoutError::SelfIntersection {
                 a: hit.segment_a,
                 b: hit.segment_b,
-                a_joints: (segments[hit.segment_a].start_joint, segments[hit.segment_a].end_joint),
-                b_joints: (segments[hit.segment_b].start_joint, segments[hit.segment_b].end_joint),
+                a_joints: (
+                    segments[hit.segment_a].start_joint,
+                    segments[hit.segment_a].end_joint,
+                ),
+                b_joints: (
+                    segments[hit.segment_b].start_joint,
+                    segments[hit.segment_b].end_joint,
+                ),
                 x: hit.point[0],
                 y: hit.point[1],
             });
