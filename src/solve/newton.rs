@@ -1,0 +1,1031 @@
+//! Newton equilibrium solver (MATH.md §7): Hessian modification with a metric and the τ/β
+//! shift schedule, negative-curvature steps, lower bounds with an active set, Armijo line
+//! search with feasible-step clamping and gradient-descent fallbacks.
+//!
+//! [`NewtonSolver`] owns the symbolic factorisation and every workspace. It is meant to be kept
+//! alive across the solves of one problem (a deployment continuation calls `solve` dozens of
+//! times): the symbolic analysis is redone only when the Hessian pattern or the set of fixed
+//! variables changes, and iterations do not allocate once the workspaces are sized.
+
+use std::time::{Duration, Instant};
+
+use super::problem::Problem;
+use super::sparse::{SparseCholesky, SparseError, SubPattern, SymmetricPattern};
+
+/// Errors that prevent a solve from starting (bad input), as opposed to numerical outcomes,
+/// which are reported as a [`NewtonStatus`].
+#[derive(Debug, thiserror::Error, Clone, PartialEq)]
+pub enum SolveError {
+    /// A vector or pattern has the wrong size.
+    #[error("{what}: expected {expected}, got {got}")]
+    DimensionMismatch {
+        /// What was checked.
+        what: &'static str,
+        /// Expected size.
+        expected: usize,
+        /// Actual size.
+        got: usize,
+    },
+    /// A fixed-variable index is out of range.
+    #[error("fixed variable {index} out of range (n = {n})")]
+    FixedIndexOutOfRange {
+        /// The offending index.
+        index: usize,
+        /// Number of variables.
+        n: usize,
+    },
+    /// An option has an invalid value.
+    #[error("invalid Newton option {name}: {reason}")]
+    InvalidOption {
+        /// Option name.
+        name: &'static str,
+        /// Why it is invalid.
+        reason: &'static str,
+    },
+    /// `solve_with_last_factor` without a valid factorisation.
+    #[error("no factorisation available: call factorize_free_hessian or solve first")]
+    NoFactorization,
+    /// Failure inside the sparse layer other than "not positive definite".
+    #[error(transparent)]
+    Sparse(#[from] SparseError),
+}
+
+/// Solver parameters. Defaults are the reference Newton defaults of MATH.md §7.8.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewtonOptions {
+    /// Absolute tolerance on `‖g_free‖₂` (energy/length units; pitfall 11).
+    pub grad_tol: f64,
+    /// Maximum number of Newton iterations (steps).
+    pub niter: usize,
+    /// Initial persistent shift `β₀` of the Hessian modification.
+    pub beta: f64,
+    /// Floor of the persistent shift; the effective floor is `min(beta, beta_min)`.
+    pub beta_min: f64,
+    /// Scale the shift by `s = ‖H‖₂/‖M‖₂` ("hessianScaledBeta"); otherwise `s = 1`.
+    pub hessian_scaled_beta: bool,
+    /// Add a negative-curvature step near indefinite stationary points (§7.4).
+    pub negative_curvature: bool,
+    /// Armijo sufficient-decrease constant.
+    pub armijo_c1: f64,
+    /// Maximum number of trial points per line search.
+    pub max_backtracks: usize,
+    /// Maximum number of consecutive gradient-descent fallback steps.
+    pub gd_fallbacks: usize,
+    /// Abort threshold for the shift `τ` (§7.3: 10⁸⁰).
+    pub max_shift: f64,
+    /// Relative tolerance of the ‖H‖₂, ‖M‖₂ power-iteration estimates.
+    pub norm_estimate_tol: f64,
+    /// Re-estimate the norms when `trace(H)` changed by more than this fraction.
+    pub trace_change_reestimate: f64,
+    /// Maximum shift-invert iterations for the negative-curvature eigenvector.
+    pub nc_max_iters: usize,
+    /// Relative tolerance on the Rayleigh quotient of the shift-invert iteration.
+    pub nc_tol: f64,
+    /// The negative-curvature step is tried when `‖g_free‖ < nc_grad_factor·grad_tol`.
+    pub nc_grad_factor: f64,
+    /// Largest displacement of the negative-curvature step, relative to `L_char`.
+    pub nc_displacement: f64,
+    /// Release an active bound when `−g_i > bound_release_factor·‖g_free‖₂`.
+    pub bound_release_factor: f64,
+    /// Report `UnderConstrained` after this many consecutive iterations with
+    /// `‖g_free‖ < grad_tol` whose last factorisation needed a shift.
+    pub under_constrained_patience: usize,
+    /// A Cholesky pivot `≤ min_pivot_rel·max diag` counts as a failed factorisation, so that an
+    /// exactly singular Hessian (unpinned rigid motions) always needs a shift (pitfall 22,
+    /// VALIDATION.md §5) instead of "factoring" on round-off.
+    pub min_pivot_rel: f64,
+}
+
+impl Default for NewtonOptions {
+    fn default() -> Self {
+        Self {
+            grad_tol: 2e-8,
+            niter: 100,
+            beta: 1e-8,
+            beta_min: 1e-10,
+            hessian_scaled_beta: true,
+            negative_curvature: true,
+            armijo_c1: 1e-2,
+            max_backtracks: 25,
+            gd_fallbacks: 3,
+            max_shift: 1e80,
+            norm_estimate_tol: 1e-2,
+            trace_change_reestimate: 0.5,
+            nc_max_iters: 8,
+            nc_tol: 1e-6,
+            nc_grad_factor: 100.0,
+            nc_displacement: 1e-2,
+            bound_release_factor: 10.0,
+            under_constrained_patience: 5,
+            min_pivot_rel: 1e-13,
+        }
+    }
+}
+
+impl NewtonOptions {
+    /// Checks that every option is in its valid range.
+    pub fn validate(&self) -> Result<(), SolveError> {
+        let bad = |name, reason| Err(SolveError::InvalidOption { name, reason });
+        if !(self.grad_tol >= 0.0) {
+            return bad("grad_tol", "must be >= 0");
+        }
+        if !(self.beta > 0.0 && self.beta.is_finite()) {
+            return bad("beta", "must be finite and > 0");
+        }
+        if !(self.beta_min > 0.0) {
+            return bad("beta_min", "must be > 0");
+        }
+        if !(self.armijo_c1 > 0.0 && self.armijo_c1 < 1.0) {
+            return bad("armijo_c1", "must lie in (0, 1)");
+        }
+        if self.max_backtracks == 0 {
+            return bad("max_backtracks", "must be >= 1");
+        }
+        if !(self.max_shift > self.beta) {
+            return bad("max_shift", "must exceed beta");
+        }
+        if !(self.norm_estimate_tol > 0.0) {
+            return bad("norm_estimate_tol", "must be > 0");
+        }
+        if !(self.trace_change_reestimate >= 0.0) {
+            return bad("trace_change_reestimate", "must be >= 0");
+        }
+        if !(self.nc_tol > 0.0 && self.nc_displacement > 0.0 && self.nc_grad_factor >= 0.0) {
+            return bad("nc_*", "tolerances and displacement must be > 0");
+        }
+        if !(self.bound_release_factor >= 0.0) {
+            return bad("bound_release_factor", "must be >= 0");
+        }
+        if self.under_constrained_patience == 0 {
+            return bad("under_constrained_patience", "must be >= 1");
+        }
+        if !(self.min_pivot_rel >= 0.0 && self.min_pivot_rel < 1.0) {
+            return bad("min_pivot_rel", "must lie in [0, 1)");
+        }
+        Ok(())
+    }
+}
+
+/// Outcome of a Newton solve.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NewtonStatus {
+    /// `‖g_free‖ < grad_tol` and the last factorisation needed no shift.
+    Converged,
+    /// `niter` steps without reaching the gradient tolerance.
+    IterationLimit,
+    /// `niter` reached with a small gradient, but the Hessian was still indefinite/singular.
+    IndefiniteAtEnd,
+    /// Newton line search and gradient-descent fallbacks all failed.
+    LineSearchFailed,
+    /// The shift `τ` exceeded `max_shift` (e.g. NaN Hessian, or a hopeless indefiniteness).
+    ShiftOverflow,
+    /// A small gradient with a shift needed repeatedly: a null space the fixed variables do not
+    /// remove (unpinned rigid motions, disconnected parts). Never reported as convergence.
+    UnderConstrained,
+    /// The current (accepted) state has a non-finite energy, gradient or Hessian.
+    InvalidState,
+}
+
+/// Wall-clock time spent in the phases of a solve.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct NewtonTimings {
+    /// Hessian and metric evaluation, reduction and active-set decoupling.
+    pub assembly: Duration,
+    /// Numeric factorisations (including failed attempts).
+    pub factorization: Duration,
+    /// Triangular solves (Newton step and shift-invert iterations).
+    pub solve: Duration,
+    /// Line searches (energy evaluations at trial points).
+    pub line_search: Duration,
+    /// ‖H‖₂ / ‖M‖₂ estimates.
+    pub norm_estimates: Duration,
+    /// Symbolic analysis (only when the pattern or the fixed set changed).
+    pub symbolic: Duration,
+    /// Whole solve.
+    pub total: Duration,
+}
+
+/// Result of [`NewtonSolver::solve`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewtonReport {
+    /// Outcome.
+    pub status: NewtonStatus,
+    /// Number of accepted steps.
+    pub iterations: usize,
+    /// Energy of the final state.
+    pub energy: f64,
+    /// `‖g_free‖₂` of the final state (fixed and bound-active variables excluded).
+    pub free_gradient_norm: f64,
+    /// Shift `τ` of every successful factorisation, in order (0 = unmodified Hessian).
+    pub shifts: Vec<f64>,
+    /// Number of numeric factorisation attempts (failed ones included).
+    pub factorizations: usize,
+    /// Number of accepted gradient-descent fallback steps.
+    pub gd_steps: usize,
+    /// Number of steps that included a negative-curvature direction.
+    pub nc_steps: usize,
+    /// Number of variables in the active bound set at the end.
+    pub active_bounds: usize,
+    /// Timings.
+    pub timings: NewtonTimings,
+}
+
+impl NewtonReport {
+    /// Whether the solve converged.
+    pub fn converged(&self) -> bool {
+        self.status == NewtonStatus::Converged
+    }
+}
+
+/// What an observer sees after every accepted step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IterationInfo {
+    /// 0-based iteration index.
+    pub iteration: usize,
+    /// Energy before the step.
+    pub energy: f64,
+    /// Energy after the step.
+    pub new_energy: f64,
+    /// `‖g_free‖₂` before the step.
+    pub free_gradient_norm: f64,
+    /// Shift `τ` of this iteration's factorisation.
+    pub tau: f64,
+    /// Accepted step length.
+    pub step_length: f64,
+    /// Whether a negative-curvature direction was added.
+    pub negative_curvature: bool,
+    /// Whether the step is a gradient-descent fallback.
+    pub gradient_descent: bool,
+    /// Size of the active bound set after the step.
+    pub active_bounds: usize,
+}
+
+/// Rayleigh quotients within this fraction of `s = ‖H‖/‖M‖` of zero are null modes (rigid
+/// motions, round-off), not negative curvature: stepping along them cannot lower the energy.
+const NC_NULL_REL: f64 = 1e-10;
+/// Power iterations per norm estimate (convergence is usually reached far earlier).
+const MAX_POWER_ITERS: usize = 100;
+
+/// Symbolic data tied to one (pattern, fixed set) pair.
+#[derive(Debug)]
+struct Structure {
+    full_pattern: SymmetricPattern,
+    fixed_mask: Vec<bool>,
+    sub: SubPattern,
+    chol: SparseCholesky,
+}
+
+/// Reusable buffers (sized once per problem dimension).
+#[derive(Debug, Default)]
+struct Workspace {
+    // Full-size vectors.
+    x: Vec<f64>,
+    x_trial: Vec<f64>,
+    g: Vec<f64>,
+    d_full: Vec<f64>,
+    lb: Vec<f64>,
+    active: Vec<bool>,
+    h_full: Vec<f64>,
+    m_full: Vec<f64>,
+    // Reduced (free-variable) vectors.
+    sub_active: Vec<bool>,
+    g_sub: Vec<f64>,
+    d_sub: Vec<f64>,
+    v_sub: Vec<f64>,
+    t1: Vec<f64>,
+    t2: Vec<f64>,
+    h_sub: Vec<f64>,
+    m_sub: Vec<f64>,
+    a_sub: Vec<f64>,
+}
+
+/// Per-solve state of the Hessian modification.
+#[derive(Debug, Clone, Copy)]
+struct ShiftState {
+    beta: f64,
+    beta_min: f64,
+    scale: f64,
+    trace_at_estimate: Option<f64>,
+}
+
+/// Newton solver owning the factorisation and workspaces (see the module docs).
+#[derive(Debug, Default)]
+pub struct NewtonSolver {
+    structure: Option<Structure>,
+    ws: Workspace,
+    analyses: usize,
+    last_shift: Option<f64>,
+}
+
+/// Numerical failure inside an iteration that ends the solve with a status.
+enum Stop {
+    Status(NewtonStatus),
+    Error(SolveError),
+}
+
+impl From<SolveError> for Stop {
+    fn from(e: SolveError) -> Self {
+        Stop::Error(e)
+    }
+}
+
+fn norm2(v: &[f64]) -> f64 {
+    v.iter().map(|a| a * a).sum::<f64>().sqrt()
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+impl NewtonSolver {
+    /// An empty solver; structures are built on the first solve.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// How many symbolic analyses this solver has performed (for reuse checks).
+    pub fn symbolic_analyses(&self) -> usize {
+        self.analyses
+    }
+
+    /// Shift `τ` of the current factorisation, if any.
+    pub fn last_shift(&self) -> Option<f64> {
+        self.last_shift
+    }
+
+    /// Minimises `problem` over the variables not listed in `fixed`, starting at its current
+    /// variables; the problem is left at the final state.
+    pub fn solve<P: Problem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        fixed: &[usize],
+        opts: &NewtonOptions,
+    ) -> Result<NewtonReport, SolveError> {
+        self.solve_observed(problem, fixed, opts, &mut |_| {})
+    }
+
+    /// [`NewtonSolver::solve`] with an observer called after every accepted step.
+    pub fn solve_observed<P: Problem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        fixed: &[usize],
+        opts: &NewtonOptions,
+        observer: &mut dyn FnMut(&IterationInfo),
+    ) -> Result<NewtonReport, SolveError> {
+        let t_total = Instant::now();
+        opts.validate()?;
+        let mut report = NewtonReport {
+            status: NewtonStatus::IterationLimit,
+            iterations: 0,
+            energy: f64::NAN,
+            free_gradient_norm: f64::NAN,
+            shifts: Vec::with_capacity(opts.niter + 1),
+            factorizations: 0,
+            gd_steps: 0,
+            nc_steps: 0,
+            active_bounds: 0,
+            timings: NewtonTimings::default(),
+        };
+        report.timings.symbolic = self.prepare(problem, fixed)?;
+        self.last_shift = None;
+        let outcome = self.run(problem, opts, &mut report, observer);
+        report.timings.total = t_total.elapsed();
+        match outcome {
+            Ok(status) | Err(Stop::Status(status)) => {
+                report.status = status;
+                report.active_bounds = self.ws.active.iter().filter(|&&a| a).count();
+                Ok(report)
+            }
+            Err(Stop::Error(e)) => Err(e),
+        }
+    }
+
+    /// Factorises the Hessian restricted to the free variables (all variables not in `fixed`,
+    /// no bound-active set) at the problem's current state, with the usual shift schedule
+    /// starting from `τ = 0`. Returns the shift used (0 when `H_ff` is positive definite).
+    pub fn factorize_free_hessian<P: Problem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        fixed: &[usize],
+        opts: &NewtonOptions,
+    ) -> Result<f64, SolveError> {
+        opts.validate()?;
+        self.prepare(problem, fixed)?;
+        self.last_shift = None;
+        self.ws.active.fill(false);
+        self.ws.sub_active.fill(false);
+        let mut shift = ShiftState {
+            beta: opts.beta,
+            beta_min: opts.beta.min(opts.beta_min),
+            scale: 1.0,
+            trace_at_estimate: None,
+        };
+        let mut report_sink = NewtonReport {
+            status: NewtonStatus::IterationLimit,
+            iterations: 0,
+            energy: 0.0,
+            free_gradient_norm: 0.0,
+            shifts: Vec::new(),
+            factorizations: 0,
+            gd_steps: 0,
+            nc_steps: 0,
+            active_bounds: 0,
+            timings: NewtonTimings::default(),
+        };
+        match self.assemble_and_factor(problem, opts, &mut shift, &mut report_sink) {
+            Ok(tau) => Ok(tau),
+            Err(Stop::Error(e)) => Err(e),
+            Err(Stop::Status(_)) => Err(SolveError::Sparse(SparseError::NotPositiveDefinite {
+                pivot: None,
+            })),
+        }
+    }
+
+    /// Solves `(H_ff + τ s M_ff) x_f = rhs_f` with the current factorisation (the last one of
+    /// the last solve, or of [`NewtonSolver::factorize_free_hessian`]).
+    ///
+    /// `rhs` is a full-length vector (all variables); entries of fixed (and bound-active)
+    /// variables are ignored and set to 0 on output.
+    pub fn solve_with_last_factor(&mut self, rhs: &mut [f64]) -> Result<(), SolveError> {
+        let st = self.structure.as_mut().ok_or(SolveError::NoFactorization)?;
+        if !st.chol.is_factored() || self.last_shift.is_none() {
+            return Err(SolveError::NoFactorization);
+        }
+        let n = st.full_pattern.n();
+        if rhs.len() != n {
+            return Err(SolveError::DimensionMismatch {
+                what: "rhs of solve_with_last_factor",
+                expected: n,
+                got: rhs.len(),
+            });
+        }
+        let ws = &mut self.ws;
+        st.sub.gather_vec(rhs, &mut ws.t1);
+        for (v, &a) in ws.t1.iter_mut().zip(&ws.sub_active) {
+            if a {
+                *v = 0.0;
+            }
+        }
+        st.chol.solve_in_place(&mut ws.t1)?;
+        rhs.fill(0.0);
+        st.sub.scatter_vec(&ws.t1, rhs);
+        Ok(())
+    }
+
+    /// Builds (or reuses) the reduced pattern and its symbolic analysis; sizes workspaces.
+    fn prepare<P: Problem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        fixed: &[usize],
+    ) -> Result<Duration, SolveError> {
+        let n = problem.num_vars();
+        let pattern = problem.hessian_pattern();
+        if pattern.n() != n {
+            return Err(SolveError::DimensionMismatch {
+                what: "Hessian pattern dimension",
+                expected: n,
+                got: pattern.n(),
+            });
+        }
+        if problem.vars().len() != n {
+            return Err(SolveError::DimensionMismatch {
+                what: "length of vars()",
+                expected: n,
+                got: problem.vars().len(),
+            });
+        }
+        if let Some(lb) = problem.lower_bounds() {
+            if lb.len() != n {
+                return Err(SolveError::DimensionMismatch {
+                    what: "length of lower_bounds()",
+                    expected: n,
+                    got: lb.len(),
+                });
+            }
+        }
+        let mut fixed_mask = vec![false; n];
+        for &i in fixed {
+            if i >= n {
+                return Err(SolveError::FixedIndexOutOfRange { index: i, n });
+            }
+            fixed_mask[i] = true;
+        }
+        let reuse = self
+            .structure
+            .as_ref()
+            .is_some_and(|s| s.fixed_mask == fixed_mask && s.full_pattern == *pattern);
+        let mut t_sym = Duration::ZERO;
+        if !reuse {
+            let t0 = Instant::now();
+            let keep: Vec<bool> = fixed_mask.iter().map(|&f| !f).collect();
+            let sub = pattern.sub_pattern(&keep)?;
+            let chol = SparseCholesky::analyze(sub.pattern())?;
+            self.structure = Some(Structure {
+                full_pattern: pattern.clone(),
+                fixed_mask,
+                sub,
+                chol,
+            });
+            self.analyses += 1;
+            t_sym = t0.elapsed();
+        }
+        let st = self.structure.as_ref().ok_or(SolveError::NoFactorization)?;
+        let m = st.sub.pattern().n();
+        let nnz_full = st.full_pattern.nnz();
+        let nnz_sub = st.sub.pattern().nnz();
+        let ws = &mut self.ws;
+        for v in [&mut ws.x, &mut ws.x_trial, &mut ws.g, &mut ws.d_full, &mut ws.lb] {
+            v.resize(n, 0.0);
+        }
+        ws.active.resize(n, false);
+        ws.h_full.resize(nnz_full, 0.0);
+        ws.m_full.resize(nnz_full, 0.0);
+        ws.sub_active.resize(m, false);
+        for v in [&mut ws.g_sub, &mut ws.d_sub, &mut ws.v_sub, &mut ws.t1, &mut ws.t2] {
+            v.resize(m, 0.0);
+        }
+        for v in [&mut ws.h_sub, &mut ws.m_sub, &mut ws.a_sub] {
+            v.resize(nnz_sub, 0.0);
+        }
+        Ok(t_sym)
+    }
+
+    /// The Newton loop (MATH.md §7.2). Returns the final status.
+    fn run<P: Problem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        opts: &NewtonOptions,
+        report: &mut NewtonReport,
+        observer: &mut dyn FnMut(&IterationInfo),
+    ) -> Result<NewtonStatus, Stop> {
+        let m = self
+            .structure
+            .as_ref()
+            .map_or(0, |s| s.sub.pattern().n());
+
+        // Bounds: copy, project the start onto them and mark variables at a bound as active.
+        {
+            let ws = &mut self.ws;
+            match problem.lower_bounds() {
+                Some(lb) => ws.lb.copy_from_slice(lb),
+                None => ws.lb.fill(f64::NEG_INFINITY),
+            }
+            ws.x.copy_from_slice(problem.vars());
+        }
+        let mut projected = false;
+        {
+            let st = self.structure.as_ref().ok_or(SolveError::NoFactorization)?;
+            let ws = &mut self.ws;
+            ws.active.fill(false);
+            ws.sub_active.fill(false);
+            for (k, &i) in st.sub.to_full().iter().enumerate() {
+                if ws.x[i] <= ws.lb[i] {
+                    projected |= ws.x[i] < ws.lb[i];
+                    ws.x[i] = ws.lb[i];
+                    ws.active[i] = true;
+                    ws.sub_active[k] = true;
+                }
+            }
+        }
+        if projected {
+            problem.set_vars(&self.ws.x);
+        }
+
+        if m == 0 {
+            // Everything is fixed: nothing to solve.
+            report.energy = problem.energy();
+            report.free_gradient_norm = 0.0;
+            self.last_shift = Some(0.0);
+            return Ok(if report.energy.is_finite() {
+                NewtonStatus::Converged
+            } else {
+                NewtonStatus::InvalidState
+            });
+        }
+
+        let mut shift = ShiftState {
+            beta: opts.beta,
+            beta_min: opts.beta.min(opts.beta_min),
+            scale: 1.0,
+            trace_at_estimate: None,
+        };
+        let mut tiny_with_shift = 0usize;
+        let mut consecutive_gd = 0usize;
+
+        for k in 0..=opts.niter {
+            // 1. Callback (source frames, rotation folding, closest points).
+            problem.begin_iteration();
+            self.ws.x.copy_from_slice(problem.vars());
+
+            // 2. Energy and free gradient.
+            let e = problem.energy();
+            self.ws.g.fill(0.0);
+            problem.gradient(&mut self.ws.g);
+            report.energy = e;
+            if !e.is_finite() || self.ws.g.iter().any(|v| !v.is_finite()) {
+                report.free_gradient_norm = f64::NAN;
+                return Ok(NewtonStatus::InvalidState);
+            }
+            let mut gn = self.free_gradient();
+
+            // Bound release (our ordering: before the convergence test, so that an active
+            // variable violating the KKT sign condition can never be reported as converged).
+            if self.release_bounds(gn, opts) {
+                gn = self.free_gradient();
+            }
+            report.free_gradient_norm = gn;
+
+            // 3. Convergence: small gradient and an unshifted last factorisation. In the first
+            // iteration there is no previous factorisation: factor now to know (this keeps
+            // "0 iterations" at a stable equilibrium and rejects singular starts).
+            let tiny = gn < opts.grad_tol;
+            let mut factored_now: Option<f64> = None;
+            if tiny && self.last_shift.is_none() {
+                let tau = self.assemble_and_factor(problem, opts, &mut shift, report)?;
+                factored_now = Some(tau);
+            }
+            if tiny {
+                match self.last_shift {
+                    Some(t) if t == 0.0 => return Ok(NewtonStatus::Converged),
+                    _ => {
+                        tiny_with_shift += 1;
+                        if tiny_with_shift >= opts.under_constrained_patience {
+                            return Ok(NewtonStatus::UnderConstrained);
+                        }
+                    }
+                }
+            } else {
+                tiny_with_shift = 0;
+            }
+            if k == opts.niter {
+                return Ok(if tiny {
+                    NewtonStatus::IndefiniteAtEnd
+                } else {
+                    NewtonStatus::IterationLimit
+                });
+            }
+
+            // 5./6. Reduced Hessian, modified factorisation, Newton step.
+            let tau = match factored_now {
+                Some(t) => t,
+                None => self.assemble_and_factor(problem, opts, &mut shift, report)?,
+            };
+            {
+                let t0 = Instant::now();
+                let ws = &mut self.ws;
+                for (d, g) in ws.d_sub.iter_mut().zip(&ws.g_sub) {
+                    *d = -g;
+                }
+                let st = self.structure.as_mut().ok_or(SolveError::NoFactorization)?;
+                st.chol
+                    .solve_in_place(&mut ws.d_sub)
+                    .map_err(SolveError::from)?;
+                report.timings.solve += t0.elapsed();
+            }
+
+            // 7. Negative-curvature augmentation.
+            let mut nc = false;
+            if opts.negative_curvature && tau > 0.0 && gn < opts.nc_grad_factor * opts.grad_tol {
+                let t0 = Instant::now();
+                nc = self.add_negative_curvature(problem, opts, &shift)?;
+                report.timings.solve += t0.elapsed();
+            }
+
+            // 8. Line search with bounds; gradient-descent fallbacks.
+            let t0 = Instant::now();
+            let mut gd_step = false;
+            let mut accepted = self.line_search(problem, e, opts);
+            if accepted.is_none() && consecutive_gd < opts.gd_fallbacks {
+                let ws = &mut self.ws;
+                for (d, g) in ws.d_sub.iter_mut().zip(&ws.g_sub) {
+                    *d = -g;
+                }
+                nc = false;
+                gd_step = true;
+                accepted = self.line_search(problem, e, opts);
+            }
+            report.timings.line_search += t0.elapsed();
+            let Some((alpha, e_new)) = accepted else {
+                return Ok(NewtonStatus::LineSearchFailed);
+            };
+            if gd_step {
+                consecutive_gd += 1;
+                report.gd_steps += 1;
+            } else {
+                consecutive_gd = 0;
+            }
+            if nc {
+                report.nc_steps += 1;
+            }
+            report.iterations += 1;
+            report.energy = e_new;
+            observer(&IterationInfo {
+                iteration: k,
+                energy: e,
+                new_energy: e_new,
+                free_gradient_norm: gn,
+                tau,
+                step_length: alpha,
+                negative_curvature: nc,
+                gradient_descent: gd_step,
+                active_bounds: self.ws.active.iter().filter(|&&a| a).count(),
+            });
+        }
+        Ok(NewtonStatus::IterationLimit)
+    }
+
+    /// Computes `g_sub` (free gradient with active variables zeroed) and returns its norm.
+    fn free_gradient(&mut self) -> f64 {
+        let Some(st) = self.structure.as_ref() else {
+            return 0.0;
+        };
+        let ws = &mut self.ws;
+        st.sub.gather_vec(&ws.g, &mut ws.g_sub);
+        for (v, &a) in ws.g_sub.iter_mut().zip(&ws.sub_active) {
+            if a {
+                *v = 0.0;
+            }
+        }
+        norm2(&ws.g_sub)
+    }
+
+    /// Releases active variables whose gradient points into the interior (§7.2 step 4).
+    fn release_bounds(&mut self, gn: f64, opts: &NewtonOptions) -> bool {
+        let Some(st) = self.structure.as_ref() else {
+            return false;
+        };
+        let ws = &mut self.ws;
+        let threshold = (opts.bound_release_factor * gn).max(opts.grad_tol);
+        let mut any = false;
+        for (k, &i) in st.sub.to_full().iter().enumerate() {
+            if ws.sub_active[k] && -ws.g[i] > threshold {
+                ws.sub_active[k] = false;
+                ws.active[i] = false;
+                any = true;
+            }
+        }
+        any
+    }
+
+    /// Assembles the reduced Hessian and metric, then factors `H + τ s M` with the shift
+    /// schedule of §7.3. Returns `τ`.
+    fn assemble_and_factor<P: Problem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        opts: &NewtonOptions,
+        shift: &mut ShiftState,
+        report: &mut NewtonReport,
+    ) -> Result<f64, Stop> {
+        let t0 = Instant::now();
+        let st = self.structure.as_mut().ok_or(SolveError::NoFactorization)?;
+        let ws = &mut self.ws;
+        ws.h_full.fill(0.0);
+        problem.hessian_values(&mut ws.h_full);
+        ws.m_full.fill(0.0);
+        problem.metric_values(&mut ws.m_full);
+        st.sub.gather_values(&ws.h_full, &mut ws.h_sub);
+        st.sub.gather_values(&ws.m_full, &mut ws.m_sub);
+        let sp = st.sub.pattern();
+        if ws.h_sub.iter().chain(&ws.m_sub).any(|v| !v.is_finite()) {
+            return Err(Stop::Status(NewtonStatus::InvalidState));
+        }
+        if ws.sub_active.iter().any(|&a| a) {
+            // Active variables are decoupled with a unit diagonal (and no metric), so their
+            // step component is exactly 0 while the pattern, and the symbolic analysis, stay.
+            let (cp, ri) = (sp.col_ptr(), sp.row_idx());
+            for c in 0..sp.n() {
+                for s in cp[c]..cp[c + 1] {
+                    let r = ri[s];
+                    if ws.sub_active[r] || ws.sub_active[c] {
+                        ws.h_sub[s] = if r == c { 1.0 } else { 0.0 };
+                        ws.m_sub[s] = 0.0;
+                    }
+                }
+            }
+        }
+        if ws.m_sub.iter().all(|&v| v == 0.0) {
+            // No metric supplied on the free variables: use the identity.
+            for k in 0..sp.n() {
+                if !ws.sub_active[k] {
+                    ws.m_sub[sp.diag_slot(k)] = 1.0;
+                }
+            }
+        }
+        report.timings.assembly += t0.elapsed();
+
+        // Scale s = ‖H‖₂/‖M‖₂, re-estimated when trace(H) moved by more than the threshold.
+        if opts.hessian_scaled_beta {
+            let tr = sp.trace(&ws.h_sub);
+            let stale = match shift.trace_at_estimate {
+                None => true,
+                Some(t0) => (tr - t0).abs() > opts.trace_change_reestimate * t0.abs(),
+            };
+            if stale {
+                let t1 = Instant::now();
+                let hn = power_norm(sp, &ws.h_sub, &ws.sub_active, &mut ws.t1, &mut ws.t2, opts);
+                let mn = power_norm(sp, &ws.m_sub, &ws.sub_active, &mut ws.t1, &mut ws.t2, opts);
+                shift.scale = if hn > 0.0 && mn > 0.0 { hn / mn } else { 1.0 };
+                shift.trace_at_estimate = Some(tr);
+                report.timings.norm_estimates += t1.elapsed();
+            }
+        } else {
+            shift.scale = 1.0;
+        }
+
+        // Shift schedule: τ = 0, then max(4τ, β) until the factorisation succeeds.
+        let t2 = Instant::now();
+        let mut tau = 0.0_f64;
+        let outcome = loop {
+            if tau == 0.0 {
+                ws.a_sub.copy_from_slice(&ws.h_sub);
+            } else {
+                let ts = tau * shift.scale;
+                for ((a, h), mv) in ws.a_sub.iter_mut().zip(&ws.h_sub).zip(&ws.m_sub) {
+                    *a = h + ts * mv;
+                }
+            }
+            report.factorizations += 1;
+            match st.chol.factorize(sp, &ws.a_sub, opts.min_pivot_rel) {
+                Ok(()) => break Ok(tau),
+                Err(SparseError::NotPositiveDefinite { .. }) => {
+                    tau = (4.0 * tau).max(shift.beta);
+                    if tau > opts.max_shift {
+                        break Err(Stop::Status(NewtonStatus::ShiftOverflow));
+                    }
+                }
+                Err(e) => break Err(Stop::Error(e.into())),
+            }
+        };
+        report.timings.factorization += t2.elapsed();
+        let tau = outcome?;
+        shift.beta = (tau / 2.0).max(shift.beta_min);
+        self.last_shift = Some(tau);
+        report.shifts.push(tau);
+        Ok(tau)
+    }
+
+    /// Adds the scaled, downhill eigenvector of the smallest generalised eigenvalue of (H, M)
+    /// to `d_sub` (§7.4). Returns whether a step was added.
+    fn add_negative_curvature<P: Problem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        opts: &NewtonOptions,
+        shift: &ShiftState,
+    ) -> Result<bool, SolveError> {
+        let l_char = problem.characteristic_length();
+        if !(l_char > 0.0 && l_char.is_finite()) {
+            return Ok(false);
+        }
+        let st = self.structure.as_mut().ok_or(SolveError::NoFactorization)?;
+        let ws = &mut self.ws;
+        let sp = st.sub.pattern();
+        // Deterministic start vector, away from any particular eigenvector.
+        for (k, v) in ws.v_sub.iter_mut().enumerate() {
+            *v = if ws.sub_active[k] {
+                0.0
+            } else {
+                1.0 + 0.5 * (1.7 * k as f64 + 0.3).sin()
+            };
+        }
+        let mut lambda = f64::NAN;
+        for _ in 0..opts.nc_max_iters {
+            // Shift-invert step: v ← (H + τ s M)⁻¹ M v, then M-normalise.
+            sp.sym_matvec(&ws.m_sub, &ws.v_sub, &mut ws.t1);
+            st.chol.solve_in_place(&mut ws.t1)?;
+            sp.sym_matvec(&ws.m_sub, &ws.t1, &mut ws.t2);
+            let mnorm = dot(&ws.t1, &ws.t2).sqrt();
+            if !(mnorm > 0.0 && mnorm.is_finite()) {
+                return Ok(false);
+            }
+            for (v, t) in ws.v_sub.iter_mut().zip(&ws.t1) {
+                *v = t / mnorm;
+            }
+            sp.sym_matvec(&ws.h_sub, &ws.v_sub, &mut ws.t2);
+            let new_lambda = dot(&ws.v_sub, &ws.t2);
+            let done = (new_lambda - lambda).abs() <= opts.nc_tol * new_lambda.abs();
+            lambda = new_lambda;
+            if done {
+                break;
+            }
+        }
+        if !(lambda < -NC_NULL_REL * shift.scale) {
+            return Ok(false);
+        }
+        if dot(&ws.v_sub, &ws.g_sub) > 0.0 {
+            ws.v_sub.iter_mut().for_each(|v| *v = -*v);
+        }
+        ws.d_full.fill(0.0);
+        st.sub.scatter_vec(&ws.v_sub, &mut ws.d_full);
+        let disp = problem.displacement_norm(&ws.d_full);
+        if !(disp > 0.0 && disp.is_finite()) {
+            return Ok(false);
+        }
+        let scale = opts.nc_displacement * l_char / disp;
+        for (d, v) in ws.d_sub.iter_mut().zip(&ws.v_sub) {
+            *d += scale * v;
+        }
+        Ok(true)
+    }
+
+    /// Armijo backtracking along `d_sub` from the state `ws.x` with energy `e0` (§7.5).
+    /// On success the problem is at the accepted point, clamped variables have entered the
+    /// active set, and `(step, energy)` is returned; on failure the problem is restored.
+    fn line_search<P: Problem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        e0: f64,
+        opts: &NewtonOptions,
+    ) -> Option<(f64, f64)> {
+        let st = self.structure.as_ref()?;
+        let ws = &mut self.ws;
+        let gd = dot(&ws.g_sub, &ws.d_sub);
+        if !(gd <= 0.0) {
+            return None;
+        }
+        ws.d_full.fill(0.0);
+        st.sub.scatter_vec(&ws.d_sub, &mut ws.d_full);
+        // Largest feasible step over free, inactive variables strictly inside their bound.
+        let mut a_max = f64::INFINITY;
+        for &i in st.sub.to_full() {
+            let (d, x, lb) = (ws.d_full[i], ws.x[i], ws.lb[i]);
+            if !ws.active[i] && d < 0.0 && lb.is_finite() && x > lb {
+                a_max = a_max.min((lb - x) / d);
+            }
+        }
+        let mut a = (2.0 * a_max).min(1.0);
+        for _ in 0..opts.max_backtracks {
+            for &i in st.sub.to_full() {
+                ws.x_trial[i] = (ws.x[i] + a * ws.d_full[i]).max(ws.lb[i]);
+            }
+            for (i, &f) in st.fixed_mask.iter().enumerate() {
+                if f {
+                    ws.x_trial[i] = ws.x[i];
+                }
+            }
+            problem.set_vars(&ws.x_trial);
+            let e = problem.energy();
+            let armijo = e <= e0 + opts.armijo_c1 * a * gd;
+            // Round-off regime: the predicted decrease is below the energy's resolution.
+            let roundoff = (a * gd).abs() < 1e-8 * e0.abs() && e - e0 <= 1e-10 * e0.abs();
+            if e.is_finite() && (armijo || roundoff) {
+                for (k, &i) in st.sub.to_full().iter().enumerate() {
+                    if !ws.active[i] && ws.lb[i].is_finite() && ws.x[i] + a * ws.d_full[i] <= ws.lb[i]
+                    {
+                        ws.active[i] = true;
+                        ws.sub_active[k] = true;
+                    }
+                }
+                return Some((a, e));
+            }
+            a *= 0.5;
+        }
+        problem.set_vars(&ws.x);
+        None
+    }
+}
+
+/// Largest-magnitude eigenvalue estimate of a symmetric matrix by power iteration (relative
+/// tolerance `opts.norm_estimate_tol`); `mask` marks rows excluded from the estimate.
+fn power_norm(
+    sp: &SymmetricPattern,
+    values: &[f64],
+    mask: &[bool],
+    v: &mut [f64],
+    w: &mut [f64],
+    opts: &NewtonOptions,
+) -> f64 {
+    for (k, x) in v.iter_mut().enumerate() {
+        *x = if mask[k] {
+            0.0
+        } else {
+            1.0 + 0.5 * (0.9 * k as f64 + 0.1).cos()
+        };
+    }
+    let nv = norm2(v);
+    if nv == 0.0 {
+        return 0.0;
+    }
+    v.iter_mut().for_each(|x| *x /= nv);
+    let mut est = 0.0;
+    for _ in 0..MAX_POWER_ITERS {
+        sp.sym_matvec(values, v, w);
+        for (x, &m) in w.iter_mut().zip(mask) {
+            if m {
+                *x = 0.0;
+            }
+        }
+        let nw = norm2(w);
+        if !(nw > 0.0 && nw.is_finite()) {
+            return if nw.is_finite() { 0.0 } else { est };
+        }
+        let converged = (nw - est).abs() <= opts.norm_estimate_tol * nw;
+        est = nw;
+        for (x, y) in v.iter_mut().zip(w.iter()) {
+            *x = y / nw;
+        }
+        if converged {
+            break;
+        }
+    }
+    est
+}
