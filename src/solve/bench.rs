@@ -3,6 +3,9 @@
 //! Usable from a future `cshell-batch bench` subcommand ([`bench_der_rod_cholesky`]) and from
 //! the ignored test below, which prints the numbers.
 
+// Index loops mirror the CSC formulas (col_ptr ranges) more clearly than iterator chains.
+#![allow(clippy::needless_range_loop)]
+
 use std::time::{Duration, Instant};
 
 use super::sparse::{SparseCholesky, SparseError, SymmetricPattern};
@@ -62,7 +65,9 @@ pub fn der_rod_pattern(nv: usize) -> Result<SymmetricPattern, SparseError> {
 
 /// Fills `values` with a deterministic, strictly diagonally dominant (hence SPD) matrix.
 pub fn fill_spd_values(pattern: &SymmetricPattern, values: &mut [f64], seed: u64) {
-    let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut state = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     let mut rnd = move || {
         state = state
             .wrapping_mul(6364136223846793005)
@@ -114,7 +119,12 @@ pub fn bench_der_rod_cholesky(nv: usize, reps: usize) -> Result<CholeskyBench, S
     }
     let mut ax = vec![0.0; n];
     pattern.sym_matvec(&values, &x, &mut ax);
-    let res: f64 = ax.iter().zip(&b).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+    let res: f64 = ax
+        .iter()
+        .zip(&b)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt();
     let bn: f64 = b.iter().map(|v| v * v).sum::<f64>().sqrt();
     Ok(CholeskyBench {
         vertices: nv,

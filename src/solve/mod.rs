@@ -11,6 +11,8 @@ pub mod newton;
 pub mod problem;
 pub mod sparse;
 
-pub use newton::{IterationInfo, NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, SolveError};
+pub use newton::{
+    IterationInfo, NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, SolveError,
+};
 pub use problem::Problem;
 pub use sparse::{SparseCholesky, SparseError, SubPattern, SymmetricPattern};

@@ -7,6 +7,11 @@
 //! times): the symbolic analysis is redone only when the Hessian pattern or the set of fixed
 //! variables changes, and iterations do not allocate once the workspaces are sized.
 
+// `!(a > b)` is used on purpose throughout: it is also true when a value is NaN, which must
+// count as failure (a NaN pivot, energy or tolerance). Index loops mirror the CSC formulas
+// (col_ptr ranges) more clearly than iterator chains.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+
 use std::time::{Duration, Instant};
 
 use super::problem::Problem;
@@ -73,7 +78,7 @@ pub struct NewtonOptions {
     pub gd_fallbacks: usize,
     /// Abort threshold for the shift `τ` (§7.3: 10⁸⁰).
     pub max_shift: f64,
-    /// Relative tolerance of the ‖H‖₂, ‖M‖₂ power-iteration estimates.
+    /// Relative tolerance of the ‖H‖₂, ‖M‖₂ Lanczos estimates.
     pub norm_estimate_tol: f64,
     /// Re-estimate the norms when `trace(H)` changed by more than this fraction.
     pub trace_change_reestimate: f64,
@@ -263,8 +268,6 @@ pub struct IterationInfo {
 /// Rayleigh quotients within this fraction of `s = ‖H‖/‖M‖` of zero are null modes (rigid
 /// motions, round-off), not negative curvature: stepping along them cannot lower the energy.
 const NC_NULL_REL: f64 = 1e-10;
-/// Power iterations per norm estimate (convergence is usually reached far earlier).
-const MAX_POWER_ITERS: usize = 100;
 
 /// Symbolic data tied to one (pattern, fixed set) pair.
 #[derive(Debug)]
@@ -534,14 +537,26 @@ impl NewtonSolver {
         let nnz_full = st.full_pattern.nnz();
         let nnz_sub = st.sub.pattern().nnz();
         let ws = &mut self.ws;
-        for v in [&mut ws.x, &mut ws.x_trial, &mut ws.g, &mut ws.d_full, &mut ws.lb] {
+        for v in [
+            &mut ws.x,
+            &mut ws.x_trial,
+            &mut ws.g,
+            &mut ws.d_full,
+            &mut ws.lb,
+        ] {
             v.resize(n, 0.0);
         }
         ws.active.resize(n, false);
         ws.h_full.resize(nnz_full, 0.0);
         ws.m_full.resize(nnz_full, 0.0);
         ws.sub_active.resize(m, false);
-        for v in [&mut ws.g_sub, &mut ws.d_sub, &mut ws.v_sub, &mut ws.t1, &mut ws.t2] {
+        for v in [
+            &mut ws.g_sub,
+            &mut ws.d_sub,
+            &mut ws.v_sub,
+            &mut ws.t1,
+            &mut ws.t2,
+        ] {
             v.resize(m, 0.0);
         }
         for v in [&mut ws.h_sub, &mut ws.m_sub, &mut ws.a_sub] {
@@ -558,10 +573,7 @@ impl NewtonSolver {
         report: &mut NewtonReport,
         observer: &mut dyn FnMut(&IterationInfo),
     ) -> Result<NewtonStatus, Stop> {
-        let m = self
-            .structure
-            .as_ref()
-            .map_or(0, |s| s.sub.pattern().n());
+        let m = self.structure.as_ref().map_or(0, |s| s.sub.pattern().n());
 
         // Bounds: copy, project the start onto them and mark variables at a bound as active.
         {
@@ -646,7 +658,7 @@ impl NewtonSolver {
             }
             if tiny {
                 match self.last_shift {
-                    Some(t) if t == 0.0 => return Ok(NewtonStatus::Converged),
+                    Some(0.0) => return Ok(NewtonStatus::Converged),
                     _ => {
                         tiny_with_shift += 1;
                         if tiny_with_shift >= opts.under_constrained_patience {
@@ -705,8 +717,14 @@ impl NewtonSolver {
                 accepted = self.line_search(problem, e, opts);
             }
             report.timings.line_search += t0.elapsed();
-            let Some((alpha, e_new)) = accepted else {
-                return Ok(NewtonStatus::LineSearchFailed);
+            let (alpha, e_new) = match accepted {
+                Some(step) => step,
+                // Below the gradient tolerance no descent is measurable in round-off (e.g.
+                // E ≈ 0 at a relaxed but unpinned state): keep the point and let the
+                // small-gradient-with-shift counter decide (UnderConstrained), instead of
+                // calling a numerically converged state a line-search failure.
+                None if tiny => (0.0, e),
+                None => return Ok(NewtonStatus::LineSearchFailed),
             };
             if gd_step {
                 consecutive_gd += 1;
@@ -794,8 +812,7 @@ impl NewtonSolver {
             // step component is exactly 0 while the pattern, and the symbolic analysis, stay.
             let (cp, ri) = (sp.col_ptr(), sp.row_idx());
             for c in 0..sp.n() {
-                for s in cp[c]..cp[c + 1] {
-                    let r = ri[s];
+                for (s, &r) in ri.iter().enumerate().take(cp[c + 1]).skip(cp[c]) {
                     if ws.sub_active[r] || ws.sub_active[c] {
                         ws.h_sub[s] = if r == c { 1.0 } else { 0.0 };
                         ws.m_sub[s] = 0.0;
@@ -822,8 +839,9 @@ impl NewtonSolver {
             };
             if stale {
                 let t1 = Instant::now();
-                let hn = power_norm(sp, &ws.h_sub, &ws.sub_active, &mut ws.t1, &mut ws.t2, opts);
-                let mn = power_norm(sp, &ws.m_sub, &ws.sub_active, &mut ws.t1, &mut ws.t2, opts);
+                let (mask, b1, b2, b3) = (&ws.sub_active, &mut ws.t1, &mut ws.t2, &mut ws.v_sub);
+                let hn = lanczos_norm(sp, &ws.h_sub, mask, b1, b2, b3, opts);
+                let mn = lanczos_norm(sp, &ws.m_sub, mask, b1, b2, b3, opts);
                 shift.scale = if hn > 0.0 && mn > 0.0 { hn / mn } else { 1.0 };
                 shift.trace_at_estimate = Some(tr);
                 report.timings.norm_estimates += t1.elapsed();
@@ -969,7 +987,9 @@ impl NewtonSolver {
             let roundoff = (a * gd).abs() < 1e-8 * e0.abs() && e - e0 <= 1e-10 * e0.abs();
             if e.is_finite() && (armijo || roundoff) {
                 for (k, &i) in st.sub.to_full().iter().enumerate() {
-                    if !ws.active[i] && ws.lb[i].is_finite() && ws.x[i] + a * ws.d_full[i] <= ws.lb[i]
+                    if !ws.active[i]
+                        && ws.lb[i].is_finite()
+                        && ws.x[i] + a * ws.d_full[i] <= ws.lb[i]
                     {
                         ws.active[i] = true;
                         ws.sub_active[k] = true;
@@ -984,48 +1004,714 @@ impl NewtonSolver {
     }
 }
 
-/// Largest-magnitude eigenvalue estimate of a symmetric matrix by power iteration (relative
-/// tolerance `opts.norm_estimate_tol`); `mask` marks rows excluded from the estimate.
-fn power_norm(
+/// Largest-magnitude eigenvalue `‖A‖₂` of a symmetric matrix by Lanczos iteration; `mask`
+/// marks rows excluded from the estimate. Stops when the extreme Ritz values change by less
+/// than a tenth of `opts.norm_estimate_tol` (the margin keeps the *error*, not just the last
+/// change, below the tolerance). Uses the three caller-owned vectors and no allocation.
+fn lanczos_norm(
     sp: &SymmetricPattern,
     values: &[f64],
     mask: &[bool],
-    v: &mut [f64],
-    w: &mut [f64],
+    buf_a: &mut [f64],
+    buf_b: &mut [f64],
+    buf_c: &mut [f64],
     opts: &NewtonOptions,
 ) -> f64 {
-    for (k, x) in v.iter_mut().enumerate() {
+    const MAX_LANCZOS: usize = 64;
+    let mut alphas = [0.0_f64; MAX_LANCZOS];
+    let mut betas = [0.0_f64; MAX_LANCZOS];
+    let (mut q_prev, mut q, mut w) = (buf_a, buf_b, buf_c);
+    for (k, x) in q.iter_mut().enumerate() {
         *x = if mask[k] {
             0.0
         } else {
             1.0 + 0.5 * (0.9 * k as f64 + 0.1).cos()
         };
     }
-    let nv = norm2(v);
-    if nv == 0.0 {
+    let nq = norm2(q);
+    if nq == 0.0 {
         return 0.0;
     }
-    v.iter_mut().for_each(|x| *x /= nv);
+    q.iter_mut().for_each(|x| *x /= nq);
+    q_prev.fill(0.0);
+    let mut beta_prev = 0.0;
     let mut est = 0.0;
-    for _ in 0..MAX_POWER_ITERS {
-        sp.sym_matvec(values, v, w);
+    for j in 0..MAX_LANCZOS {
+        sp.sym_matvec(values, q, w);
         for (x, &m) in w.iter_mut().zip(mask) {
             if m {
                 *x = 0.0;
             }
         }
-        let nw = norm2(w);
-        if !(nw > 0.0 && nw.is_finite()) {
-            return if nw.is_finite() { 0.0 } else { est };
+        let alpha = dot(q, w);
+        for ((x, &a), &b) in w.iter_mut().zip(q.iter()).zip(q_prev.iter()) {
+            *x -= alpha * a + beta_prev * b;
         }
-        let converged = (nw - est).abs() <= opts.norm_estimate_tol * nw;
-        est = nw;
-        for (x, y) in v.iter_mut().zip(w.iter()) {
-            *x = y / nw;
+        let beta = norm2(w);
+        alphas[j] = alpha;
+        let new_est = tridiagonal_abs_max(&alphas[..=j], &betas[..j]);
+        if !new_est.is_finite() {
+            return est;
         }
-        if converged {
+        let converged = j > 0 && (new_est - est).abs() <= 0.1 * opts.norm_estimate_tol * new_est;
+        est = new_est;
+        if converged || !(beta > 1e-14 * est.max(f64::MIN_POSITIVE)) {
             break;
         }
+        betas[j] = beta;
+        std::mem::swap(&mut q_prev, &mut q);
+        std::mem::swap(&mut q, &mut w);
+        q.iter_mut().for_each(|x| *x /= beta);
+        beta_prev = beta;
     }
     est
+}
+
+/// `max |λ|` of the symmetric tridiagonal matrix (diagonal `a`, off-diagonal `b`), by Sturm
+/// bisection for the two extreme eigenvalues (no allocation).
+fn tridiagonal_abs_max(a: &[f64], b: &[f64]) -> f64 {
+    let k = a.len();
+    // Number of eigenvalues below x (Sturm sequence of the LDLᵀ pivots of T − xI).
+    let count_below = |x: f64| -> usize {
+        let mut cnt = 0;
+        let mut d = 1.0;
+        for i in 0..k {
+            let off = if i > 0 { b[i - 1] * b[i - 1] / d } else { 0.0 };
+            d = a[i] - x - off;
+            if d == 0.0 {
+                d = -f64::EPSILON * (a[i].abs() + x.abs() + f64::MIN_POSITIVE);
+            }
+            if d < 0.0 {
+                cnt += 1;
+            }
+        }
+        cnt
+    };
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for i in 0..k {
+        let r =
+            if i > 0 { b[i - 1].abs() } else { 0.0 } + if i < b.len() { b[i].abs() } else { 0.0 };
+        lo = lo.min(a[i] - r);
+        hi = hi.max(a[i] + r);
+    }
+    let bisect = |target: usize| -> f64 {
+        // Smallest x with count_below(x) ≥ target, i.e. the target-th eigenvalue (1-based).
+        let (mut l, mut h) = (lo, hi);
+        for _ in 0..200 {
+            let mid = 0.5 * (l + h);
+            if mid <= l || mid >= h {
+                break;
+            }
+            if count_below(mid) >= target {
+                h = mid;
+            } else {
+                l = mid;
+            }
+        }
+        0.5 * (l + h)
+    };
+    let lmin = bisect(1);
+    let lmax = bisect(k);
+    lmin.abs().max(lmax.abs())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, DVector};
+
+    type EnergyFn = Box<dyn Fn(&[f64]) -> f64>;
+    type GradFn = Box<dyn Fn(&[f64], &mut [f64])>;
+    /// Calls the sink with (i, j, value) for each unordered Hessian pair (i ≤ j) once.
+    type HessFn = Box<dyn Fn(&[f64], &mut dyn FnMut(usize, usize, f64))>;
+
+    /// A synthetic problem defined by closures, with an identity (or absent) metric.
+    struct TestProblem {
+        x: Vec<f64>,
+        pattern: SymmetricPattern,
+        energy: EnergyFn,
+        grad: GradFn,
+        hess: HessFn,
+        lb: Option<Vec<f64>>,
+        identity_metric: bool,
+        infinite_evals: usize,
+        begin_calls: usize,
+    }
+
+    impl TestProblem {
+        fn new(
+            x0: Vec<f64>,
+            entries: Vec<(usize, usize)>,
+            energy: EnergyFn,
+            grad: GradFn,
+            hess: HessFn,
+        ) -> Self {
+            let n = x0.len();
+            Self {
+                x: x0,
+                pattern: SymmetricPattern::from_entries(n, entries).unwrap(),
+                energy,
+                grad,
+                hess,
+                lb: None,
+                identity_metric: true,
+                infinite_evals: 0,
+                begin_calls: 0,
+            }
+        }
+    }
+
+    impl Problem for TestProblem {
+        fn num_vars(&self) -> usize {
+            self.x.len()
+        }
+        fn vars(&self) -> &[f64] {
+            &self.x
+        }
+        fn set_vars(&mut self, x: &[f64]) {
+            self.x.copy_from_slice(x);
+        }
+        fn begin_iteration(&mut self) {
+            self.begin_calls += 1;
+        }
+        fn energy(&mut self) -> f64 {
+            let e = (self.energy)(&self.x);
+            if !e.is_finite() {
+                self.infinite_evals += 1;
+            }
+            e
+        }
+        fn gradient(&mut self, g: &mut [f64]) {
+            (self.grad)(&self.x, g);
+        }
+        fn hessian_pattern(&self) -> &SymmetricPattern {
+            &self.pattern
+        }
+        fn hessian_values(&mut self, values: &mut [f64]) {
+            let p = &self.pattern;
+            (self.hess)(&self.x, &mut |i, j, v| {
+                let s = p.slot(i, j).expect("entry in pattern");
+                values[s] += v;
+            });
+        }
+        fn metric_values(&mut self, values: &mut [f64]) {
+            if self.identity_metric {
+                for k in 0..self.pattern.n() {
+                    values[self.pattern.diag_slot(k)] = 1.0;
+                }
+            }
+        }
+        fn lower_bounds(&self) -> Option<&[f64]> {
+            self.lb.as_deref()
+        }
+        fn characteristic_length(&self) -> f64 {
+            1.0
+        }
+    }
+
+    fn opts(grad_tol: f64, niter: usize) -> NewtonOptions {
+        NewtonOptions {
+            grad_tol,
+            niter,
+            ..NewtonOptions::default()
+        }
+    }
+
+    /// φ(s) = ½(s−1)² + ¼(s−1)⁴: a convex nonlinear spring of rest length 1.
+    fn phi(s: f64) -> (f64, f64, f64) {
+        let u = s - 1.0;
+        (
+            0.5 * u * u + 0.25 * u.powi(4),
+            u + u.powi(3),
+            1.0 + 3.0 * u * u,
+        )
+    }
+
+    /// Chain of `n` nodes on a line with springs φ between neighbours (translation invariant).
+    fn spring_chain(x0: Vec<f64>) -> TestProblem {
+        let n = x0.len();
+        let entries = (0..n - 1).map(|i| (i, i + 1)).collect();
+        TestProblem::new(
+            x0,
+            entries,
+            Box::new(|x| x.windows(2).map(|w| phi(w[1] - w[0]).0).sum()),
+            Box::new(|x, g| {
+                for i in 0..x.len() - 1 {
+                    let d = phi(x[i + 1] - x[i]).1;
+                    g[i] -= d;
+                    g[i + 1] += d;
+                }
+            }),
+            Box::new(|x, h| {
+                for i in 0..x.len() - 1 {
+                    let k = phi(x[i + 1] - x[i]).2;
+                    h(i, i, k);
+                    h(i + 1, i + 1, k);
+                    h(i, i + 1, -k);
+                }
+            }),
+        )
+    }
+
+    /// E = ½ Σ a_i (x_i − c_i)²: Newton must land on c in exactly one step.
+    #[test]
+    fn convex_separable_quadratic_converges_in_one_iteration() {
+        let n = 50;
+        let a: Vec<f64> = (0..n).map(|i| 1.0 + 99.0 * (i as f64 / n as f64)).collect();
+        let c: Vec<f64> = (0..n).map(|i| (0.3 * i as f64).sin()).collect();
+        let (a1, c1, a2, c2, a3) = (a.clone(), c.clone(), a.clone(), c.clone(), a.clone());
+        let mut p = TestProblem::new(
+            vec![0.0; n],
+            vec![],
+            Box::new(move |x| {
+                x.iter()
+                    .zip(&a1)
+                    .zip(&c1)
+                    .map(|((x, a), c)| 0.5 * a * (x - c) * (x - c))
+                    .sum()
+            }),
+            Box::new(move |x, g| {
+                for i in 0..x.len() {
+                    g[i] = a2[i] * (x[i] - c2[i]);
+                }
+            }),
+            Box::new(move |x, h| {
+                for i in 0..x.len() {
+                    h(i, i, a3[i]);
+                }
+            }),
+        );
+        let mut solver = NewtonSolver::new();
+        let r = solver.solve(&mut p, &[], &opts(1e-10, 20)).unwrap();
+        assert_eq!(r.status, NewtonStatus::Converged);
+        assert_eq!(r.iterations, 1);
+        assert_eq!(r.shifts[0], 0.0);
+        // One exact Newton step on a diagonal quadratic: x = c up to one rounding of a/a.
+        for i in 0..n {
+            assert!((p.x[i] - c[i]).abs() < 1e-14, "{} vs {}", p.x[i], c[i]);
+        }
+        // Restarting at the minimiser: converged after 0 iterations (one probe factorisation).
+        let r = solver.solve(&mut p, &[], &opts(1e-10, 20)).unwrap();
+        assert_eq!((r.status, r.iterations), (NewtonStatus::Converged, 0));
+        assert_eq!(solver.symbolic_analyses(), 1);
+    }
+
+    /// Chain with both ends fixed at 0 and L: the minimiser stretches every spring equally,
+    /// x_i = i·L/(n−1). Fixed variables must not move at all. 31 solves reuse one analysis.
+    #[test]
+    fn nonlinear_spring_chain_with_fixed_ends() {
+        let n = 40;
+        let len = 60.0;
+        let x0: Vec<f64> = (0..n)
+            .map(|i| {
+                let t = i as f64 / (n - 1) as f64;
+                if i == n - 1 {
+                    len
+                } else {
+                    t * len * 0.5 + 0.8 * (7.0 * t).sin()
+                }
+            })
+            .collect();
+        let mut p = spring_chain(x0);
+        let fixed = [0, n - 1];
+        let mut solver = NewtonSolver::new();
+        let r = solver.solve(&mut p, &fixed, &opts(1e-11, 100)).unwrap();
+        assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
+        assert_eq!(p.x[0], 0.0);
+        assert_eq!(p.x[n - 1], len);
+        // ‖g‖ < 1e-11 and the chain's smallest stiffness eigenvalue ≳ k_min·π²/n² ≈ 6e-3
+        // bound the position error by ~2e-9; allow 1e-8.
+        for i in 0..n {
+            let exact = i as f64 * len / (n - 1) as f64;
+            assert!(
+                (p.x[i] - exact).abs() < 1e-8,
+                "x[{i}] = {} vs {exact}",
+                p.x[i]
+            );
+        }
+        assert!(r.iterations <= 15, "{} iterations", r.iterations);
+        assert_eq!(p.begin_calls, r.iterations + 1);
+        // Continuation-like reuse: move the end 30 times; the analysis is never redone.
+        for step in 1..=30 {
+            let mut x = p.x.clone();
+            x[n - 1] = len + step as f64;
+            p.set_vars(&x);
+            let r = solver.solve(&mut p, &fixed, &opts(1e-11, 100)).unwrap();
+            assert!(r.converged());
+            let exact = (len + step as f64) / (n - 1) as f64;
+            assert!((p.x[1] - exact).abs() < 1e-8);
+        }
+        assert_eq!(solver.symbolic_analyses(), 1);
+    }
+
+    /// Extended Rosenbrock function (Moré–Garbow–Hillstrom: independent 2-D Rosenbrock pairs
+    /// 100(x_{2i+1} − x_{2i}²)² + (1 − x_{2i})², a sparse block pattern) from the classic start
+    /// (−1.2, 1, ...): nonconvex, needs shifts and backtracking; unique minimiser all ones.
+    /// (The *chained* variant has a second local minimum near x_0 ≈ −1, hence this one.)
+    #[test]
+    fn rosenbrock_chain_needs_line_search_and_converges() {
+        let n = 10;
+        let x0: Vec<f64> = (0..n)
+            .map(|i| if i % 2 == 0 { -1.2 } else { 1.0 })
+            .collect();
+        let entries = (0..n / 2).map(|i| (2 * i, 2 * i + 1)).collect();
+        let mut p = TestProblem::new(
+            x0,
+            entries,
+            Box::new(|x| {
+                x.chunks(2)
+                    .map(|w| 100.0 * (w[1] - w[0] * w[0]).powi(2) + (1.0 - w[0]).powi(2))
+                    .sum()
+            }),
+            Box::new(|x, g| {
+                for i in (0..x.len()).step_by(2) {
+                    let r = x[i + 1] - x[i] * x[i];
+                    g[i] += -400.0 * r * x[i] - 2.0 * (1.0 - x[i]);
+                    g[i + 1] += 200.0 * r;
+                }
+            }),
+            Box::new(|x, h| {
+                for i in (0..x.len()).step_by(2) {
+                    let r = x[i + 1] - x[i] * x[i];
+                    h(i, i, -400.0 * r + 800.0 * x[i] * x[i] + 2.0);
+                    h(i, i + 1, -400.0 * x[i]);
+                    h(i + 1, i + 1, 200.0);
+                }
+            }),
+        );
+        let mut backtracked = false;
+        let mut solver = NewtonSolver::new();
+        let r = solver
+            .solve_observed(&mut p, &[], &opts(1e-10, 200), &mut |info| {
+                backtracked |= info.step_length < 1.0;
+            })
+            .unwrap();
+        assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
+        assert!(backtracked, "this start needs the line search");
+        // Minimiser's Hessian has smallest eigenvalue ~0.4 (dense check below), so
+        // ‖x − 1‖ ≲ ‖g‖/0.4 < 1e-9; allow 1e-8.
+        for &xi in &p.x {
+            assert!((xi - 1.0).abs() < 1e-8, "{xi}");
+        }
+        let mut h = DMatrix::<f64>::zeros(n, n);
+        (p.hess)(&p.x, &mut |i, j, v| {
+            h[(i, j)] += v;
+            if i != j {
+                h[(j, i)] += v;
+            }
+        });
+        assert!(h.symmetric_eigen().eigenvalues.min() > 0.1);
+    }
+
+    /// E = ½(x0 − c0)² + ½(x1 − c1)² + ½k(x0 − x1)² with x0 ≥ 0 and c0 < 0: the constrained
+    /// minimiser has x0 = 0 (active) and x1 = c1/(1 + k).
+    #[test]
+    fn lower_bound_active_at_the_minimiser() {
+        let (c0, c1, k) = (-1.0, 2.0, 0.5);
+        let mut p = TestProblem::new(
+            vec![3.0, -1.0],
+            vec![(0, 1)],
+            Box::new(move |x| {
+                0.5 * (x[0] - c0).powi(2)
+                    + 0.5 * (x[1] - c1).powi(2)
+                    + 0.5 * k * (x[0] - x[1]).powi(2)
+            }),
+            Box::new(move |x, g| {
+                g[0] = (x[0] - c0) + k * (x[0] - x[1]);
+                g[1] = (x[1] - c1) - k * (x[0] - x[1]);
+            }),
+            Box::new(move |_, h| {
+                h(0, 0, 1.0 + k);
+                h(1, 1, 1.0 + k);
+                h(0, 1, -k);
+            }),
+        );
+        p.lb = Some(vec![0.0, f64::NEG_INFINITY]);
+        let r = NewtonSolver::new()
+            .solve(&mut p, &[], &opts(1e-12, 50))
+            .unwrap();
+        assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
+        assert_eq!(r.active_bounds, 1);
+        assert_eq!(p.x[0], 0.0);
+        // Exact arithmetic gives c1/(1+k); a quadratic needs only round-off tolerance.
+        assert!((p.x[1] - c1 / (1.0 + k)).abs() < 1e-12, "{}", p.x[1]);
+    }
+
+    /// Same energy with c0 = 2 > 0, starting on the bound x0 = 0: the bound must release and
+    /// the unconstrained minimiser (solution of the 2×2 system) must be reached.
+    #[test]
+    fn lower_bound_releases() {
+        let (c0, c1, k) = (2.0, -1.0, 0.5);
+        let mut p = TestProblem::new(
+            vec![0.0, -1.0 / (1.0 + k)],
+            vec![(0, 1)],
+            Box::new(move |x| {
+                0.5 * (x[0] - c0).powi(2)
+                    + 0.5 * (x[1] - c1).powi(2)
+                    + 0.5 * k * (x[0] - x[1]).powi(2)
+            }),
+            Box::new(move |x, g| {
+                g[0] = (x[0] - c0) + k * (x[0] - x[1]);
+                g[1] = (x[1] - c1) - k * (x[0] - x[1]);
+            }),
+            Box::new(move |_, h| {
+                h(0, 0, 1.0 + k);
+                h(1, 1, 1.0 + k);
+                h(0, 1, -k);
+            }),
+        );
+        p.lb = Some(vec![0.0, f64::NEG_INFINITY]);
+        let r = NewtonSolver::new()
+            .solve(&mut p, &[], &opts(1e-12, 50))
+            .unwrap();
+        assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
+        assert_eq!(r.active_bounds, 0);
+        let h = DMatrix::from_row_slice(2, 2, &[1.0 + k, -k, -k, 1.0 + k]);
+        let x = h.lu().solve(&DVector::from_vec(vec![c0, c1])).unwrap();
+        assert!((p.x[0] - x[0]).abs() < 1e-12 && (p.x[1] - x[1]).abs() < 1e-12);
+    }
+
+    /// E = x⁴/4 − x²/2 + x + ½(y − x)² has a single minimiser, x = y = the real root of
+    /// x³ − x + 1 = 0; the start x = 0.1 has an indefinite Hessian.
+    #[test]
+    fn nonconvex_start_uses_shifts_and_reaches_the_minimum() {
+        let mut p = TestProblem::new(
+            vec![0.1, 0.1],
+            vec![(0, 1)],
+            Box::new(|x| {
+                x[0].powi(4) / 4.0 - x[0] * x[0] / 2.0 + x[0] + 0.5 * (x[1] - x[0]).powi(2)
+            }),
+            Box::new(|x, g| {
+                g[0] = x[0].powi(3) - x[0] + 1.0 - (x[1] - x[0]);
+                g[1] = x[1] - x[0];
+            }),
+            Box::new(|x, h| {
+                h(0, 0, 3.0 * x[0] * x[0] - 1.0 + 1.0);
+                h(0, 1, -1.0);
+                h(1, 1, 1.0);
+            }),
+        );
+        let r = NewtonSolver::new()
+            .solve(&mut p, &[], &opts(1e-12, 100))
+            .unwrap();
+        assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
+        assert!(r.shifts[0] > 0.0, "start must need a shift: {:?}", r.shifts);
+        assert_eq!(*r.shifts.last().unwrap(), 0.0);
+        // Real root of x³ − x + 1 (Cardano): −(∛((9+√69)/18) + ∛((9−√69)/18)).
+        let s69 = 69f64.sqrt();
+        let root = -(((9.0 + s69) / 18.0).cbrt() + ((9.0 - s69) / 18.0).cbrt());
+        assert!(
+            (p.x[0] - root).abs() < 1e-12 && (p.x[1] - root).abs() < 1e-12,
+            "{:?}",
+            p.x
+        );
+    }
+
+    fn double_well() -> TestProblem {
+        // E = (x² − 1)²/4 + y²/2: saddle at the origin, minima at (±1, 0).
+        TestProblem::new(
+            vec![0.0, 0.0],
+            vec![],
+            Box::new(|x| (x[0] * x[0] - 1.0).powi(2) / 4.0 + x[1] * x[1] / 2.0),
+            Box::new(|x, g| {
+                g[0] = x[0].powi(3) - x[0];
+                g[1] = x[1];
+            }),
+            Box::new(|x, h| {
+                h(0, 0, 3.0 * x[0] * x[0] - 1.0);
+                h(1, 1, 1.0);
+            }),
+        )
+    }
+
+    /// Starting exactly at the saddle (zero gradient): only the negative-curvature step can
+    /// leave it; the solver must end at a minimum (±1, 0), and never report convergence at
+    /// the saddle when the step is disabled.
+    #[test]
+    fn saddle_start_escapes_with_negative_curvature_step() {
+        let mut p = double_well();
+        let r = NewtonSolver::new()
+            .solve(&mut p, &[], &opts(1e-12, 100))
+            .unwrap();
+        assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
+        assert!(r.nc_steps >= 1);
+        assert!(
+            (p.x[0].abs() - 1.0).abs() < 1e-12 && p.x[1].abs() < 1e-12,
+            "{:?}",
+            p.x
+        );
+        let mut p = double_well();
+        let o = NewtonOptions {
+            negative_curvature: false,
+            ..opts(1e-12, 100)
+        };
+        let r = NewtonSolver::new().solve(&mut p, &[], &o).unwrap();
+        assert_ne!(r.status, NewtonStatus::Converged);
+        assert_eq!(p.x, vec![0.0, 0.0]);
+    }
+
+    /// Unpinned spring chain: translation null space. The springs do relax (all lengths 1),
+    /// but every factorisation needs a shift, so the status is UnderConstrained, never
+    /// Converged (VALIDATION.md §5).
+    #[test]
+    fn translation_null_space_reports_under_constrained() {
+        let n = 30;
+        let x0: Vec<f64> = (0..n)
+            .map(|i| 1.3 * i as f64 + 0.2 * (i as f64).sin())
+            .collect();
+        let mut p = spring_chain(x0);
+        let r = NewtonSolver::new()
+            .solve(&mut p, &[], &opts(1e-10, 200))
+            .unwrap();
+        assert_eq!(r.status, NewtonStatus::UnderConstrained, "{r:?}");
+        assert!(r.shifts.iter().all(|&t| t > 0.0));
+        for w in p.x.windows(2) {
+            assert!((w[1] - w[0] - 1.0).abs() < 1e-9);
+        }
+        // With an iteration budget too short for the patience, it is IndefiniteAtEnd or a
+        // plain iteration limit — still not Converged.
+        let mut p = spring_chain((0..n).map(|i| 1.3 * i as f64).collect());
+        let r = NewtonSolver::new()
+            .solve(&mut p, &[], &opts(1e-10, 3))
+            .unwrap();
+        assert_ne!(r.status, NewtonStatus::Converged);
+        // Pinning one node removes the null space: converged.
+        let r = NewtonSolver::new()
+            .solve(&mut p, &[0], &opts(1e-10, 200))
+            .unwrap();
+        assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
+    }
+
+    /// E = x − ln x (+∞ for x ≤ 0), minimiser x = 1. From x = 10 the full Newton step lands
+    /// at x = −80: the line search must backtrack through infinite energies.
+    #[test]
+    fn infinite_energy_region_is_backtracked() {
+        let mut p = TestProblem::new(
+            vec![10.0],
+            vec![],
+            Box::new(|x| {
+                if x[0] > 0.0 {
+                    x[0] - x[0].ln()
+                } else {
+                    f64::INFINITY
+                }
+            }),
+            Box::new(|x, g| g[0] = 1.0 - 1.0 / x[0]),
+            Box::new(|x, h| h(0, 0, 1.0 / (x[0] * x[0]))),
+        );
+        let r = NewtonSolver::new()
+            .solve(&mut p, &[], &opts(1e-12, 100))
+            .unwrap();
+        assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
+        assert!(p.infinite_evals >= 1);
+        // g = 1 − 1/x < 1e-12 ⇒ |x − 1| < ~1e-12.
+        assert!((p.x[0] - 1.0).abs() < 1e-11, "{}", p.x[0]);
+    }
+
+    /// factorize_free_hessian + solve_with_last_factor solve H_ff y = r_f exactly (dense LU as
+    /// the oracle); fixed entries come back as 0.
+    #[test]
+    fn last_factor_solves_the_free_block() {
+        let n = 12;
+        let x0: Vec<f64> = (0..n).map(|i| 1.1 * i as f64).collect();
+        let mut p = spring_chain(x0);
+        let fixed = [0usize, 7];
+        let mut solver = NewtonSolver::new();
+        let tau = solver
+            .factorize_free_hessian(&mut p, &fixed, &NewtonOptions::default())
+            .unwrap();
+        assert_eq!(tau, 0.0);
+        let mut h = DMatrix::<f64>::zeros(n, n);
+        (p.hess)(&p.x, &mut |i, j, v| {
+            h[(i, j)] += v;
+            if i != j {
+                h[(j, i)] += v;
+            }
+        });
+        let free: Vec<usize> = (0..n).filter(|i| !fixed.contains(i)).collect();
+        let hff = DMatrix::from_fn(free.len(), free.len(), |a, b| h[(free[a], free[b])]);
+        let mut rhs: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).cos()).collect();
+        let rf = DVector::from_iterator(free.len(), free.iter().map(|&i| rhs[i]));
+        let y = hff.lu().solve(&rf).unwrap();
+        solver.solve_with_last_factor(&mut rhs).unwrap();
+        assert_eq!((rhs[0], rhs[7]), (0.0, 0.0));
+        // Condition number of this 10×10 chain block is O(100): 1e-12 relative is ample.
+        for (a, &i) in free.iter().enumerate() {
+            assert!(
+                (rhs[i] - y[a]).abs() < 1e-12 * y.amax(),
+                "{} vs {}",
+                rhs[i],
+                y[a]
+            );
+        }
+        assert!(solver.solve_with_last_factor(&mut [0.0; 3]).is_err());
+    }
+
+    /// The Lanczos norm estimate is within its 1e-2 tolerance of the exact spectral
+    /// norm (dense symmetric eigen-decomposition as the oracle), for an indefinite matrix.
+    #[test]
+    fn lanczos_norm_matches_dense_spectral_norm() {
+        let n = 40;
+        let mut entries = Vec::new();
+        for i in 0..n {
+            entries.push((i, i));
+            if i + 1 < n {
+                entries.push((i, i + 1));
+            }
+            if i + 5 < n {
+                entries.push((i, i + 5));
+            }
+        }
+        let p = SymmetricPattern::from_entries(n, entries).unwrap();
+        let mut v = vec![0.0; p.nnz()];
+        let mut dense = DMatrix::<f64>::zeros(n, n);
+        for c in 0..n {
+            for s in p.col_ptr()[c]..p.col_ptr()[c + 1] {
+                let r = p.row_idx()[s];
+                let val = ((r * 7 + c * 3) as f64).sin() * if r == c { 3.0 } else { 1.0 };
+                v[s] = val;
+                dense[(r, c)] = val;
+                dense[(c, r)] = val;
+            }
+        }
+        let exact = dense.symmetric_eigen().eigenvalues.amax();
+        let mask = vec![false; n];
+        let (mut a, mut b, mut c) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let est = lanczos_norm(
+            &p,
+            &v,
+            &mask,
+            &mut a,
+            &mut b,
+            &mut c,
+            &NewtonOptions::default(),
+        );
+        println!("Lanczos ‖A‖₂ estimate {est} vs exact {exact}");
+        // The spec's tolerance (1e-2 relative). Ritz values lie inside the spectrum, so the
+        // estimate is also a lower bound up to round-off.
+        assert!(
+            est <= exact * (1.0 + 1e-10) && est > (1.0 - 1e-2) * exact,
+            "{est} vs {exact}"
+        );
+    }
+
+    #[test]
+    fn invalid_input_is_an_error_not_a_panic() {
+        let mut p = spring_chain(vec![0.0, 1.0, 2.0]);
+        let mut s = NewtonSolver::new();
+        assert!(matches!(
+            s.solve(&mut p, &[5], &NewtonOptions::default()),
+            Err(SolveError::FixedIndexOutOfRange { index: 5, n: 3 })
+        ));
+        let bad = NewtonOptions {
+            armijo_c1: 2.0,
+            ..NewtonOptions::default()
+        };
+        assert!(s.solve(&mut p, &[], &bad).is_err());
+        // Everything fixed: trivially converged, state untouched.
+        let r = s
+            .solve(&mut p, &[0, 1, 2], &NewtonOptions::default())
+            .unwrap();
+        assert_eq!((r.status, r.iterations), (NewtonStatus::Converged, 0));
+    }
 }

@@ -9,9 +9,14 @@
 //! diagonals for bound-active variables into the same pattern; a missing diagonal would change
 //! the pattern, and with it the symbolic analysis, from one iteration to the next.
 
+// `!(a > b)` is used on purpose throughout: it is also true when a value is NaN, which must
+// count as failure (a NaN pivot, energy or tolerance). Index loops mirror the CSC formulas
+// (col_ptr ranges) more clearly than iterator chains.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
-use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::linalg::cholesky::llt::factor::LltError;
+use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymbolicCholeskyRaw, SymmetricOrdering,
@@ -310,13 +315,8 @@ impl SparseCholesky {
     /// Symbolic analysis (AMD ordering, elimination tree, supernodes) of `pattern`.
     pub fn analyze(pattern: &SymmetricPattern) -> Result<Self, SparseError> {
         let n = pattern.n();
-        let sym = SymbolicSparseColMatRef::new_checked(
-            n,
-            n,
-            pattern.col_ptr(),
-            None,
-            pattern.row_idx(),
-        );
+        let sym =
+            SymbolicSparseColMatRef::new_checked(n, n, pattern.col_ptr(), None, pattern.row_idx());
         let symbolic = factorize_symbolic_cholesky(
             sym,
             Side::Upper,
@@ -651,7 +651,11 @@ mod tests {
             let err = check_reconstruction(&a, &mut chol);
             assert!(err.is_finite());
         }
-        assert_eq!(saw, [true, true], "both factorisation kinds should be tested");
+        assert_eq!(
+            saw,
+            [true, true],
+            "both factorisation kinds should be tested"
+        );
     }
 
     #[test]
@@ -664,7 +668,10 @@ mod tests {
             let (p, v) = to_sparse(&ind);
             let mut chol = SparseCholesky::analyze(&p).unwrap();
             let r = chol.factorize(&p, &v, 0.0);
-            assert!(matches!(r, Err(SparseError::NotPositiveDefinite { .. })), "{r:?}");
+            assert!(
+                matches!(r, Err(SparseError::NotPositiveDefinite { .. })),
+                "{r:?}"
+            );
             assert!(!chol.is_factored());
             let mut rhs = vec![1.0; n];
             assert_eq!(chol.solve_in_place(&mut rhs), Err(SparseError::NotFactored));
@@ -674,7 +681,10 @@ mod tests {
             let (p, v) = to_sparse(&s);
             let mut chol = SparseCholesky::analyze(&p).unwrap();
             let r = chol.factorize(&p, &v, 1e-13);
-            assert!(matches!(r, Err(SparseError::NotPositiveDefinite { .. })), "{r:?}");
+            assert!(
+                matches!(r, Err(SparseError::NotPositiveDefinite { .. })),
+                "{r:?}"
+            );
         }
         // Path-graph Laplacian (translation null space), n = 200.
         let n = 200;
