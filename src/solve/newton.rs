@@ -50,6 +50,9 @@ pub enum SolveError {
     /// `solve_with_last_factor` without a valid factorisation.
     #[error("no factorisation available: call factorize_free_hessian or solve first")]
     NoFactorization,
+    /// The Hessian could not be factorised: the shift overflowed or the values were invalid.
+    #[error("free Hessian could not be factorised ({0:?})")]
+    FactorizationFailed(NewtonStatus),
     /// Failure inside the sparse layer other than "not positive definite".
     #[error(transparent)]
     Sparse(#[from] SparseError),
@@ -438,10 +441,37 @@ impl NewtonSolver {
         match self.assemble_and_factor(problem, opts, &mut shift, &mut report_sink) {
             Ok(tau) => Ok(tau),
             Err(Stop::Error(e)) => Err(e),
-            Err(Stop::Status(_)) => Err(SolveError::Sparse(SparseError::NotPositiveDefinite {
-                pivot: None,
-            })),
+            Err(Stop::Status(status)) => Err(SolveError::FactorizationFailed(status)),
         }
+    }
+
+    /// First-order sensitivity of the free variables to the fixed variable `column`:
+    /// `out_f = −(H_ff + τ s M_ff)⁻¹ H_{f,column}` (MATH.md §7.7 prediction), with the Hessian
+    /// values and the factorisation of the last assembly (`τ` = [`NewtonSolver::last_shift`],
+    /// 0 at a stable equilibrium). `out` is full-length; non-free entries are set to 0.
+    ///
+    /// A continuation calls this after a converged solve (or after
+    /// [`NewtonSolver::factorize_free_hessian`]) and predicts `x_f += out_f · Δ`.
+    pub fn first_order_sensitivity(
+        &mut self,
+        column: usize,
+        out: &mut [f64],
+    ) -> Result<(), SolveError> {
+        let st = self.structure.as_ref().ok_or(SolveError::NoFactorization)?;
+        let n = st.full_pattern.n();
+        if column >= n {
+            return Err(SolveError::FixedIndexOutOfRange { index: column, n });
+        }
+        if out.len() != n {
+            return Err(SolveError::DimensionMismatch {
+                what: "output of first_order_sensitivity",
+                expected: n,
+                got: out.len(),
+            });
+        }
+        st.full_pattern.column(&self.ws.h_full, column, out);
+        out.iter_mut().for_each(|v| *v = -*v);
+        self.solve_with_last_factor(out)
     }
 
     /// Solves `(H_ff + τ s M_ff) x_f = rhs_f` with the current factorisation (the last one of
@@ -1713,5 +1743,80 @@ mod tests {
             .solve(&mut p, &[0, 1, 2], &NewtonOptions::default())
             .unwrap();
         assert_eq!((r.status, r.iterations), (NewtonStatus::Converged, 0));
+    }
+
+    /// Quadratic E = ½xᵀAx − bᵀx with variable 3 fixed: the equilibrium x_f(x_3) is affine, so
+    /// the first-order sensitivity must predict a re-solve after moving x_3 exactly (up to the
+    /// solves' round-off), and match the dense formula −A_ff⁻¹ A_f3.
+    #[test]
+    fn first_order_sensitivity_predicts_the_moved_equilibrium() {
+        let n = 8;
+        let mut a = DMatrix::<f64>::zeros(n, n);
+        for i in 0..n {
+            a[(i, i)] = 4.0 + i as f64 * 0.1;
+            if i + 1 < n {
+                a[(i, i + 1)] = -1.0;
+                a[(i + 1, i)] = -1.0;
+            }
+            if i + 3 < n {
+                a[(i, i + 3)] = 0.5;
+                a[(i + 3, i)] = 0.5;
+            }
+        }
+        let b: Vec<f64> = (0..n).map(|i| (i as f64).cos()).collect();
+        let entries = (0..n)
+            .flat_map(|i| (i..n).map(move |j| (i, j)))
+            .filter(|&(i, j)| a[(i, j)] != 0.0)
+            .collect();
+        let (a1, a2, a3, b1, b2) = (a.clone(), a.clone(), a.clone(), b.clone(), b.clone());
+        let mut p = TestProblem::new(
+            vec![0.0; n],
+            entries,
+            Box::new(move |x| {
+                let xv = DVector::from_column_slice(x);
+                0.5 * xv.dot(&(&a1 * &xv)) - xv.dot(&DVector::from_column_slice(&b1))
+            }),
+            Box::new(move |x, g| {
+                let gv = &a2 * DVector::from_column_slice(x) - DVector::from_column_slice(&b2);
+                g.copy_from_slice(gv.as_slice());
+            }),
+            Box::new(move |_, h| {
+                for j in 0..a3.ncols() {
+                    for i in 0..=j {
+                        if a3[(i, j)] != 0.0 {
+                            h(i, j, a3[(i, j)]);
+                        }
+                    }
+                }
+            }),
+        );
+        let fixed = [3usize];
+        let mut solver = NewtonSolver::new();
+        assert!(solver
+            .solve(&mut p, &fixed, &opts(1e-12, 10))
+            .unwrap()
+            .converged());
+        let x0 = p.x.clone();
+        let mut sens = vec![0.0; n];
+        solver.first_order_sensitivity(3, &mut sens).unwrap();
+        assert_eq!(solver.last_shift(), Some(0.0));
+        let delta = 0.25;
+        let mut x = x0.clone();
+        x[3] += delta;
+        p.set_vars(&x);
+        assert!(solver
+            .solve(&mut p, &fixed, &opts(1e-12, 10))
+            .unwrap()
+            .converged());
+        let free: Vec<usize> = (0..n).filter(|&i| i != 3).collect();
+        let aff = DMatrix::from_fn(n - 1, n - 1, |r, c| a[(free[r], free[c])]);
+        let af3 = DVector::from_iterator(n - 1, free.iter().map(|&i| a[(i, 3)]));
+        let dense = -aff.lu().solve(&af3).unwrap();
+        // Well-conditioned 7×7 (diagonally dominant): 1e-12 covers both solves' round-off.
+        for (k, &i) in free.iter().enumerate() {
+            assert!((sens[i] - dense[k]).abs() < 1e-12);
+            assert!((p.x[i] - (x0[i] + delta * sens[i])).abs() < 1e-12);
+        }
+        assert_eq!(sens[3], 0.0);
     }
 }
