@@ -1164,6 +1164,8 @@ mod tests {
         hess: HessFn,
         lb: Option<Vec<f64>>,
         identity_metric: bool,
+        /// Diagonal metric overriding the identity when set.
+        metric_diag: Option<Vec<f64>>,
         infinite_evals: usize,
         begin_calls: usize,
     }
@@ -1185,6 +1187,7 @@ mod tests {
                 hess,
                 lb: None,
                 identity_metric: true,
+                metric_diag: None,
                 infinite_evals: 0,
                 begin_calls: 0,
             }
@@ -1225,7 +1228,11 @@ mod tests {
             });
         }
         fn metric_values(&mut self, values: &mut [f64]) {
-            if self.identity_metric {
+            if let Some(m) = &self.metric_diag {
+                for (k, &v) in m.iter().enumerate() {
+                    values[self.pattern.diag_slot(k)] = v;
+                }
+            } else if self.identity_metric {
                 for k in 0..self.pattern.n() {
                     values[self.pattern.diag_slot(k)] = 1.0;
                 }
@@ -1818,5 +1825,33 @@ mod tests {
             assert!((p.x[i] - (x0[i] + delta * sens[i])).abs() < 1e-12);
         }
         assert_eq!(sens[3], 0.0);
+    }
+
+    /// H = diag(1, −1) with metric diag(1, 0): no shift τ·s·M can fix the second pivot, so
+    /// the schedule must stop at τ > 10⁸⁰ with ShiftOverflow.
+    #[test]
+    fn hopeless_indefiniteness_reports_shift_overflow() {
+        let mut p = TestProblem::new(
+            vec![0.5, 0.5],
+            vec![],
+            Box::new(|x| 0.5 * x[0] * x[0] - 0.5 * x[1] * x[1]),
+            Box::new(|x, g| {
+                g[0] = x[0];
+                g[1] = -x[1];
+            }),
+            Box::new(|_, h| {
+                h(0, 0, 1.0);
+                h(1, 1, -1.0);
+            }),
+        );
+        p.metric_diag = Some(vec![1.0, 0.0]);
+        let r = NewtonSolver::new()
+            .solve(&mut p, &[], &opts(1e-10, 10))
+            .unwrap();
+        assert_eq!(r.status, NewtonStatus::ShiftOverflow);
+        // Attempts: τ = 0, then τ = 1e-8·4^k for every k with 1e-8·4^k ≤ 1e80, i.e.
+        // k ≤ log₄(1e88) = 146.2 → k = 0..=146: 1 + 147 = 148 factorisations.
+        assert_eq!(r.factorizations, 148);
+        assert_eq!(p.x, vec![0.5, 0.5]);
     }
 }
