@@ -753,7 +753,11 @@ impl NewtonSolver {
                 // E ≈ 0 at a relaxed but unpinned state): keep the point and let the
                 // small-gradient-with-shift counter decide (UnderConstrained), instead of
                 // calling a numerically converged state a line-search failure.
-                None if tiny => (0.0, e),
+                None if tiny => {
+                    gd_step = false;
+                    nc = false;
+                    (0.0, e)
+                }
                 None => return Ok(NewtonStatus::LineSearchFailed),
             };
             if gd_step {
