@@ -1250,6 +1250,22 @@ mod tests {
         }
     }
 
+    /// Prints the measured numbers of a solve (visible with --nocapture).
+    fn show(what: &str, r: &NewtonReport) {
+        println!(
+            "{what}: {:?} after {} its ({} factorisations, {} NC, {} GD), E = {:.3e}, \
+             |g_free| = {:.1e}, shifts {:?}",
+            r.status,
+            r.iterations,
+            r.factorizations,
+            r.nc_steps,
+            r.gd_steps,
+            r.energy,
+            r.free_gradient_norm,
+            r.shifts
+        );
+    }
+
     fn opts(grad_tol: f64, niter: usize) -> NewtonOptions {
         NewtonOptions {
             grad_tol,
@@ -1324,6 +1340,7 @@ mod tests {
         );
         let mut solver = NewtonSolver::new();
         let r = solver.solve(&mut p, &[], &opts(1e-10, 20)).unwrap();
+        show("convex_separable_quadratic_converges_in_one_iteration", &r);
         assert_eq!(r.status, NewtonStatus::Converged);
         assert_eq!(r.iterations, 1);
         assert_eq!(r.shifts[0], 0.0);
@@ -1333,6 +1350,7 @@ mod tests {
         }
         // Restarting at the minimiser: converged after 0 iterations (one probe factorisation).
         let r = solver.solve(&mut p, &[], &opts(1e-10, 20)).unwrap();
+        show("convex_separable_quadratic_converges_in_one_iteration", &r);
         assert_eq!((r.status, r.iterations), (NewtonStatus::Converged, 0));
         assert_eq!(solver.symbolic_analyses(), 1);
     }
@@ -1357,6 +1375,7 @@ mod tests {
         let fixed = [0, n - 1];
         let mut solver = NewtonSolver::new();
         let r = solver.solve(&mut p, &fixed, &opts(1e-11, 100)).unwrap();
+        show("nonlinear_spring_chain_with_fixed_ends", &r);
         assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
         assert_eq!(p.x[0], 0.0);
         assert_eq!(p.x[n - 1], len);
@@ -1378,6 +1397,7 @@ mod tests {
             x[n - 1] = len + step as f64;
             p.set_vars(&x);
             let r = solver.solve(&mut p, &fixed, &opts(1e-11, 100)).unwrap();
+            show("nonlinear_spring_chain_with_fixed_ends", &r);
             assert!(r.converged());
             let exact = (len + step as f64) / (n - 1) as f64;
             assert!((p.x[1] - exact).abs() < 1e-8);
@@ -1427,6 +1447,7 @@ mod tests {
                 backtracked |= info.step_length < 1.0;
             })
             .unwrap();
+        show("rosenbrock", &r);
         assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
         assert!(backtracked, "this start needs the line search");
         // Minimiser's Hessian has smallest eigenvalue ~0.4 (dense check below), so
@@ -1471,6 +1492,7 @@ mod tests {
         let r = NewtonSolver::new()
             .solve(&mut p, &[], &opts(1e-12, 50))
             .unwrap();
+        show("lower_bound_active_at_the_minimiser", &r);
         assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
         assert_eq!(r.active_bounds, 1);
         assert_eq!(p.x[0], 0.0);
@@ -1505,6 +1527,7 @@ mod tests {
         let r = NewtonSolver::new()
             .solve(&mut p, &[], &opts(1e-12, 50))
             .unwrap();
+        show("lower_bound_releases", &r);
         assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
         assert_eq!(r.active_bounds, 0);
         let h = DMatrix::from_row_slice(2, 2, &[1.0 + k, -k, -k, 1.0 + k]);
@@ -1535,6 +1558,7 @@ mod tests {
         let r = NewtonSolver::new()
             .solve(&mut p, &[], &opts(1e-12, 100))
             .unwrap();
+        show("nonconvex_start_uses_shifts_and_reaches_the_minimum", &r);
         assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
         assert!(r.shifts[0] > 0.0, "start must need a shift: {:?}", r.shifts);
         assert_eq!(*r.shifts.last().unwrap(), 0.0);
@@ -1574,6 +1598,7 @@ mod tests {
         let r = NewtonSolver::new()
             .solve(&mut p, &[], &opts(1e-12, 100))
             .unwrap();
+        show("saddle_start_escapes_with_negative_curvature_step", &r);
         assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
         assert!(r.nc_steps >= 1);
         assert!(
@@ -1587,6 +1612,7 @@ mod tests {
             ..opts(1e-12, 100)
         };
         let r = NewtonSolver::new().solve(&mut p, &[], &o).unwrap();
+        show("saddle_start_escapes_with_negative_curvature_step", &r);
         assert_ne!(r.status, NewtonStatus::Converged);
         assert_eq!(p.x, vec![0.0, 0.0]);
     }
@@ -1604,6 +1630,7 @@ mod tests {
         let r = NewtonSolver::new()
             .solve(&mut p, &[], &opts(1e-10, 200))
             .unwrap();
+        show("translation_null_space_reports_under_constrained", &r);
         assert_eq!(r.status, NewtonStatus::UnderConstrained, "{r:?}");
         assert!(r.shifts.iter().all(|&t| t > 0.0));
         for w in p.x.windows(2) {
@@ -1615,11 +1642,13 @@ mod tests {
         let r = NewtonSolver::new()
             .solve(&mut p, &[], &opts(1e-10, 3))
             .unwrap();
+        show("translation_null_space_reports_under_constrained", &r);
         assert_ne!(r.status, NewtonStatus::Converged);
         // Pinning one node removes the null space: converged.
         let r = NewtonSolver::new()
             .solve(&mut p, &[0], &opts(1e-10, 200))
             .unwrap();
+        show("translation_null_space_reports_under_constrained", &r);
         assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
     }
 
@@ -1643,6 +1672,7 @@ mod tests {
         let r = NewtonSolver::new()
             .solve(&mut p, &[], &opts(1e-12, 100))
             .unwrap();
+        show("infinite_energy_region_is_backtracked", &r);
         assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
         assert!(p.infinite_evals >= 1);
         // g = 1 − 1/x < 1e-12 ⇒ |x − 1| < ~1e-12.
@@ -1753,6 +1783,7 @@ mod tests {
         let r = s
             .solve(&mut p, &[0, 1, 2], &NewtonOptions::default())
             .unwrap();
+        show("invalid_input_is_an_error_not_a_panic", &r);
         assert_eq!((r.status, r.iterations), (NewtonStatus::Converged, 0));
     }
 
@@ -1852,6 +1883,7 @@ mod tests {
         let r = NewtonSolver::new()
             .solve(&mut p, &[], &opts(1e-10, 10))
             .unwrap();
+        show("hopeless_indefiniteness_reports_shift_overflow", &r);
         assert_eq!(r.status, NewtonStatus::ShiftOverflow);
         // Attempts: τ = 0, then τ = 1e-8·4^k for every k with 1e-8·4^k ≤ 1e80, i.e.
         // k ≤ log₄(1e88) = 146.2 → k = 0..=146: 1 + 147 = 148 factorisations.
