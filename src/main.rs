@@ -17,7 +17,11 @@ use cshell_batch::job::runner::{
 };
 
 #[derive(Parser)]
-#[command(name = "cshell-batch", version, about = "Batch pipeline for C-shells: flatten → deploy → optimise → stress")]
+#[command(
+    name = "cshell-batch",
+    version,
+    about = "Batch pipeline for C-shells: flatten → deploy → optimise → stress"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -175,15 +179,27 @@ fn run(args: &[PathBuf], out: PathBuf, jobs: usize, force: bool, multi: MultiPro
             "{} of {} job(s) failed: {}",
             failed.len(),
             reports.len(),
-            failed.iter().map(|r| r.name.as_str()).collect::<Vec<_>>().join(", ")
+            failed
+                .iter()
+                .map(|r| r.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
         );
         ExitCode::FAILURE
     }
 }
 
 fn print_summary(reports: &[JobReport]) {
-    let width = reports.iter().map(|r| r.name.len()).max().unwrap_or(3).max(3);
-    println!("{:<width$}  {:<7}  {:>8}  {:>6}  {:>5}  {:>8}  {:>6}", "job", "status", "time (s)", "#J", "#R", "#segments", "n_q");
+    let width = reports
+        .iter()
+        .map(|r| r.name.len())
+        .max()
+        .unwrap_or(3)
+        .max(3);
+    println!(
+        "{:<width$}  {:<7}  {:>8}  {:>6}  {:>5}  {:>8}  {:>6}",
+        "job", "status", "time (s)", "#J", "#R", "#segments", "n_q"
+    );
     for r in reports {
         match &r.outcome {
             Outcome::Done(m) => println!(
@@ -196,9 +212,15 @@ fn print_summary(reports: &[JobReport]) {
                 m.num_segments,
                 m.n_q.map_or("n/a".to_string(), |n| n.to_string())
             ),
-            Outcome::Skipped => println!("{:<width$}  {:<7}  {:>8.2}", r.name, "skipped", r.wall_time_s),
+            Outcome::Skipped => println!(
+                "{:<width$}  {:<7}  {:>8.2}",
+                r.name, "skipped", r.wall_time_s
+            ),
             Outcome::Failed(e) => {
-                println!("{:<width$}  {:<7}  {:>8.2}", r.name, "FAILED", r.wall_time_s);
+                println!(
+                    "{:<width$}  {:<7}  {:>8.2}",
+                    r.name, "FAILED", r.wall_time_s
+                );
                 eprintln!("error: {e}");
             }
         }

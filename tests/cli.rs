@@ -53,9 +53,15 @@ fn readme_commands_are_the_tested_ones() {
         readme.contains("cargo run --release -- run jobs/dome02.toml"),
         "README must give the main-job command"
     );
-    assert!(readme.contains("cargo test"), "README must give the test command");
+    assert!(
+        readme.contains("cargo test"),
+        "README must give the test command"
+    );
     let ci = std::fs::read_to_string(format!("{ROOT}/.ci/run")).expect(".ci/run exists");
-    assert!(ci.contains("cargo test"), ".ci/run runs the README's test command");
+    assert!(
+        ci.contains("cargo test"),
+        ".ci/run runs the README's test command"
+    );
 }
 
 #[test]
@@ -92,7 +98,13 @@ fn default_job_runs_and_writes_complete_results() {
     assert!(stdout(&o2).contains("skipped"), "{}", stdout(&o2));
     // --force reruns it.
     let o3 = run(
-        &["run", "jobs/dome02.toml", "--out", out.to_str().unwrap(), "--force"],
+        &[
+            "run",
+            "jobs/dome02.toml",
+            "--out",
+            out.to_str().unwrap(),
+            "--force",
+        ],
         Path::new(ROOT),
     );
     assert!(o3.status.success());
@@ -114,7 +126,10 @@ fn curves_job_reproduces_the_reference_rest_state() {
         ),
     )
     .unwrap();
-    let o = run(&["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()], tmp.path());
+    let o = run(
+        &["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        tmp.path(),
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let flat: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("d/flat.json")).unwrap()).unwrap();
@@ -126,8 +141,14 @@ fn curves_job_reproduces_the_reference_rest_state() {
     assert_eq!(segs.len(), reference.segments.len());
     let mut max_rel = 0.0f64;
     for (s, (ours, theirs)) in segs.iter().zip(&reference.segments).enumerate() {
-        assert_eq!(ours["start_joint"].as_u64().unwrap() as usize, theirs.start_joint.unwrap());
-        assert_eq!(ours["end_joint"].as_u64().unwrap() as usize, theirs.end_joint.unwrap());
+        assert_eq!(
+            ours["start_joint"].as_u64().unwrap() as usize,
+            theirs.start_joint.unwrap()
+        );
+        assert_eq!(
+            ours["end_joint"].as_u64().unwrap() as usize,
+            theirs.end_joint.unwrap()
+        );
         let l = ours["rest_length"].as_f64().unwrap();
         let l_ref = reference.per_segment_rest_length[s];
         max_rel = max_rel.max((l - l_ref).abs() / l_ref);
@@ -137,7 +158,12 @@ fn curves_job_reproduces_the_reference_rest_state() {
         for (v, k) in kappa.iter().enumerate() {
             let k_ref = theirs.rod.rest_kappas[v + 1][0];
             // Curvatures pass through zero: compare relative to the segment's curvature scale.
-            let scale = theirs.rod.rest_kappas.iter().map(|k| k[0].abs()).fold(1e-3, f64::max);
+            let scale = theirs
+                .rod
+                .rest_kappas
+                .iter()
+                .map(|k| k[0].abs())
+                .fold(1e-3, f64::max);
             max_rel = max_rel.max((k.as_f64().unwrap() - k_ref).abs() / scale);
         }
     }
@@ -158,7 +184,10 @@ fn reference_linkage_job_runs() {
         ),
     )
     .unwrap();
-    let o = run(&["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()], tmp.path());
+    let o = run(
+        &["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        tmp.path(),
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     let m: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("ref/metrics.json")).unwrap()).unwrap();
@@ -315,18 +344,39 @@ fn malformed_jobs_give_one_clear_error_and_no_results() {
         let file = tmp.path().join(format!("{name}.toml"));
         std::fs::write(&file, &body).unwrap();
         let out = tmp.path().join(format!("results-{name}"));
-        let o = run(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()], tmp.path());
+        let o = run(
+            &[
+                "run",
+                file.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            tmp.path(),
+        );
         assert!(!o.status.success(), "{name}: must fail");
         let err = stderr(&o);
         let error_lines: Vec<&str> = err.lines().filter(|l| l.starts_with("error:")).collect();
-        assert_eq!(error_lines.len(), 1, "{name}: one error line expected, got:\n{err}");
+        assert_eq!(
+            error_lines.len(),
+            1,
+            "{name}: one error line expected, got:\n{err}"
+        );
         let line = error_lines[0];
-        assert!(line.contains(&format!("{name}.toml")), "{name}: error names the file: {line}");
-        assert!(line.contains(needle), "{name}: error mentions `{needle}`: {line}");
+        assert!(
+            line.contains(&format!("{name}.toml")),
+            "{name}: error names the file: {line}"
+        );
+        assert!(
+            line.contains(needle),
+            "{name}: error mentions `{needle}`: {line}"
+        );
         // The error points at a place: `file:line:col`, or names the key.
         let after = line.split(&format!("{name}.toml")).nth(1).unwrap_or("");
         let has_line = after.starts_with(':')
-            && after[1..].chars().next().is_some_and(|c| c.is_ascii_digit());
+            && after[1..]
+                .chars()
+                .next()
+                .is_some_and(|c| c.is_ascii_digit());
         assert!(
             has_line || line.contains("key `"),
             "{name}: error gives a line or a key: {line}"
@@ -353,12 +403,22 @@ fn batch_with_a_broken_job_finishes_the_others_and_resumes() {
     std::fs::write(jobs.join("a.toml"), good("a")).unwrap();
     std::fs::write(
         jobs.join("b.toml"),
-        format!("name = \"b\"\n{}{INLINE_LAYOUT}", MATERIAL.replace("0.35", "0.9")),
+        format!(
+            "name = \"b\"\n{}{INLINE_LAYOUT}",
+            MATERIAL.replace("0.35", "0.9")
+        ),
     )
     .unwrap();
     std::fs::write(jobs.join("c.toml"), good("c")).unwrap();
     let out = tmp.path().join("results");
-    let args = ["run", jobs.to_str().unwrap(), "--out", out.to_str().unwrap(), "--jobs", "2"];
+    let args = [
+        "run",
+        jobs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--jobs",
+        "2",
+    ];
     let o = run(&args, tmp.path());
     assert!(!o.status.success(), "a failed job makes the batch fail");
     let err = stderr(&o);
@@ -387,7 +447,12 @@ fn batch_with_a_broken_job_finishes_the_others_and_resumes() {
     std::fs::write(jobs.join("c.toml"), good("c") + "\n# edited\n").unwrap();
     let o3 = run(&args, tmp.path());
     let summary = stdout(&o3);
-    assert!(summary.lines().any(|l| l.starts_with("c ") && l.contains("done")), "{summary}");
+    assert!(
+        summary
+            .lines()
+            .any(|l| l.starts_with("c ") && l.contains("done")),
+        "{summary}"
+    );
 }
 
 #[test]
@@ -400,7 +465,13 @@ fn duplicate_job_names_are_refused() {
     std::fs::write(&b, &body).unwrap();
     let out: PathBuf = tmp.path().join("r");
     let o = run(
-        &["run", a.to_str().unwrap(), b.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        &[
+            "run",
+            a.to_str().unwrap(),
+            b.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
         tmp.path(),
     );
     assert!(!o.status.success());

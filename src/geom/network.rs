@@ -78,13 +78,13 @@ pub enum NetworkError {
     RepeatedJoint { curve: usize, joint: usize },
     #[error("joint {joint} lies on no curve")]
     IsolatedJoint { joint: usize },
-    #[error("joint {joint} lies on {count} curves of family {family:?}; at most one rod per family may pass a joint")]
+    #[error("joint {joint} has {count} incident segments of family {family:?}; at most one rod per family may pass a joint")]
     FamilyClash {
         joint: usize,
         family: Family,
         count: usize,
     },
-    #[error("joint {joint} is not shared by an A and a B curve")]
+    #[error("joint {joint} is not the crossing of an A and a B rod")]
     NotACrossing { joint: usize },
     #[error("design vector has {given} entries, the network needs n_q = {expected}")]
     DesignLength { given: usize, expected: usize },
@@ -102,9 +102,10 @@ pub struct CurveNetwork {
 }
 
 impl CurveNetwork {
-    /// Checks the rules every C-shell network obeys: each curve has at least two joints, every
-    /// joint is the crossing of exactly one A curve and one B curve (a curve may not pass a joint
-    /// twice), and the control-point counts match the segments.
+    /// Checks the rules every C-shell network obeys: each curve has at least two joints and a
+    /// control-point count per segment; at every joint each family has one or two incident
+    /// segments (one rod of that family ends there, or one rod passes through — possibly made of
+    /// two curves that end there, as in shell02's one-segment curves), and both families meet.
     pub fn validate(&self) -> Result<(), NetworkError> {
         if self.curves.is_empty() {
             return Err(NetworkError::NoCurves);
@@ -135,7 +136,13 @@ impl CurveNetwork {
                 if k > 0 && curve.joints[k - 1] == j {
                     return Err(NetworkError::RepeatedJoint { curve: c, joint: j });
                 }
-                per_family[j][curve.family.index()] += 1;
+                // Incident segments: two where the curve passes, one where it ends.
+                let incident = if k == 0 || k + 1 == curve.joints.len() {
+                    1
+                } else {
+                    2
+                };
+                per_family[j][curve.family.index()] += incident;
             }
         }
         for (j, counts) in per_family.iter().enumerate() {
@@ -143,7 +150,7 @@ impl CurveNetwork {
                 return Err(NetworkError::IsolatedJoint { joint: j });
             }
             for (f, &count) in counts.iter().enumerate() {
-                if count > 1 {
+                if count > 2 {
                     return Err(NetworkError::FamilyClash {
                         joint: j,
                         family: Family::from_index(f).unwrap_or(Family::A),
@@ -151,11 +158,40 @@ impl CurveNetwork {
                     });
                 }
             }
-            if counts[0] != 1 || counts[1] != 1 {
+            if counts[0] == 0 || counts[1] == 0 {
                 return Err(NetworkError::NotACrossing { joint: j });
             }
         }
         Ok(())
+    }
+
+    /// Rod index of every segment (global segment order). A rod is a maximal chain of segments
+    /// of one family continuing through joints; two curves of one family ending at the same joint
+    /// form one rod there. Rods are numbered in the order of their first segment.
+    pub fn rod_of_segment(&self) -> Vec<usize> {
+        let segs = self.segments();
+        // The first segment of each family seen at each joint; a second one joins its rod.
+        let mut first_at = vec![[usize::MAX; 2]; self.num_joints];
+        let mut links = Vec::new();
+        for (s, seg) in segs.iter().enumerate() {
+            let f = self.curves[seg.curve].family.index();
+            for j in [seg.start_joint, seg.end_joint] {
+                match first_at[j][f] {
+                    usize::MAX => first_at[j][f] = s,
+                    other => links.push((other, s)),
+                }
+            }
+        }
+        label_components(segs.len(), links)
+    }
+
+    /// Number of rods (#R of the paper's Table 1).
+    pub fn num_rods(&self) -> usize {
+        self.rod_of_segment()
+            .iter()
+            .copied()
+            .max()
+            .map_or(0, |m| m + 1)
     }
 
     pub fn num_segments(&self) -> usize {
@@ -250,5 +286,98 @@ impl PlanarDesign {
     /// The perpendicular offsets (`o` block of `q`).
     pub fn offsets(&self) -> &[f64] {
         &self.q[2 * self.network.num_joints..]
+    }
+}
+
+/// Labels the connected components of the graph on `0..n` with the given edges, numbering
+/// components in the order of their smallest member (union–find with path halving).
+pub fn label_components(n: usize, edges: impl IntoIterator<Item = (usize, usize)>) -> Vec<usize> {
+    fn find(p: &mut [usize], mut i: usize) -> usize {
+        while p[i] != i {
+            p[i] = p[p[i]];
+            i = p[i];
+        }
+        i
+    }
+    let mut parent: Vec<usize> = (0..n).collect();
+    for (a, b) in edges {
+        if a < n && b < n {
+            let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+            // Keep the smaller root so labels follow the smallest member.
+            if ra < rb {
+                parent[rb] = ra;
+            } else {
+                parent[ra] = rb;
+            }
+        }
+    }
+    let mut id = vec![usize::MAX; n];
+    let mut next = 0;
+    (0..n)
+        .map(|i| {
+            let r = find(&mut parent, i);
+            if id[r] == usize::MAX {
+                id[r] = next;
+                next += 1;
+            }
+            id[r]
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn curve(joints: &[usize], family: Family) -> NetworkCurve {
+        NetworkCurve {
+            joints: joints.to_vec(),
+            family,
+            interior_control_points: vec![1; joints.len() - 1],
+        }
+    }
+
+    #[test]
+    fn one_segment_curves_meeting_at_a_joint_form_one_rod() {
+        // shell02-like: two one-segment A curves meet at joint 1 and form one kinked rod; the
+        // two B curves meet at joint 2.
+        let net = CurveNetwork {
+            num_joints: 3,
+            curves: vec![
+                curve(&[0, 1], Family::A),
+                curve(&[1, 2], Family::A),
+                curve(&[0, 2], Family::B),
+                curve(&[1, 2], Family::B),
+            ],
+        };
+        net.validate().unwrap();
+        assert_eq!(net.rod_of_segment(), vec![0, 0, 1, 1]);
+        assert_eq!(net.num_rods(), 2);
+    }
+
+    #[test]
+    fn three_segments_of_a_family_at_a_joint_are_rejected() {
+        let net = CurveNetwork {
+            num_joints: 4,
+            curves: vec![
+                curve(&[0, 1, 2], Family::A),
+                curve(&[1, 3], Family::A),
+                curve(&[0, 1], Family::B),
+                curve(&[2, 3], Family::B),
+            ],
+        };
+        assert!(matches!(
+            net.validate(),
+            Err(NetworkError::FamilyClash {
+                joint: 1,
+                count: 3,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn components_are_labelled_by_smallest_member() {
+        assert_eq!(label_components(5, [(4, 1), (3, 0)]), vec![0, 1, 2, 0, 1]);
     }
 }

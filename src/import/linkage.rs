@@ -167,37 +167,15 @@ impl ReferenceLinkage {
 
     /// Rod index of every segment: rods are numbered in the order of their first segment.
     pub fn rod_of_segment(&self) -> Vec<usize> {
-        let n = self.segments.len();
-        let mut parent: Vec<usize> = (0..n).collect();
-        fn find(p: &mut [usize], mut i: usize) -> usize {
-            while p[i] != i {
-                p[i] = p[p[i]];
-                i = p[i];
-            }
-            i
-        }
-        for j in &self.joints {
-            for segs in [j.segments_a, j.segments_b] {
-                if let [Some(a), Some(b)] = segs {
-                    if a < n && b < n {
-                        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
-                        parent[ra] = rb;
-                    }
-                }
-            }
-        }
-        let mut rod_of_root = vec![usize::MAX; n];
-        let mut next = 0;
-        (0..n)
-            .map(|i| {
-                let r = find(&mut parent, i);
-                if rod_of_root[r] == usize::MAX {
-                    rod_of_root[r] = next;
-                    next += 1;
-                }
-                rod_of_root[r]
-            })
-            .collect()
+        let links = self
+            .joints
+            .iter()
+            .flat_map(|j| [j.segments_a, j.segments_b])
+            .filter_map(|segs| match segs {
+                [Some(a), Some(b)] => Some((a, b)),
+                _ => None,
+            });
+        crate::geom::network::label_components(self.segments.len(), links)
     }
 
     /// The layout-stage description of this state: rest lengths, rest curvatures (κ̄1 at the
@@ -216,7 +194,10 @@ impl ReferenceLinkage {
                     end_joint: seg.end_joint.unwrap_or(usize::MAX),
                     rod: rods[s],
                     rest_length: self.per_segment_rest_length[s],
-                    rest_kappa: seg.rod.rest_kappas[1..nv - 1].iter().map(|k| k[0]).collect(),
+                    rest_kappa: seg.rod.rest_kappas[1..nv - 1]
+                        .iter()
+                        .map(|k| k[0])
+                        .collect(),
                     rest_polyline: seg.rod.rest_points.clone(),
                 }
             })
@@ -352,7 +333,9 @@ mod tests {
     use super::*;
 
     fn data(p: &str) -> std::path::PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(p)
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/data")
+            .join(p)
     }
 
     #[test]

@@ -1,12 +1,13 @@
 //! Logging set-up: a concise stderr log, plus a full log file per job.
 //!
-//! Every job runs inside a `tracing` span named `job` that carries a `log_path` field; the
-//! [`JobLogLayer`] opens that file when the span is created and appends every event recorded
-//! inside the span (at DEBUG and above) to it.
+//! Every job runs inside a `tracing` span named `job` with the job's `name`; the runner
+//! registers the job's log file first ([`register_job_log`]), the [`JobLogLayer`] opens it when
+//! the span is created and appends every event recorded inside the span (DEBUG and above).
 
 use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{BufWriter, Write};
+use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -28,17 +29,36 @@ struct JobLogFile {
 /// Routes events inside a `job` span to that job's log file.
 pub struct JobLogLayer;
 
-#[derive(Default)]
-struct PathVisitor(Option<String>);
+/// Log files of the jobs about to start, by job name. The runner registers the path before it
+/// opens the job's span, so the span itself carries only the job name (which the stderr log
+/// shows).
+static PENDING_LOGS: Mutex<Vec<(String, PathBuf)>> = Mutex::new(Vec::new());
 
-impl Visit for PathVisitor {
+/// Registers where the log of the next `job` span named `name` goes.
+pub fn register_job_log(name: &str, path: &std::path::Path) {
+    if let Ok(mut pending) = PENDING_LOGS.lock() {
+        pending.retain(|(n, _)| n != name);
+        pending.push((name.to_string(), path.to_path_buf()));
+    }
+}
+
+fn take_job_log(name: &str) -> Option<PathBuf> {
+    let mut pending = PENDING_LOGS.lock().ok()?;
+    let i = pending.iter().position(|(n, _)| n == name)?;
+    Some(pending.swap_remove(i).1)
+}
+
+#[derive(Default)]
+struct NameVisitor(Option<String>);
+
+impl Visit for NameVisitor {
     fn record_str(&mut self, field: &Field, value: &str) {
-        if field.name() == "log_path" {
+        if field.name() == "name" {
             self.0 = Some(value.to_string());
         }
     }
     fn record_debug(&mut self, field: &Field, value: &dyn std::fmt::Debug) {
-        if field.name() == "log_path" {
+        if field.name() == "name" {
             self.0 = Some(format!("{value:?}").trim_matches('"').to_string());
         }
     }
@@ -75,9 +95,12 @@ where
         if attrs.metadata().name() != JOB_SPAN {
             return;
         }
-        let mut visitor = PathVisitor::default();
+        let mut visitor = NameVisitor::default();
         attrs.record(&mut visitor);
-        let (Some(path), Some(span)) = (visitor.0, ctx.span(id)) else {
+        let Some(path) = visitor.0.as_deref().and_then(take_job_log) else {
+            return;
+        };
+        let Some(span) = ctx.span(id) else {
             return;
         };
         // A log that cannot be created must not fail the job; the stderr log still has it all.
@@ -181,6 +204,7 @@ pub fn init(bars: &indicatif::MultiProgress) {
         .unwrap_or(LevelFilter::INFO);
     let stderr = tracing_subscriber::fmt::layer()
         .with_writer(SuspendingStderr { bars: bars.clone() })
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .without_time()
         .with_filter(level);

@@ -398,20 +398,21 @@ impl Ctx<'_> {
         use toml::de::{DeTable, DeValue};
         fn walk(table: &DeTable, offset: usize, prefix: &str) -> Option<String> {
             for (k, v) in table.iter() {
-                let span = v.span();
                 let key = if prefix.is_empty() {
                     k.get_ref().to_string()
                 } else {
                     format!("{prefix}.{}", k.get_ref())
                 };
-                let inside = (k.span().start <= offset && offset < span.end.max(k.span().end))
-                    || (span.start <= offset && offset < span.end);
-                if inside {
-                    if let DeValue::Table(t) = v.get_ref() {
-                        if let Some(deeper) = walk(t, offset, &key) {
-                            return Some(deeper);
-                        }
+                // A table's span need not cover its body (a `[header]` table), so descend
+                // into every table and match leaves by the span from key to value end.
+                if let DeValue::Table(t) = v.get_ref() {
+                    if let Some(deeper) = walk(t, offset, &key) {
+                        return Some(deeper);
                     }
+                }
+                let start = k.span().start.min(v.span().start);
+                let end = k.span().end.max(v.span().end);
+                if start <= offset && offset < end {
                     return Some(key);
                 }
             }
@@ -586,7 +587,11 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
     }
 
     let output = OutputSpec {
-        flat_json: raw.output.as_ref().and_then(|o| o.flat_json).unwrap_or(true),
+        flat_json: raw
+            .output
+            .as_ref()
+            .and_then(|o| o.flat_json)
+            .unwrap_or(true),
         pretty: raw.output.as_ref().and_then(|o| o.pretty).unwrap_or(false),
     };
 
@@ -810,7 +815,10 @@ fn validate_layout(
         ("joints", l.joints.is_some()),
         ("curves", l.curves.is_some()),
         ("families", l.families.is_some()),
-        ("interior_control_points", l.interior_control_points.is_some()),
+        (
+            "interior_control_points",
+            l.interior_control_points.is_some(),
+        ),
         ("offsets", l.offsets.is_some()),
         ("rows", l.rows.is_some()),
         ("columns", l.columns.is_some()),
@@ -1031,10 +1039,9 @@ fn validate_layout(
                         m.a[0] * m.d[1] + m.a[1] * m.d[0] - (m.b[0] * m.c[1] + m.b[1] * m.c[0]),
                     ];
                     if det[0].hypot(det[1]) < 1e-12 {
-                        return Err(ctx.err(
-                            "layout.mobius",
-                            "a·d − b·c = 0: the map is not invertible",
-                        ));
+                        return Err(
+                            ctx.err("layout.mobius", "a·d − b·c = 0: the map is not invertible")
+                        );
                     }
                 }
                 LayoutSource::Grid {

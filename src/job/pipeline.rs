@@ -164,7 +164,12 @@ pub fn build_flat_design(job: &Job) -> Result<FlatDesign> {
 
 /// Runs every stage of `job`, writing into `dir` (a staging folder; the caller commits it).
 /// `metrics.json` is written last and marks the folder complete.
-pub fn execute(job: &Job, dir: &Path, job_hash: &str, observer: &dyn StageObserver) -> Result<Metrics> {
+pub fn execute(
+    job: &Job,
+    dir: &Path,
+    job_hash: &str,
+    observer: &dyn StageObserver,
+) -> Result<Metrics> {
     let started = Instant::now();
     let mut stages = BTreeMap::new();
 

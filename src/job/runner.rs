@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use rayon::prelude::*;
 use sha2::{Digest, Sha256};
 
-use super::log::JOB_SPAN;
+use super::log::{register_job_log, JOB_SPAN};
 use super::manifest::{load_job, Job};
 use super::pipeline::{execute, StageObserver};
 use crate::export::atomic::{write_atomic, StagedDir};
@@ -106,7 +106,11 @@ impl StageObserver for JobStages<'_> {
 
 /// Validates every job first (so name clashes are known), then runs the valid ones in
 /// parallel. Never stops at a failing job.
-pub fn run_batch(files: &[PathBuf], opts: &RunOptions, observer: &dyn BatchObserver) -> Vec<JobReport> {
+pub fn run_batch(
+    files: &[PathBuf],
+    opts: &RunOptions,
+    observer: &dyn BatchObserver,
+) -> Vec<JobReport> {
     let loaded: Vec<Result<Job, String>> = files
         .iter()
         .map(|f| load_job(f).map_err(|e| e.to_string()))
@@ -192,10 +196,15 @@ fn run_job(job: &Job, opts: &RunOptions, observer: &dyn BatchObserver) -> Result
         tracing::info!(job = %job.name, "results are complete and the job is unchanged: skipped");
         return Ok(None);
     }
-    let staged = StagedDir::new(&target)
-        .with_context(|| format!("cannot create a results folder under {}", opts.out_dir.display()))?;
+    let staged = StagedDir::new(&target).with_context(|| {
+        format!(
+            "cannot create a results folder under {}",
+            opts.out_dir.display()
+        )
+    })?;
     let log_path = staged.path().join("log.txt");
-    let span = tracing::info_span!(JOB_SPAN, name = %job.name, log_path = %log_path.display());
+    register_job_log(&job.name, &log_path);
+    let span = tracing::info_span!(JOB_SPAN, name = %job.name);
     let result = {
         let _entered = span.enter();
         tracing::info!(file = %job.file.display(), "job started");

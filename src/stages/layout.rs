@@ -12,7 +12,7 @@ use crate::geom::network::{NetworkError, PlanarDesign};
 pub struct DesignSegment {
     pub start_joint: usize,
     pub end_joint: usize,
-    /// Curve (rod) the segment belongs to.
+    /// Rod (maximal chain of continuing segments) the segment belongs to.
     pub rod: usize,
     /// Rest length between the two joint centres (MATH.md §1.9).
     pub rest_length: f64,
@@ -78,13 +78,14 @@ pub fn flat_design_from_planar(
         .and_then(|m| m.evaluate(&design.q))
         .map_err(|e| LayoutError::Spline(e.to_string()))?;
     let segs = design.network.segments();
+    let rods = design.network.rod_of_segment();
     let s = options.spline.subdivision;
     let mut segments = Vec::with_capacity(segs.len());
     for (i, seg) in segs.iter().enumerate() {
         segments.push(DesignSegment {
             start_joint: seg.start_joint,
             end_joint: seg.end_joint,
-            rod: seg.curve,
+            rod: rods[i],
             rest_length: map.rest.segment_rest_length[i],
             rest_kappa: map.rest.rest_kappa[i * (s - 1)..(i + 1) * (s - 1)].to_vec(),
             rest_polyline: map.segment_rest_polylines[i].clone(),
@@ -95,17 +96,27 @@ pub fn flat_design_from_planar(
             .iter()
             .map(|seg| seg.rest_polyline.iter().map(|p| [p[0], p[1]]).collect())
             .collect();
-        // The two rods cross at every joint, inside their joint edges; crossings are allowed
-        // within one joint-edge length of the joint (the shortest edge of the layout), so a
-        // beam that comes back and crosses another further out is caught.
-        let joint_radius = segments
+        // Rods cross at every joint inside their joint edges, and consecutive segments share
+        // the joint edge, whose ends lie half an edge from the joint. Contacts are therefore
+        // allowed within one joint-edge length of a joint (joint edge = shorter incident
+        // segment / (S − 1), MATH.md §1.11; the largest over the joints, since the test takes
+        // one radius); a beam that comes back and crosses another further out is caught.
+        let mut joint_edge = vec![f64::INFINITY; design.network.num_joints];
+        for seg in &segments {
+            let e = seg.rest_length / (s - 1) as f64;
+            for j in [seg.start_joint, seg.end_joint] {
+                joint_edge[j] = joint_edge[j].min(e);
+            }
+        }
+        let joint_radius = joint_edge
             .iter()
-            .map(|seg| seg.rest_length / (s - 1) as f64)
-            .fold(f64::INFINITY, f64::min);
-        let polys = design_segments(&design, &polylines)
-            .map_err(|e| LayoutError::Spline(e.to_string()))?;
-        let hit = first_crossing(&polys, joint_radius)
-            .map_err(|e| LayoutError::Spline(e.to_string()))?;
+            .copied()
+            .filter(|e| e.is_finite())
+            .fold(0.0, f64::max);
+        let polys =
+            design_segments(&design, &polylines).map_err(|e| LayoutError::Spline(e.to_string()))?;
+        let hit =
+            first_crossing(&polys, joint_radius).map_err(|e| LayoutError::Spline(e.to_string()))?;
         if let Some(hit) = hit {
             return Err(LayoutError::SelfIntersection {
                 a: hit.segment_a,
@@ -131,7 +142,7 @@ pub fn flat_design_from_planar(
         .collect();
     Ok(FlatDesign {
         num_joints: design.network.num_joints,
-        num_rods: design.network.curves.len(),
+        num_rods: design.network.num_rods(),
         joint_positions,
         segments,
         design: Some(design),
