@@ -111,18 +111,21 @@ fn default_job_runs_and_writes_complete_results() {
     assert!(stdout(&o3).contains("done"), "{}", stdout(&o3));
 }
 
-#[test]
-fn curves_job_reproduces_the_reference_rest_state() {
-    // flat.json of a `layout.source = "curves"` job must carry the reference rest quantities
-    // (dome02 flat_initial: per-segment rest lengths and rest κ̄1 at interior vertices).
+/// Runs a `layout.source = "curves"` job on a model's design file and compares its flat.json
+/// with the model's stored flat linkage: topology, rod count, per-segment rest lengths and rest
+/// κ̄1, and the derived material.
+fn check_curves_job(model: &str, width: f64, thickness: f64, rods: usize) {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("r");
     let job = tmp.path().join("d.toml");
+    let material = MATERIAL
+        .replace("width = 1.0", &format!("width = {width}"))
+        .replace("thickness = 0.2", &format!("thickness = {thickness}"));
     std::fs::write(
         &job,
         format!(
-            "name = \"d\"\n{MATERIAL}\n[layout]\nsource = \"curves\"\npath = \"{}\"\n",
-            data("dome02/cshell_initial.json.gz")
+            "name = \"d\"\n{material}\n[layout]\nsource = \"curves\"\npath = \"{}\"\n",
+            data(&format!("{model}/cshell_initial.json.gz"))
         ),
     )
     .unwrap();
@@ -134,11 +137,14 @@ fn curves_job_reproduces_the_reference_rest_state() {
     let flat: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("d/flat.json")).unwrap()).unwrap();
     let reference = cshell_batch::import::linkage::read_reference_linkage(Path::new(&data(
-        "dome02/flat_initial.json.gz",
+        &format!("{model}/flat_initial.json.gz"),
     )))
     .unwrap();
+    assert_eq!(flat["num_rods"].as_u64().unwrap() as usize, rods);
+    assert_eq!(reference.num_rods(), rods);
     let segs = flat["segments"].as_array().unwrap();
     assert_eq!(segs.len(), reference.segments.len());
+    let ref_rods = reference.rod_of_segment();
     let mut max_rel = 0.0f64;
     for (s, (ours, theirs)) in segs.iter().zip(&reference.segments).enumerate() {
         assert_eq!(
@@ -149,26 +155,149 @@ fn curves_job_reproduces_the_reference_rest_state() {
             ours["end_joint"].as_u64().unwrap() as usize,
             theirs.end_joint.unwrap()
         );
+        assert_eq!(
+            ours["rod"].as_u64().unwrap() as usize,
+            ref_rods[s],
+            "segment {s}"
+        );
         let l = ours["rest_length"].as_f64().unwrap();
         let l_ref = reference.per_segment_rest_length[s];
         max_rel = max_rel.max((l - l_ref).abs() / l_ref);
         let kappa = ours["rest_kappa"].as_array().unwrap();
         let nv = theirs.rod.rest_kappas.len();
         assert_eq!(kappa.len(), nv - 2);
+        // Curvatures pass through zero: compare relative to the segment's curvature scale.
+        let scale = theirs
+            .rod
+            .rest_kappas
+            .iter()
+            .map(|k| k[0].abs())
+            .fold(1e-3, f64::max);
         for (v, k) in kappa.iter().enumerate() {
             let k_ref = theirs.rod.rest_kappas[v + 1][0];
-            // Curvatures pass through zero: compare relative to the segment's curvature scale.
-            let scale = theirs
-                .rod
-                .rest_kappas
-                .iter()
-                .map(|k| k[0].abs())
-                .fold(1e-3, f64::max);
             max_rel = max_rel.max((k.as_f64().unwrap() - k_ref).abs() / scale);
         }
     }
-    // MATH.md §1 was verified to 4e-14 absolute by an independent re-implementation.
-    assert!(max_rel <= 1e-10, "max relative deviation {max_rel:e}");
+    // MATH.md §1 was verified to 4e-14 absolute by an independent re-implementation; the issue
+    // asks for 1e-10 relative.
+    assert!(
+        max_rel <= 1e-10,
+        "{model}: max relative deviation {max_rel:e}"
+    );
+
+    // Derived material against the reference's stored material: EA and B exactly up to
+    // round-off (polynomial moments), GJ from our P2 FEM within 5e-5 (VALIDATION.md §2).
+    let d = &flat["material"]["derived"];
+    let m = &reference.homogeneous_material;
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+    assert!(
+        rel(
+            d["stretching_stiffness"].as_f64().unwrap(),
+            m.stretching_stiffness
+        ) < 1e-12
+    );
+    assert!(
+        rel(
+            d["bending_stiffness"][0].as_f64().unwrap(),
+            m.bending_stiffness[0]
+        ) < 1e-12
+    );
+    assert!(
+        rel(
+            d["bending_stiffness"][1].as_f64().unwrap(),
+            m.bending_stiffness[1]
+        ) < 1e-12
+    );
+    assert!(
+        rel(
+            d["twisting_stiffness"].as_f64().unwrap(),
+            m.twisting_stiffness
+        ) < 5e-5
+    );
+    assert!(
+        rel(
+            d["cross_section_height"].as_f64().unwrap(),
+            m.cross_section_height
+        ) < 1e-12
+    );
+}
+
+#[test]
+fn dome02_curves_job_reproduces_the_reference_rest_state() {
+    check_curves_job("dome02", 1.0, 0.2, 16);
+}
+
+#[test]
+fn shell02_curves_job_reproduces_the_reference_rest_state() {
+    // shell02 is made of 156 one-segment curves whose ends meet at joints: 24 rods.
+    check_curves_job("shell02", 0.3, 0.2, 24);
+}
+
+#[test]
+fn surface_section_tessellates_the_saddle() {
+    // MATH.md §9.2/§9.8: the saddle net (21 × 21, preprocessed) tessellated 20 × 20 gives
+    // 400 vertices and 722 triangles.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let job = tmp.path().join("s.toml");
+    std::fs::write(
+        &job,
+        format!(
+            "name = \"s\"\n{MATERIAL}{INLINE_LAYOUT}\n[surface]\npath = \"{}\"\npreprocess = \"saddle\"\n",
+            data("saddle/surface_control_points.json.gz")
+        ),
+    )
+    .unwrap();
+    let o = run(
+        &["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mesh: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("s/target_surface.json")).unwrap()).unwrap();
+    assert_eq!(mesh["V"].as_array().unwrap().len(), 400);
+    assert_eq!(mesh["F"].as_array().unwrap().len(), 722);
+    // Preprocessing puts the lowest control point at z = 0 and scales by 2.5: the mesh lies
+    // above z = 0 up to the B-spline's convex-hull property.
+    let min_z = mesh["V"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v[2].as_f64().unwrap())
+        .fold(f64::INFINITY, f64::min);
+    assert!(min_z >= -1e-12, "{min_z}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("s/metrics.json")).unwrap()).unwrap();
+    assert_eq!(m["target_surface"]["faces"], 722);
+}
+
+#[test]
+fn inline_bilinear_surface_is_a_plane() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let job = tmp.path().join("p.toml");
+    std::fs::write(
+        &job,
+        format!(
+            "name = \"p\"\n{MATERIAL}{INLINE_LAYOUT}\n[surface]\n\
+             control_points = [[0.0, 0.0, 1.0], [0.0, 4.0, 1.0], [3.0, 0.0, 1.0], [3.0, 4.0, 1.0]]\n\
+             size_u = 2\nsize_v = 2\ndegree_u = 1\ndegree_v = 1\ntessellation = 5\n"
+        ),
+    )
+    .unwrap();
+    let o = run(
+        &["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mesh: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("p/target_surface.json")).unwrap()).unwrap();
+    let v = mesh["V"].as_array().unwrap();
+    assert_eq!(v.len(), 25);
+    assert_eq!(mesh["F"].as_array().unwrap().len(), 32);
+    for p in v {
+        assert!((p[2].as_f64().unwrap() - 1.0).abs() < 1e-14);
+    }
 }
 
 #[test]
@@ -326,6 +455,21 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "missing_material",
             format!("name = \"x\"\n{INLINE_LAYOUT}"),
             "material",
+        ),
+        (
+            "surface_size_mismatch",
+            format!(
+                "name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[surface]\ncontrol_points = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]\nsize_u = 2\nsize_v = 2\n"
+            ),
+            "surface.control_points",
+        ),
+        (
+            "surface_bad_degree",
+            format!(
+                "name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[surface]\npath = \"{}\"\ndegree_u = 9\n",
+                data("saddle/surface_control_points.json.gz")
+            ),
+            "surface.degree_u",
         ),
         (
             "wrong_family",

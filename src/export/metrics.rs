@@ -13,6 +13,14 @@ pub struct StageMetrics {
     pub wall_time_s: f64,
 }
 
+/// The tessellated target surface.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct SurfaceMetrics {
+    pub vertices: usize,
+    pub faces: usize,
+    pub bbox_diagonal: f64,
+}
+
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Metrics {
     pub format: String,
@@ -28,6 +36,8 @@ pub struct Metrics {
     pub num_segments: usize,
     /// Number of design variables (excluding the target angle); `None` without a spline design.
     pub n_q: Option<usize>,
+    /// Present when the job has a `[surface]`.
+    pub target_surface: Option<SurfaceMetrics>,
     pub stages: BTreeMap<String, StageMetrics>,
     pub wall_time_s: f64,
 }

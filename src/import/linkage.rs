@@ -157,6 +157,24 @@ pub struct ReferenceLinkage {
     pub derived: Option<RefDerived>,
 }
 
+impl RefMaterial {
+    /// The stored numbers in the material layer's record.
+    pub fn to_stored(&self) -> crate::rod::material::StoredMaterial {
+        crate::rod::material::StoredMaterial {
+            young_modulus: self.young_modulus,
+            shear_modulus: self.shear_modulus,
+            area: self.area,
+            stretching_stiffness: self.stretching_stiffness,
+            twisting_stiffness: self.twisting_stiffness,
+            bending_stiffness: self.bending_stiffness,
+            moment_of_inertia: self.moment_of_inertia,
+            torsion_stress_coefficient: self.torsion_stress_coefficient,
+            cross_section_height: self.cross_section_height,
+            boundary_points: self.cross_section_boundary_pts.clone(),
+        }
+    }
+}
+
 impl ReferenceLinkage {
     /// Number of rods: maximal chains of segments continuing through joints (union of the two
     /// segments of a rod at every joint where it continues).

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::error::{line_col, JobError};
+use crate::rod::section::{SectionShape, StiffAxis};
 
 // ---------------------------------------------------------------------------------------------
 // Raw file structure
@@ -202,40 +203,11 @@ impl LengthUnit {
 }
 
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
-#[serde(tag = "shape", rename_all = "lowercase")]
-pub enum CrossSectionSpec {
-    Rectangle {
-        width: f64,
-        thickness: f64,
-    },
-    Ellipse {
-        semi_axis_a: f64,
-        semi_axis_b: f64,
-    },
-    #[serde(rename = "L")]
-    L {
-        a: f64,
-        b: f64,
-        h1: f64,
-        h2: f64,
-    },
-    Polygon {
-        points: Vec<[f64; 2]>,
-    },
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-pub enum StiffAxis {
-    D1,
-    D2,
-}
-
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct MaterialSpec {
     /// Young's modulus in MPa.
     pub young_modulus: f64,
     pub poisson_ratio: f64,
-    pub cross_section: CrossSectionSpec,
+    pub cross_section: SectionShape,
     pub stiff_axis: StiffAxis,
 }
 
@@ -297,6 +269,36 @@ pub struct LayoutSpec {
     pub check_intersections: bool,
 }
 
+/// Where a target surface's control net comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SurfaceNet {
+    /// A `cshells-surface-control-points-json/1` file (its net size is in the file).
+    File(PathBuf),
+    /// Inline control points, u-major (`index = iu·size_v + iv`).
+    Inline {
+        points: Vec<[f64; 3]>,
+        size_u: usize,
+        size_v: usize,
+    },
+}
+
+/// A B-spline/NURBS target surface (MATH.md §9.2).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SurfaceSpec {
+    pub net: SurfaceNet,
+    pub degree_u: usize,
+    pub degree_v: usize,
+    /// Explicit knot vectors; `None` = clamped uniform.
+    pub knots_u: Option<Vec<f64>>,
+    pub knots_v: Option<Vec<f64>>,
+    /// NURBS weights (one per control point); `None` = polynomial B-spline.
+    pub weights: Option<Vec<f64>>,
+    /// Apply the saddle example's normalisation (recentre in xy, min z = 0, scale 2.5).
+    pub preprocess_saddle: bool,
+    /// Samples per parameter direction of the tessellated target mesh.
+    pub tessellation: usize,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct OutputSpec {
     pub flat_json: bool,
@@ -312,6 +314,7 @@ pub struct Job {
     pub units: LengthUnit,
     pub material: Option<MaterialSpec>,
     pub layout: LayoutSpec,
+    pub surface: Option<SurfaceSpec>,
     pub output: OutputSpec,
     /// Files the job reads (their contents enter the job hash).
     pub inputs: Vec<PathBuf>,
@@ -567,9 +570,14 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         ));
     }
 
+    let surface = raw
+        .surface
+        .as_ref()
+        .map(|s| validate_surface(ctx, s, &mut inputs))
+        .transpose()?;
+
     // Stages that this version cannot run yet are refused loudly rather than skipped.
     for (present, stage) in [
-        (raw.surface.is_some(), "surface"),
         (raw.flatten.is_some(), "flatten"),
         (raw.deploy.is_some(), "deploy"),
         (raw.optimise.is_some(), "optimise"),
@@ -602,8 +610,120 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         units,
         material,
         layout,
+        surface,
         output,
         inputs,
+    })
+}
+
+fn validate_surface(
+    ctx: &Ctx,
+    s: &RawSurface,
+    inputs: &mut Vec<PathBuf>,
+) -> Result<SurfaceSpec, JobError> {
+    let net = match (&s.path, &s.control_points) {
+        (Some(_), Some(_)) => {
+            return Err(ctx.err(
+                "surface.control_points",
+                "give either `path` or inline `control_points`, not both",
+            ))
+        }
+        (None, None) => {
+            return Err(ctx.err(
+                "surface",
+                "missing control net; expected `path` (a control-point JSON file) or `control_points` with `size_u` and `size_v`",
+            ))
+        }
+        (Some(p), None) => {
+            forbid(ctx, "surface.size_u", s.size_u.is_some(), "with a `path` (the file gives the net size)")?;
+            forbid(ctx, "surface.size_v", s.size_v.is_some(), "with a `path` (the file gives the net size)")?;
+            let path = ctx.resolve_path("surface.path", p)?;
+            inputs.push(path.clone());
+            SurfaceNet::File(path)
+        }
+        (None, Some(points)) => {
+            let size_u = count(
+                ctx,
+                "surface.size_u",
+                required(ctx, "surface.size_u", s.size_u, "the number of control points in u")?,
+                2,
+                MAX_COUNT,
+            )?;
+            let size_v = count(
+                ctx,
+                "surface.size_v",
+                required(ctx, "surface.size_v", s.size_v, "the number of control points in v")?,
+                2,
+                MAX_COUNT,
+            )?;
+            if points.len() != size_u * size_v {
+                return Err(ctx.err(
+                    "surface.control_points",
+                    format!(
+                        "expected size_u × size_v = {} points, found {}",
+                        size_u * size_v,
+                        points.len()
+                    ),
+                ));
+            }
+            for (i, p) in points.iter().enumerate() {
+                for c in p {
+                    finite(ctx, &format!("surface.control_points[{i}]"), *c)?;
+                }
+            }
+            SurfaceNet::Inline {
+                points: points.clone(),
+                size_u,
+                size_v,
+            }
+        }
+    };
+    let degree_u = count(ctx, "surface.degree_u", s.degree_u.unwrap_or(3), 1, 7)?;
+    let degree_v = count(ctx, "surface.degree_v", s.degree_v.unwrap_or(3), 1, 7)?;
+    for (key, knots) in [
+        ("surface.knots_u", &s.knots_u),
+        ("surface.knots_v", &s.knots_v),
+    ] {
+        if let Some(k) = knots {
+            for (i, v) in k.iter().enumerate() {
+                finite(ctx, &format!("{key}[{i}]"), *v)?;
+            }
+            if k.windows(2).any(|w| w[1] < w[0]) {
+                return Err(ctx.err(key, "knots must be non-decreasing"));
+            }
+        }
+    }
+    if let Some(w) = &s.weights {
+        for (i, v) in w.iter().enumerate() {
+            positive(ctx, &format!("surface.weights[{i}]"), *v)?;
+        }
+    }
+    let preprocess_saddle = match s.preprocess.as_deref() {
+        None | Some("none") => false,
+        Some("saddle") => true,
+        Some(other) => {
+            return Err(ctx.err(
+                "surface.preprocess",
+                format!("expected \"none\" or \"saddle\", found \"{other}\""),
+            ))
+        }
+    };
+    let tessellation = count(
+        ctx,
+        "surface.tessellation",
+        s.tessellation.unwrap_or(20),
+        2,
+        10_000,
+    )?;
+    Ok(SurfaceSpec {
+        net,
+        degree_u,
+        degree_v,
+        knots_u: s.knots_u.clone(),
+        knots_v: s.knots_v.clone(),
+        weights: s.weights.clone(),
+        preprocess_saddle,
+        tessellation,
     })
 }
 
@@ -676,7 +796,7 @@ fn validate_material(ctx: &Ctx, m: &RawMaterial) -> Result<MaterialSpec, JobErro
     })
 }
 
-fn validate_cross_section(ctx: &Ctx, cs: &RawCrossSection) -> Result<CrossSectionSpec, JobError> {
+fn validate_cross_section(ctx: &Ctx, cs: &RawCrossSection) -> Result<SectionShape, JobError> {
     const K: &str = "material.cross_section";
     let shape = required(
         ctx,
@@ -724,11 +844,11 @@ fn validate_cross_section(ctx: &Ctx, cs: &RawCrossSection) -> Result<CrossSectio
         }
     }
     Ok(match shape {
-        "rectangle" => CrossSectionSpec::Rectangle {
+        "rectangle" => SectionShape::Rectangle {
             width: get("width", cs.width)?,
             thickness: get("thickness", cs.thickness)?,
         },
-        "ellipse" => CrossSectionSpec::Ellipse {
+        "ellipse" => SectionShape::Ellipse {
             semi_axis_a: get("semi_axis_a", cs.semi_axis_a)?,
             semi_axis_b: get("semi_axis_b", cs.semi_axis_b)?,
         },
@@ -745,7 +865,7 @@ fn validate_cross_section(ctx: &Ctx, cs: &RawCrossSection) -> Result<CrossSectio
                     format!("leg thicknesses must be smaller than the legs: need h1 < b and h2 < a, found h1 = {h1}, b = {b}, h2 = {h2}, a = {a}"),
                 ));
             }
-            CrossSectionSpec::L { a, b, h1, h2 }
+            SectionShape::LShape { a, b, h1, h2 }
         }
         _ => {
             let key = format!("{K}.points");
@@ -760,7 +880,7 @@ fn validate_cross_section(ctx: &Ctx, cs: &RawCrossSection) -> Result<CrossSectio
                 finite(ctx, &format!("{key}[{i}]"), p[0])?;
                 finite(ctx, &format!("{key}[{i}]"), p[1])?;
             }
-            CrossSectionSpec::Polygon { points }
+            SectionShape::Polygon { points }
         }
     })
 }

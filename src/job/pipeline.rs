@@ -9,9 +9,13 @@ use anyhow::{Context, Result};
 use crate::design::spline_map::SplineMapOptions;
 use crate::export::atomic::{write_atomic, write_json_atomic};
 use crate::export::design_json::{design_json, MaterialOut};
-use crate::export::metrics::{Metrics, StageMetrics, METRICS_FORMAT};
+use crate::export::metrics::{Metrics, StageMetrics, SurfaceMetrics, METRICS_FORMAT};
+use crate::geom::bspline::{preprocess_saddle, BSplineSurface};
+use crate::geom::mesh::TriMesh;
 use crate::geom::network::{CurveNetwork, NetworkCurve, PlanarDesign};
-use crate::job::manifest::{Job, LayoutSource};
+use crate::job::manifest::{Job, LayoutSource, SurfaceNet, SurfaceSpec};
+use crate::rod::material::{Material, StoredMaterial};
+use crate::rod::section::SectionOptions;
 use crate::stages::layout::{flat_design_from_planar, FlatDesign, LayoutOptions};
 
 /// Receives the name of each stage as it starts (the CLI shows it on the job's progress bar).
@@ -140,11 +144,19 @@ fn planar_design(job: &Job) -> Result<(PlanarDesign, Option<usize>, Option<usize
     })
 }
 
-/// The layout stage with its file inputs.
+/// The layout stage with its file inputs. Returns the flat design and, for reference
+/// linkages, the material stored in the file.
 pub fn build_flat_design(job: &Job) -> Result<FlatDesign> {
+    Ok(build_flat_design_and_material(job)?.0)
+}
+
+fn build_flat_design_and_material(job: &Job) -> Result<(FlatDesign, Option<StoredMaterial>)> {
     if let LayoutSource::Reference { path } = &job.layout.source {
         let linkage = crate::import::linkage::read_reference_linkage(path)?;
-        return Ok(linkage.to_flat_design());
+        return Ok((
+            linkage.to_flat_design(),
+            Some(linkage.homogeneous_material.to_stored()),
+        ));
     }
     let (design, file_subdivision, file_mult) = planar_design(job)?;
     let options = LayoutOptions {
@@ -158,8 +170,58 @@ pub fn build_flat_design(job: &Job) -> Result<FlatDesign> {
         },
         check_intersections: job.layout.check_intersections,
     };
-    flat_design_from_planar(design, &options)
-        .with_context(|| format!("{}: key `layout`", job.file.display()))
+    let flat = flat_design_from_planar(design, &options)
+        .with_context(|| format!("{}: key `layout`", job.file.display()))?;
+    Ok((flat, None))
+}
+
+/// Builds and tessellates a job's target surface.
+fn build_target_surface(job: &Job, spec: &SurfaceSpec) -> Result<TriMesh> {
+    use nalgebra::Vector3;
+    let (points, n_u, n_v) = match &spec.net {
+        SurfaceNet::File(path) => {
+            let net = crate::import::surface::read_control_net(path)?;
+            (net.points, net.n_u, net.n_v)
+        }
+        SurfaceNet::Inline {
+            points,
+            size_u,
+            size_v,
+        } => (
+            points
+                .iter()
+                .map(|p| Vector3::new(p[0], p[1], p[2]))
+                .collect(),
+            *size_u,
+            *size_v,
+        ),
+    };
+    let points = if spec.preprocess_saddle {
+        preprocess_saddle(&points)
+    } else {
+        points
+    };
+    let context = || format!("{}: key `surface`", job.file.display());
+    let knots = |given: &Option<Vec<f64>>, n: usize, p: usize| -> Result<Vec<f64>> {
+        match given {
+            Some(k) => Ok(k.clone()),
+            None => crate::geom::bspline::clamped_uniform_knots(n, p).with_context(context),
+        }
+    };
+    let surface = BSplineSurface::new(
+        spec.degree_u,
+        spec.degree_v,
+        n_u,
+        n_v,
+        knots(&spec.knots_u, n_u, spec.degree_u)?,
+        knots(&spec.knots_v, n_v, spec.degree_v)?,
+        points,
+        spec.weights.clone(),
+    )
+    .with_context(context)?;
+    surface
+        .tessellate(spec.tessellation, spec.tessellation)
+        .with_context(context)
 }
 
 /// Runs every stage of `job`, writing into `dir` (a staging folder; the caller commits it).
@@ -179,7 +241,7 @@ pub fn execute(
 
     observer.stage("layout");
     let t = Instant::now();
-    let flat = build_flat_design(job)?;
+    let (flat, stored_material) = build_flat_design_and_material(job)?;
     stages.insert(
         "layout".to_string(),
         StageMetrics {
@@ -193,6 +255,69 @@ pub fn execute(
         "layout ready"
     );
 
+    observer.stage("material");
+    let t = Instant::now();
+    let material = match (&job.material, &stored_material) {
+        (Some(spec), _) => Material::with_options(
+            spec.young_modulus,
+            spec.poisson_ratio,
+            &spec.cross_section,
+            &SectionOptions {
+                stiff_axis: spec.stiff_axis,
+                ..SectionOptions::default()
+            },
+        )
+        .with_context(|| format!("{}: key `material`", job.file.display()))?,
+        (None, Some(stored)) => Material::from_stored(stored)
+            .with_context(|| format!("{}: the stored material", job.file.display()))?,
+        (None, None) => anyhow::bail!(
+            "{}: key `material`: missing; this layout source stores no material",
+            job.file.display()
+        ),
+    };
+    stages.insert(
+        "material".to_string(),
+        StageMetrics {
+            wall_time_s: t.elapsed().as_secs_f64(),
+        },
+    );
+    tracing::info!(
+        EA = material.stretching_stiffness,
+        GJ = material.twisting_stiffness,
+        B1 = material.bending_stiffness[0],
+        B2 = material.bending_stiffness[1],
+        "material ready"
+    );
+
+    let mut target_surface = None;
+    if let Some(spec) = &job.surface {
+        observer.stage("surface");
+        let t = Instant::now();
+        let mesh = build_target_surface(job, spec)?;
+        tracing::info!(
+            vertices = mesh.vertices().len(),
+            faces = mesh.faces().len(),
+            "target surface tessellated"
+        );
+        let value = serde_json::json!({
+            "format": "cshell-batch-mesh/1",
+            "V": mesh.vertices().iter().map(|v| [v.x, v.y, v.z]).collect::<Vec<_>>(),
+            "F": mesh.faces(),
+        });
+        write_json_atomic(&dir.join("target_surface.json"), &value, job.output.pretty)?;
+        target_surface = Some(SurfaceMetrics {
+            vertices: mesh.vertices().len(),
+            faces: mesh.faces().len(),
+            bbox_diagonal: mesh.bbox_diagonal(),
+        });
+        stages.insert(
+            "surface".to_string(),
+            StageMetrics {
+                wall_time_s: t.elapsed().as_secs_f64(),
+            },
+        );
+    }
+
     if job.output.flat_json {
         observer.stage("write flat.json");
         let value = design_json(
@@ -201,7 +326,17 @@ pub fn execute(
             &flat,
             MaterialOut {
                 spec: job.material.as_ref(),
-                derived: None,
+                derived: Some(serde_json::json!({
+                    "young_modulus": material.young_modulus,
+                    "shear_modulus": material.shear_modulus,
+                    "area": material.area,
+                    "stretching_stiffness": material.stretching_stiffness,
+                    "twisting_stiffness": material.twisting_stiffness,
+                    "bending_stiffness": material.bending_stiffness,
+                    "moment_of_inertia": material.moment_of_inertia,
+                    "torsion_stress_coefficient": material.torsion_stress_coefficient,
+                    "cross_section_height": material.cross_section_height,
+                })),
             },
         )?;
         write_json_atomic(&dir.join("flat.json"), &value, job.output.pretty)?;
@@ -218,6 +353,7 @@ pub fn execute(
         num_rods: flat.num_rods,
         num_segments: flat.segments.len(),
         n_q: flat.n_q(),
+        target_surface,
         stages,
         wall_time_s: started.elapsed().as_secs_f64(),
     };
