@@ -7,6 +7,7 @@
 //! * [`bench`] — timing helpers for the factorisation on DER-rod-like patterns.
 
 pub mod bench;
+pub mod continuation;
 pub mod newton;
 pub mod problem;
 pub mod sparse;
