@@ -457,6 +457,16 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "material",
         ),
         (
+            "deploy_angle_out_of_range",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[deploy]\ntarget_angle = 4.0\n"),
+            "deploy.target_angle",
+        ),
+        (
+            "deploy_weight_without_attract",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[deploy]\ntarget_angle = 1.2\nattraction_weight = 1e-4\n"),
+            "deploy.attraction_weight",
+        ),
+        (
             "surface_size_mismatch",
             format!(
                 "name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[surface]\ncontrol_points = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]\nsize_u = 2\nsize_v = 2\n"

@@ -1,6 +1,7 @@
 //! Pure geometry: curve networks, natural cubic splines, B-spline surfaces, triangle meshes,
 //! planar layout generators. No physics, no I/O.
 
+pub mod align;
 pub mod bspline;
 pub mod intersect;
 pub mod layout;
