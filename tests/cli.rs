@@ -29,6 +29,36 @@ fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
+/// A job written to a fresh temporary folder and run successfully into `<tmp>/r`.
+struct RanJob {
+    tmp: tempfile::TempDir,
+    name: String,
+}
+
+impl RanJob {
+    fn run(name: &str, body: &str) -> RanJob {
+        let tmp = tempfile::tempdir().unwrap();
+        let job = tmp.path().join(format!("{name}.toml"));
+        std::fs::write(&job, body).unwrap();
+        let out = tmp.path().join("r");
+        let o = run(
+            &["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()],
+            tmp.path(),
+        );
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        RanJob {
+            tmp,
+            name: name.to_string(),
+        }
+    }
+
+    /// A JSON result file of the job.
+    fn json(&self, file: &str) -> serde_json::Value {
+        let path = self.tmp.path().join("r").join(&self.name).join(file);
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap()
+    }
+}
+
 const MATERIAL: &str = r#"
 [material]
 young_modulus = 2100.0
@@ -115,27 +145,17 @@ fn default_job_runs_and_writes_complete_results() {
 /// with the model's stored flat linkage: topology, rod count, per-segment rest lengths and rest
 /// κ̄1, and the derived material.
 fn check_curves_job(model: &str, width: f64, thickness: f64, rods: usize) {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("r");
-    let job = tmp.path().join("d.toml");
     let material = MATERIAL
         .replace("width = 1.0", &format!("width = {width}"))
         .replace("thickness = 0.2", &format!("thickness = {thickness}"));
-    std::fs::write(
-        &job,
-        format!(
+    let ran = RanJob::run(
+        "d",
+        &format!(
             "name = \"d\"\n{material}\n[layout]\nsource = \"curves\"\npath = \"{}\"\n",
             data(&format!("{model}/cshell_initial.json.gz"))
         ),
-    )
-    .unwrap();
-    let o = run(
-        &["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()],
-        tmp.path(),
     );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let flat: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("d/flat.json")).unwrap()).unwrap();
+    let flat = ran.json("flat.json");
     let reference = cshell_batch::import::linkage::read_reference_linkage(Path::new(&data(
         &format!("{model}/flat_initial.json.gz"),
     )))
@@ -237,24 +257,14 @@ fn shell02_curves_job_reproduces_the_reference_rest_state() {
 fn surface_section_tessellates_the_saddle() {
     // MATH.md §9.2/§9.8: the saddle net (21 × 21, preprocessed) tessellated 20 × 20 gives
     // 400 vertices and 722 triangles.
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("r");
-    let job = tmp.path().join("s.toml");
-    std::fs::write(
-        &job,
-        format!(
+    let ran = RanJob::run(
+        "s",
+        &format!(
             "name = \"s\"\n{MATERIAL}{INLINE_LAYOUT}\n[surface]\npath = \"{}\"\npreprocess = \"saddle\"\n",
             data("saddle/surface_control_points.json.gz")
         ),
-    )
-    .unwrap();
-    let o = run(
-        &["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()],
-        tmp.path(),
     );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let mesh: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("s/target_surface.json")).unwrap()).unwrap();
+    let mesh = ran.json("target_surface.json");
     assert_eq!(mesh["V"].as_array().unwrap().len(), 400);
     assert_eq!(mesh["F"].as_array().unwrap().len(), 722);
     // Preprocessing puts the lowest control point at z = 0 and scales by 2.5: the mesh lies
@@ -266,32 +276,20 @@ fn surface_section_tessellates_the_saddle() {
         .map(|v| v[2].as_f64().unwrap())
         .fold(f64::INFINITY, f64::min);
     assert!(min_z >= -1e-12, "{min_z}");
-    let m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("s/metrics.json")).unwrap()).unwrap();
-    assert_eq!(m["target_surface"]["faces"], 722);
+    assert_eq!(ran.json("metrics.json")["target_surface"]["faces"], 722);
 }
 
 #[test]
 fn inline_bilinear_surface_is_a_plane() {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("r");
-    let job = tmp.path().join("p.toml");
-    std::fs::write(
-        &job,
-        format!(
+    let ran = RanJob::run(
+        "p",
+        &format!(
             "name = \"p\"\n{MATERIAL}{INLINE_LAYOUT}\n[surface]\n\
              control_points = [[0.0, 0.0, 1.0], [0.0, 4.0, 1.0], [3.0, 0.0, 1.0], [3.0, 4.0, 1.0]]\n\
              size_u = 2\nsize_v = 2\ndegree_u = 1\ndegree_v = 1\ntessellation = 5\n"
         ),
-    )
-    .unwrap();
-    let o = run(
-        &["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()],
-        tmp.path(),
     );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let mesh: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("p/target_surface.json")).unwrap()).unwrap();
+    let mesh = ran.json("target_surface.json");
     let v = mesh["V"].as_array().unwrap();
     assert_eq!(v.len(), 25);
     assert_eq!(mesh["F"].as_array().unwrap().len(), 32);
@@ -302,24 +300,14 @@ fn inline_bilinear_surface_is_a_plane() {
 
 #[test]
 fn reference_linkage_job_runs() {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("r");
-    let job = tmp.path().join("ref.toml");
-    std::fs::write(
-        &job,
-        format!(
+    let ran = RanJob::run(
+        "ref",
+        &format!(
             "name = \"ref\"\n[layout]\nsource = \"reference\"\npath = \"{}\"\n",
             data("dome02/flat_initial.json.gz")
         ),
-    )
-    .unwrap();
-    let o = run(
-        &["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()],
-        tmp.path(),
     );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("ref/metrics.json")).unwrap()).unwrap();
+    let m = ran.json("metrics.json");
     assert_eq!(m["num_joints"], 56);
     assert_eq!(m["num_rods"], 16);
     assert!(m["n_q"].is_null());

@@ -70,6 +70,33 @@ fn gradient_component<P: Problem + ?Sized>(problem: &mut P, index: usize, g: &mu
     g[index]
 }
 
+/// The record of a finished step: state read from the problem, solve data from `rep`.
+#[allow(clippy::too_many_arguments)]
+fn record<P: Problem + ?Sized>(
+    problem: &mut P,
+    control: usize,
+    g: &mut [f64],
+    step: usize,
+    rep: &NewtonReport,
+    iterations: usize,
+    predicted: bool,
+    halved: bool,
+    started: Instant,
+) -> StepRecord {
+    StepRecord {
+        step,
+        control: problem.vars()[control],
+        energy: rep.energy,
+        torque: gradient_component(problem, control, g),
+        iterations,
+        free_gradient_norm: rep.free_gradient_norm,
+        status: rep.status,
+        predicted,
+        halved,
+        wall_time_s: started.elapsed().as_secs_f64(),
+    }
+}
+
 /// Moves `problem`'s variable `control` (which must be listed in `fixed`) to `target` in
 /// `opts.steps` equal increments, solving for equilibrium after each, then runs a final solve.
 /// A step whose solve does not converge is retried once as two half steps; if that fails too,
@@ -152,19 +179,9 @@ pub fn continue_to<P: Problem + ?Sized>(
             }
             if !ok {
                 report.total_iterations += iterations;
-                let torque = gradient_component(problem, control, &mut g);
-                let record = StepRecord {
-                    step,
-                    control: problem.vars()[control],
-                    energy: final_rep.energy,
-                    torque,
-                    iterations,
-                    free_gradient_norm: final_rep.free_gradient_norm,
-                    status: final_rep.status,
-                    predicted,
-                    halved,
-                    wall_time_s: t.elapsed().as_secs_f64(),
-                };
+                let record = record(
+                    problem, control, &mut g, step, &final_rep, iterations, predicted, halved, t,
+                );
                 observer(&record);
                 report.steps.push(record);
                 report.failure = Some(ContinuationFailure {
@@ -177,19 +194,9 @@ pub fn continue_to<P: Problem + ?Sized>(
             }
         }
         report.total_iterations += iterations;
-        let torque = gradient_component(problem, control, &mut g);
-        let record = StepRecord {
-            step,
-            control: problem.vars()[control],
-            energy: final_rep.energy,
-            torque,
-            iterations,
-            free_gradient_norm: final_rep.free_gradient_norm,
-            status: final_rep.status,
-            predicted,
-            halved,
-            wall_time_s: t.elapsed().as_secs_f64(),
-        };
+        let record = record(
+            problem, control, &mut g, step, &final_rep, iterations, predicted, halved, t,
+        );
         observer(&record);
         report.steps.push(record);
         last_good.copy_from_slice(problem.vars());
@@ -199,19 +206,17 @@ pub fn continue_to<P: Problem + ?Sized>(
     let t = Instant::now();
     let rep = solver.solve(problem, fixed, &opts.final_newton)?;
     report.total_iterations += rep.iterations;
-    let torque = gradient_component(problem, control, &mut g);
-    let record = StepRecord {
-        step: steps + 1,
-        control: problem.vars()[control],
-        energy: rep.energy,
-        torque,
-        iterations: rep.iterations,
-        free_gradient_norm: rep.free_gradient_norm,
-        status: rep.status,
-        predicted: false,
-        halved: false,
-        wall_time_s: t.elapsed().as_secs_f64(),
-    };
+    let record = record(
+        problem,
+        control,
+        &mut g,
+        steps + 1,
+        &rep,
+        rep.iterations,
+        false,
+        false,
+        t,
+    );
     observer(&record);
     report.steps.push(record);
     if !rep.converged() {
