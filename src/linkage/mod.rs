@@ -1,7 +1,14 @@
 //! Rods joined by rotational joints (MATH.md §4–§6): joint kinematics, the DOF layout, the
-//! average-angle change of variables and the joint-angle barrier.
+//! terminal-edge elimination, the linkage energy with its gradient and fixed-pattern Hessian,
+//! the average-angle change of variables, the joint-angle barrier and surface attraction.
 
 pub mod average_angle;
 pub mod barrier;
 pub mod dofs;
+pub mod dual;
 pub mod joint;
+pub mod model;
+pub mod terminal;
+
+pub use model::{EnergyBreakdown, Linkage, LinkageError, SectionData, Segment};
+pub use terminal::SegmentEnd;

@@ -1,0 +1,1125 @@
+//! The rod linkage (MATH.md §4): segments (each its own DER) whose terminal edges are owned by
+//! rotational joints; energy, gradient and Hessian in the joint-angle variables of §4.4.
+//!
+//! Assembly strategy (performance and determinism):
+//! * per segment, the rod's gradient and dense stand-alone Hessian are mapped to the segment's
+//!   *local* linkage variables `[free DOFs | 9 of the start joint | 9 of the end joint]` with the
+//!   terminal Jacobian of §4.6 (`H_loc = Jᵀ H_rod J + Σ g_r ∂²v_r`);
+//! * the structural nonzeros of every `H_loc` and their global slots in one fixed
+//!   [`SymmetricPattern`] are computed once at construction;
+//! * segments are evaluated in parallel (rayon) into per-segment buffers, which are then summed
+//!   into the global arrays sequentially in segment order, so results do not depend on the
+//!   number of threads.
+
+// Local index loops mirror the chain-rule formulas of MATH.md §4.6.
+#![allow(clippy::needless_range_loop)]
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+use rayon::prelude::*;
+use thiserror::Error;
+
+use super::barrier::joint_angle_barrier;
+use super::dofs::{DofLayout, JOINT_DOFS};
+use super::joint::JointState;
+use super::terminal::{
+    joint_duals, terminal_derivatives, terminal_positions, terminal_theta, JointDuals, SegmentEnd,
+    TerminalDerivatives, JOINT_COLS, TERMINAL_ROWS,
+};
+use crate::import::linkage::ReferenceLinkage;
+use crate::rod::der::{BendingModel, DerError, ElasticRod, HessianSink, RodMaterial, Stiffness};
+use crate::solve::{SparseError, SymmetricPattern};
+
+type V3 = Vector3<f64>;
+
+/// Errors of the linkage layer.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum LinkageError {
+    /// Inconsistent incidence or rod data in the input.
+    #[error("invalid linkage: {0}")]
+    Invalid(String),
+    /// A rod rejected its data.
+    #[error("segment {segment}: {source}")]
+    Rod {
+        /// Segment index.
+        segment: usize,
+        /// The rod error.
+        source: DerError,
+    },
+    /// A vector had the wrong length.
+    #[error("{what}: expected {expected} values, got {got}")]
+    Length {
+        /// Which argument.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Given length.
+        got: usize,
+    },
+    /// A DOF vector contained NaN or infinity.
+    #[error("non-finite linkage DOF {0}")]
+    NonFinite(usize),
+    /// Building the sparsity pattern failed (indicates a bug in the index maps).
+    #[error("sparsity pattern: {0}")]
+    Pattern(#[from] SparseError),
+}
+
+fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), LinkageError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(LinkageError::Length {
+            what,
+            expected,
+            got,
+        })
+    }
+}
+
+/// Energy split as in the reference's `elastic_energy` record.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EnergyBreakdown {
+    /// Σ stretching.
+    pub stretch: f64,
+    /// Σ bending.
+    pub bend: f64,
+    /// Σ twisting.
+    pub twist: f64,
+    /// Σ joint-angle barrier.
+    pub barrier: f64,
+}
+
+impl EnergyBreakdown {
+    /// Sum of all parts.
+    pub fn total(&self) -> f64 {
+        self.stretch + self.bend + self.twist + self.barrier
+    }
+}
+
+/// Cross-section data the linkage needs beyond the rod stiffnesses.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SectionData {
+    /// Area `A`.
+    pub area: f64,
+    /// `(I11, I22) = (∫y², ∫x²)` (for the lumped mass).
+    pub inertia: [f64; 2],
+    /// Young's modulus `E` (for the attraction prefactor `E·A·ΣL`).
+    pub young_modulus: f64,
+    /// Thickness `h` (extent along d2): terminal edges sit at `±h/2` along `n`.
+    pub height: f64,
+}
+
+/// One segment: its rod and how its ends hang on joints.
+#[derive(Clone, Debug)]
+pub struct Segment {
+    /// The segment's discrete elastic rod (full stand-alone state, terminal edges included).
+    pub rod: ElasticRod,
+    /// Start and end (None = free rod end).
+    pub ends: [Option<SegmentEnd>; 2],
+    /// Segment rest length `L_s` (design quantity; sum of its rest edge lengths in C-shells).
+    pub rest_length: f64,
+}
+
+/// Where a rod DOF goes in the segment's local linkage variables.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RodDof {
+    /// Local free variable index.
+    Free(usize),
+    /// Terminal quantity: end (0 start, 1 end) and row (0..7: tail xyz, tip xyz, θ).
+    Terminal(usize, usize),
+}
+
+/// Fixed per-segment index data.
+#[derive(Clone, Debug)]
+struct SegmentMap {
+    /// For each rod DOF, its local role.
+    rod_dofs: Vec<RodDof>,
+    /// Local index of the first variable of each jointed end.
+    end_base: [Option<usize>; 2],
+    /// Local → global DOF index.
+    local_to_global: Vec<usize>,
+    /// Structural entries `(a, b)` of the local Hessian with `global(a) ≤ global(b)` (ordered
+    /// pairs, so summing them gives the upper triangle), and their global slots.
+    entries: Vec<(u32, u32)>,
+    slots: Vec<usize>,
+}
+
+impl SegmentMap {
+    fn num_local(&self) -> usize {
+        self.local_to_global.len()
+    }
+}
+
+/// Per-segment scratch, reused by every evaluation (no allocation in the hot path).
+#[derive(Clone, Debug)]
+struct SegmentWork {
+    positions: Vec<V3>,
+    thetas: Vec<f64>,
+    rod_grad: Vec<f64>,
+    rod_hess: Vec<f64>,
+    tmp: Vec<f64>,
+    local_grad: Vec<f64>,
+    local_hess: Vec<f64>,
+    terminal: [Option<TerminalDerivatives>; 2],
+    energy: EnergyBreakdown,
+}
+
+/// Dense row-major sink for one rod's stand-alone Hessian.
+struct DenseView<'a> {
+    n: usize,
+    data: &'a mut [f64],
+}
+
+impl HessianSink for DenseView<'_> {
+    #[inline]
+    fn add(&mut self, row: usize, col: usize, value: f64) {
+        self.data[row * self.n + col] += value;
+    }
+}
+
+/// Records which entries a rod emits.
+struct MaskSink<'a> {
+    n: usize,
+    mask: &'a mut [bool],
+}
+
+impl HessianSink for MaskSink<'_> {
+    fn add(&mut self, row: usize, col: usize, _value: f64) {
+        self.mask[row * self.n + col] = true;
+    }
+}
+
+/// A rod linkage in joint-angle variables.
+#[derive(Clone, Debug)]
+pub struct Linkage {
+    joints: Vec<JointState>,
+    segments: Vec<Segment>,
+    layout: DofLayout,
+    section: SectionData,
+    initial_min_rest_length: f64,
+    dofs: Vec<f64>,
+    maps: Vec<SegmentMap>,
+    work: Vec<SegmentWork>,
+    joint_duals: Vec<JointDuals>,
+    pattern: SymmetricPattern,
+    /// Slots of each joint's 9 × 9 block (upper entries `(a, b)`, `a ≤ b` in joint-local
+    /// order), used by the barrier and by attraction terms.
+    joint_block_slots: Vec<[[usize; JOINT_DOFS]; JOINT_DOFS]>,
+}
+
+/// Indices of the terminal rod DOFs of an end: `(tail vertex, edge)`; the tip is `tail + 1`.
+fn terminal_indices(nv: usize, end: usize) -> (usize, usize) {
+    if end == 0 {
+        (0, 0)
+    } else {
+        (nv - 2, nv - 2)
+    }
+}
+
+impl Linkage {
+    /// Builds the linkage exactly as stored in a reference file: joint variables and frames,
+    /// incidence with the stored signs, every segment's rod with its stored rest lengths, rest
+    /// curvatures and twists, stiffnesses, densities, bending model, deformed state and source
+    /// frame. The terminal edges are then regenerated from the joints (they agree with the
+    /// stored points to round-off, see the tests).
+    pub fn from_reference(r: &ReferenceLinkage) -> Result<Self, LinkageError> {
+        let mat = &r.homogeneous_material;
+        let section = SectionData {
+            area: mat.area,
+            inertia: mat.moment_of_inertia,
+            young_modulus: mat.young_modulus,
+            height: mat.cross_section_height,
+        };
+        let to_v = |a: &[f64; 3]| V3::new(a[0], a[1], a[2]);
+        let joints: Vec<JointState> = r
+            .joints
+            .iter()
+            .map(|j| JointState {
+                position: to_v(&j.pos),
+                omega: to_v(&j.omega),
+                alpha: j.alpha,
+                len_a: j.len_a,
+                len_b: j.len_b,
+                source_t: to_v(&j.source_t),
+                source_normal: to_v(&j.source_normal),
+                sign_b: j.sign_b,
+            })
+            .collect();
+        let ns = r.segments.len();
+        let mut ends: Vec<[Option<SegmentEnd>; 2]> = vec![[None, None]; ns];
+        for (ji, j) in r.joints.iter().enumerate() {
+            for (x, (segs, starts)) in [(j.segments_a, j.is_start_a), (j.segments_b, j.is_start_b)]
+                .into_iter()
+                .enumerate()
+            {
+                for k in 0..2 {
+                    let Some(s) = segs[k] else { continue };
+                    if s >= ns {
+                        return Err(LinkageError::Invalid(format!(
+                            "joint {ji} names segment {s} of {ns}"
+                        )));
+                    }
+                    let is_start = starts[k];
+                    // e_X points out of X0 and into X1 (§4.1): the terminal edge is +e_X when
+                    // the segment's orientation agrees with that direction.
+                    let sign = if is_start == (k == 1) { 1.0 } else { -1.0 };
+                    let end = SegmentEnd {
+                        joint: ji,
+                        rod_b: x == 1,
+                        sign,
+                        offset: if x == 0 { 0.5 } else { -0.5 } * section.height,
+                        sigma: j.normal_signs[2 * x + k],
+                    };
+                    let slot = &mut ends[s][usize::from(!is_start)];
+                    if slot.is_some() {
+                        return Err(LinkageError::Invalid(format!(
+                            "segment {s} end claimed by two joints"
+                        )));
+                    }
+                    *slot = Some(end);
+                }
+            }
+        }
+        let mut segments = Vec::with_capacity(ns);
+        for (si, seg) in r.segments.iter().enumerate() {
+            let expect = [seg.start_joint, seg.end_joint];
+            for k in 0..2 {
+                if ends[si][k].map(|e| e.joint) != expect[k] {
+                    return Err(LinkageError::Invalid(format!(
+                        "segment {si}: joint incidence disagrees with its {} joint",
+                        if k == 0 { "start" } else { "end" }
+                    )));
+                }
+            }
+            let rod = build_rod(&seg.rod).map_err(|source| LinkageError::Rod {
+                segment: si,
+                source,
+            })?;
+            segments.push(Segment {
+                rod,
+                ends: ends[si],
+                rest_length: r.per_segment_rest_length.get(si).copied().unwrap_or(0.0),
+            });
+        }
+        Self::assemble(joints, segments, section, r.initial_min_rest_length)
+    }
+
+    /// Builds the index maps, pattern and workspaces, then sets the rods' terminal edges from
+    /// the joints.
+    pub fn assemble(
+        joints: Vec<JointState>,
+        segments: Vec<Segment>,
+        section: SectionData,
+        initial_min_rest_length: f64,
+    ) -> Result<Self, LinkageError> {
+        let nj = joints.len();
+        for (si, s) in segments.iter().enumerate() {
+            if s.rod.num_vertices() < 4 {
+                return Err(LinkageError::Invalid(format!(
+                    "segment {si}: a jointed segment needs at least 4 vertices"
+                )));
+            }
+            for e in s.ends.iter().flatten() {
+                if e.joint >= nj {
+                    return Err(LinkageError::Invalid(format!(
+                        "segment {si} names joint {} of {nj}",
+                        e.joint
+                    )));
+                }
+            }
+        }
+        let spec: Vec<(usize, bool, bool)> = segments
+            .iter()
+            .map(|s| {
+                (
+                    s.rod.num_vertices(),
+                    s.ends[0].is_some(),
+                    s.ends[1].is_some(),
+                )
+            })
+            .collect();
+        let layout = DofLayout::new(&spec, nj);
+        let maps: Vec<SegmentMap> = segments
+            .iter()
+            .enumerate()
+            .map(|(si, s)| segment_map(s, si, &layout))
+            .collect();
+        // Structural pattern: local entries of every segment plus full joint blocks.
+        let mut pairs: Vec<(usize, usize)> = Vec::new();
+        let mut local_entries: Vec<Vec<(u32, u32)>> = Vec::with_capacity(segments.len());
+        for (s, m) in segments.iter().zip(&maps) {
+            let entries = structural_entries(&s.rod, m);
+            pairs.extend(
+                entries
+                    .iter()
+                    .map(|&(a, b)| (m.local_to_global[a as usize], m.local_to_global[b as usize])),
+            );
+            local_entries.push(entries);
+        }
+        for &o in &layout.joint_offset {
+            for a in 0..JOINT_DOFS {
+                for b in a..JOINT_DOFS {
+                    pairs.push((o + a, o + b));
+                }
+            }
+        }
+        let pattern = SymmetricPattern::from_entries(layout.num_dofs, pairs)?;
+        let mut maps = maps;
+        for (m, entries) in maps.iter_mut().zip(local_entries) {
+            m.slots = entries
+                .iter()
+                .map(|&(a, b)| {
+                    pattern
+                        .slot(m.local_to_global[a as usize], m.local_to_global[b as usize])
+                        .ok_or_else(|| LinkageError::Invalid("pattern slot missing".into()))
+                })
+                .collect::<Result<_, _>>()?;
+            m.entries = entries;
+        }
+        let mut joint_block_slots = Vec::with_capacity(nj);
+        for &o in &layout.joint_offset {
+            let mut blk = [[0usize; JOINT_DOFS]; JOINT_DOFS];
+            for a in 0..JOINT_DOFS {
+                for b in 0..JOINT_DOFS {
+                    blk[a][b] = pattern
+                        .slot(o + a, o + b)
+                        .ok_or_else(|| LinkageError::Invalid("joint slot missing".into()))?;
+                }
+            }
+            joint_block_slots.push(blk);
+        }
+        let work = segments
+            .iter()
+            .zip(&maps)
+            .map(|(s, m)| {
+                let nr = s.rod.num_dofs();
+                let nl = m.num_local();
+                SegmentWork {
+                    positions: s.rod.positions().to_vec(),
+                    thetas: s.rod.thetas().to_vec(),
+                    rod_grad: vec![0.0; nr],
+                    rod_hess: vec![0.0; nr * nr],
+                    tmp: vec![0.0; nr * nl],
+                    local_grad: vec![0.0; nl],
+                    local_hess: vec![0.0; nl * nl],
+                    terminal: [None, None],
+                    energy: EnergyBreakdown::default(),
+                }
+            })
+            .collect();
+        let joint_duals_v = joints.iter().map(joint_duals).collect();
+        let mut linkage = Linkage {
+            joints,
+            segments,
+            layout,
+            section,
+            initial_min_rest_length,
+            dofs: Vec::new(),
+            maps,
+            work,
+            joint_duals: joint_duals_v,
+            pattern,
+            joint_block_slots,
+        };
+        linkage.dofs = linkage.gather_dofs();
+        let x = linkage.dofs.clone();
+        linkage.set_dofs(&x)?;
+        Ok(linkage)
+    }
+
+    /// The DOF vector assembled from the rods' free variables and the joint variables.
+    fn gather_dofs(&self) -> Vec<f64> {
+        let mut x = vec![0.0; self.layout.num_dofs];
+        for (s, d) in self.segments.iter().zip(&self.layout.segments) {
+            let p = s.rod.positions();
+            let t = s.rod.thetas();
+            for v in d.free_vertices() {
+                for c in 0..3 {
+                    x[d.vertex_dof(v, c)] = p[v][c];
+                }
+            }
+            for e in d.free_edges() {
+                x[d.edge_dof(e)] = t[e];
+            }
+        }
+        for (j, o) in self.joints.iter().zip(&self.layout.joint_offset) {
+            for c in 0..3 {
+                x[o + c] = j.position[c];
+                x[o + 3 + c] = j.omega[c];
+            }
+            x[o + 6] = j.alpha;
+            x[o + 7] = j.len_a;
+            x[o + 8] = j.len_b;
+        }
+        x
+    }
+
+    /// Number of DOFs (joint-angle form).
+    pub fn num_dofs(&self) -> usize {
+        self.layout.num_dofs
+    }
+
+    /// The DOF layout (§4.4).
+    pub fn layout(&self) -> &DofLayout {
+        &self.layout
+    }
+
+    /// Current DOFs.
+    pub fn dofs(&self) -> &[f64] {
+        &self.dofs
+    }
+
+    /// Joints (state and frames).
+    pub fn joints(&self) -> &[JointState] {
+        &self.joints
+    }
+
+    /// Segments (rods and incidence).
+    pub fn segments(&self) -> &[Segment] {
+        &self.segments
+    }
+
+    /// Section data.
+    pub fn section(&self) -> &SectionData {
+        &self.section
+    }
+
+    /// `initial_min_rest_length` (bounds of §4.8).
+    pub fn initial_min_rest_length(&self) -> f64 {
+        self.initial_min_rest_length
+    }
+
+    /// Fixed Hessian sparsity pattern (joint-angle variables).
+    pub fn hessian_pattern(&self) -> &SymmetricPattern {
+        &self.pattern
+    }
+
+    /// Global slots of joint `j`'s 9 × 9 block (`[a][b]`, either order gives the same slot).
+    pub fn joint_block_slots(&self, j: usize) -> &[[usize; JOINT_DOFS]; JOINT_DOFS] {
+        &self.joint_block_slots[j]
+    }
+
+    /// Moves to the DOF vector `x` (any ω): joint variables, free rod variables and the
+    /// regenerated terminal edges (θ unwrapped against the rods' source angles).
+    pub fn set_dofs(&mut self, x: &[f64]) -> Result<(), LinkageError> {
+        check_len("linkage dofs", self.layout.num_dofs, x.len())?;
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(LinkageError::NonFinite(i));
+        }
+        self.dofs.copy_from_slice(x);
+        for (j, &o) in self.joints.iter_mut().zip(&self.layout.joint_offset) {
+            j.position = V3::new(x[o], x[o + 1], x[o + 2]);
+            j.omega = V3::new(x[o + 3], x[o + 4], x[o + 5]);
+            j.alpha = x[o + 6];
+            j.len_a = x[o + 7];
+            j.len_b = x[o + 8];
+        }
+        let joints = &self.joints;
+        let layout = &self.layout;
+        self.segments
+            .par_iter_mut()
+            .zip(self.work.par_iter_mut())
+            .enumerate()
+            .try_for_each(|(si, (seg, w))| {
+                set_segment_state(seg, w, &layout.segments[si], joints, x).map_err(|source| {
+                    LinkageError::Rod {
+                        segment: si,
+                        source,
+                    }
+                })
+            })
+    }
+
+    /// Start of a Newton iteration (MATH.md §2.10, §4.2): fold every joint rotation into its
+    /// frame (ω → 0), regenerate the terminal edges, and update every rod's source frame. The
+    /// energy is unchanged (to round-off); the DOF vector's ω entries become 0.
+    pub fn begin_iteration(&mut self) -> Result<(), LinkageError> {
+        for (j, &o) in self.joints.iter_mut().zip(&self.layout.joint_offset) {
+            j.reset_rotation();
+            self.dofs[o + 3..o + 6].fill(0.0);
+        }
+        let x = self.dofs.clone();
+        self.set_dofs(&x)?;
+        for s in &mut self.segments {
+            s.rod.update_source_frame();
+        }
+        Ok(())
+    }
+
+    /// Energy split (rods + barrier) at the current state.
+    pub fn energy_breakdown(&self) -> EnergyBreakdown {
+        let parts: Vec<[f64; 3]> = self
+            .segments
+            .par_iter()
+            .map(|s| {
+                [
+                    s.rod.energy_stretch(),
+                    s.rod.energy_bend(),
+                    s.rod.energy_twist(),
+                ]
+            })
+            .collect();
+        let mut e = EnergyBreakdown::default();
+        for p in parts {
+            e.stretch += p[0];
+            e.bend += p[1];
+            e.twist += p[2];
+        }
+        e.barrier = self
+            .joints
+            .iter()
+            .map(|j| joint_angle_barrier(j.alpha).0)
+            .sum();
+        e
+    }
+
+    /// Total elastic energy (§4.5).
+    pub fn energy(&self) -> f64 {
+        self.energy_breakdown().total()
+    }
+
+    fn refresh_joint_duals(&mut self) {
+        let joints = &self.joints;
+        self.joint_duals
+            .par_iter_mut()
+            .zip(joints.par_iter())
+            .for_each(|(d, j)| *d = joint_duals(j));
+    }
+
+    /// Per-segment evaluation into the workspaces: rod gradient (and Hessian) mapped to local
+    /// variables. `hessian`: also the local Hessian.
+    fn evaluate_segments(&mut self, hessian: bool) {
+        self.refresh_joint_duals();
+        let duals = &self.joint_duals;
+        let maps = &self.maps;
+        self.segments
+            .par_iter()
+            .zip(self.work.par_iter_mut())
+            .zip(maps.par_iter())
+            .for_each(|((seg, w), m)| evaluate_segment(seg, w, m, duals, hessian));
+    }
+
+    /// Energy and gradient (joint-angle variables) at the current state; `g` is overwritten.
+    pub fn energy_gradient(&mut self, g: &mut [f64]) -> Result<f64, LinkageError> {
+        check_len("gradient", self.layout.num_dofs, g.len())?;
+        self.evaluate_segments(false);
+        g.fill(0.0);
+        Ok(self.reduce(g, None))
+    }
+
+    /// Energy, gradient and Hessian values in [`Self::hessian_pattern`] (`g`, `values`
+    /// overwritten). The Hessian is exact at the updated source (after
+    /// [`Self::begin_iteration`]).
+    pub fn energy_gradient_hessian(
+        &mut self,
+        g: &mut [f64],
+        values: &mut [f64],
+    ) -> Result<f64, LinkageError> {
+        check_len("gradient", self.layout.num_dofs, g.len())?;
+        check_len("hessian values", self.pattern.nnz(), values.len())?;
+        self.evaluate_segments(true);
+        g.fill(0.0);
+        values.fill(0.0);
+        Ok(self.reduce(g, Some(values)))
+    }
+
+    /// Sequential, fixed-order sum of the per-segment buffers plus the joint barrier.
+    fn reduce(&self, g: &mut [f64], mut values: Option<&mut [f64]>) -> f64 {
+        let mut energy = EnergyBreakdown::default();
+        for (w, m) in self.work.iter().zip(&self.maps) {
+            energy.stretch += w.energy.stretch;
+            energy.bend += w.energy.bend;
+            energy.twist += w.energy.twist;
+            for (a, &gi) in m.local_to_global.iter().enumerate() {
+                g[gi] += w.local_grad[a];
+            }
+            if let Some(v) = values.as_deref_mut() {
+                let nl = m.num_local();
+                for (&(a, b), &slot) in m.entries.iter().zip(&m.slots) {
+                    v[slot] += w.local_hess[a as usize * nl + b as usize];
+                }
+            }
+        }
+        for (j, joint) in self.joints.iter().enumerate() {
+            let (e, d, dd) = joint_angle_barrier(joint.alpha);
+            energy.barrier += e;
+            g[self.layout.alpha_dof(j)] += d;
+            if let Some(v) = values.as_deref_mut() {
+                v[self.joint_block_slots[j][6][6]] += dd;
+            }
+        }
+        energy.total()
+    }
+
+    /// Lumped mass metric mapped to linkage variables, `Jᵀ M_rod J` (§2.9, §7.3), written into
+    /// `values` (overwritten, Hessian pattern).
+    pub fn mass_values(&mut self, values: &mut [f64]) -> Result<(), LinkageError> {
+        check_len("mass values", self.pattern.nnz(), values.len())?;
+        self.refresh_joint_duals();
+        let duals = &self.joint_duals;
+        let maps = &self.maps;
+        let sec = self.section;
+        self.segments
+            .par_iter()
+            .zip(self.work.par_iter_mut())
+            .zip(maps.par_iter())
+            .for_each(|((seg, w), m)| {
+                let nr = seg.rod.num_dofs();
+                compute_terminal(seg, w, duals);
+                // Lumped diagonal into the rod buffer, then the same Jᵀ(·)J as the Hessian.
+                w.rod_hess.fill(0.0);
+                let _ = seg.rod.lumped_mass_into(
+                    sec.area,
+                    sec.inertia[0],
+                    sec.inertia[1],
+                    &mut w.rod_grad,
+                );
+                for i in 0..nr {
+                    w.rod_hess[i * nr + i] = w.rod_grad[i];
+                }
+                pull_back_hessian(w, m, nr, false);
+            });
+        values.fill(0.0);
+        for (w, m) in self.work.iter().zip(&self.maps) {
+            let nl = m.num_local();
+            for (&(a, b), &slot) in m.entries.iter().zip(&m.slots) {
+                values[slot] += w.local_hess[a as usize * nl + b as usize];
+            }
+        }
+        Ok(())
+    }
+
+    /// Joint positions.
+    pub fn joint_positions(&self) -> Vec<V3> {
+        self.joints.iter().map(|j| j.position).collect()
+    }
+
+    /// All rod centreline vertices (every segment's full polyline).
+    pub fn centreline_points(&self) -> impl Iterator<Item = &V3> {
+        self.segments.iter().flat_map(|s| s.rod.positions().iter())
+    }
+
+    /// Bounding-box diagonal of all rod centreline vertices (`l0` of §6.2).
+    pub fn bbox_diagonal(&self) -> f64 {
+        let pts: Vec<V3> = self.centreline_points().copied().collect();
+        crate::geom::mesh::bbox_diagonal(&pts)
+    }
+
+    /// `Σ_s L_s`.
+    pub fn total_segment_rest_length(&self) -> f64 {
+        self.segments.iter().map(|s| s.rest_length).sum()
+    }
+
+    /// The central joint (§4.8): closest to the centroid of the joint positions, ties → lowest.
+    pub fn central_joint(&self) -> usize {
+        let n = self.joints.len() as f64;
+        let c = self.joints.iter().map(|j| j.position).sum::<V3>() / n;
+        let mut best = (f64::INFINITY, 0);
+        for (i, j) in self.joints.iter().enumerate() {
+            let d = (j.position - c).norm_squared();
+            if d < best.0 {
+                best = (d, i);
+            }
+        }
+        best.1
+    }
+
+    /// Smallest rest length among segments (`L_char`).
+    pub fn min_segment_rest_length(&self) -> f64 {
+        self.segments
+            .iter()
+            .map(|s| s.rest_length)
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Largest centreline-vertex displacement induced by a DOF step `d` to first order (free
+    /// vertices directly; terminal vertices through the joint Jacobian at the current state).
+    pub fn vertex_displacement_norm(&mut self, d: &[f64]) -> f64 {
+        self.refresh_joint_duals();
+        let mut m = 0.0f64;
+        for (si, (seg, dl)) in self.segments.iter().zip(&self.layout.segments).enumerate() {
+            let _ = si;
+            for v in dl.free_vertices() {
+                let o = dl.vertex_dof(v, 0);
+                m = m.max(V3::new(d[o], d[o + 1], d[o + 2]).norm());
+            }
+            for end in seg.ends.iter().flatten() {
+                let o = self.layout.joint_offset[end.joint];
+                let jd = &self.joint_duals[end.joint];
+                // Row jacobian only needs the positions part; the θ source frame is irrelevant.
+                let (ts, us, vs) = (V3::x(), V3::y(), V3::z());
+                let td = terminal_derivatives(jd, end, (&ts, &us, &vs));
+                for v in 0..2 {
+                    let mut disp = V3::zeros();
+                    for c in 0..3 {
+                        let row = &td.jac[3 * v + c];
+                        disp[c] = (0..JOINT_COLS).map(|k| row[k] * d[o + k]).sum();
+                    }
+                    m = m.max(disp.norm());
+                }
+            }
+        }
+        m
+    }
+
+    /// Applies `x ↦ R x + t` to joints (positions, frames) and rods (positions, source and rest
+    /// frames); the energy is invariant (for tests and alignment).
+    pub fn apply_rigid_motion(
+        &mut self,
+        rotation: &Matrix3<f64>,
+        translation: &V3,
+    ) -> Result<(), LinkageError> {
+        for j in &mut self.joints {
+            j.position = rotation * j.position + translation;
+            j.source_t = rotation * j.source_t;
+            j.source_normal = rotation * j.source_normal;
+            // ω is a rotation vector in world coordinates: it rotates like a vector.
+            j.omega = rotation * j.omega;
+        }
+        for s in &mut self.segments {
+            s.rod.apply_rigid_motion(rotation, translation);
+        }
+        self.dofs = self.gather_dofs();
+        let x = self.dofs.clone();
+        self.set_dofs(&x)
+    }
+}
+
+/// Builds one segment rod from its stored record.
+fn build_rod(r: &crate::import::linkage::RefRod) -> Result<ElasticRod, DerError> {
+    let to_v = |a: &[f64; 3]| V3::new(a[0], a[1], a[2]);
+    let rest: Vec<V3> = r.rest_points.iter().map(to_v).collect();
+    let m = r
+        .edge_materials
+        .first()
+        .map(|m| RodMaterial {
+            stretch: m.stretching_stiffness,
+            bend: m.bending_stiffness,
+            twist: m.twisting_stiffness,
+        })
+        .unwrap_or(RodMaterial {
+            stretch: 1.0,
+            bend: [1.0, 1.0],
+            twist: 1.0,
+        });
+    let mut rod = ElasticRod::new(&rest, Stiffness::Homogeneous(m))?;
+    rod.set_rest_lengths(&r.rest_lengths)?;
+    rod.set_rest_kappas(
+        &r.rest_kappas
+            .iter()
+            .map(|k| Vector2::new(k[0], k[1]))
+            .collect::<Vec<_>>(),
+    )?;
+    rod.set_rest_twists(&r.rest_twists)?;
+    rod.set_stiffnesses(
+        &r.stretching_stiffnesses,
+        &r.bending_stiffnesses
+            .iter()
+            .map(|b| Vector2::new(b[0], b[1]))
+            .collect::<Vec<_>>(),
+        &r.twisting_stiffnesses,
+    )?;
+    rod.set_densities(&r.densities)?;
+    rod.set_bending_model(match r.bending_energy_type.as_str() {
+        "Bergou2010" => BendingModel::Bergou2010,
+        _ => BendingModel::Bergou2008,
+    });
+    let ds = &r.deformed_state;
+    let ts: Vec<V3> = ds.source_tangent.iter().map(to_v).collect();
+    let us: Vec<V3> = ds
+        .source_reference_directors
+        .iter()
+        .map(|d| to_v(&d.d1))
+        .collect();
+    let vs: Vec<V3> = ds
+        .source_reference_directors
+        .iter()
+        .map(|d| to_v(&d.d2))
+        .collect();
+    rod.set_source_frame(&ts, &us, &vs, &ds.source_theta, &ds.source_reference_twist)?;
+    let pts: Vec<V3> = ds.points.iter().map(to_v).collect();
+    rod.set_state(&pts, &ds.thetas)?;
+    Ok(rod)
+}
+
+/// Local index map of a segment.
+fn segment_map(seg: &Segment, si: usize, layout: &DofLayout) -> SegmentMap {
+    let d = &layout.segments[si];
+    let nv = seg.rod.num_vertices();
+    let ne = seg.rod.num_edges();
+    let num_free = d.num_dofs();
+    let mut local_to_global: Vec<usize> = (0..num_free).map(|k| d.offset + k).collect();
+    let mut end_base = [None, None];
+    for (k, end) in seg.ends.iter().enumerate() {
+        if let Some(e) = end {
+            end_base[k] = Some(local_to_global.len());
+            let o = layout.joint_offset[e.joint];
+            local_to_global.extend(o..o + JOINT_DOFS);
+        }
+    }
+    let fv = d.free_vertices();
+    let fe = d.free_edges();
+    let mut rod_dofs = Vec::with_capacity(3 * nv + ne);
+    for v in 0..nv {
+        for c in 0..3 {
+            let role = if fv.contains(&v) {
+                RodDof::Free(3 * (v - fv.start) + c)
+            } else if v < 2 {
+                RodDof::Terminal(0, 3 * v + c)
+            } else {
+                RodDof::Terminal(1, 3 * (v + 2 - nv) + c)
+            };
+            rod_dofs.push(role);
+        }
+    }
+    for e in 0..ne {
+        let role = if fe.contains(&e) {
+            RodDof::Free(3 * fv.len() + (e - fe.start))
+        } else if e == 0 {
+            RodDof::Terminal(0, 6)
+        } else {
+            RodDof::Terminal(1, 6)
+        };
+        rod_dofs.push(role);
+    }
+    SegmentMap {
+        rod_dofs,
+        end_base,
+        local_to_global,
+        entries: Vec::new(),
+        slots: Vec::new(),
+    }
+}
+
+/// Structural nonzeros of a segment's local Hessian: `Jᵀ H J` with the rod's emitted entry
+/// set and the terminal Jacobian's block structure, plus the joint blocks (second-derivative
+/// term). Returned as ordered pairs with `global(a) ≤ global(b)`.
+fn structural_entries(rod: &ElasticRod, m: &SegmentMap) -> Vec<(u32, u32)> {
+    let nr = rod.num_dofs();
+    let nl = m.num_local();
+    let mut hmask = vec![false; nr * nr];
+    rod.hessian_into(&mut MaskSink {
+        n: nr,
+        mask: &mut hmask,
+    });
+    let cols = |r: usize| -> Vec<usize> {
+        match m.rod_dofs[r] {
+            RodDof::Free(a) => vec![a],
+            RodDof::Terminal(e, _) => match m.end_base[e] {
+                Some(b) => (b..b + JOINT_DOFS).collect(),
+                None => Vec::new(),
+            },
+        }
+    };
+    let mut lmask = vec![false; nl * nl];
+    for i in 0..nr {
+        let ci = cols(i);
+        for j in 0..nr {
+            if !hmask[i * nr + j] {
+                continue;
+            }
+            for &a in &ci {
+                for &b in &cols(j) {
+                    lmask[a * nl + b] = true;
+                }
+            }
+        }
+    }
+    for b in m.end_base.iter().flatten() {
+        for a in *b..b + JOINT_DOFS {
+            for c in *b..b + JOINT_DOFS {
+                lmask[a * nl + c] = true;
+            }
+        }
+    }
+    let mut out = Vec::new();
+    for a in 0..nl {
+        for b in 0..nl {
+            if lmask[a * nl + b] && m.local_to_global[a] <= m.local_to_global[b] {
+                out.push((a as u32, b as u32));
+            }
+        }
+    }
+    out
+}
+
+/// Sets one rod's state from the DOF vector and its joints.
+fn set_segment_state(
+    seg: &mut Segment,
+    w: &mut SegmentWork,
+    d: &super::dofs::SegmentDofs,
+    joints: &[JointState],
+    x: &[f64],
+) -> Result<(), DerError> {
+    let nv = seg.rod.num_vertices();
+    for v in d.free_vertices() {
+        let o = d.vertex_dof(v, 0);
+        w.positions[v] = V3::new(x[o], x[o + 1], x[o + 2]);
+    }
+    for e in d.free_edges() {
+        w.thetas[e] = x[d.edge_dof(e)];
+    }
+    for (k, end) in seg.ends.iter().enumerate() {
+        let Some(end) = end else { continue };
+        let j = &joints[end.joint];
+        let (tail, tip) = terminal_positions(j, end);
+        let (tv, te) = terminal_indices(nv, k);
+        w.positions[tv] = tail;
+        w.positions[tv + 1] = tip;
+        // Tangent exactly as the rod computes it, so the transported frame is bit-identical.
+        let e = tip - tail;
+        let t = e / e.norm();
+        let (st, su, sv, _) = seg.rod.source_frame();
+        w.thetas[te] = terminal_theta(
+            &t,
+            &j.normal(),
+            end.sigma,
+            (&st[te], &su[te], &sv[te]),
+            seg.rod.source_thetas()[te],
+        );
+    }
+    seg.rod.set_state(&w.positions, &w.thetas)
+}
+
+/// Terminal derivatives of both ends at the current state.
+fn compute_terminal(seg: &Segment, w: &mut SegmentWork, duals: &[JointDuals]) {
+    let nv = seg.rod.num_vertices();
+    let (st, su, sv, _) = seg.rod.source_frame();
+    for (k, end) in seg.ends.iter().enumerate() {
+        w.terminal[k] = end.map(|end| {
+            let (_, te) = terminal_indices(nv, k);
+            terminal_derivatives(&duals[end.joint], &end, (&st[te], &su[te], &sv[te]))
+        });
+    }
+}
+
+/// One segment: energy parts, local gradient `Jᵀ g` and optionally local Hessian.
+fn evaluate_segment(
+    seg: &Segment,
+    w: &mut SegmentWork,
+    m: &SegmentMap,
+    duals: &[JointDuals],
+    hessian: bool,
+) {
+    let rod = &seg.rod;
+    let nr = rod.num_dofs();
+    compute_terminal(seg, w, duals);
+    w.energy = EnergyBreakdown {
+        stretch: rod.energy_stretch(),
+        bend: rod.energy_bend(),
+        twist: rod.energy_twist(),
+        barrier: 0.0,
+    };
+    if hessian {
+        w.rod_hess.fill(0.0);
+        let mut sink = DenseView {
+            n: nr,
+            data: &mut w.rod_hess,
+        };
+        // Lengths match by construction.
+        let _ = rod.energy_gradient_hessian(&mut w.rod_grad, &mut sink);
+    } else {
+        let _ = rod.gradient_into(&mut w.rod_grad);
+    }
+    w.local_grad.fill(0.0);
+    for (r, role) in m.rod_dofs.iter().enumerate() {
+        let g = w.rod_grad[r];
+        match *role {
+            RodDof::Free(a) => w.local_grad[a] += g,
+            RodDof::Terminal(e, row) => {
+                if let (Some(base), Some(td)) = (m.end_base[e], &w.terminal[e]) {
+                    for c in 0..JOINT_COLS {
+                        w.local_grad[base + c] += td.jac[row][c] * g;
+                    }
+                }
+            }
+        }
+    }
+    if hessian {
+        pull_back_hessian(w, m, nr, true);
+    }
+}
+
+/// `H_loc = Jᵀ H_rod J (+ Σ_r g_r ∂²v_r if `second_order`)` from `w.rod_hess` (dense,
+/// row-major) into `w.local_hess` (dense), via `tmp = H_rod J`.
+fn pull_back_hessian(w: &mut SegmentWork, m: &SegmentMap, nr: usize, second_order: bool) {
+    let nl = m.num_local();
+    w.tmp.fill(0.0);
+    // tmp[i][b] = Σ_j H[i][j] J[j][b]
+    for j in 0..nr {
+        match m.rod_dofs[j] {
+            RodDof::Free(b) => {
+                for i in 0..nr {
+                    let h = w.rod_hess[i * nr + j];
+                    if h != 0.0 {
+                        w.tmp[i * nl + b] += h;
+                    }
+                }
+            }
+            RodDof::Terminal(e, row) => {
+                let (Some(base), Some(td)) = (m.end_base[e], &w.terminal[e]) else {
+                    continue;
+                };
+                let jr = &td.jac[row];
+                for i in 0..nr {
+                    let h = w.rod_hess[i * nr + j];
+                    if h != 0.0 {
+                        let t = &mut w.tmp[i * nl + base..i * nl + base + JOINT_COLS];
+                        for c in 0..JOINT_COLS {
+                            t[c] += h * jr[c];
+                        }
+                    }
+                }
+            }
+        }
+    }
+    w.local_hess.fill(0.0);
+    // local[a][b] = Σ_i J[i][a] tmp[i][b]
+    for i in 0..nr {
+        let trow = &w.tmp[i * nl..(i + 1) * nl];
+        match m.rod_dofs[i] {
+            RodDof::Free(a) => {
+                let lrow = &mut w.local_hess[a * nl..(a + 1) * nl];
+                for b in 0..nl {
+                    lrow[b] += trow[b];
+                }
+            }
+            RodDof::Terminal(e, row) => {
+                let (Some(base), Some(td)) = (m.end_base[e], &w.terminal[e]) else {
+                    continue;
+                };
+                for c in 0..JOINT_COLS {
+                    let jc = td.jac[row][c];
+                    if jc == 0.0 {
+                        continue;
+                    }
+                    let a = base + c;
+                    let lrow = &mut w.local_hess[a * nl..(a + 1) * nl];
+                    for b in 0..nl {
+                        lrow[b] += jc * trow[b];
+                    }
+                }
+            }
+        }
+    }
+    if second_order {
+        for (r, role) in m.rod_dofs.iter().enumerate() {
+            let RodDof::Terminal(e, row) = *role else {
+                continue;
+            };
+            let (Some(base), Some(td)) = (m.end_base[e], &w.terminal[e]) else {
+                continue;
+            };
+            let g = w.rod_grad[r];
+            let hq = &td.hess[row];
+            for k in 0..6 {
+                for l in 0..6 {
+                    w.local_hess[(base + 3 + k) * nl + base + 3 + l] += g * hq[k][l];
+                }
+            }
+        }
+    }
+    debug_assert_eq!(TERMINAL_ROWS, 7);
+}
+
+#[cfg(test)]
+mod tests;
