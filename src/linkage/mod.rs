@@ -2,6 +2,8 @@
 //! terminal-edge elimination, the linkage energy with its gradient and fixed-pattern Hessian,
 //! the average-angle change of variables, the joint-angle barrier and surface attraction.
 
+pub mod attraction;
+pub mod average;
 pub mod average_angle;
 pub mod barrier;
 pub mod dofs;
@@ -10,5 +12,7 @@ pub mod joint;
 pub mod model;
 pub mod terminal;
 
+pub use attraction::{Attraction, AttractionParams};
+pub use average::AverageAngleSystem;
 pub use model::{EnergyBreakdown, Linkage, LinkageError, SectionData, Segment};
 pub use terminal::SegmentEnd;

@@ -141,6 +141,9 @@ struct SegmentMap {
     /// pairs, so summing them gives the upper triangle), and their global slots.
     entries: Vec<(u32, u32)>,
     slots: Vec<usize>,
+    /// Structural entries of the rod's stand-alone Hessian, row by row (CSR).
+    rod_row_ptr: Vec<usize>,
+    rod_cols: Vec<u32>,
 }
 
 impl SegmentMap {
@@ -156,7 +159,6 @@ struct SegmentWork {
     thetas: Vec<f64>,
     rod_grad: Vec<f64>,
     rod_hess: Vec<f64>,
-    tmp: Vec<f64>,
     local_grad: Vec<f64>,
     local_hess: Vec<f64>,
     terminal: [Option<TerminalDerivatives>; 2],
@@ -338,7 +340,7 @@ impl Linkage {
             })
             .collect();
         let layout = DofLayout::new(&spec, nj);
-        let maps: Vec<SegmentMap> = segments
+        let mut maps: Vec<SegmentMap> = segments
             .iter()
             .enumerate()
             .map(|(si, s)| segment_map(s, si, &layout))
@@ -346,7 +348,7 @@ impl Linkage {
         // Structural pattern: local entries of every segment plus full joint blocks.
         let mut pairs: Vec<(usize, usize)> = Vec::new();
         let mut local_entries: Vec<Vec<(u32, u32)>> = Vec::with_capacity(segments.len());
-        for (s, m) in segments.iter().zip(&maps) {
+        for (s, m) in segments.iter().zip(maps.iter_mut()) {
             let entries = structural_entries(&s.rod, m);
             pairs.extend(
                 entries
@@ -363,7 +365,6 @@ impl Linkage {
             }
         }
         let pattern = SymmetricPattern::from_entries(layout.num_dofs, pairs)?;
-        let mut maps = maps;
         for (m, entries) in maps.iter_mut().zip(local_entries) {
             m.slots = entries
                 .iter()
@@ -398,7 +399,6 @@ impl Linkage {
                     thetas: s.rod.thetas().to_vec(),
                     rod_grad: vec![0.0; nr],
                     rod_hess: vec![0.0; nr * nr],
-                    tmp: vec![0.0; nr * nl],
                     local_grad: vec![0.0; nl],
                     local_hess: vec![0.0; nl * nl],
                     terminal: [None, None],
@@ -887,13 +887,15 @@ fn segment_map(seg: &Segment, si: usize, layout: &DofLayout) -> SegmentMap {
         local_to_global,
         entries: Vec::new(),
         slots: Vec::new(),
+        rod_row_ptr: Vec::new(),
+        rod_cols: Vec::new(),
     }
 }
 
 /// Structural nonzeros of a segment's local Hessian: `Jᵀ H J` with the rod's emitted entry
 /// set and the terminal Jacobian's block structure, plus the joint blocks (second-derivative
 /// term). Returned as ordered pairs with `global(a) ≤ global(b)`.
-fn structural_entries(rod: &ElasticRod, m: &SegmentMap) -> Vec<(u32, u32)> {
+fn structural_entries(rod: &ElasticRod, m: &mut SegmentMap) -> Vec<(u32, u32)> {
     let nr = rod.num_dofs();
     let nl = m.num_local();
     let mut hmask = vec![false; nr * nr];
@@ -901,6 +903,14 @@ fn structural_entries(rod: &ElasticRod, m: &SegmentMap) -> Vec<(u32, u32)> {
         n: nr,
         mask: &mut hmask,
     });
+    m.rod_row_ptr = vec![0];
+    m.rod_cols.clear();
+    for i in 0..nr {
+        m.rod_cols
+            .extend((0..nr).filter(|&j| hmask[i * nr + j]).map(|j| j as u32));
+        m.rod_row_ptr.push(m.rod_cols.len());
+    }
+    let m = &*m;
     let cols = |r: usize| -> Vec<usize> {
         match m.rod_dofs[r] {
             RodDof::Free(a) => vec![a],
@@ -1040,62 +1050,75 @@ fn evaluate_segment(
 }
 
 /// `H_loc = Jᵀ H_rod J (+ Σ_r g_r ∂²v_r if `second_order`)` from `w.rod_hess` (dense,
-/// row-major) into `w.local_hess` (dense), via `tmp = H_rod J`.
+/// row-major) into `w.local_hess` (dense), visiting only the rod's structural entries
+/// (`m.rod_row_ptr`/`m.rod_cols`, a banded set): free–free entries map by the identity, entries
+/// touching a terminal DOF through that end's 9-column Jacobian row.
 fn pull_back_hessian(w: &mut SegmentWork, m: &SegmentMap, nr: usize, second_order: bool) {
     let nl = m.num_local();
-    w.tmp.fill(0.0);
-    // tmp[i][b] = Σ_j H[i][j] J[j][b]
-    for j in 0..nr {
-        match m.rod_dofs[j] {
-            RodDof::Free(b) => {
-                for i in 0..nr {
-                    let h = w.rod_hess[i * nr + j];
-                    if h != 0.0 {
-                        w.tmp[i * nl + b] += h;
-                    }
-                }
-            }
-            RodDof::Terminal(e, row) => {
-                let (Some(base), Some(td)) = (m.end_base[e], &w.terminal[e]) else {
-                    continue;
-                };
-                let jr = &td.jac[row];
-                for i in 0..nr {
-                    let h = w.rod_hess[i * nr + j];
-                    if h != 0.0 {
-                        let t = &mut w.tmp[i * nl + base..i * nl + base + JOINT_COLS];
-                        for c in 0..JOINT_COLS {
-                            t[c] += h * jr[c];
+    w.local_hess.fill(0.0);
+    let lh = &mut w.local_hess;
+    let jac_row = |e: usize, row: usize| -> Option<(usize, &[f64; JOINT_COLS])> {
+        match (m.end_base[e], &w.terminal[e]) {
+            (Some(base), Some(td)) => Some((base, &td.jac[row])),
+            _ => None,
+        }
+    };
+    for i in 0..nr {
+        let hrow = &w.rod_hess[i * nr..(i + 1) * nr];
+        let cols = &m.rod_cols[m.rod_row_ptr[i]..m.rod_row_ptr[i + 1]];
+        match m.rod_dofs[i] {
+            RodDof::Free(a) => {
+                for &j in cols {
+                    let h = hrow[j as usize];
+                    match m.rod_dofs[j as usize] {
+                        RodDof::Free(b) => lh[a * nl + b] += h,
+                        RodDof::Terminal(e, row) => {
+                            if let Some((base, jr)) = jac_row(e, row) {
+                                let dst = &mut lh[a * nl + base..a * nl + base + JOINT_COLS];
+                                for c in 0..JOINT_COLS {
+                                    dst[c] += h * jr[c];
+                                }
+                            }
                         }
                     }
                 }
             }
-        }
-    }
-    w.local_hess.fill(0.0);
-    // local[a][b] = Σ_i J[i][a] tmp[i][b]
-    for i in 0..nr {
-        let trow = &w.tmp[i * nl..(i + 1) * nl];
-        match m.rod_dofs[i] {
-            RodDof::Free(a) => {
-                let lrow = &mut w.local_hess[a * nl..(a + 1) * nl];
-                for b in 0..nl {
-                    lrow[b] += trow[b];
-                }
-            }
-            RodDof::Terminal(e, row) => {
-                let (Some(base), Some(td)) = (m.end_base[e], &w.terminal[e]) else {
+            RodDof::Terminal(ei, rowi) => {
+                let Some((base_i, ji)) = jac_row(ei, rowi) else {
                     continue;
                 };
-                for c in 0..JOINT_COLS {
-                    let jc = td.jac[row][c];
-                    if jc == 0.0 {
-                        continue;
+                // acc[e][d] = Σ_{j terminal of end e} H[i][j] J_j[d]
+                let mut acc = [[0.0f64; JOINT_COLS]; 2];
+                for &j in cols {
+                    let h = hrow[j as usize];
+                    match m.rod_dofs[j as usize] {
+                        RodDof::Free(b) => {
+                            for c in 0..JOINT_COLS {
+                                lh[(base_i + c) * nl + b] += ji[c] * h;
+                            }
+                        }
+                        RodDof::Terminal(e, row) => {
+                            if let Some((_, jr)) = jac_row(e, row) {
+                                for d in 0..JOINT_COLS {
+                                    acc[e][d] += h * jr[d];
+                                }
+                            }
+                        }
                     }
-                    let a = base + c;
-                    let lrow = &mut w.local_hess[a * nl..(a + 1) * nl];
-                    for b in 0..nl {
-                        lrow[b] += jc * trow[b];
+                }
+                for (e, acc_e) in acc.iter().enumerate() {
+                    let Some(base_e) = m.end_base[e] else {
+                        continue;
+                    };
+                    for c in 0..JOINT_COLS {
+                        if ji[c] == 0.0 {
+                            continue;
+                        }
+                        let dst = &mut lh
+                            [(base_i + c) * nl + base_e..(base_i + c) * nl + base_e + JOINT_COLS];
+                        for d in 0..JOINT_COLS {
+                            dst[d] += ji[c] * acc_e[d];
+                        }
                     }
                 }
             }
@@ -1113,7 +1136,7 @@ fn pull_back_hessian(w: &mut SegmentWork, m: &SegmentMap, nr: usize, second_orde
             let hq = &td.hess[row];
             for k in 0..6 {
                 for l in 0..6 {
-                    w.local_hess[(base + 3 + k) * nl + base + 3 + l] += g * hq[k][l];
+                    lh[(base + 3 + k) * nl + base + 3 + l] += g * hq[k][l];
                 }
             }
         }
@@ -1122,4 +1145,4 @@ fn pull_back_hessian(w: &mut SegmentWork, m: &SegmentMap, nr: usize, second_orde
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

@@ -68,8 +68,40 @@ fn rotate_dual(omega: &DVec3, v: &DVec3) -> DVec3 {
         .add(&omega.mul(&(omega.dot(v) * c)))
 }
 
+/// Duals from the closed-form derivatives of [`JointState`] (valid at ω = 0).
+fn from_closed_form(d: &super::joint::VectorDerivatives) -> DVec3 {
+    let comp = |c: usize| {
+        let mut x = Dual::constant(d.value[c]);
+        for k in 0..N {
+            x.g[k] = d.jacobian[k][c];
+            for l in 0..N {
+                x.h[k][l] = d.hessian[k][l][c];
+            }
+        }
+        x
+    };
+    DVec3([comp(0), comp(1), comp(2)])
+}
+
 /// `e_A`, `e_B`, `n` of a joint with derivatives with respect to its local variables.
+///
+/// Right after a rotation reset (ω = 0, the Newton hot path) the closed forms of
+/// [`JointState::edge_derivatives`] are used; otherwise the general Rodrigues map on duals.
 pub fn joint_duals(j: &JointState) -> JointDuals {
+    if j.omega == V3::zeros() {
+        return JointDuals {
+            e: [
+                from_closed_form(&j.edge_derivatives(false)),
+                from_closed_form(&j.edge_derivatives(true)),
+            ],
+            n: from_closed_form(&j.normal_derivatives()),
+        };
+    }
+    joint_duals_rodrigues(j)
+}
+
+/// [`joint_duals`] through the Rodrigues map on duals (any ω).
+pub fn joint_duals_rodrigues(j: &JointState) -> JointDuals {
     let omega = DVec3([
         Dual::variable(j.omega.x, 0),
         Dual::variable(j.omega.y, 1),
@@ -197,7 +229,7 @@ mod tests {
     #[test]
     fn duals_match_closed_forms_at_zero_rotation() {
         let j = sample_joint(V3::zeros());
-        let d = joint_duals(&j);
+        let d = joint_duals_rodrigues(&j);
         for (k, cf) in [j.edge_derivatives(false), j.edge_derivatives(true)]
             .iter()
             .enumerate()

@@ -330,3 +330,68 @@ fn assembly_timing() {
         t.elapsed().as_secs_f64() * 1e3 / reps as f64
     );
 }
+
+#[test]
+fn tmp_phase_timing() {
+    let (_, mut l) = load("dome02", "deployed_initial");
+    let reps = 5;
+    let t = std::time::Instant::now();
+    for _ in 0..reps {
+        l.refresh_joint_duals();
+    }
+    println!(
+        "duals {:.3} ms",
+        t.elapsed().as_secs_f64() * 1e3 / reps as f64
+    );
+    let t = std::time::Instant::now();
+    for _ in 0..reps {
+        for (s, w) in l.segments.iter().zip(l.work.iter_mut()) {
+            compute_terminal(s, w, &l.joint_duals);
+        }
+    }
+    println!(
+        "terminal {:.3} ms",
+        t.elapsed().as_secs_f64() * 1e3 / reps as f64
+    );
+    let t = std::time::Instant::now();
+    for _ in 0..reps {
+        for (s, w) in l.segments.iter().zip(l.work.iter_mut()) {
+            let nr = s.rod.num_dofs();
+            w.rod_hess.fill(0.0);
+            let mut sink = DenseView {
+                n: nr,
+                data: &mut w.rod_hess,
+            };
+            let _ = s.rod.energy_gradient_hessian(&mut w.rod_grad, &mut sink);
+        }
+    }
+    println!(
+        "rod hess {:.3} ms",
+        t.elapsed().as_secs_f64() * 1e3 / reps as f64
+    );
+    let t = std::time::Instant::now();
+    for _ in 0..reps {
+        for (s, w) in l.segments.iter().zip(l.work.iter()) {
+            let _ = (
+                s.rod.energy_stretch(),
+                s.rod.energy_bend(),
+                s.rod.energy_twist(),
+            );
+            let _ = w;
+        }
+    }
+    println!(
+        "energies {:.3} ms",
+        t.elapsed().as_secs_f64() * 1e3 / reps as f64
+    );
+    let t = std::time::Instant::now();
+    for _ in 0..reps {
+        for ((s, w), m) in l.segments.iter().zip(l.work.iter_mut()).zip(&l.maps) {
+            pull_back_hessian(w, m, s.rod.num_dofs(), true);
+        }
+    }
+    println!(
+        "pullback {:.3} ms",
+        t.elapsed().as_secs_f64() * 1e3 / reps as f64
+    );
+}
