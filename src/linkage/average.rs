@@ -19,6 +19,7 @@ pub struct AverageAngleSystem {
     pattern: SymmetricPattern,
     transfers: Vec<(usize, usize, f64)>,
     scratch: Vec<f64>,
+    gathered: Vec<f64>,
 }
 
 impl AverageAngleSystem {
@@ -107,6 +108,7 @@ impl AverageAngleSystem {
             pattern: pat,
             transfers: merged,
             scratch: vec![0.0; na],
+            gathered: vec![0.0; na],
         }))
     }
 
@@ -128,8 +130,10 @@ impl AverageAngleSystem {
     /// Joint-angle DOFs → average-angle DOFs.
     pub fn to_average(&mut self, x: &[f64], out: &mut [f64]) {
         out.copy_from_slice(x);
-        let alpha: Vec<f64> = self.alpha_slots.iter().map(|&s| x[s]).collect();
-        self.map.forward(&alpha, &mut self.scratch);
+        for (k, &s) in self.alpha_slots.iter().enumerate() {
+            self.gathered[k] = x[s];
+        }
+        self.map.forward(&self.gathered, &mut self.scratch);
         for (k, &s) in self.alpha_slots.iter().enumerate() {
             out[s] = self.scratch[k];
         }
@@ -138,8 +142,10 @@ impl AverageAngleSystem {
     /// Average-angle DOFs (or a step in them: the map is linear) → joint-angle DOFs.
     pub fn to_joint_angle(&mut self, x_avg: &[f64], out: &mut [f64]) {
         out.copy_from_slice(x_avg);
-        let tilde: Vec<f64> = self.alpha_slots.iter().map(|&s| x_avg[s]).collect();
-        self.map.inverse(&tilde, &mut self.scratch);
+        for (k, &s) in self.alpha_slots.iter().enumerate() {
+            self.gathered[k] = x_avg[s];
+        }
+        self.map.inverse(&self.gathered, &mut self.scratch);
         for (k, &s) in self.alpha_slots.iter().enumerate() {
             out[s] = self.scratch[k];
         }
@@ -147,8 +153,11 @@ impl AverageAngleSystem {
 
     /// `g_avg = Aᵀ g` (in place).
     pub fn pull_back_gradient(&mut self, g: &mut [f64]) {
-        let ga: Vec<f64> = self.alpha_slots.iter().map(|&s| g[s]).collect();
-        self.map.pull_back_gradient(&ga, &mut self.scratch);
+        for (k, &s) in self.alpha_slots.iter().enumerate() {
+            self.gathered[k] = g[s];
+        }
+        self.map
+            .pull_back_gradient(&self.gathered, &mut self.scratch);
         for (k, &s) in self.alpha_slots.iter().enumerate() {
             g[s] = self.scratch[k];
         }

@@ -10,9 +10,11 @@ pub mod dofs;
 pub mod dual;
 pub mod joint;
 pub mod model;
+pub mod problem;
 pub mod terminal;
 
 pub use attraction::{Attraction, AttractionParams};
 pub use average::AverageAngleSystem;
 pub use model::{EnergyBreakdown, Linkage, LinkageError, SectionData, Segment};
+pub use problem::{LinkageProblem, SolveMode};
 pub use terminal::SegmentEnd;

@@ -733,21 +733,22 @@ impl Linkage {
 
     /// Largest centreline-vertex displacement induced by a DOF step `d` to first order (free
     /// vertices directly; terminal vertices through the joint Jacobian at the current state).
-    pub fn vertex_displacement_norm(&mut self, d: &[f64]) -> f64 {
-        self.refresh_joint_duals();
+    pub fn vertex_displacement_norm(&self, d: &[f64]) -> f64 {
         let mut m = 0.0f64;
-        for (si, (seg, dl)) in self.segments.iter().zip(&self.layout.segments).enumerate() {
-            let _ = si;
+        for dl in &self.layout.segments {
             for v in dl.free_vertices() {
                 let o = dl.vertex_dof(v, 0);
                 m = m.max(V3::new(d[o], d[o + 1], d[o + 2]).norm());
             }
+        }
+        // Position rows of the terminal Jacobian do not involve the θ source frame, so any
+        // frame will do here.
+        let (ts, us, vs) = (V3::x(), V3::y(), V3::z());
+        for seg in &self.segments {
             for end in seg.ends.iter().flatten() {
+                let jd = joint_duals(&self.joints[end.joint]);
                 let o = self.layout.joint_offset[end.joint];
-                let jd = &self.joint_duals[end.joint];
-                // Row jacobian only needs the positions part; the θ source frame is irrelevant.
-                let (ts, us, vs) = (V3::x(), V3::y(), V3::z());
-                let td = terminal_derivatives(jd, end, (&ts, &us, &vs));
+                let td = terminal_derivatives(&jd, end, (&ts, &us, &vs));
                 for v in 0..2 {
                     let mut disp = V3::zeros();
                     for c in 0..3 {

@@ -1,0 +1,374 @@
+//! The linkage equilibrium problem for the Newton solver (MATH.md §7.1): variables in
+//! average-angle form (§5), elastic energy plus an optional attraction (§6.2), the lumped mass
+//! metric `AᵀJᵀMJA` (§7.3), bounds `len ≥ 0.01·initial_min_rest_length` (§4.8), and the fixed
+//! variable lists of the flat / pinned / attracted modes.
+
+use nalgebra::Vector3;
+
+use super::attraction::Attraction;
+use super::average::AverageAngleSystem;
+use super::model::{Linkage, LinkageError};
+use crate::solve::{Problem, SymmetricPattern};
+
+/// Which variables an equilibrium solve fixes (§7.1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolveMode {
+    /// Flat equilibrium: `(p, ω)` of the central joint.
+    Flat,
+    /// Deployment without attraction: the central joint's `(p, ω)` and ᾱ.
+    Pinned,
+    /// Deployment with attraction: ᾱ only.
+    Attracted,
+}
+
+/// A linkage as a [`Problem`] in average-angle variables.
+pub struct LinkageProblem {
+    linkage: Linkage,
+    avg: AverageAngleSystem,
+    attraction: Option<Attraction>,
+    x_avg: Vec<f64>,
+    x_ja: Vec<f64>,
+    g_ja: Vec<f64>,
+    h_ja: Vec<f64>,
+    lower: Vec<f64>,
+    /// The last `set_vars` gave an invalid state: energy is +∞ until a valid one is set.
+    invalid: bool,
+    positions: Vec<Vector3<f64>>,
+}
+
+impl LinkageProblem {
+    /// Wraps `linkage` with all joints except `free_joints` actuated; `attraction` (if any)
+    /// acts on the joint positions. Fails if fewer than two joints are actuated.
+    pub fn new(
+        linkage: Linkage,
+        free_joints: &[usize],
+        attraction: Option<Attraction>,
+    ) -> Result<Self, LinkageError> {
+        let mut avg =
+            AverageAngleSystem::new(linkage.layout(), free_joints, linkage.hessian_pattern())
+                .ok_or_else(|| {
+                    LinkageError::Invalid("need at least two actuated joints".into())
+                })??;
+        let n = linkage.num_dofs();
+        let mut x_avg = vec![0.0; n];
+        avg.to_average(linkage.dofs(), &mut x_avg);
+        let mut lower = vec![f64::NEG_INFINITY; n];
+        let bound = 0.01 * linkage.initial_min_rest_length();
+        for &o in &linkage.layout().joint_offset {
+            lower[o + 7] = bound;
+            lower[o + 8] = bound;
+        }
+        let nnz = linkage.hessian_pattern().nnz();
+        let mut p = LinkageProblem {
+            positions: linkage.joint_positions(),
+            linkage,
+            avg,
+            attraction,
+            x_avg,
+            x_ja: vec![0.0; n],
+            g_ja: vec![0.0; n],
+            h_ja: vec![0.0; nnz],
+            lower,
+            invalid: false,
+        };
+        p.refresh_attraction();
+        Ok(p)
+    }
+
+    /// The wrapped linkage.
+    pub fn linkage(&self) -> &Linkage {
+        &self.linkage
+    }
+
+    /// Unwraps the linkage.
+    pub fn into_linkage(self) -> Linkage {
+        self.linkage
+    }
+
+    /// The average-angle system.
+    pub fn average_angle_system(&self) -> &AverageAngleSystem {
+        &self.avg
+    }
+
+    /// Fixed variables of a solve mode; the central joint is computed on the current state.
+    pub fn fixed_vars(&self, mode: SolveMode) -> Vec<usize> {
+        let o = self.linkage.layout().joint_offset[self.linkage.central_joint()];
+        let central: Vec<usize> = (o..o + 6).collect();
+        let avg = self.avg.average_angle_dof();
+        match mode {
+            SolveMode::Flat => central,
+            SolveMode::Pinned => {
+                let mut v = central;
+                v.push(avg);
+                v.sort_unstable();
+                v
+            }
+            SolveMode::Attracted => vec![avg],
+        }
+    }
+
+    fn refresh_attraction(&mut self) {
+        if let Some(a) = &mut self.attraction {
+            for (p, j) in self.positions.iter_mut().zip(self.linkage.joints()) {
+                *p = j.position;
+            }
+            a.update(&self.positions);
+        }
+    }
+
+    fn attraction_energy(&self) -> f64 {
+        self.attraction
+            .as_ref()
+            .map_or(0.0, |a| a.energy(&self.positions))
+    }
+}
+
+impl Problem for LinkageProblem {
+    fn num_vars(&self) -> usize {
+        self.x_avg.len()
+    }
+
+    fn vars(&self) -> &[f64] {
+        &self.x_avg
+    }
+
+    fn set_vars(&mut self, x: &[f64]) {
+        self.x_avg.copy_from_slice(x);
+        self.avg.to_joint_angle(x, &mut self.x_ja);
+        self.invalid = self.linkage.set_dofs(&self.x_ja).is_err();
+        if !self.invalid {
+            self.refresh_attraction();
+        }
+    }
+
+    fn begin_iteration(&mut self) {
+        if self.invalid {
+            return;
+        }
+        if self.linkage.begin_iteration().is_err() {
+            self.invalid = true;
+            return;
+        }
+        // ω entries became 0: re-read the variables.
+        let x = self.linkage.dofs().to_vec();
+        self.avg.to_average(&x, &mut self.x_avg);
+        self.refresh_attraction();
+    }
+
+    fn energy(&mut self) -> f64 {
+        if self.invalid {
+            return f64::INFINITY;
+        }
+        self.linkage.energy() + self.attraction_energy()
+    }
+
+    fn gradient(&mut self, g: &mut [f64]) {
+        if self.invalid || self.linkage.energy_gradient(&mut self.g_ja).is_err() {
+            g.fill(f64::NAN);
+            return;
+        }
+        if let Some(a) = &self.attraction {
+            for (j, &o) in self.linkage.layout().joint_offset.iter().enumerate() {
+                let gp = a.gradient(j, &self.positions[j]);
+                for c in 0..3 {
+                    self.g_ja[o + c] += gp[c];
+                }
+            }
+        }
+        self.avg.pull_back_gradient(&mut self.g_ja);
+        g.copy_from_slice(&self.g_ja);
+    }
+
+    fn hessian_pattern(&self) -> &SymmetricPattern {
+        self.avg.pattern()
+    }
+
+    fn hessian_values(&mut self, values: &mut [f64]) {
+        if self.invalid
+            || self
+                .linkage
+                .energy_gradient_hessian(&mut self.g_ja, &mut self.h_ja)
+                .is_err()
+        {
+            values.fill(f64::NAN);
+            return;
+        }
+        if let Some(a) = &self.attraction {
+            for j in 0..self.linkage.joints().len() {
+                let hb = a.hessian(j);
+                let slots = self.linkage.joint_block_slots(j);
+                for r in 0..3 {
+                    for c in r..3 {
+                        self.h_ja[slots[r][c]] += hb[(r, c)];
+                    }
+                }
+            }
+        }
+        self.avg.transform_matrix(&self.h_ja, values);
+    }
+
+    fn metric_values(&mut self, values: &mut [f64]) {
+        if self.linkage.mass_values(&mut self.h_ja).is_err() {
+            return;
+        }
+        self.avg.transform_matrix(&self.h_ja, values);
+    }
+
+    fn lower_bounds(&self) -> Option<&[f64]> {
+        Some(&self.lower)
+    }
+
+    fn characteristic_length(&self) -> f64 {
+        self.linkage.min_segment_rest_length()
+    }
+
+    fn displacement_norm(&self, d: &[f64]) -> f64 {
+        // The average-angle map is linear, so a step maps like a point (no allocation-free
+        // path needed here: this is called at most once per Newton iteration).
+        let mut avg = self.avg.clone();
+        let mut dj = vec![0.0; d.len()];
+        avg.to_joint_angle(d, &mut dj);
+        self.linkage.vertex_displacement_norm(&dj)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linkage::model::tests::{load, perturbed, sample_dofs};
+    use crate::solve::{NewtonOptions, NewtonSolver};
+
+    /// Average-angle gradient and Hessian against central differences in the transformed
+    /// variables (same steps and tolerances as the joint-angle tests), including ᾱ and the
+    /// cumulative α̃ slots.
+    #[test]
+    fn average_angle_derivatives_match_finite_differences() {
+        let (_, l) = load("dome02", "deployed_initial");
+        let x = perturbed(&l, 13, 1e-3);
+        let mut l = l;
+        l.set_dofs(&x).unwrap();
+        let mut p = LinkageProblem::new(l, &[], None).unwrap();
+        p.begin_iteration();
+        let x = p.vars().to_vec();
+        let n = x.len();
+        let mut g = vec![0.0; n];
+        p.gradient(&mut g);
+        let pat = p.hessian_pattern().clone();
+        let mut hv = vec![0.0; pat.nnz()];
+        p.hessian_values(&mut hv);
+        let avg_dof = p.average_angle_system().average_angle_dof();
+        let lay = p.linkage().layout().clone();
+        let mut idx = sample_dofs(p.linkage());
+        idx.extend([
+            avg_dof,
+            lay.alpha_dof(0),
+            lay.alpha_dof(1),
+            lay.alpha_dof(30),
+        ]);
+        let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let h = 1e-6;
+        let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
+        let mut col = vec![0.0; n];
+        let (mut worst_g, mut worst_h) = (0.0f64, 0.0f64);
+        for &i in &idx {
+            let mut xp = x.clone();
+            xp[i] += h;
+            p.set_vars(&xp);
+            let ep = p.energy();
+            p.gradient(&mut gp);
+            xp[i] -= 2.0 * h;
+            p.set_vars(&xp);
+            let em = p.energy();
+            p.gradient(&mut gm);
+            let fd = (ep - em) / (2.0 * h);
+            let eg = (fd - g[i]).abs() / gmax;
+            worst_g = worst_g.max(eg);
+            assert!(eg < 1e-6, "g[{i}] {} vs {fd}", g[i]);
+            pat.column(&hv, i, &mut col);
+            let scale = col.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for r in 0..n {
+                let fdh = (gp[r] - gm[r]) / (2.0 * h);
+                let e = (fdh - col[r]).abs() / scale;
+                worst_h = worst_h.max(e);
+                assert!(e < 1e-5, "H[{r},{i}] {} vs {fdh}", col[r]);
+            }
+        }
+        println!("average-angle FD: gradient {worst_g:e}, Hessian {worst_h:e}");
+    }
+
+    /// `AᵀMA` agrees with `(Av)ᵀ M (Av)` for random v (exact identity up to round-off).
+    #[test]
+    fn average_angle_metric_is_the_congruence() {
+        let (_, l) = load("dome02", "flat_initial");
+        let mut p = LinkageProblem::new(l, &[], None).unwrap();
+        let n = p.num_vars();
+        let mut rng = crate::linkage::model::tests::Lcg::new(9);
+        let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let mut ma = vec![0.0; p.hessian_pattern().nnz()];
+        p.metric_values(&mut ma);
+        let mut mv = vec![0.0; n];
+        p.hessian_pattern().sym_matvec(&ma, &v, &mut mv);
+        let q_avg: f64 = v.iter().zip(&mv).map(|(a, b)| a * b).sum();
+        let mut av = vec![0.0; n];
+        let mut avg = p.average_angle_system().clone();
+        avg.to_joint_angle(&v, &mut av);
+        let mut m = vec![0.0; p.linkage().hessian_pattern().nnz()];
+        let mut l = p.into_linkage();
+        l.mass_values(&mut m).unwrap();
+        let mut mav = vec![0.0; n];
+        l.hessian_pattern().sym_matvec(&m, &av, &mut mav);
+        let q: f64 = av.iter().zip(&mav).map(|(a, b)| a * b).sum();
+        println!("vᵀAᵀMAv = {q_avg:.15e}, (Av)ᵀM(Av) = {q:.15e}");
+        assert!((q - q_avg).abs() < 1e-12 * q.abs());
+    }
+
+    /// VALIDATION.md §5: the stored flat state is a pinned-mode equilibrium: a solve at
+    /// gradTol 1e−7 takes 0 Newton iterations (dome02).
+    #[test]
+    fn stored_flat_state_is_an_equilibrium() {
+        let (r, l) = load("dome02", "flat_initial");
+        assert_eq!(l.central_joint(), r.derived.as_ref().unwrap().central_joint);
+        let mut p = LinkageProblem::new(l, &[], None).unwrap();
+        assert_eq!(p.average_angle_system().average_angle_dof(), 3285);
+        let fixed = p.fixed_vars(SolveMode::Pinned);
+        let opts = NewtonOptions {
+            grad_tol: 1e-7,
+            ..NewtonOptions::default()
+        };
+        let report = NewtonSolver::new().solve(&mut p, &fixed, &opts).unwrap();
+        println!(
+            "dome02 flat pinned: {} iterations, |g_free| = {:e}, status {:?}",
+            report.iterations, report.free_gradient_norm, report.status
+        );
+        assert!(report.converged());
+        assert_eq!(report.iterations, 0);
+    }
+
+    /// A small pinned deployment step from the flat dome02 state (ᾱ += 0.05) converges with
+    /// Newton to gradTol 1e−8: evidence that Hessian, metric and bounds work together.
+    #[test]
+    fn small_pinned_deployment_step_converges() {
+        let (_, l) = load("dome02", "flat_initial");
+        let mut p = LinkageProblem::new(l, &[], None).unwrap();
+        let fixed = p.fixed_vars(SolveMode::Pinned);
+        let mut x = p.vars().to_vec();
+        x[p.average_angle_system().average_angle_dof()] += 0.05;
+        p.set_vars(&x);
+        let opts = NewtonOptions {
+            grad_tol: 1e-8,
+            niter: 50,
+            ..NewtonOptions::default()
+        };
+        let t = std::time::Instant::now();
+        let report = NewtonSolver::new().solve(&mut p, &fixed, &opts).unwrap();
+        println!(
+            "dome02 ᾱ+0.05 pinned: {} iterations, E = {:e}, |g_free| = {:e}, {:?}, {:.0} ms",
+            report.iterations,
+            report.energy,
+            report.free_gradient_norm,
+            report.status,
+            t.elapsed().as_secs_f64() * 1e3
+        );
+        assert!(report.converged());
+    }
+}
