@@ -91,7 +91,7 @@ impl AverageAngleSystem {
             .iter()
             .map(|&(s, (a, b), w)| (s, pat.slot(a, b).unwrap_or(usize::MAX), w))
             .collect();
-        transfers.sort_by(|x, y| (x.1, x.0).cmp(&(y.1, y.0)));
+        transfers.sort_by_key(|t| (t.1, t.0));
         // Merge duplicates so the transform is a plain gather-sum.
         let mut merged: Vec<(usize, usize, f64)> = Vec::with_capacity(transfers.len());
         for t in transfers {

@@ -51,9 +51,12 @@ impl Dual {
         for i in 0..N {
             r.g[i] = f1 * self.g[i];
         }
+        // Hessians are symmetric: compute the upper triangle and mirror it.
         for i in 0..N {
-            for j in 0..N {
-                r.h[i][j] = f1 * self.h[i][j] + f2 * self.g[i] * self.g[j];
+            for j in i..N {
+                let v = f1 * self.h[i][j] + f2 * self.g[i] * self.g[j];
+                r.h[i][j] = v;
+                r.h[j][i] = v;
             }
         }
         r
@@ -112,12 +115,14 @@ impl Dual {
             r.g[i] = pa * self.g[i] + pb * x.g[i];
         }
         for i in 0..N {
-            for j in 0..N {
-                r.h[i][j] = pa * self.h[i][j]
+            for j in i..N {
+                let v = pa * self.h[i][j]
                     + pb * x.h[i][j]
                     + paa * self.g[i] * self.g[j]
                     + pbb * x.g[i] * x.g[j]
                     + pab * (self.g[i] * x.g[j] + x.g[i] * self.g[j]);
+                r.h[i][j] = v;
+                r.h[j][i] = v;
             }
         }
         r
@@ -165,11 +170,13 @@ impl Mul for Dual {
             r.g[i] = self.g[i] * o.v + self.v * o.g[i];
         }
         for i in 0..N {
-            for j in 0..N {
-                r.h[i][j] = self.h[i][j] * o.v
+            for j in i..N {
+                let v = self.h[i][j] * o.v
                     + self.v * o.h[i][j]
                     + self.g[i] * o.g[j]
                     + o.g[i] * self.g[j];
+                r.h[i][j] = v;
+                r.h[j][i] = v;
             }
         }
         r
@@ -212,6 +219,16 @@ impl DVec3 {
             a[1] * b[2] - a[2] * b[1],
             a[2] * b[0] - a[0] * b[2],
             a[0] * b[1] - a[1] * b[0],
+        ])
+    }
+
+    /// Cross product with a constant vector (linear: no dual products).
+    pub fn cross_const(&self, o: &nalgebra::Vector3<f64>) -> DVec3 {
+        let a = &self.0;
+        DVec3([
+            a[1].scale(o.z) - a[2].scale(o.y),
+            a[2].scale(o.x) - a[0].scale(o.z),
+            a[0].scale(o.y) - a[1].scale(o.x),
         ])
     }
 

@@ -158,9 +158,9 @@ struct SegmentWork {
     positions: Vec<V3>,
     thetas: Vec<f64>,
     rod_grad: Vec<f64>,
-    rod_hess: Vec<f64>,
     local_grad: Vec<f64>,
-    local_hess: Vec<f64>,
+    /// Local Hessian values at `SegmentMap::entries` (compact, summed by `reduce`).
+    local_vals: Vec<f64>,
     terminal: [Option<TerminalDerivatives>; 2],
     energy: EnergyBreakdown,
 }
@@ -398,9 +398,8 @@ impl Linkage {
                     positions: s.rod.positions().to_vec(),
                     thetas: s.rod.thetas().to_vec(),
                     rod_grad: vec![0.0; nr],
-                    rod_hess: vec![0.0; nr * nr],
                     local_grad: vec![0.0; nl],
-                    local_hess: vec![0.0; nl * nl],
+                    local_vals: vec![0.0; m.entries.len()],
                     terminal: [None, None],
                     energy: EnergyBreakdown::default(),
                 }
@@ -633,9 +632,8 @@ impl Linkage {
                 g[gi] += w.local_grad[a];
             }
             if let Some(v) = values.as_deref_mut() {
-                let nl = m.num_local();
-                for (&(a, b), &slot) in m.entries.iter().zip(&m.slots) {
-                    v[slot] += w.local_hess[a as usize * nl + b as usize];
+                for (&val, &slot) in w.local_vals.iter().zip(&m.slots) {
+                    v[slot] += val;
                 }
             }
         }
@@ -666,23 +664,24 @@ impl Linkage {
                 let nr = seg.rod.num_dofs();
                 compute_terminal(seg, w, duals);
                 // Lumped diagonal into the rod buffer, then the same Jᵀ(·)J as the Hessian.
-                w.rod_hess.fill(0.0);
                 let _ = seg.rod.lumped_mass_into(
                     sec.area,
                     sec.inertia[0],
                     sec.inertia[1],
                     &mut w.rod_grad,
                 );
-                for i in 0..nr {
-                    w.rod_hess[i * nr + i] = w.rod_grad[i];
-                }
-                pull_back_hessian(w, m, nr, false);
+                with_scratch(nr, m.num_local(), |rod, local| {
+                    for i in 0..nr {
+                        rod[i * nr + i] = w.rod_grad[i];
+                    }
+                    pull_back_hessian(rod, local, &w.terminal, None, m, nr);
+                    gather_local(local, m, &mut w.local_vals);
+                });
             });
         values.fill(0.0);
         for (w, m) in self.work.iter().zip(&self.maps) {
-            let nl = m.num_local();
-            for (&(a, b), &slot) in m.entries.iter().zip(&m.slots) {
-                values[slot] += w.local_hess[a as usize * nl + b as usize];
+            for (&val, &slot) in w.local_vals.iter().zip(&m.slots) {
+                values[slot] += val;
             }
         }
         Ok(())
@@ -1021,13 +1020,16 @@ fn evaluate_segment(
         barrier: 0.0,
     };
     if hessian {
-        w.rod_hess.fill(0.0);
-        let mut sink = DenseView {
-            n: nr,
-            data: &mut w.rod_hess,
-        };
-        // Lengths match by construction.
-        let _ = rod.energy_gradient_hessian(&mut w.rod_grad, &mut sink);
+        with_scratch(nr, m.num_local(), |rod_hess, local| {
+            let mut sink = DenseView {
+                n: nr,
+                data: rod_hess,
+            };
+            // Lengths match by construction.
+            let _ = rod.energy_gradient_hessian(&mut w.rod_grad, &mut sink);
+            pull_back_hessian(rod_hess, local, &w.terminal, Some(&w.rod_grad), m, nr);
+            gather_local(local, m, &mut w.local_vals);
+        });
     } else {
         let _ = rod.gradient_into(&mut w.rod_grad);
     }
@@ -1045,27 +1047,57 @@ fn evaluate_segment(
             }
         }
     }
-    if hessian {
-        pull_back_hessian(w, m, nr, true);
+}
+
+thread_local! {
+    /// Dense rod and local Hessian buffers, one pair per thread: small enough to stay in cache
+    /// while a segment is processed, and allocated only once per thread.
+    static SCRATCH: std::cell::RefCell<(Vec<f64>, Vec<f64>)> =
+        const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+}
+
+/// Runs `f` with zeroed dense buffers of sizes `nr²` (rod) and `nl²` (local).
+fn with_scratch(nr: usize, nl: usize, f: impl FnOnce(&mut [f64], &mut [f64])) {
+    SCRATCH.with(|s| {
+        let mut guard = s.borrow_mut();
+        let (rod, local) = &mut *guard;
+        rod.clear();
+        rod.resize(nr * nr, 0.0);
+        local.clear();
+        local.resize(nl * nl, 0.0);
+        f(rod, local);
+    });
+}
+
+/// Copies the structural entries of a dense local Hessian into the compact buffer.
+fn gather_local(local: &[f64], m: &SegmentMap, out: &mut [f64]) {
+    let nl = m.num_local();
+    for (o, &(a, b)) in out.iter_mut().zip(&m.entries) {
+        *o = local[a as usize * nl + b as usize];
     }
 }
 
-/// `H_loc = Jᵀ H_rod J (+ Σ_r g_r ∂²v_r if `second_order`)` from `w.rod_hess` (dense,
-/// row-major) into `w.local_hess` (dense), visiting only the rod's structural entries
+/// `H_loc = Jᵀ H_rod J (+ Σ_r g_r ∂²v_r if `rod_grad` is given)` from `rod_hess` (dense,
+/// row-major) into `lh` (dense, zeroed by the caller), visiting only the rod's structural entries
 /// (`m.rod_row_ptr`/`m.rod_cols`, a banded set): free–free entries map by the identity, entries
 /// touching a terminal DOF through that end's 9-column Jacobian row.
-fn pull_back_hessian(w: &mut SegmentWork, m: &SegmentMap, nr: usize, second_order: bool) {
+fn pull_back_hessian(
+    rod_hess: &[f64],
+    lh: &mut [f64],
+    terminal: &[Option<TerminalDerivatives>; 2],
+    rod_grad: Option<&[f64]>,
+    m: &SegmentMap,
+    nr: usize,
+) {
     let nl = m.num_local();
-    w.local_hess.fill(0.0);
-    let lh = &mut w.local_hess;
     let jac_row = |e: usize, row: usize| -> Option<(usize, &[f64; JOINT_COLS])> {
-        match (m.end_base[e], &w.terminal[e]) {
+        match (m.end_base[e], &terminal[e]) {
             (Some(base), Some(td)) => Some((base, &td.jac[row])),
             _ => None,
         }
     };
     for i in 0..nr {
-        let hrow = &w.rod_hess[i * nr..(i + 1) * nr];
+        let hrow = &rod_hess[i * nr..(i + 1) * nr];
         let cols = &m.rod_cols[m.rod_row_ptr[i]..m.rod_row_ptr[i + 1]];
         match m.rod_dofs[i] {
             RodDof::Free(a) => {
@@ -1125,15 +1157,15 @@ fn pull_back_hessian(w: &mut SegmentWork, m: &SegmentMap, nr: usize, second_orde
             }
         }
     }
-    if second_order {
+    if let Some(rod_grad) = rod_grad {
         for (r, role) in m.rod_dofs.iter().enumerate() {
             let RodDof::Terminal(e, row) = *role else {
                 continue;
             };
-            let (Some(base), Some(td)) = (m.end_base[e], &w.terminal[e]) else {
+            let (Some(base), Some(td)) = (m.end_base[e], &terminal[e]) else {
                 continue;
             };
-            let g = w.rod_grad[r];
+            let g = rod_grad[r];
             let hq = &td.hess[row];
             for k in 0..6 {
                 for l in 0..6 {

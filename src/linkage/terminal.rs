@@ -185,14 +185,14 @@ pub fn terminal_derivatives(
     let (ts, us, vs) = src;
     let c = t.dot_const(ts);
     if 1.0 + c.v >= ANTIPARALLEL_EPS {
-        let tsd = DVec3::constant(ts);
-        let b = tsd.cross(&t);
+        // b = ts × t = −(t × ts); P(w) = b (b·w)/(1 + c) + b × w + c w.
+        let b = t.cross_const(ts).scale(-1.0);
         let inv = (Dual::constant(1.0) + c).recip();
         let transport = |w: &V3| -> DVec3 {
-            let wd = DVec3::constant(w);
+            let cw = DVec3([c.scale(w.x), c.scale(w.y), c.scale(w.z)]);
             b.mul(&(b.dot_const(w) * inv))
-                .add(&b.cross(&wd))
-                .add(&wd.mul(&c))
+                .add(&b.cross_const(w))
+                .add(&cw)
         };
         let u = transport(us);
         let v = transport(vs);

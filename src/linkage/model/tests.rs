@@ -315,83 +315,34 @@ fn mass_metric_translation() {
 /// Time of one full assembly (energy, gradient, Hessian) — printed, not asserted.
 #[test]
 fn assembly_timing() {
-    let (_, mut l) = load("dome02", "deployed_initial");
+    for model in ["dome02", "flower01"] {
+        time_assembly(model);
+    }
+}
+
+fn time_assembly(model: &str) {
+    let (_, mut l) = load(model, "deployed_initial");
     let n = l.num_dofs();
     let mut g = vec![0.0; n];
     let mut v = vec![0.0; l.hessian_pattern().nnz()];
-    let t = std::time::Instant::now();
-    let reps = 5;
+    let reps = 10;
+    // Best of `reps` (the machine is shared, so the minimum is the meaningful number), on the
+    // default pool and on one thread.
+    let mut best = [f64::INFINITY; 2];
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     for _ in 0..reps {
+        let t = std::time::Instant::now();
         l.energy_gradient_hessian(&mut g, &mut v).unwrap();
+        best[0] = best[0].min(t.elapsed().as_secs_f64() * 1e3);
+        let t = std::time::Instant::now();
+        one.install(|| l.energy_gradient_hessian(&mut g, &mut v).unwrap());
+        best[1] = best[1].min(t.elapsed().as_secs_f64() * 1e3);
     }
     println!(
-        "dome02: {n} dofs, nnz {}, assembly {:.2} ms",
+        "{model}: {n} dofs, nnz {}, energy+gradient+Hessian {:.2} ms ({:.2} ms on one thread)",
         v.len(),
-        t.elapsed().as_secs_f64() * 1e3 / reps as f64
+        best[0],
+        best[1]
     );
 }
 
-#[test]
-fn tmp_phase_timing() {
-    let (_, mut l) = load("dome02", "deployed_initial");
-    let reps = 5;
-    let t = std::time::Instant::now();
-    for _ in 0..reps {
-        l.refresh_joint_duals();
-    }
-    println!(
-        "duals {:.3} ms",
-        t.elapsed().as_secs_f64() * 1e3 / reps as f64
-    );
-    let t = std::time::Instant::now();
-    for _ in 0..reps {
-        for (s, w) in l.segments.iter().zip(l.work.iter_mut()) {
-            compute_terminal(s, w, &l.joint_duals);
-        }
-    }
-    println!(
-        "terminal {:.3} ms",
-        t.elapsed().as_secs_f64() * 1e3 / reps as f64
-    );
-    let t = std::time::Instant::now();
-    for _ in 0..reps {
-        for (s, w) in l.segments.iter().zip(l.work.iter_mut()) {
-            let nr = s.rod.num_dofs();
-            w.rod_hess.fill(0.0);
-            let mut sink = DenseView {
-                n: nr,
-                data: &mut w.rod_hess,
-            };
-            let _ = s.rod.energy_gradient_hessian(&mut w.rod_grad, &mut sink);
-        }
-    }
-    println!(
-        "rod hess {:.3} ms",
-        t.elapsed().as_secs_f64() * 1e3 / reps as f64
-    );
-    let t = std::time::Instant::now();
-    for _ in 0..reps {
-        for (s, w) in l.segments.iter().zip(l.work.iter()) {
-            let _ = (
-                s.rod.energy_stretch(),
-                s.rod.energy_bend(),
-                s.rod.energy_twist(),
-            );
-            let _ = w;
-        }
-    }
-    println!(
-        "energies {:.3} ms",
-        t.elapsed().as_secs_f64() * 1e3 / reps as f64
-    );
-    let t = std::time::Instant::now();
-    for _ in 0..reps {
-        for ((s, w), m) in l.segments.iter().zip(l.work.iter_mut()).zip(&l.maps) {
-            pull_back_hessian(w, m, s.rod.num_dofs(), true);
-        }
-    }
-    println!(
-        "pullback {:.3} ms",
-        t.elapsed().as_secs_f64() * 1e3 / reps as f64
-    );
-}
