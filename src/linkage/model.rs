@@ -23,7 +23,7 @@ use super::dofs::{DofLayout, JOINT_DOFS};
 use super::joint::JointState;
 use super::terminal::{
     joint_duals, terminal_derivatives, terminal_positions, terminal_theta, JointDuals, SegmentEnd,
-    TerminalDerivatives, JOINT_COLS, TERMINAL_ROWS,
+    TerminalDerivatives, JOINT_COLS,
 };
 use crate::import::linkage::ReferenceLinkage;
 use crate::rod::der::{BendingModel, DerError, ElasticRod, HessianSink, RodMaterial, Stiffness};
@@ -1174,7 +1174,6 @@ fn pull_back_hessian(
             }
         }
     }
-    debug_assert_eq!(TERMINAL_ROWS, 7);
 }
 
 #[cfg(test)]

@@ -329,7 +329,10 @@ fn time_assembly(model: &str) {
     // Best of `reps` (the machine is shared, so the minimum is the meaningful number), on the
     // default pool and on one thread.
     let mut best = [f64::INFINITY; 2];
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
     for _ in 0..reps {
         let t = std::time::Instant::now();
         l.energy_gradient_hessian(&mut g, &mut v).unwrap();
@@ -346,3 +349,59 @@ fn time_assembly(model: &str) {
     );
 }
 
+/// Terminal-edge angles are unwrapped against the source angle (§4.3, pitfall 12): twisting a
+/// joint about its A edge in steps of 1 rad, with a rotation reset and source update between
+/// steps, advances the terminal angle of its A segments by s_X·1 rad per step, continuously past
+/// 2π (a wrapped atan2 would jump by 2π). Exact up to round-off of the rotations (1e-12).
+#[test]
+fn terminal_angles_unwrap_through_whole_turns() {
+    let (_, mut l) = load("dome02", "deployed_initial");
+    let j = 5;
+    let seg_end: Vec<(usize, usize, f64)> = l
+        .segments()
+        .iter()
+        .enumerate()
+        .flat_map(|(s, seg)| {
+            seg.ends.iter().enumerate().filter_map(move |(k, e)| {
+                e.filter(|e| e.joint == j && !e.rod_b)
+                    .map(|e| (s, k, e.sign))
+            })
+        })
+        .collect();
+    assert!(!seg_end.is_empty());
+    let theta_of = |l: &Linkage, s: usize, k: usize| {
+        let seg = &l.segments()[s];
+        let ne = seg.rod.num_edges();
+        seg.rod.thetas()[if k == 0 { 0 } else { ne - 1 }]
+    };
+    let start: Vec<f64> = seg_end
+        .iter()
+        .map(|&(s, k, _)| theta_of(&l, s, k))
+        .collect();
+    let o = l.layout().joint_offset[j];
+    for step in 1..=8 {
+        let axis = l.joints()[j].edge_a().normalize();
+        let mut x = l.dofs().to_vec();
+        for c in 0..3 {
+            x[o + 3 + c] = axis[c];
+        }
+        l.set_dofs(&x).unwrap();
+        l.begin_iteration().unwrap();
+        for (i, &(s, k, sign)) in seg_end.iter().enumerate() {
+            let d = theta_of(&l, s, k) - start[i];
+            assert!(
+                (d - sign * step as f64).abs() < 1e-10,
+                "step {step}: Δθ = {d}, expected {}",
+                sign * step as f64
+            );
+        }
+    }
+    println!(
+        "after 8 steps: Δθ = {:?}",
+        seg_end
+            .iter()
+            .enumerate()
+            .map(|(i, &(s, k, _))| theta_of(&l, s, k) - start[i])
+            .collect::<Vec<_>>()
+    );
+}
