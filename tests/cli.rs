@@ -313,6 +313,57 @@ fn reference_linkage_job_runs() {
     assert!(m["n_q"].is_null());
 }
 
+/// The deploy job exactly as the issue states it (checks outside the suite use these keys),
+/// run from the repository root so the relative data path resolves.
+#[test]
+fn reference_deploy_job_with_the_documented_keys() {
+    let tmp = tempfile::tempdir().unwrap();
+    let job = tmp.path().join("dome02-deploy.toml");
+    std::fs::write(
+        &job,
+        r#"name = "dome02-deploy"
+[layout]
+source = "reference"              # linkage JSON from the authors' code (.json or .json.gz)
+path = "tests/data/dome02/flat_initial.json.gz"
+[deploy]
+target_angle = 1.3603544683194606 # absolute average opening angle, radians
+steps = 30
+rigid = "pin-central-joint"       # or "attract"
+grad_tol = 1e-5
+"#,
+    )
+    .unwrap();
+    let out = tmp.path().join("r");
+    let o = run(
+        &["run", job.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        Path::new(ROOT),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let dir = out.join("dome02-deploy");
+    let deployed: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("deployed.json")).unwrap()).unwrap();
+    assert!((deployed["average_angle"].as_f64().unwrap() - 1.3603544683194606).abs() < 1e-12);
+    let e = deployed["elastic_energy"]["total"].as_f64().unwrap();
+    // Stored deployed elastic energy 0.7249671209 (VALIDATION.md §6.2); issue bound 0.5 %.
+    assert!((e - 0.7249671209).abs() / 0.7249671209 < 0.005, "{e}");
+    for key in ["stretch", "bend", "twist"] {
+        assert!(deployed["elastic_energy"][key].as_f64().unwrap() > 0.0);
+    }
+    assert_eq!(deployed["joint_positions"].as_array().unwrap().len(), 56);
+    assert_eq!(deployed["centerlines"].as_array().unwrap().len(), 96);
+    assert!(deployed["newton_iterations"].as_u64().unwrap() > 0);
+    assert!(deployed["wall_time_s"].as_f64().unwrap() > 0.0);
+    let csv = std::fs::read_to_string(dir.join("deployment.csv")).unwrap();
+    assert_eq!(
+        csv.lines().count(),
+        1 + 31,
+        "header + 30 steps + final solve"
+    );
+    let metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();
+    assert!(metrics["sim_time_s"].as_f64().unwrap() > 0.0);
+}
+
 /// Every malformed job: (file name, body, text the error line must contain).
 fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
     let curves_path = data("dome02/cshell_initial.json.gz");
@@ -443,6 +494,11 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "missing_material",
             format!("name = \"x\"\n{INLINE_LAYOUT}"),
             "material",
+        ),
+        (
+            "deploy_without_reference",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[deploy]\ntarget_angle = 1.2\n"),
+            "deploy",
         ),
         (
             "deploy_angle_out_of_range",

@@ -38,6 +38,9 @@ pub struct Metrics {
     pub n_q: Option<usize>,
     /// Present when the job has a `[surface]`.
     pub target_surface: Option<SurfaceMetrics>,
+    /// "Sim. Time" (Table 1): wall time of the deployment continuation, excluding set-up and
+    /// the flat pre-solve; `None` when the job does not deploy.
+    pub sim_time_s: Option<f64>,
     pub stages: BTreeMap<String, StageMetrics>,
     pub wall_time_s: f64,
 }

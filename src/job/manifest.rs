@@ -602,7 +602,26 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
     let mut inputs = vec![ctx.file.to_path_buf()];
     let layout = validate_layout(ctx, raw_layout, &mut inputs)?;
 
-    if material.is_none() && !matches!(layout.source, LayoutSource::Reference { .. }) {
+    let deploy = raw
+        .deploy
+        .as_ref()
+        .map(|d| validate_deploy(ctx, d, &mut inputs))
+        .transpose()?;
+
+    let is_reference = matches!(layout.source, LayoutSource::Reference { .. });
+    if material.is_some() && is_reference {
+        return Err(ctx.err(
+            "material",
+            "not used with layout.source = \"reference\": the linkage file stores its material and stiffnesses; remove [material]",
+        ));
+    }
+    if deploy.is_some() && !is_reference {
+        return Err(ctx.err(
+            "deploy",
+            "deployment currently needs layout.source = \"reference\" (building a linkage from a spline layout is not available yet)",
+        ));
+    }
+    if material.is_none() && !is_reference {
         return Err(ctx.err(
             "material",
             "missing [material] section; it is required unless layout.source = \"reference\" (whose file stores its material)",
@@ -615,16 +634,9 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         .map(|s| validate_surface(ctx, s, &mut inputs))
         .transpose()?;
 
-    let deploy = raw
-        .deploy
-        .as_ref()
-        .map(|d| validate_deploy(ctx, d, &mut inputs))
-        .transpose()?;
-
     // Stages that this version cannot run yet are refused loudly rather than skipped.
     for (present, stage) in [
         (raw.flatten.is_some(), "flatten"),
-        (deploy.is_some(), "deploy"),
         (raw.optimise.is_some(), "optimise"),
         (raw.stress.is_some(), "stress"),
     ] {

@@ -13,9 +13,15 @@ use crate::export::metrics::{Metrics, StageMetrics, SurfaceMetrics, METRICS_FORM
 use crate::geom::bspline::{preprocess_saddle, BSplineSurface};
 use crate::geom::mesh::TriMesh;
 use crate::geom::network::{CurveNetwork, NetworkCurve, PlanarDesign};
-use crate::job::manifest::{Job, LayoutSource, SurfaceNet, SurfaceSpec};
+use crate::import::linkage::ReferenceLinkage;
+use crate::job::manifest::{
+    DeploySpec, Job, LayoutSource, PredictionMode, RigidMode, SurfaceNet, SurfaceSpec,
+};
+use crate::linkage::model::Linkage;
 use crate::rod::material::{Material, StoredMaterial};
 use crate::rod::section::SectionOptions;
+use crate::solve::continuation::Prediction;
+use crate::stages::deploy::DeployResult;
 use crate::stages::layout::{flat_design_from_planar, FlatDesign, LayoutOptions};
 
 /// Receives the name of each stage as it starts (the CLI shows it on the job's progress bar).
@@ -147,16 +153,14 @@ fn planar_design(job: &Job) -> Result<(PlanarDesign, Option<usize>, Option<usize
 /// The layout stage with its file inputs. Returns the flat design and, for reference
 /// linkages, the material stored in the file.
 pub fn build_flat_design(job: &Job) -> Result<FlatDesign> {
-    Ok(build_flat_design_and_material(job)?.0)
+    Ok(build_flat_design_and_reference(job)?.0)
 }
 
-fn build_flat_design_and_material(job: &Job) -> Result<(FlatDesign, Option<StoredMaterial>)> {
+/// The layout stage; for reference layouts also the imported linkage itself.
+fn build_flat_design_and_reference(job: &Job) -> Result<(FlatDesign, Option<ReferenceLinkage>)> {
     if let LayoutSource::Reference { path } = &job.layout.source {
         let linkage = crate::import::linkage::read_reference_linkage(path)?;
-        return Ok((
-            linkage.to_flat_design(),
-            Some(linkage.homogeneous_material.to_stored()),
-        ));
+        return Ok((linkage.to_flat_design(), Some(linkage)));
     }
     let (design, file_subdivision, file_mult) = planar_design(job)?;
     let options = LayoutOptions {
@@ -224,6 +228,129 @@ fn build_target_surface(job: &Job, spec: &SurfaceSpec) -> Result<TriMesh> {
         .with_context(context)
 }
 
+/// The deploy stage with its inputs and outputs (`deployed.json`, `deployment.csv`).
+fn run_deploy(
+    job: &Job,
+    spec: &DeploySpec,
+    reference: &ReferenceLinkage,
+    dir: &Path,
+    observer: &dyn StageObserver,
+) -> Result<DeployResult> {
+    use crate::stages::deploy::{deploy, DeployOptions, RigidHandling};
+    let file = job.file.display();
+    let linkage = Linkage::from_reference(reference)
+        .with_context(|| format!("{file}: key `layout.path`: cannot build the linkage"))?;
+    let rigid = match spec.rigid {
+        RigidMode::PinCentralJoint => RigidHandling::PinCentralJoint,
+        RigidMode::Attract => {
+            let mesh = TriMesh::from_arrays(
+                &reference.target_surface.vertices,
+                &reference.target_surface.faces,
+            )
+            .with_context(|| format!("{file}: key `layout.path`: the target surface"))?;
+            let targets = match &spec.target_joints {
+                Some(path) => {
+                    let t = crate::import::linkage::read_reference_linkage(path)?;
+                    Some(
+                        t.joints
+                            .iter()
+                            .map(|j| nalgebra::Vector3::new(j.pos[0], j.pos[1], j.pos[2]))
+                            .collect(),
+                    )
+                }
+                None => None,
+            };
+            RigidHandling::Attract {
+                mesh,
+                weight: spec.attraction_weight,
+                targets,
+                joint_weight: spec.joint_weight,
+            }
+        }
+    };
+    let opts = DeployOptions {
+        target_angle: spec.target_angle,
+        steps: spec.steps,
+        rigid,
+        grad_tol: spec.grad_tol,
+        grad_tol_final: spec.grad_tol_final,
+        newton_iters_per_step: spec.newton_iters_per_step,
+        newton_iters_final: spec.newton_iters_final,
+        prediction: match spec.prediction {
+            PredictionMode::FirstOrder => Prediction::FirstOrder,
+            PredictionMode::None => Prediction::None,
+        },
+    };
+    let steps = spec.steps;
+    let result = deploy(linkage, &opts, &mut |r| {
+        let label = if r.step > steps {
+            "deploy: final solve".to_string()
+        } else {
+            format!("deploy: step {}/{steps}", r.step)
+        };
+        observer.stage(&label);
+        tracing::debug!(
+            step = r.step,
+            angle = r.control,
+            energy = r.energy,
+            torque = r.torque,
+            iterations = r.iterations,
+            gradient = r.free_gradient_norm,
+            "continuation step"
+        );
+    })
+    .with_context(|| format!("{file}: key `deploy`"))?;
+    tracing::info!(
+        iterations = result.newton_iterations,
+        wall_time_s = result.wall_time_s,
+        energy = result.elastic_energy.total(),
+        "deployed"
+    );
+    let e = &result.elastic_energy;
+    let value = serde_json::json!({
+        "format": "cshell-batch-deployed/1",
+        "rigid": match spec.rigid {
+            RigidMode::PinCentralJoint => "pin-central-joint",
+            RigidMode::Attract => "attract",
+        },
+        "initial_average_angle": result.initial_average_angle,
+        "average_angle": result.average_angle,
+        "joint_positions": result.joint_positions,
+        "elastic_energy": {
+            "total": e.total(),
+            "stretch": e.stretch,
+            "bend": e.bend,
+            "twist": e.twist,
+            "barrier": e.barrier,
+        },
+        "attraction_energy": result.attraction_energy,
+        "newton_iterations": result.newton_iterations,
+        "flat_presolve_iterations": result.flat_presolve_iterations,
+        "final_gradient_norm": result.final_gradient_norm,
+        "wall_time_s": result.wall_time_s,
+        "centerlines": result.centerlines,
+    });
+    write_json_atomic(&dir.join("deployed.json"), &value, job.output.pretty)?;
+    let mut csv = String::from(
+        "step,average_angle,energy,torque,newton_iterations,free_gradient_norm,predicted,halved\n",
+    );
+    for r in &result.steps {
+        csv.push_str(&format!(
+            "{},{:.17e},{:.17e},{:.17e},{},{:.6e},{},{}\n",
+            r.step,
+            r.control,
+            r.energy,
+            r.torque,
+            r.iterations,
+            r.free_gradient_norm,
+            r.predicted,
+            r.halved
+        ));
+    }
+    write_atomic(&dir.join("deployment.csv"), csv.as_bytes())?;
+    Ok(result)
+}
+
 /// Runs every stage of `job`, writing into `dir` (a staging folder; the caller commits it).
 /// `metrics.json` is written last and marks the folder complete.
 pub fn execute(
@@ -241,7 +368,10 @@ pub fn execute(
 
     observer.stage("layout");
     let t = Instant::now();
-    let (flat, stored_material) = build_flat_design_and_material(job)?;
+    let (flat, reference) = build_flat_design_and_reference(job)?;
+    let stored_material: Option<StoredMaterial> = reference
+        .as_ref()
+        .map(|r| r.homogeneous_material.to_stored());
     stages.insert(
         "layout".to_string(),
         StageMetrics {
@@ -342,6 +472,20 @@ pub fn execute(
         write_json_atomic(&dir.join("flat.json"), &value, job.output.pretty)?;
     }
 
+    let mut sim_time_s = None;
+    if let (Some(spec), Some(reference)) = (&job.deploy, &reference) {
+        observer.stage("deploy");
+        let t = Instant::now();
+        let result = run_deploy(job, spec, reference, dir, observer)?;
+        sim_time_s = Some(result.wall_time_s);
+        stages.insert(
+            "deploy".to_string(),
+            StageMetrics {
+                wall_time_s: t.elapsed().as_secs_f64(),
+            },
+        );
+    }
+
     let metrics = Metrics {
         format: METRICS_FORMAT.to_string(),
         job: job.name.clone(),
@@ -354,6 +498,7 @@ pub fn execute(
         num_segments: flat.segments.len(),
         n_q: flat.n_q(),
         target_surface,
+        sim_time_s,
         stages,
         wall_time_s: started.elapsed().as_secs_f64(),
     };
