@@ -41,6 +41,11 @@ pub struct StepRecord {
     pub status: NewtonStatus,
     /// Whether the first-order prediction was used as the starting point.
     pub predicted: bool,
+    /// Numeric factorisations of the step's last Newton solve (failed shift attempts included).
+    pub factorizations: usize,
+    /// Time of the last Newton solve by phase: assembly, factorisation, solves, line search,
+    /// norm estimates (seconds).
+    pub phase_times_s: [f64; 5],
     /// Whether the increment had to be halved (the step was done as two half steps).
     pub halved: bool,
     pub wall_time_s: f64,
@@ -92,6 +97,14 @@ fn record<P: Problem + ?Sized>(
         free_gradient_norm: rep.free_gradient_norm,
         status: rep.status,
         predicted,
+        factorizations: rep.factorizations,
+        phase_times_s: [
+            rep.timings.assembly.as_secs_f64(),
+            rep.timings.factorization.as_secs_f64(),
+            rep.timings.solve.as_secs_f64(),
+            rep.timings.line_search.as_secs_f64(),
+            rep.timings.norm_estimates.as_secs_f64(),
+        ],
         halved,
         wall_time_s: started.elapsed().as_secs_f64(),
     }

@@ -259,7 +259,18 @@ mod tests {
             prediction: Prediction::FirstOrder,
         };
         let mut records = 0;
-        let result = deploy(linkage, &opts, &mut |_| records += 1).unwrap();
+        let result = deploy(linkage, &opts, &mut |r| {
+            records += 1;
+            println!(
+                "step {:2}: {:3} its, {:2} factorisations, phases {:?}, {:.1} ms",
+                r.step,
+                r.iterations,
+                r.factorizations,
+                r.phase_times_s.map(|t| (t * 1e4).round() / 10.0),
+                r.wall_time_s * 1e3
+            );
+        })
+        .unwrap();
         assert_eq!(records, 31);
         assert!((result.average_angle - target).abs() < 1e-12);
         let ours: Vec<Vector3<f64>> = result
