@@ -6,6 +6,7 @@ pub mod attraction;
 pub mod average;
 pub mod average_angle;
 pub mod barrier;
+pub mod construct;
 pub mod dofs;
 pub mod dual;
 pub mod joint;
@@ -15,6 +16,7 @@ pub mod terminal;
 
 pub use attraction::{Attraction, AttractionParams};
 pub use average::AverageAngleSystem;
+pub use construct::{flat_joint_frames, JointFrame, RestLengthMap};
 pub use model::{EnergyBreakdown, Linkage, LinkageError, SectionData, Segment};
 pub use problem::{LinkageProblem, SolveMode};
 pub use terminal::SegmentEnd;
