@@ -3,9 +3,13 @@
 //! for the normal), and the frozen linear map from segment rest lengths to edge rest lengths
 //! with its per-joint controllers.
 
-use nalgebra::Vector3;
+use nalgebra::{Vector2, Vector3};
 
+use super::joint::JointState;
+use super::model::{Linkage, LinkageError, SectionData, Segment};
 use super::terminal::SegmentEnd;
+use crate::rod::der::{ElasticRod, RodMaterial, Stiffness};
+use crate::stages::layout::FlatDesign;
 
 type V3 = Vector3<f64>;
 
@@ -168,6 +172,195 @@ impl RestLengthMap {
     }
 }
 
+/// Builds a new linkage from a flat design (MATH.md §4.7, §1.11, §1.12 "our choice" seed):
+///
+/// * rods A/B from `rod_is_b` (family 1 = B) per rod of the design; at every joint the rod
+///   direction runs from X0 into X1, where for A X0 is the segment ending at the joint (or, if
+///   both start there, the lower index) and for a continuing B rod the order is chosen so that
+///   the angle about +ẑ from t_A to t_B is below π (this reproduces the reference labels at
+///   valence-4 joints; valence-3 kinked joints of shell02 may be labelled differently, which
+///   changes signs of DOFs but not the energy);
+/// * joint frames by [`flat_joint_frames`] from the rest polylines' joint-edge directions, joint
+///   positions from the design, `len_X` = the joint-edge rest length;
+/// * rest lengths through the frozen [`RestLengthMap`] (controllers from the design's segment
+///   lengths), rest curvatures `(κ̄1, 0)`, densities 0.5 on joint edges shared by the two
+///   segments of a continuing rod, homogeneous `material`;
+/// * deformed state = the rest polylines with the terminal edges regenerated from the joints
+///   (±h/2 offsets). All angles are 0: for a planar layout with `σn = +ẑ` this is exactly the
+///   twist-minimising choice of rule 7 (terminal angles are 0 and reference twists vanish).
+///   Finally all source frames are updated.
+///
+/// Returns the linkage and its rest-length map.
+pub fn linkage_from_flat_design(
+    design: &FlatDesign,
+    rod_is_b: &[bool],
+    material: RodMaterial,
+    section: SectionData,
+) -> Result<(Linkage, RestLengthMap), LinkageError> {
+    let nj = design.num_joints;
+    let ns = design.segments.len();
+    let bad = |m: String| LinkageError::Invalid(m);
+    if design.joint_positions.len() != nj {
+        return Err(bad("joint position count differs from num_joints".into()));
+    }
+    let family = |s: usize| -> Result<bool, LinkageError> {
+        rod_is_b
+            .get(design.segments[s].rod)
+            .copied()
+            .ok_or_else(|| bad(format!("segment {s}: rod without a family")))
+    };
+    // Incident segments per joint and family: (segment, is_start).
+    let mut incident: Vec<[Vec<(usize, bool)>; 2]> = vec![[Vec::new(), Vec::new()]; nj];
+    for (s, seg) in design.segments.iter().enumerate() {
+        let x = usize::from(family(s)?);
+        for (j, is_start) in [(seg.start_joint, true), (seg.end_joint, false)] {
+            if j == usize::MAX {
+                continue;
+            }
+            let inc = incident
+                .get_mut(j)
+                .ok_or_else(|| bad(format!("segment {s} names joint {j} of {nj}")))?;
+            inc[x].push((s, is_start));
+        }
+    }
+    let to_v = |a: &[f64; 3]| V3::new(a[0], a[1], a[2]);
+    let mut ends: Vec<[Option<SegmentEnd>; 2]> = vec![[None, None]; ns];
+    let mut directions = Vec::with_capacity(nj);
+    // (segment, k = 0 for X0 / 1 for X1) per joint and family, for the σ and offsets below.
+    let mut labelled: Vec<[Vec<(usize, usize, bool)>; 2]> = Vec::with_capacity(nj);
+    for (j, inc) in incident.iter().enumerate() {
+        let mut dir = [V3::zeros(); 2];
+        let mut lab: [Vec<(usize, usize, bool)>; 2] = [Vec::new(), Vec::new()];
+        for x in 0..2 {
+            let mut segs = inc[x].clone();
+            if segs.is_empty() || segs.len() > 2 {
+                return Err(bad(format!(
+                    "joint {j}: {} segments of rod {} (need 1 or 2)",
+                    segs.len(),
+                    if x == 0 { "A" } else { "B" }
+                )));
+            }
+            // X0 = a segment ending here if there is one, else the lower index.
+            segs.sort_by_key(|&(s, is_start)| (is_start, s));
+            for (k, &(s, is_start)) in segs.iter().enumerate() {
+                let sign = if is_start == (k == 1) { 1.0 } else { -1.0 };
+                let pts = &design.segments[s].rest_polyline;
+                let n = pts.len();
+                if n < 4 {
+                    return Err(bad(format!("segment {s}: needs at least 4 rest points")));
+                }
+                let e = if is_start {
+                    to_v(&pts[1]) - to_v(&pts[0])
+                } else {
+                    to_v(&pts[n - 1]) - to_v(&pts[n - 2])
+                };
+                dir[x] += e.normalize() * sign;
+                lab[x].push((s, k, is_start));
+            }
+            dir[x] = dir[x].normalize();
+        }
+        // A continuing B rod is oriented so that the angle about +ẑ from t_A to t_B is below π
+        // (sign_B = +1 before the majority rule), which reproduces the reference labels; a rod
+        // end has no choice.
+        if lab[1].len() == 2 && angle_rule(&dir[0], &dir[1], &V3::z()).1 < 0.0 {
+            lab[1].reverse();
+            for (k, l) in lab[1].iter_mut().enumerate() {
+                l.1 = k;
+            }
+            dir[1] = -dir[1];
+        }
+        directions.push((dir[0], dir[1]));
+        labelled.push(lab);
+    }
+    let frames = flat_joint_frames(&directions);
+    for (j, lab) in labelled.iter().enumerate() {
+        for (x, segs) in lab.iter().enumerate() {
+            for &(s, k, is_start) in segs {
+                ends[s][usize::from(!is_start)] = Some(SegmentEnd {
+                    joint: j,
+                    rod_b: x == 1,
+                    sign: if is_start == (k == 1) { 1.0 } else { -1.0 },
+                    offset: if x == 0 { 0.5 } else { -0.5 } * section.height,
+                    sigma: frames[j].sigma,
+                });
+            }
+        }
+    }
+    let num_edges: Vec<usize> = design
+        .segments
+        .iter()
+        .map(|s| s.rest_polyline.len().saturating_sub(1))
+        .collect();
+    let lengths: Vec<f64> = design.segments.iter().map(|s| s.rest_length).collect();
+    let map = RestLengthMap::new(&ends, &num_edges, nj, &lengths)
+        .ok_or_else(|| bad("inconsistent segment data for the rest-length map".into()))?;
+    let edge_rest = map.apply(&lengths);
+    let mut segments = Vec::with_capacity(ns);
+    for (s, seg) in design.segments.iter().enumerate() {
+        let rest: Vec<V3> = seg.rest_polyline.iter().map(to_v).collect();
+        let rod_err = |source| LinkageError::Rod { segment: s, source };
+        let mut rod = ElasticRod::new(&rest, Stiffness::Homogeneous(material)).map_err(rod_err)?;
+        rod.set_rest_lengths(&edge_rest[s]).map_err(rod_err)?;
+        let nv = rest.len();
+        if seg.rest_kappa.len() + 2 != nv {
+            return Err(bad(format!(
+                "segment {s}: rest_kappa needs {} values",
+                nv - 2
+            )));
+        }
+        let mut kappa = vec![Vector2::zeros(); nv];
+        for (i, k) in seg.rest_kappa.iter().enumerate() {
+            kappa[i + 1] = Vector2::new(*k, 0.0);
+        }
+        rod.set_rest_kappas(&kappa).map_err(rod_err)?;
+        let mut density = vec![1.0; nv - 1];
+        for (k, end) in ends[s].iter().enumerate() {
+            if let Some(e) = end {
+                if incident[e.joint][usize::from(e.rod_b)].len() == 2 {
+                    density[if k == 0 { 0 } else { nv - 2 }] = 0.5;
+                }
+            }
+        }
+        rod.set_densities(&density).map_err(rod_err)?;
+        segments.push(Segment {
+            rod,
+            ends: ends[s],
+            rest_length: lengths[s],
+        });
+    }
+    let joints: Vec<JointState> = (0..nj)
+        .map(|j| {
+            let f = &frames[j];
+            let joint_len = |x: usize| {
+                map.controllers()[j][x]
+                    .map(|c| lengths[c] / (num_edges[c] as f64 - 1.0))
+                    .unwrap_or(0.0)
+            };
+            JointState {
+                position: to_v(&design.joint_positions[j]),
+                omega: V3::zeros(),
+                alpha: f.alpha,
+                len_a: joint_len(0),
+                len_b: joint_len(1),
+                source_t: f.source_t,
+                source_normal: f.normal,
+                sign_b: f.sign_b,
+            }
+        })
+        .collect();
+    // `initial_min_rest_length` of the reference = the shortest edge of the rest polylines
+    // (verified on dome02 and shell02), not of the mapped rest lengths.
+    let min_rest = design
+        .segments
+        .iter()
+        .flat_map(|seg| seg.rest_polyline.windows(2))
+        .map(|w| (to_v(&w[1]) - to_v(&w[0])).norm())
+        .fold(f64::INFINITY, f64::min);
+    let mut linkage = Linkage::assemble(joints, segments, section, min_rest)?;
+    linkage.begin_iteration()?;
+    Ok((linkage, map))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -279,5 +472,69 @@ mod tests {
             println!("{model}: map coefficients {worst:e}, rest lengths {worst_len:e} relative");
             assert!(worst < 1e-15 && worst_len < 1e-14);
         }
+    }
+
+    /// A linkage built from the flat design of a stored flat state (rest polylines, segment
+    /// lengths, rest curvatures; families from the stored A/B labels) has the stored rest
+    /// lengths, densities, joint labels, signs and σ, and its flat equilibrium (Flat mode,
+    /// gradTol 1e−9) has the stored flat energy (the stored state is that equilibrium; the
+    /// energy error is quadratic in the residual position error, so 1e−8 relative is ample —
+    /// measured 3e−12).
+    #[test]
+    fn construction_from_the_flat_design_of_dome02() {
+        use crate::linkage::problem::{LinkageProblem, SolveMode};
+        use crate::solve::{NewtonOptions, NewtonSolver, Problem};
+        let (r, stored) = load("dome02", "flat_initial");
+        let design = r.to_flat_design();
+        let rods = r.rod_of_segment();
+        let mut rod_is_b = vec![false; design.num_rods];
+        for j in &r.joints {
+            for s in j.segments_b.iter().flatten() {
+                rod_is_b[rods[*s]] = true;
+            }
+        }
+        let m = &r.homogeneous_material;
+        let mat = RodMaterial {
+            stretch: m.stretching_stiffness,
+            bend: m.bending_stiffness,
+            twist: m.twisting_stiffness,
+        };
+        let (l, _) = linkage_from_flat_design(&design, &rod_is_b, mat, *stored.section()).unwrap();
+        assert_eq!(l.num_dofs(), stored.num_dofs());
+        for (s, (a, b)) in l.segments().iter().zip(stored.segments()).enumerate() {
+            assert_eq!(
+                a.ends
+                    .map(|e| e.map(|e| (e.joint, e.rod_b, e.sign, e.sigma))),
+                b.ends
+                    .map(|e| e.map(|e| (e.joint, e.rod_b, e.sign, e.sigma))),
+                "segment {s}"
+            );
+            assert_eq!(a.rod.densities(), b.rod.densities(), "segment {s}");
+            for (x, y) in a.rod.rest_lengths().iter().zip(b.rod.rest_lengths()) {
+                assert!((x - y).abs() < 1e-14 * y, "segment {s}");
+            }
+        }
+        for (a, b) in l.joints().iter().zip(stored.joints()) {
+            assert_eq!(a.sign_b, b.sign_b);
+            assert!((a.len_a - b.len_a).abs() < 1e-2 && (a.alpha - b.alpha).abs() < 1e-2);
+        }
+        assert!((l.initial_min_rest_length() - stored.initial_min_rest_length()).abs() < 1e-14);
+        let e_seed = l.energy();
+        let mut p = LinkageProblem::new(l, &[], None).unwrap();
+        let fixed = p.fixed_vars(SolveMode::Flat);
+        let opts = NewtonOptions {
+            grad_tol: 1e-9,
+            ..NewtonOptions::default()
+        };
+        let report = NewtonSolver::new().solve(&mut p, &fixed, &opts).unwrap();
+        let e = p.energy();
+        let want = r.derived.as_ref().unwrap().elastic_energy.total;
+        println!(
+            "dome02 from flat design: seed energy {e_seed:e}, flat equilibrium {e:.16e} after {} \
+             iterations ({:?}), stored {want:.16e}",
+            report.iterations, report.status
+        );
+        assert!(report.converged());
+        assert!((e - want).abs() < 1e-8 * want);
     }
 }

@@ -16,7 +16,7 @@ pub mod terminal;
 
 pub use attraction::{Attraction, AttractionParams};
 pub use average::AverageAngleSystem;
-pub use construct::{flat_joint_frames, JointFrame, RestLengthMap};
+pub use construct::{flat_joint_frames, linkage_from_flat_design, JointFrame, RestLengthMap};
 pub use model::{EnergyBreakdown, Linkage, LinkageError, SectionData, Segment};
 pub use problem::{LinkageProblem, SolveMode};
 pub use terminal::SegmentEnd;
