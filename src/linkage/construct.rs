@@ -185,8 +185,8 @@ impl RestLengthMap {
 /// * rest lengths through the frozen [`RestLengthMap`] (controllers from the design's segment
 ///   lengths), rest curvatures `(κ̄1, 0)`, densities 0.5 on joint edges shared by the two
 ///   segments of a continuing rod, homogeneous `material`;
-/// * deformed state = the rest polylines with the terminal edges regenerated from the joints
-///   (±h/2 offsets). All angles are 0: for a planar layout with `σn = +ẑ` this is exactly the
+/// * deformed state = the rest polylines lifted by the rod's layer offset (±h/2 along n) with
+///   the terminal edges regenerated from the joints. All angles are 0: for a planar layout with `σn = +ẑ` this is exactly the
 ///   twist-minimising choice of rule 7 (terminal angles are 0 and reference twists vanish).
 ///   Finally all source frames are updated.
 ///
@@ -322,6 +322,14 @@ pub fn linkage_from_flat_design(
             }
         }
         rod.set_densities(&density).map_err(rod_err)?;
+        // Seed: the rest polyline lifted to the rod's layer (±h/2 along the common normal), so
+        // that it meets the terminal edges placed by the joints without a vertical kink.
+        if let Some(e) = ends[s].iter().flatten().next() {
+            let lift = frames[e.joint].normal * e.offset;
+            let lifted: Vec<V3> = rest.iter().map(|p| p + lift).collect();
+            rod.set_state(&lifted, &vec![0.0; nv - 1])
+                .map_err(rod_err)?;
+        }
         segments.push(Segment {
             rod,
             ends: ends[s],
@@ -482,10 +490,40 @@ mod tests {
     /// measured 3e−12).
     #[test]
     fn construction_from_the_flat_design_of_dome02() {
+        construct_and_compare("dome02", true);
+    }
+
+    /// shell02 (kinked one-segment curves, valence-3 joints): labels may differ at the kinked
+    /// valence-3 joints, so only rest data and the flat equilibrium energy are compared.
+    #[test]
+    fn construction_from_the_flat_design_of_shell02() {
+        construct_and_compare("shell02", false);
+    }
+
+    fn construct_and_compare(model: &str, compare_labels: bool) {
         use crate::linkage::problem::{LinkageProblem, SolveMode};
         use crate::solve::{NewtonOptions, NewtonSolver, Problem};
-        let (r, stored) = load("dome02", "flat_initial");
-        let design = r.to_flat_design();
+        let (r, stored) = load(model, "flat_initial");
+        let mut design = r.to_flat_design();
+        // `to_flat_design` carries the joint positions of the stored flat *equilibrium* (shell02's
+        // joints moved by up to 2.1 from the layout); seed from the rest layout instead: the
+        // joint sits at the midpoint of its joint edges.
+        let mut acc = vec![([0.0f64; 3], 0.0f64); design.num_joints];
+        for seg in &design.segments {
+            let p = &seg.rest_polyline;
+            let n = p.len();
+            for (j, a, b) in [(seg.start_joint, 0, 1), (seg.end_joint, n - 2, n - 1)] {
+                for c in 0..3 {
+                    acc[j].0[c] += 0.5 * (p[a][c] + p[b][c]);
+                }
+                acc[j].1 += 1.0;
+            }
+        }
+        for (pos, (sum, k)) in design.joint_positions.iter_mut().zip(&acc) {
+            for c in 0..3 {
+                pos[c] = sum[c] / k;
+            }
+        }
         let rods = r.rod_of_segment();
         let mut rod_is_b = vec![false; design.num_rods];
         for j in &r.joints {
@@ -502,6 +540,15 @@ mod tests {
         let (l, _) = linkage_from_flat_design(&design, &rod_is_b, mat, *stored.section()).unwrap();
         assert_eq!(l.num_dofs(), stored.num_dofs());
         for (s, (a, b)) in l.segments().iter().zip(stored.segments()).enumerate() {
+            assert_eq!(a.rod.densities(), b.rod.densities(), "segment {s}");
+            for (x, y) in a.rod.rest_lengths().iter().zip(b.rod.rest_lengths()) {
+                assert!((x - y).abs() < 1e-14 * y, "segment {s}");
+            }
+            let key = |x: &Segment| x.ends.map(|e| e.map(|e| (e.joint, e.rod_b)));
+            assert_eq!(key(a), key(b), "segment {s}");
+            if !compare_labels {
+                continue;
+            }
             assert_eq!(
                 a.ends
                     .map(|e| e.map(|e| (e.joint, e.rod_b, e.sign, e.sigma))),
@@ -509,12 +556,11 @@ mod tests {
                     .map(|e| e.map(|e| (e.joint, e.rod_b, e.sign, e.sigma))),
                 "segment {s}"
             );
-            assert_eq!(a.rod.densities(), b.rod.densities(), "segment {s}");
-            for (x, y) in a.rod.rest_lengths().iter().zip(b.rod.rest_lengths()) {
-                assert!((x - y).abs() < 1e-14 * y, "segment {s}");
-            }
         }
         for (a, b) in l.joints().iter().zip(stored.joints()) {
+            if !compare_labels {
+                break;
+            }
             assert_eq!(a.sign_b, b.sign_b);
             assert!((a.len_a - b.len_a).abs() < 1e-2 && (a.alpha - b.alpha).abs() < 1e-2);
         }
@@ -530,7 +576,7 @@ mod tests {
         let e = p.energy();
         let want = r.derived.as_ref().unwrap().elastic_energy.total;
         println!(
-            "dome02 from flat design: seed energy {e_seed:e}, flat equilibrium {e:.16e} after {} \
+            "{model} from flat design: seed energy {e_seed:e}, flat equilibrium {e:.16e} after {} \
              iterations ({:?}), stored {want:.16e}",
             report.iterations, report.status
         );
