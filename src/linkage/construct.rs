@@ -513,15 +513,15 @@ mod tests {
             let p = &seg.rest_polyline;
             let n = p.len();
             for (j, a, b) in [(seg.start_joint, 0, 1), (seg.end_joint, n - 2, n - 1)] {
-                for c in 0..3 {
-                    acc[j].0[c] += 0.5 * (p[a][c] + p[b][c]);
+                for (c, v) in acc[j].0.iter_mut().enumerate() {
+                    *v += 0.5 * (p[a][c] + p[b][c]);
                 }
                 acc[j].1 += 1.0;
             }
         }
         for (pos, (sum, k)) in design.joint_positions.iter_mut().zip(&acc) {
-            for c in 0..3 {
-                pos[c] = sum[c] / k;
+            for (p, v) in pos.iter_mut().zip(sum) {
+                *p = v / k;
             }
         }
         let rods = r.rod_of_segment();
