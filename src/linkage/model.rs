@@ -165,19 +165,6 @@ struct SegmentWork {
     energy: EnergyBreakdown,
 }
 
-/// Dense row-major sink for one rod's stand-alone Hessian.
-struct DenseView<'a> {
-    n: usize,
-    data: &'a mut [f64],
-}
-
-impl HessianSink for DenseView<'_> {
-    #[inline]
-    fn add(&mut self, row: usize, col: usize, value: f64) {
-        self.data[row * self.n + col] += value;
-    }
-}
-
 /// Records which entries a rod emits.
 struct MaskSink<'a> {
     n: usize,
@@ -1013,25 +1000,22 @@ fn evaluate_segment(
     let rod = &seg.rod;
     let nr = rod.num_dofs();
     compute_terminal(seg, w, duals);
-    w.energy = EnergyBreakdown {
-        stretch: rod.energy_stretch(),
-        bend: rod.energy_bend(),
-        twist: rod.energy_twist(),
-        barrier: 0.0,
-    };
-    if hessian {
+    if rod.has_invalid_rest_lengths() {
+        // ē ≤ 0 makes the energy +∞ (§2.6); derivatives are meaningless then.
+        w.energy = EnergyBreakdown {
+            stretch: f64::INFINITY,
+            ..EnergyBreakdown::default()
+        };
+        w.rod_grad.fill(0.0);
+        w.local_vals.fill(0.0);
+    } else if hessian {
         with_scratch(nr, m.num_local(), |rod_hess, local| {
-            let mut sink = DenseView {
-                n: nr,
-                data: rod_hess,
-            };
-            // Lengths match by construction.
-            let _ = rod.energy_gradient_hessian(&mut w.rod_grad, &mut sink);
+            w.energy = rod_stencils(rod, &mut w.rod_grad, Some(rod_hess));
             pull_back_hessian(rod_hess, local, &w.terminal, Some(&w.rod_grad), m, nr);
             gather_local(local, m, &mut w.local_vals);
         });
     } else {
-        let _ = rod.gradient_into(&mut w.rod_grad);
+        w.energy = rod_stencils(rod, &mut w.rod_grad, None);
     }
     w.local_grad.fill(0.0);
     for (r, role) in m.rod_dofs.iter().enumerate() {
@@ -1047,6 +1031,50 @@ fn evaluate_segment(
             }
         }
     }
+}
+
+/// One pass over a rod's stencils: energy split, gradient (overwritten) and, if requested, the
+/// dense source-frame Hessian (accumulated into `hess`, row-major `nr × nr`). The entry set is
+/// the one `ElasticRod::hessian_into` emits, which fixed the structural pattern.
+fn rod_stencils(
+    rod: &ElasticRod,
+    grad: &mut [f64],
+    mut hess: Option<&mut [f64]>,
+) -> EnergyBreakdown {
+    let nr = rod.num_dofs();
+    let with_h = hess.is_some();
+    grad.fill(0.0);
+    let mut e = EnergyBreakdown::default();
+    for j in 0..rod.num_edges() {
+        let st = rod.stretch_stencil(j, with_h);
+        e.stretch += st.energy;
+        for (q, &d) in st.dofs.iter().enumerate() {
+            grad[d] += st.gradient[q];
+        }
+        if let Some(h) = hess.as_deref_mut() {
+            for (c, &dc) in st.dofs.iter().enumerate() {
+                for (r, &dr) in st.dofs.iter().enumerate() {
+                    h[dr * nr + dc] += st.hessian[(r, c)];
+                }
+            }
+        }
+    }
+    for i in 1..rod.num_vertices() - 1 {
+        let bt = rod.bend_twist_stencil(i, with_h);
+        e.bend += bt.bend_energy;
+        e.twist += bt.twist_energy;
+        for (q, &d) in bt.dofs.iter().enumerate() {
+            grad[d] += bt.gradient[q];
+        }
+        if let Some(h) = hess.as_deref_mut() {
+            for (c, &dc) in bt.dofs.iter().enumerate() {
+                for (r, &dr) in bt.dofs.iter().enumerate() {
+                    h[dr * nr + dc] += bt.hessian[(r, c)];
+                }
+            }
+        }
+    }
+    e
 }
 
 thread_local! {
