@@ -104,7 +104,14 @@ fn default_job_runs_and_writes_complete_results() {
     );
     assert!(o.status.success(), "stderr: {}", stderr(&o));
     let dir = out.join("dome02");
-    for f in ["job.toml", "flat.json", "metrics.json", "log.txt"] {
+    for f in [
+        "job.toml",
+        "flat.json",
+        "deployed.json",
+        "deployment.csv",
+        "metrics.json",
+        "log.txt",
+    ] {
         assert!(dir.join(f).is_file(), "missing {f}");
     }
     let metrics: serde_json::Value =
@@ -494,11 +501,6 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "missing_material",
             format!("name = \"x\"\n{INLINE_LAYOUT}"),
             "material",
-        ),
-        (
-            "deploy_without_reference",
-            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[deploy]\ntarget_angle = 1.2\n"),
-            "deploy",
         ),
         (
             "deploy_angle_out_of_range",

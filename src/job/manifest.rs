@@ -615,12 +615,6 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
             "not used with layout.source = \"reference\": the linkage file stores its material and stiffnesses; remove [material]",
         ));
     }
-    if deploy.is_some() && !is_reference {
-        return Err(ctx.err(
-            "deploy",
-            "deployment currently needs layout.source = \"reference\" (building a linkage from a spline layout is not available yet)",
-        ));
-    }
     if material.is_none() && !is_reference {
         return Err(ctx.err(
             "material",

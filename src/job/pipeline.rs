@@ -21,7 +21,7 @@ use crate::linkage::model::Linkage;
 use crate::rod::material::{Material, StoredMaterial};
 use crate::rod::section::SectionOptions;
 use crate::solve::continuation::Prediction;
-use crate::stages::deploy::DeployResult;
+use crate::stages::deploy::{linkage_from_design, DeployResult};
 use crate::stages::layout::{flat_design_from_planar, FlatDesign, LayoutOptions};
 
 /// Receives the name of each stage as it starts (the CLI shows it on the job's progress bar).
@@ -232,22 +232,21 @@ fn build_target_surface(job: &Job, spec: &SurfaceSpec) -> Result<TriMesh> {
 fn run_deploy(
     job: &Job,
     spec: &DeploySpec,
-    reference: &ReferenceLinkage,
+    linkage: Linkage,
+    target_mesh: Option<TriMesh>,
     dir: &Path,
     observer: &dyn StageObserver,
 ) -> Result<DeployResult> {
     use crate::stages::deploy::{deploy, DeployOptions, RigidHandling};
     let file = job.file.display();
-    let linkage = Linkage::from_reference(reference)
-        .with_context(|| format!("{file}: key `layout.path`: cannot build the linkage"))?;
     let rigid = match spec.rigid {
         RigidMode::PinCentralJoint => RigidHandling::PinCentralJoint,
         RigidMode::Attract => {
-            let mesh = TriMesh::from_arrays(
-                &reference.target_surface.vertices,
-                &reference.target_surface.faces,
-            )
-            .with_context(|| format!("{file}: key `layout.path`: the target surface"))?;
+            let mesh = target_mesh.ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{file}: key `deploy.rigid`: \"attract\" needs a target surface: add a [surface] section or use a layout file that stores one"
+                )
+            })?;
             let targets = match &spec.target_joints {
                 Some(path) => {
                     let t = crate::import::linkage::read_reference_linkage(path)?;
@@ -326,6 +325,7 @@ fn run_deploy(
         "attraction_energy": result.attraction_energy,
         "newton_iterations": result.newton_iterations,
         "flat_presolve_iterations": result.flat_presolve_iterations,
+        "flat_energy": result.flat_energy,
         "final_gradient_norm": result.final_gradient_norm,
         "wall_time_s": result.wall_time_s,
         "centerlines": result.centerlines,
@@ -420,6 +420,7 @@ pub fn execute(
     );
 
     let mut target_surface = None;
+    let mut surface_mesh = None;
     if let Some(spec) = &job.surface {
         observer.stage("surface");
         let t = Instant::now();
@@ -440,6 +441,7 @@ pub fn execute(
             faces: mesh.faces().len(),
             bbox_diagonal: mesh.bbox_diagonal(),
         });
+        surface_mesh = Some(mesh);
         stages.insert(
             "surface".to_string(),
             StageMetrics {
@@ -473,10 +475,36 @@ pub fn execute(
     }
 
     let mut sim_time_s = None;
-    if let (Some(spec), Some(reference)) = (&job.deploy, &reference) {
+    if let Some(spec) = &job.deploy {
         observer.stage("deploy");
         let t = Instant::now();
-        let result = run_deploy(job, spec, reference, dir, observer)?;
+        let file = job.file.display();
+        let linkage = match &reference {
+            Some(r) => Linkage::from_reference(r)
+                .with_context(|| format!("{file}: key `layout.path`: cannot build the linkage"))?,
+            None => linkage_from_design(&flat, &material)
+                .with_context(|| format!("{file}: key `layout`: cannot build the linkage"))?,
+        };
+        // Attraction target: the job's [surface], else the layout file's stored target mesh.
+        let target_mesh = match (surface_mesh.take(), &reference, &job.layout.source) {
+            (Some(m), _, _) => Some(m),
+            (None, Some(r), _) => Some(
+                TriMesh::from_arrays(&r.target_surface.vertices, &r.target_surface.faces)
+                    .with_context(|| format!("{file}: key `layout.path`: the target surface"))?,
+            ),
+            (None, None, LayoutSource::CurvesFile { path }) => {
+                match crate::import::cshell::read_cshell_design(path)?.target_mesh {
+                    Some(m) => Some(
+                        TriMesh::from_arrays(&m.vertices, &m.faces).with_context(|| {
+                            format!("{file}: key `layout.path`: the target mesh")
+                        })?,
+                    ),
+                    None => None,
+                }
+            }
+            _ => None,
+        };
+        let result = run_deploy(job, spec, linkage, target_mesh, dir, observer)?;
         sim_time_s = Some(result.wall_time_s);
         stages.insert(
             "deploy".to_string(),

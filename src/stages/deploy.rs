@@ -6,11 +6,16 @@ use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::geom::mesh::TriMesh;
+use crate::geom::network::Family;
 use crate::linkage::attraction::{Attraction, AttractionParams};
-use crate::linkage::model::{EnergyBreakdown, Linkage, LinkageError};
+use crate::linkage::construct::linkage_from_flat_design;
+use crate::linkage::model::{EnergyBreakdown, Linkage, LinkageError, SectionData};
 use crate::linkage::problem::{LinkageProblem, SolveMode};
+use crate::rod::der::RodMaterial;
+use crate::rod::material::Material;
 use crate::solve::continuation::{continue_to, ContinuationOptions, Prediction, StepRecord};
 use crate::solve::{NewtonOptions, NewtonSolver, NewtonStatus, Problem, SolveError};
+use crate::stages::layout::FlatDesign;
 
 /// How rigid motions are removed.
 #[derive(Clone, Debug)]
@@ -58,8 +63,11 @@ pub struct DeployResult {
     /// Per step, then the final solve.
     pub steps: Vec<StepRecord>,
     pub initial_average_angle: f64,
-    /// Iterations of the flat pre-solve with the attraction on (attracted mode only).
-    pub flat_presolve_iterations: Option<usize>,
+    /// Newton iterations of the flat pre-solve (pinned: central joint fixed, gradTol 1e−7;
+    /// attracted: with the attraction on). 0 for a stored flat equilibrium.
+    pub flat_presolve_iterations: usize,
+    /// Elastic energy of the flat state after the pre-solve.
+    pub flat_energy: f64,
     /// `‖g_free‖₂` at the end.
     pub final_gradient_norm: f64,
 }
@@ -136,7 +144,6 @@ pub fn deploy(
     // The pinned joint is the central joint of the flat state; fixed once for the whole run.
     let fixed = problem.fixed_vars(mode);
     let control = problem.average_angle_system().average_angle_dof();
-    let initial_average_angle = problem.vars()[control];
 
     let step_newton = NewtonOptions {
         grad_tol: opts.grad_tol,
@@ -150,13 +157,33 @@ pub fn deploy(
     };
     let mut solver = NewtonSolver::new();
 
-    // With the attraction on, the flat state is re-solved first (the reference does the same).
-    let flat_presolve_iterations = if mode == SolveMode::Attracted {
-        let rep = solver.solve(&mut problem, &fixed, &step_newton)?;
-        Some(rep.iterations)
+    // The flat state is brought to equilibrium first: pinned mode with the central joint fixed
+    // at gradTol 1e−7 (a stored flat state takes 0 iterations, a new spline layout a few);
+    // attracted mode with the attraction on, as the reference does.
+    let (presolve_fixed, presolve_newton) = if mode == SolveMode::Attracted {
+        (fixed.clone(), step_newton.clone())
     } else {
-        None
+        (
+            problem.fixed_vars(SolveMode::Flat),
+            NewtonOptions {
+                grad_tol: 1e-7,
+                niter: 500,
+                ..NewtonOptions::default()
+            },
+        )
     };
+    let presolve = solver.solve(&mut problem, &presolve_fixed, &presolve_newton)?;
+    if !presolve.converged() {
+        return Err(DeployError::StepFailed {
+            step: 0,
+            steps: opts.steps,
+            status: presolve.status,
+            residual: presolve.free_gradient_norm,
+        });
+    }
+    let flat_presolve_iterations = presolve.iterations;
+    let flat_energy = problem.linkage().energy_breakdown().total();
+    let initial_average_angle = problem.vars()[control];
 
     let cont = ContinuationOptions {
         steps: opts.steps,
@@ -208,8 +235,36 @@ pub fn deploy(
         steps: report.steps,
         initial_average_angle,
         flat_presolve_iterations,
+        flat_energy,
         final_gradient_norm,
     })
+}
+
+/// Builds the linkage of a spline-based flat design (MATH.md §4.7) with a homogeneous
+/// material; the rods' deformed state is the rest layout, to be brought to equilibrium by the
+/// flat pre-solve of [`deploy`].
+pub fn linkage_from_design(flat: &FlatDesign, material: &Material) -> Result<Linkage, DeployError> {
+    let design = flat.design.as_ref().ok_or_else(|| {
+        DeployError::Linkage(LinkageError::Invalid(
+            "the layout carries no spline design".into(),
+        ))
+    })?;
+    let mut rod_is_b = vec![false; flat.num_rods];
+    for (seg, info) in flat.segments.iter().zip(design.network.segments()) {
+        rod_is_b[seg.rod] = design.network.curves[info.curve].family == Family::B;
+    }
+    let rod_material = RodMaterial {
+        stretch: material.stretching_stiffness,
+        bend: material.bending_stiffness,
+        twist: material.twisting_stiffness,
+    };
+    let section = SectionData {
+        area: material.area,
+        inertia: material.moment_of_inertia,
+        young_modulus: material.young_modulus,
+        height: material.cross_section_height,
+    };
+    Ok(linkage_from_flat_design(flat, &rod_is_b, rod_material, section)?.0)
 }
 
 fn opts_has_targets(rigid: &RigidHandling) -> bool {
@@ -298,5 +353,74 @@ mod tests {
         );
         assert!(max / diag < 0.003, "max deviation {}", max / diag);
         assert!(e_rel < 0.005, "energy {e_rel}");
+    }
+
+    /// VALIDATION.md §7 (L4): dome02 from its spline design variables → linkage → flat
+    /// equilibrium (stored flat energy 4.663e−7 to 1e−3) → pinned deployment to alphaTar, against
+    /// the stored deployed state (§6.3 thresholds: joints ≤ 0.05 %, energy ≤ 1e−4).
+    #[test]
+    fn dome02_from_design_variables_deploys_like_the_reference() {
+        use crate::design::spline_map::SplineMapOptions;
+        use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
+        let file =
+            crate::import::cshell::read_cshell_design(&data("dome02/cshell_initial.json.gz"))
+                .unwrap();
+        let flat = flat_design_from_planar(
+            file.design.clone(),
+            &LayoutOptions {
+                spline: SplineMapOptions {
+                    subdivision: file.subdivision,
+                    mult: file.mult,
+                },
+                check_intersections: true,
+            },
+        )
+        .unwrap();
+        let material = Material::new(
+            2100.0,
+            0.35,
+            &crate::rod::section::SectionShape::Rectangle {
+                width: 1.0,
+                thickness: 0.2,
+            },
+        )
+        .unwrap();
+        let linkage = linkage_from_design(&flat, &material).unwrap();
+        let opts = DeployOptions {
+            target_angle: file.alpha_target,
+            steps: 30,
+            rigid: RigidHandling::PinCentralJoint,
+            grad_tol: 1e-5,
+            grad_tol_final: 1e-5,
+            newton_iters_per_step: 500,
+            newton_iters_final: 1000,
+            prediction: Prediction::FirstOrder,
+        };
+        let result = deploy(linkage, &opts, &mut |_| {}).unwrap();
+        // Our FEM GJ differs from the stored one by 7.7e−6 (VALIDATION.md §2), which moves the
+        // flat energy by a similar relative amount.
+        let flat_rel = (result.flat_energy - 4.6632789854500293e-07).abs() / 4.6632789854500293e-07;
+        let deployed = read_reference_linkage(&data("dome02/deployed_initial.json.gz")).unwrap();
+        let ours: Vec<Vector3<f64>> = result
+            .joint_positions
+            .iter()
+            .map(|p| Vector3::new(p[0], p[1], p[2]))
+            .collect();
+        let theirs: Vec<Vector3<f64>> = deployed
+            .joints
+            .iter()
+            .map(|j| Vector3::new(j.pos[0], j.pos[1], j.pos[2]))
+            .collect();
+        let diag = crate::geom::mesh::bbox_diagonal(&theirs);
+        let (max, _) = aligned_deviation(&ours, &theirs).unwrap();
+        let e_ref = deployed.derived.as_ref().unwrap().elastic_energy.total;
+        let e_rel = (result.elastic_energy.total() - e_ref).abs() / e_ref;
+        println!(
+            "dome02 from q: flat presolve {} its, flat energy {:e} (rel {:.1e}); deployed joints max {:.4}%, energy rel {:.1e}",
+            result.flat_presolve_iterations, result.flat_energy, flat_rel, 100.0 * max / diag, e_rel
+        );
+        assert!(flat_rel < 1e-3, "flat energy {}", result.flat_energy);
+        assert!(max / diag < 0.0005, "joints {}", max / diag);
+        assert!(e_rel < 1e-4, "energy {e_rel}");
     }
 }
