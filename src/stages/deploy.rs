@@ -145,14 +145,22 @@ pub fn deploy(
     let fixed = problem.fixed_vars(mode);
     let control = problem.average_angle_system().average_angle_dof();
 
+    // At the onset of buckling the reduced Hessian is singular or slightly indefinite while the
+    // gradient is already tiny; the solver must keep taking (negative-curvature) steps until the
+    // Hessian is positive definite, as the reference does, instead of declaring the problem
+    // under-constrained after a few shifted iterations. Fixed variables remove the rigid
+    // motions here, so a genuine null space cannot occur; the iteration cap still bounds it.
+    let patience = |niter: usize| niter.max(1);
     let step_newton = NewtonOptions {
         grad_tol: opts.grad_tol,
         niter: opts.newton_iters_per_step,
+        under_constrained_patience: patience(opts.newton_iters_per_step),
         ..NewtonOptions::default()
     };
     let final_newton = NewtonOptions {
         grad_tol: opts.grad_tol_final,
         niter: opts.newton_iters_final,
+        under_constrained_patience: patience(opts.newton_iters_final),
         ..NewtonOptions::default()
     };
     let mut solver = NewtonSolver::new();
