@@ -1,0 +1,1 @@
+//! Rod benchmark (placeholder being written).
