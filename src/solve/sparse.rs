@@ -17,10 +17,12 @@
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltError;
 use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::perm::PermRef;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymbolicCholeskyRaw, SymmetricOrdering,
 };
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
@@ -294,6 +296,62 @@ impl SubPattern {
     }
 }
 
+/// Fill-reducing ordering of the symbolic analysis.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum FillOrdering {
+    /// Approximate minimum degree (faer's AMD).
+    #[default]
+    Amd,
+    /// The pattern's own variable order (good when it is already banded).
+    Natural,
+    /// An explicit elimination order: `order[k]` is the variable eliminated `k`-th. Must be a
+    /// permutation of `0..n` (checked).
+    Custom(Vec<usize>),
+}
+
+/// Simplicial (column by column) or supernodal (blocked) numeric factorisation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FactorKind {
+    /// faer's heuristic: supernodal when flops per factor entry exceed a threshold.
+    #[default]
+    Auto,
+    /// Always simplicial.
+    Simplicial,
+    /// Always supernodal.
+    Supernodal,
+}
+
+/// Options of [`SparseCholesky::analyze_with`].
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct CholeskyOptions {
+    /// Fill-reducing ordering.
+    pub ordering: FillOrdering,
+    /// Factorisation kind.
+    pub kind: FactorKind,
+}
+
+/// Inverse of the permutation `order` of `0..n`, or an error if it is not one (faer would
+/// panic on an invalid permutation).
+fn inverse_permutation(order: &[usize], n: usize) -> Result<Vec<usize>, SparseError> {
+    if order.len() != n {
+        return Err(SparseError::DimensionMismatch {
+            what: "custom ordering",
+            expected: n,
+            got: order.len(),
+        });
+    }
+    let mut inv = vec![usize::MAX; n];
+    for (k, &i) in order.iter().enumerate() {
+        if i >= n || inv[i] != usize::MAX {
+            return Err(SparseError::Analysis(format!(
+                "custom ordering is not a permutation (entry {k} = {i})"
+            )));
+        }
+        inv[i] = k;
+    }
+    Ok(inv)
+}
+
 /// Sparse Cholesky `LLᵀ` with a fill-reducing (AMD) symbolic analysis done once per pattern.
 ///
 /// Numeric refactorisations reuse the factor storage and one scratch buffer, so after
@@ -314,15 +372,44 @@ pub struct SparseCholesky {
 impl SparseCholesky {
     /// Symbolic analysis (AMD ordering, elimination tree, supernodes) of `pattern`.
     pub fn analyze(pattern: &SymmetricPattern) -> Result<Self, SparseError> {
+        Self::analyze_with(pattern, &CholeskyOptions::default())
+    }
+
+    /// Symbolic analysis with an explicit fill-reducing ordering and factorisation kind (see
+    /// [`CholeskyOptions`]; the defaults are those of [`SparseCholesky::analyze`]).
+    pub fn analyze_with(
+        pattern: &SymmetricPattern,
+        options: &CholeskyOptions,
+    ) -> Result<Self, SparseError> {
         let n = pattern.n();
         let sym =
             SymbolicSparseColMatRef::new_checked(n, n, pattern.col_ptr(), None, pattern.row_idx());
-        let symbolic = factorize_symbolic_cholesky(
-            sym,
-            Side::Upper,
-            SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
-        )
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: match options.kind {
+                FactorKind::Auto => SupernodalThreshold::AUTO,
+                FactorKind::Simplicial => SupernodalThreshold::FORCE_SIMPLICIAL,
+                FactorKind::Supernodal => SupernodalThreshold::FORCE_SUPERNODAL,
+            },
+            ..Default::default()
+        };
+        let symbolic = match &options.ordering {
+            FillOrdering::Amd => {
+                factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Amd, params)
+            }
+            FillOrdering::Natural => {
+                factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Identity, params)
+            }
+            FillOrdering::Custom(order) => {
+                let inverse = inverse_permutation(order, n)?;
+                let perm = PermRef::new_checked(order, &inverse, n);
+                factorize_symbolic_cholesky(
+                    sym,
+                    Side::Upper,
+                    SymmetricOrdering::Custom(perm),
+                    params,
+                )
+            }
+        }
         .map_err(|e| SparseError::Analysis(format!("{e:?}")))?;
         let req = StackReq::or(
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
