@@ -23,8 +23,13 @@ pub struct FactorTiming {
     pub label: &'static str,
     /// Median symbolic analysis time.
     pub symbolic: Duration,
-    /// Median numeric factorisation time.
+    /// Median numeric factorisation time (wall clock).
     pub numeric: Duration,
+    /// Fastest numeric factorisation (wall clock).
+    pub numeric_min: Duration,
+    /// Median on-CPU time of the numeric factorisation (excludes time spent waiting for a core
+    /// on a shared machine), when the kernel exposes it.
+    pub numeric_cpu: Option<Duration>,
     /// Median triangular solve time.
     pub solve: Duration,
     /// Stored values of the factor.
@@ -50,6 +55,8 @@ pub struct RodBench {
     pub setup: Duration,
     /// Median time of one fused energy + gradient + Hessian assembly.
     pub assembly: Duration,
+    /// Median on-CPU time of the assembly, when available.
+    pub assembly_cpu: Option<Duration>,
     /// Shift `τ` (times `max diag H / max M`) that made `H + τ·M` positive definite.
     pub shift: f64,
     /// Factorisation variants, the default one ([`SparseCholesky::analyze`]) first.
@@ -96,6 +103,34 @@ pub fn random_rod(nv: usize, seed: u64) -> Result<ElasticRod, HarnessError> {
     Ok(rod)
 }
 
+/// On-CPU time of the calling thread (`/proc/thread-self/schedstat`, first field, ns), or
+/// `None` where the kernel does not expose it. The factorisation runs single-threaded on the
+/// caller, so differences of this clock measure its CPU time even when other processes compete
+/// for the two cores (wall-clock medians then overstate the cost by the run-queue wait).
+pub fn thread_cpu_time() -> Option<Duration> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: u64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(Duration::from_nanos(ns))
+}
+
+/// Runs `f`, returning (wall time, CPU time if available).
+fn timed<T>(f: impl FnOnce() -> T) -> (T, Duration, Option<Duration>) {
+    let c0 = thread_cpu_time();
+    let t = Instant::now();
+    let r = f();
+    let wall = t.elapsed();
+    let cpu = match (c0, thread_cpu_time()) {
+        (Some(a), Some(b)) => b.checked_sub(a),
+        _ => None,
+    };
+    (r, wall, cpu)
+}
+
+fn median_opt(v: Vec<Option<Duration>>) -> Option<Duration> {
+    let v: Option<Vec<Duration>> = v.into_iter().collect();
+    v.filter(|v| !v.is_empty()).map(median)
+}
+
 fn median(mut v: Vec<Duration>) -> Duration {
     v.sort_unstable();
     v[v.len() / 2]
@@ -124,6 +159,7 @@ fn time_factor(
 ) -> Result<FactorTiming, SparseError> {
     let mut sym_t = Vec::with_capacity(reps);
     let mut num_t = Vec::with_capacity(reps);
+    let mut num_c = Vec::with_capacity(reps);
     let mut sol_t = Vec::with_capacity(reps);
     let n = pattern.n();
     let b: Vec<f64> = (0..n).map(|i| (0.37 * i as f64).sin()).collect();
@@ -137,9 +173,10 @@ fn time_factor(
     }
     let mut chol = chol.ok_or(SparseError::NotFactored)?;
     for _ in 0..reps {
-        let t = Instant::now();
-        chol.factorize(pattern, values, 0.0)?;
-        num_t.push(t.elapsed());
+        let (r, wall, cpu) = timed(|| chol.factorize(pattern, values, 0.0));
+        r?;
+        num_t.push(wall);
+        num_c.push(cpu);
         x.copy_from_slice(&b);
         let t = Instant::now();
         chol.solve_in_place(&mut x)?;
@@ -157,7 +194,9 @@ fn time_factor(
     Ok(FactorTiming {
         label,
         symbolic: median(sym_t),
+        numeric_min: num_t.iter().copied().min().unwrap_or_default(),
         numeric: median(num_t),
+        numeric_cpu: median_opt(num_c),
         solve: median(sol_t),
         factor_nnz: chol.factor_nnz(),
         supernodal: chol.is_supernodal(),
@@ -199,11 +238,12 @@ pub fn bench_rod(nv: usize, reps: usize) -> Result<RodBench, HarnessError> {
     let mut grad = vec![0.0; n];
     let mut hess = vec![0.0; pattern.nnz()];
     let mut asm = Vec::with_capacity(reps);
+    let mut asm_c = Vec::with_capacity(reps);
     for _ in 0..reps {
-        let t = Instant::now();
-        let e = h.assemble(&mut grad, &mut hess)?;
-        asm.push(t.elapsed());
-        if !e.is_finite() {
+        let (e, wall, cpu) = timed(|| h.assemble(&mut grad, &mut hess));
+        asm.push(wall);
+        asm_c.push(cpu);
+        if !e?.is_finite() {
             return Err(HarnessError::NonFinite("benchmark energy"));
         }
     }
@@ -263,6 +303,7 @@ pub fn bench_rod(nv: usize, reps: usize) -> Result<RodBench, HarnessError> {
         reps,
         setup,
         assembly: median(asm),
+        assembly_cpu: median_opt(asm_c),
         shift: tau,
         factor,
     })
@@ -328,27 +369,34 @@ mod tests {
     #[test]
     #[ignore]
     fn bench_rod_kernels() {
+        if let Ok(l) = std::fs::read_to_string("/proc/loadavg") {
+            println!("load average: {}", l.trim());
+        }
         for nv in [10_000usize, 100_000] {
-            let b = bench_rod(nv, 5).unwrap();
+            let b = bench_rod(nv, 7).unwrap();
+            let ms = |d: Option<Duration>| d.map_or(f64::NAN, |d| d.as_secs_f64() * 1e3);
             println!(
                 "rod nv={} dofs={} nnz={} (median of {}): setup {:.2} ms, assembly E+g+H {:.2} ms \
-                 ({:.0} ns/vertex), shift τ={:.1e}",
+                 (cpu {:.2} ms, {:.0} ns/vertex), shift τ={:.1e}",
                 b.vertices,
                 b.dofs,
                 b.nnz,
                 b.reps,
                 b.setup.as_secs_f64() * 1e3,
                 b.assembly.as_secs_f64() * 1e3,
+                ms(b.assembly_cpu),
                 b.assembly.as_secs_f64() * 1e9 / b.vertices as f64,
                 b.shift
             );
             for f in &b.factor {
                 println!(
-                    "    {:<26} symbolic {:8.2} ms, numeric {:8.2} ms, solve {:6.2} ms, L_nnz {}, \
-                     supernodal {}, residual {:.1e}",
+                    "    {:<26} symbolic {:8.2} ms, numeric {:8.2} ms (min {:.2}, cpu {:.2}), \
+                     solve {:6.2} ms, L_nnz {}, supernodal {}, residual {:.1e}",
                     f.label,
                     f.symbolic.as_secs_f64() * 1e3,
                     f.numeric.as_secs_f64() * 1e3,
+                    f.numeric_min.as_secs_f64() * 1e3,
+                    ms(f.numeric_cpu),
                     f.solve.as_secs_f64() * 1e3,
                     f.factor_nnz,
                     f.supernodal,

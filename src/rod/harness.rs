@@ -188,18 +188,21 @@ impl RodHarness {
             3 * (nv - 1),
             3 * (nv - 1) + 1,
         ];
-        let mut entries = Vec::with_capacity(ne * 36 + (nv - 2) * 121 + 16);
+        // Only the upper-triangle pairs of every block (the pattern is symmetric): this halves
+        // the one-time sort of the pattern construction.
+        fn upper(d: &[usize]) -> impl Iterator<Item = (usize, usize)> + '_ {
+            d.iter()
+                .enumerate()
+                .flat_map(move |(p, &a)| d[p..].iter().map(move |&b| (a, b)))
+        }
+        let mut entries = Vec::with_capacity(ne * 21 + (nv - 2) * 66 + 10);
         for d in &stretch_dofs {
-            entries.extend(d.iter().flat_map(|&a| d.iter().map(move |&b| (a, b))));
+            entries.extend(upper(d));
         }
         for d in &bend_dofs {
-            entries.extend(d.iter().flat_map(|&a| d.iter().map(move |&b| (a, b))));
+            entries.extend(upper(d));
         }
-        entries.extend(
-            moment_dofs
-                .iter()
-                .flat_map(|&a| moment_dofs.iter().map(move |&b| (a, b))),
-        );
+        entries.extend(upper(&moment_dofs));
         let pattern = SymmetricPattern::from_entries(n, entries)?;
         if u32::try_from(pattern.nnz()).is_err() {
             return Err(HarnessError::PatternTooLarge(pattern.nnz()));

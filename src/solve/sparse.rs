@@ -352,6 +352,20 @@ fn inverse_permutation(order: &[usize], n: usize) -> Result<Vec<usize>, SparseEr
     Ok(inv)
 }
 
+/// Index type of the factor. 32-bit indices halve the index traffic of the numeric
+/// factorisation, which is memory bound on large rods: measured on a 10⁵-vertex DER rod
+/// (n = 4·10⁵, 3.8·10⁶ factor entries) the numeric factorisation took 115–190 ms with `usize`
+/// (rod::bench, see docs/validation.md for the u32 numbers). Patterns with more than
+/// `u32::MAX` entries are rejected at analysis.
+type Ix = u32;
+
+fn to_ix(v: &[usize], what: &'static str) -> Result<Vec<Ix>, SparseError> {
+    v.iter()
+        .map(|&k| Ix::try_from(k))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|_| SparseError::Analysis(format!("{what}: index exceeds 32 bits")))
+}
+
 /// Sparse Cholesky `LLᵀ` with a fill-reducing (AMD) symbolic analysis done once per pattern.
 ///
 /// Numeric refactorisations reuse the factor storage and one scratch buffer, so after
@@ -359,7 +373,10 @@ fn inverse_permutation(order: &[usize], n: usize) -> Result<Vec<usize>, SparseEr
 /// Single-threaded on purpose (ARCHITECTURE.md: two threads gave no gain on 2 cores; parallelism
 /// belongs to assembly and to independent jobs).
 pub struct SparseCholesky {
-    symbolic: SymbolicCholesky<usize>,
+    symbolic: SymbolicCholesky<Ix>,
+    /// The analysed pattern with 32-bit indices (see [`Ix`]).
+    a_col_ptr: Vec<Ix>,
+    a_row_idx: Vec<Ix>,
     l_values: Vec<f64>,
     scratch: MemBuffer,
     /// Position of every diagonal entry `L_kk` (permuted order) inside `l_values`.
@@ -382,8 +399,12 @@ impl SparseCholesky {
         options: &CholeskyOptions,
     ) -> Result<Self, SparseError> {
         let n = pattern.n();
-        let sym =
-            SymbolicSparseColMatRef::new_checked(n, n, pattern.col_ptr(), None, pattern.row_idx());
+        if Ix::try_from(n).is_err() {
+            return Err(SparseError::Analysis("dimension exceeds 32 bits".into()));
+        }
+        let a_col_ptr = to_ix(pattern.col_ptr(), "column pointers")?;
+        let a_row_idx = to_ix(pattern.row_idx(), "row indices")?;
+        let sym = SymbolicSparseColMatRef::new_checked(n, n, &a_col_ptr, None, &a_row_idx);
         let params = CholeskySymbolicParams {
             supernodal_flop_ratio_threshold: match options.kind {
                 FactorKind::Auto => SupernodalThreshold::AUTO,
@@ -400,8 +421,9 @@ impl SparseCholesky {
                 factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Identity, params)
             }
             FillOrdering::Custom(order) => {
-                let inverse = inverse_permutation(order, n)?;
-                let perm = PermRef::new_checked(order, &inverse, n);
+                let inverse = to_ix(&inverse_permutation(order, n)?, "ordering")?;
+                let order = to_ix(order, "ordering")?;
+                let perm = PermRef::new_checked(&order, &inverse, n);
                 factorize_symbolic_cholesky(
                     sym,
                     Side::Upper,
@@ -421,6 +443,8 @@ impl SparseCholesky {
         let l_diag_pos = diagonal_positions(&symbolic);
         Ok(Self {
             symbolic,
+            a_col_ptr,
+            a_row_idx,
             l_values,
             l_diag_pos,
             scratch,
@@ -488,12 +512,14 @@ impl SparseCholesky {
             // No positive diagonal (or NaN/inf): certainly not positive definite.
             return Err(SparseError::NotPositiveDefinite { pivot: None });
         }
+        // The 32-bit copy of the analysed pattern (same structure: checked by n and nnz above,
+        // and the caller contract is to pass the analysed pattern).
         let sym = SymbolicSparseColMatRef::new_checked(
             self.n,
             self.n,
-            pattern.col_ptr(),
+            &self.a_col_ptr,
             None,
-            pattern.row_idx(),
+            &self.a_row_idx,
         );
         let a = SparseColMatRef::new(sym, values);
         let stack = MemStack::new(&mut self.scratch);
@@ -569,12 +595,12 @@ impl std::fmt::Debug for SparseCholesky {
 }
 
 /// Positions of the diagonal entries of `L` in faer's value array, in pivot order.
-fn diagonal_positions(symbolic: &SymbolicCholesky<usize>) -> Vec<usize> {
+fn diagonal_positions(symbolic: &SymbolicCholesky<Ix>) -> Vec<usize> {
     match symbolic.raw() {
         // Simplicial: column k of L starts with its diagonal entry.
         SymbolicCholeskyRaw::Simplicial(s) => {
             let cp = s.col_ptr();
-            (0..s.ncols()).map(|k| cp[k]).collect()
+            (0..s.ncols()).map(|k| cp[k] as usize).collect()
         }
         // Supernodal: each supernode is a dense column-major block of
         // (ncols + off-diagonal rows) × ncols whose leading square is the diagonal block.
@@ -585,10 +611,10 @@ fn diagonal_positions(symbolic: &SymbolicCholesky<usize>) -> Vec<usize> {
             let off = s.col_ptr_for_val();
             let extra = s.nnz_per_super();
             for sn in 0..s.n_supernodes() {
-                let ncols = end[sn] - begin[sn];
-                let nrows = ncols + extra[sn];
+                let ncols = (end[sn] - begin[sn]) as usize;
+                let nrows = ncols + extra[sn] as usize;
                 for j in 0..ncols {
-                    out.push(off[sn] + j * nrows + j);
+                    out.push(off[sn] as usize + j * nrows + j);
                 }
             }
             out
