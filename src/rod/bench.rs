@@ -149,6 +149,39 @@ pub fn interleaved_order(nv: usize) -> Vec<usize> {
     order
 }
 
+/// `P A Pᵀ` for the elimination order `order` (`order[k]` = old index of new variable `k`).
+fn permuted(
+    pattern: &SymmetricPattern,
+    values: &[f64],
+    order: &[usize],
+) -> Result<(SymmetricPattern, Vec<f64>), SparseError> {
+    let n = pattern.n();
+    let mut new_of = vec![usize::MAX; n];
+    for (k, &i) in order.iter().enumerate() {
+        if i < n {
+            new_of[i] = k;
+        }
+    }
+    let (cp, ri) = (pattern.col_ptr(), pattern.row_idx());
+    let mut entries = Vec::with_capacity(pattern.nnz());
+    for c in 0..n {
+        for &r in &ri[cp[c]..cp[c + 1]] {
+            entries.push((new_of[r], new_of[c]));
+        }
+    }
+    let p = SymmetricPattern::from_entries(n, entries)?;
+    let mut v = vec![0.0; p.nnz()];
+    for c in 0..n {
+        for s in cp[c]..cp[c + 1] {
+            let slot = p
+                .slot(new_of[ri[s]], new_of[c])
+                .ok_or(SparseError::NotFactored)?;
+            v[slot] = values[s];
+        }
+    }
+    Ok((p, v))
+}
+
 /// Times symbolic analysis, numeric factorisation and solve of `values` in `pattern`.
 fn time_factor(
     label: &'static str,
@@ -290,12 +323,26 @@ pub fn bench_rod(nv: usize, reps: usize) -> Result<RodBench, HarnessError> {
             },
         ),
     ];
-    let mut factor = Vec::with_capacity(variants.len());
+    let mut factor = Vec::with_capacity(variants.len() + 1);
     // (The natural order of the stand-alone layout, x block then θ block, is not timed: θ_j
     // couples to x_j far away in that order and the factor fills in almost completely.)
     for (label, opts) in &variants {
         factor.push(time_factor(label, &pattern, &values, opts, reps)?);
     }
+    // The same matrix with its variables renumbered in the interleaved band order and
+    // factorised without reordering: faer then skips the per-factorisation permutation of A
+    // (what a DOF layout that interleaves x_i and θ_i would give for free).
+    let (pp, pv) = permuted(&pattern, &values, &interleaved_order(nvtx))?;
+    factor.push(time_factor(
+        "pre-permuted band, natural",
+        &pp,
+        &pv,
+        &CholeskyOptions {
+            ordering: FillOrdering::Natural,
+            kind: FactorKind::Simplicial,
+        },
+        reps,
+    )?);
     Ok(RodBench {
         vertices: nvtx,
         dofs: n,

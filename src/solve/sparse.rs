@@ -330,6 +330,50 @@ pub struct CholeskyOptions {
     pub kind: FactorKind,
 }
 
+/// A pattern renumbered in elimination order, with the maps between the two numberings.
+#[derive(Debug)]
+struct Permuted {
+    pattern: SymmetricPattern,
+    /// New index of every original variable.
+    new_of: Vec<usize>,
+    /// Slot in `pattern` of every original slot.
+    slot_map: Vec<usize>,
+    /// Values in the permuted pattern (scratch of `factorize`).
+    values: Vec<f64>,
+    /// Permuted right-hand side (scratch of `solve_in_place`).
+    rhs: Vec<f64>,
+}
+
+impl Permuted {
+    fn new(pattern: &SymmetricPattern, new_of: Vec<usize>) -> Result<Self, SparseError> {
+        let n = pattern.n();
+        let (cp, ri) = (pattern.col_ptr(), pattern.row_idx());
+        let mut entries = Vec::with_capacity(pattern.nnz());
+        for c in 0..n {
+            for &r in &ri[cp[c]..cp[c + 1]] {
+                entries.push((new_of[r], new_of[c]));
+            }
+        }
+        let p = SymmetricPattern::from_entries(n, entries)?;
+        let mut slot_map = Vec::with_capacity(pattern.nnz());
+        for c in 0..n {
+            for &r in &ri[cp[c]..cp[c + 1]] {
+                let s = p.slot(new_of[r], new_of[c]).ok_or(SparseError::Analysis(
+                    "permuted pattern lost an entry".into(),
+                ))?;
+                slot_map.push(s);
+            }
+        }
+        Ok(Self {
+            values: vec![0.0; p.nnz()],
+            rhs: vec![0.0; n],
+            pattern: p,
+            new_of,
+            slot_map,
+        })
+    }
+}
+
 /// Inverse of the permutation `order` of `0..n`, or an error if it is not one (faer would
 /// panic on an invalid permutation).
 fn inverse_permutation(order: &[usize], n: usize) -> Result<Vec<usize>, SparseError> {
@@ -352,20 +396,6 @@ fn inverse_permutation(order: &[usize], n: usize) -> Result<Vec<usize>, SparseEr
     Ok(inv)
 }
 
-/// Index type of the factor. 32-bit indices halve the index traffic of the numeric
-/// factorisation, which is memory bound on large rods: measured on a 10⁵-vertex DER rod
-/// (n = 4·10⁵, 3.8·10⁶ factor entries) the numeric factorisation took 115–190 ms with `usize`
-/// (rod::bench, see docs/validation.md for the u32 numbers). Patterns with more than
-/// `u32::MAX` entries are rejected at analysis.
-type Ix = u32;
-
-fn to_ix(v: &[usize], what: &'static str) -> Result<Vec<Ix>, SparseError> {
-    v.iter()
-        .map(|&k| Ix::try_from(k))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|_| SparseError::Analysis(format!("{what}: index exceeds 32 bits")))
-}
-
 /// Sparse Cholesky `LLᵀ` with a fill-reducing (AMD) symbolic analysis done once per pattern.
 ///
 /// Numeric refactorisations reuse the factor storage and one scratch buffer, so after
@@ -373,10 +403,12 @@ fn to_ix(v: &[usize], what: &'static str) -> Result<Vec<Ix>, SparseError> {
 /// Single-threaded on purpose (ARCHITECTURE.md: two threads gave no gain on 2 cores; parallelism
 /// belongs to assembly and to independent jobs).
 pub struct SparseCholesky {
-    symbolic: SymbolicCholesky<Ix>,
-    /// The analysed pattern with 32-bit indices (see [`Ix`]).
-    a_col_ptr: Vec<Ix>,
-    a_row_idx: Vec<Ix>,
+    symbolic: SymbolicCholesky<usize>,
+    /// The analysed matrix renumbered in elimination order (`None` for the natural order).
+    /// faer would otherwise permute `A` (values *and* structure) inside every numeric
+    /// factorisation; doing the renumbering once and scattering values through a slot map cut
+    /// the numeric factorisation of a 10⁵-vertex rod from 144 ms to 88 ms (rod::bench).
+    permuted: Option<Permuted>,
     l_values: Vec<f64>,
     scratch: MemBuffer,
     /// Position of every diagonal entry `L_kk` (permuted order) inside `l_values`.
@@ -399,12 +431,8 @@ impl SparseCholesky {
         options: &CholeskyOptions,
     ) -> Result<Self, SparseError> {
         let n = pattern.n();
-        if Ix::try_from(n).is_err() {
-            return Err(SparseError::Analysis("dimension exceeds 32 bits".into()));
-        }
-        let a_col_ptr = to_ix(pattern.col_ptr(), "column pointers")?;
-        let a_row_idx = to_ix(pattern.row_idx(), "row indices")?;
-        let sym = SymbolicSparseColMatRef::new_checked(n, n, &a_col_ptr, None, &a_row_idx);
+        let sym =
+            SymbolicSparseColMatRef::new_checked(n, n, pattern.col_ptr(), None, pattern.row_idx());
         let params = CholeskySymbolicParams {
             supernodal_flop_ratio_threshold: match options.kind {
                 FactorKind::Auto => SupernodalThreshold::AUTO,
@@ -421,9 +449,8 @@ impl SparseCholesky {
                 factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Identity, params)
             }
             FillOrdering::Custom(order) => {
-                let inverse = to_ix(&inverse_permutation(order, n)?, "ordering")?;
-                let order = to_ix(order, "ordering")?;
-                let perm = PermRef::new_checked(&order, &inverse, n);
+                let inverse = inverse_permutation(order, n)?;
+                let perm = PermRef::new_checked(order, &inverse, n);
                 factorize_symbolic_cholesky(
                     sym,
                     Side::Upper,
@@ -433,6 +460,26 @@ impl SparseCholesky {
             }
         }
         .map_err(|e| SparseError::Analysis(format!("{e:?}")))?;
+        // Renumber once in the elimination order found above and analyse the renumbered
+        // pattern in its natural order (same elimination, hence same fill and supernodes).
+        let (symbolic, permuted) = match symbolic.perm() {
+            None => (symbolic, None),
+            Some(perm) => {
+                let (_, inv) = perm.arrays();
+                let permuted = Permuted::new(pattern, inv.to_vec())?;
+                let pp = &permuted.pattern;
+                let psym =
+                    SymbolicSparseColMatRef::new_checked(n, n, pp.col_ptr(), None, pp.row_idx());
+                let sym2 = factorize_symbolic_cholesky(
+                    psym,
+                    Side::Upper,
+                    SymmetricOrdering::Identity,
+                    params,
+                )
+                .map_err(|e| SparseError::Analysis(format!("{e:?}")))?;
+                (sym2, Some(permuted))
+            }
+        };
         let req = StackReq::or(
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
             symbolic.solve_in_place_scratch::<f64>(1, Par::Seq),
@@ -443,8 +490,7 @@ impl SparseCholesky {
         let l_diag_pos = diagonal_positions(&symbolic);
         Ok(Self {
             symbolic,
-            a_col_ptr,
-            a_row_idx,
+            permuted,
             l_values,
             l_diag_pos,
             scratch,
@@ -512,16 +558,23 @@ impl SparseCholesky {
             // No positive diagonal (or NaN/inf): certainly not positive definite.
             return Err(SparseError::NotPositiveDefinite { pivot: None });
         }
-        // The 32-bit copy of the analysed pattern (same structure: checked by n and nnz above,
-        // and the caller contract is to pass the analysed pattern).
+        let (fpat, fvals): (&SymmetricPattern, &[f64]) = match self.permuted.as_mut() {
+            None => (pattern, values),
+            Some(p) => {
+                for (&s, &v) in p.slot_map.iter().zip(values) {
+                    p.values[s] = v;
+                }
+                (&p.pattern, &p.values)
+            }
+        };
         let sym = SymbolicSparseColMatRef::new_checked(
             self.n,
             self.n,
-            &self.a_col_ptr,
+            fpat.col_ptr(),
             None,
-            &self.a_row_idx,
+            fpat.row_idx(),
         );
-        let a = SparseColMatRef::new(sym, values);
+        let a = SparseColMatRef::new(sym, fvals);
         let stack = MemStack::new(&mut self.scratch);
         let result = self.symbolic.factorize_numeric_llt(
             &mut self.l_values,
@@ -572,12 +625,28 @@ impl SparseCholesky {
         let llt = LltRef::new(&self.symbolic, &self.l_values);
         let stack = MemStack::new(&mut self.scratch);
         let n = self.n;
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(rhs, n, 1),
-            Par::Seq,
-            stack,
-        );
+        match self.permuted.as_mut() {
+            None => llt.solve_in_place_with_conj(
+                Conj::No,
+                MatMut::from_column_major_slice_mut(rhs, n, 1),
+                Par::Seq,
+                stack,
+            ),
+            Some(p) => {
+                for (&k, &v) in p.new_of.iter().zip(rhs.iter()) {
+                    p.rhs[k] = v;
+                }
+                llt.solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(&mut p.rhs, n, 1),
+                    Par::Seq,
+                    stack,
+                );
+                for (&k, v) in p.new_of.iter().zip(rhs.iter_mut()) {
+                    *v = p.rhs[k];
+                }
+            }
+        }
         Ok(())
     }
 }
@@ -595,12 +664,12 @@ impl std::fmt::Debug for SparseCholesky {
 }
 
 /// Positions of the diagonal entries of `L` in faer's value array, in pivot order.
-fn diagonal_positions(symbolic: &SymbolicCholesky<Ix>) -> Vec<usize> {
+fn diagonal_positions(symbolic: &SymbolicCholesky<usize>) -> Vec<usize> {
     match symbolic.raw() {
         // Simplicial: column k of L starts with its diagonal entry.
         SymbolicCholeskyRaw::Simplicial(s) => {
             let cp = s.col_ptr();
-            (0..s.ncols()).map(|k| cp[k] as usize).collect()
+            (0..s.ncols()).map(|k| cp[k]).collect()
         }
         // Supernodal: each supernode is a dense column-major block of
         // (ncols + off-diagonal rows) × ncols whose leading square is the diagonal block.
@@ -611,10 +680,10 @@ fn diagonal_positions(symbolic: &SymbolicCholesky<Ix>) -> Vec<usize> {
             let off = s.col_ptr_for_val();
             let extra = s.nnz_per_super();
             for sn in 0..s.n_supernodes() {
-                let ncols = (end[sn] - begin[sn]) as usize;
-                let nrows = ncols + extra[sn] as usize;
+                let ncols = end[sn] - begin[sn];
+                let nrows = ncols + extra[sn];
                 for j in 0..ncols {
-                    out.push(off[sn] as usize + j * nrows + j);
+                    out.push(off[sn] + j * nrows + j);
                 }
             }
             out
