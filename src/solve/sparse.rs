@@ -407,7 +407,8 @@ pub struct SparseCholesky {
     /// The analysed matrix renumbered in elimination order (`None` for the natural order).
     /// faer would otherwise permute `A` (values *and* structure) inside every numeric
     /// factorisation; doing the renumbering once and scattering values through a slot map cut
-    /// the numeric factorisation of a 10⁵-vertex rod from 144 ms to 88 ms (rod::bench).
+    /// the numeric factorisation of a 10⁵-vertex rod from 144 ms to 105 ms median (rod::bench,
+    /// docs/validation.md), at the price of a second symbolic analysis.
     permuted: Option<Permuted>,
     l_values: Vec<f64>,
     scratch: MemBuffer,
