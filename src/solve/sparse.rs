@@ -17,10 +17,12 @@
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltError;
 use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::perm::PermRef;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymbolicCholeskyRaw, SymmetricOrdering,
 };
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
@@ -294,6 +296,106 @@ impl SubPattern {
     }
 }
 
+/// Fill-reducing ordering of the symbolic analysis.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum FillOrdering {
+    /// Approximate minimum degree (faer's AMD).
+    #[default]
+    Amd,
+    /// The pattern's own variable order (good when it is already banded).
+    Natural,
+    /// An explicit elimination order: `order[k]` is the variable eliminated `k`-th. Must be a
+    /// permutation of `0..n` (checked).
+    Custom(Vec<usize>),
+}
+
+/// Simplicial (column by column) or supernodal (blocked) numeric factorisation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FactorKind {
+    /// faer's heuristic: supernodal when flops per factor entry exceed a threshold.
+    #[default]
+    Auto,
+    /// Always simplicial.
+    Simplicial,
+    /// Always supernodal.
+    Supernodal,
+}
+
+/// Options of [`SparseCholesky::analyze_with`].
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct CholeskyOptions {
+    /// Fill-reducing ordering.
+    pub ordering: FillOrdering,
+    /// Factorisation kind.
+    pub kind: FactorKind,
+}
+
+/// A pattern renumbered in elimination order, with the maps between the two numberings.
+#[derive(Debug)]
+struct Permuted {
+    pattern: SymmetricPattern,
+    /// New index of every original variable.
+    new_of: Vec<usize>,
+    /// Slot in `pattern` of every original slot.
+    slot_map: Vec<usize>,
+    /// Values in the permuted pattern (scratch of `factorize`).
+    values: Vec<f64>,
+    /// Permuted right-hand side (scratch of `solve_in_place`).
+    rhs: Vec<f64>,
+}
+
+impl Permuted {
+    fn new(pattern: &SymmetricPattern, new_of: Vec<usize>) -> Result<Self, SparseError> {
+        let n = pattern.n();
+        let (cp, ri) = (pattern.col_ptr(), pattern.row_idx());
+        let mut entries = Vec::with_capacity(pattern.nnz());
+        for c in 0..n {
+            for &r in &ri[cp[c]..cp[c + 1]] {
+                entries.push((new_of[r], new_of[c]));
+            }
+        }
+        let p = SymmetricPattern::from_entries(n, entries)?;
+        let mut slot_map = Vec::with_capacity(pattern.nnz());
+        for c in 0..n {
+            for &r in &ri[cp[c]..cp[c + 1]] {
+                let s = p.slot(new_of[r], new_of[c]).ok_or(SparseError::Analysis(
+                    "permuted pattern lost an entry".into(),
+                ))?;
+                slot_map.push(s);
+            }
+        }
+        Ok(Self {
+            values: vec![0.0; p.nnz()],
+            rhs: vec![0.0; n],
+            pattern: p,
+            new_of,
+            slot_map,
+        })
+    }
+}
+
+/// Inverse of the permutation `order` of `0..n`, or an error if it is not one (faer would
+/// panic on an invalid permutation).
+fn inverse_permutation(order: &[usize], n: usize) -> Result<Vec<usize>, SparseError> {
+    if order.len() != n {
+        return Err(SparseError::DimensionMismatch {
+            what: "custom ordering",
+            expected: n,
+            got: order.len(),
+        });
+    }
+    let mut inv = vec![usize::MAX; n];
+    for (k, &i) in order.iter().enumerate() {
+        if i >= n || inv[i] != usize::MAX {
+            return Err(SparseError::Analysis(format!(
+                "custom ordering is not a permutation (entry {k} = {i})"
+            )));
+        }
+        inv[i] = k;
+    }
+    Ok(inv)
+}
+
 /// Sparse Cholesky `LLᵀ` with a fill-reducing (AMD) symbolic analysis done once per pattern.
 ///
 /// Numeric refactorisations reuse the factor storage and one scratch buffer, so after
@@ -302,6 +404,12 @@ impl SubPattern {
 /// belongs to assembly and to independent jobs).
 pub struct SparseCholesky {
     symbolic: SymbolicCholesky<usize>,
+    /// The analysed matrix renumbered in elimination order (`None` for the natural order).
+    /// faer would otherwise permute `A` (values *and* structure) inside every numeric
+    /// factorisation; doing the renumbering once and scattering values through a slot map cut
+    /// the numeric factorisation of a 10⁵-vertex rod from 144 ms to 105 ms median (rod::bench,
+    /// docs/validation.md), at the price of a second symbolic analysis.
+    permuted: Option<Permuted>,
     l_values: Vec<f64>,
     scratch: MemBuffer,
     /// Position of every diagonal entry `L_kk` (permuted order) inside `l_values`.
@@ -314,16 +422,65 @@ pub struct SparseCholesky {
 impl SparseCholesky {
     /// Symbolic analysis (AMD ordering, elimination tree, supernodes) of `pattern`.
     pub fn analyze(pattern: &SymmetricPattern) -> Result<Self, SparseError> {
+        Self::analyze_with(pattern, &CholeskyOptions::default())
+    }
+
+    /// Symbolic analysis with an explicit fill-reducing ordering and factorisation kind (see
+    /// [`CholeskyOptions`]; the defaults are those of [`SparseCholesky::analyze`]).
+    pub fn analyze_with(
+        pattern: &SymmetricPattern,
+        options: &CholeskyOptions,
+    ) -> Result<Self, SparseError> {
         let n = pattern.n();
         let sym =
             SymbolicSparseColMatRef::new_checked(n, n, pattern.col_ptr(), None, pattern.row_idx());
-        let symbolic = factorize_symbolic_cholesky(
-            sym,
-            Side::Upper,
-            SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
-        )
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: match options.kind {
+                FactorKind::Auto => SupernodalThreshold::AUTO,
+                FactorKind::Simplicial => SupernodalThreshold::FORCE_SIMPLICIAL,
+                FactorKind::Supernodal => SupernodalThreshold::FORCE_SUPERNODAL,
+            },
+            ..Default::default()
+        };
+        let symbolic = match &options.ordering {
+            FillOrdering::Amd => {
+                factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Amd, params)
+            }
+            FillOrdering::Natural => {
+                factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Identity, params)
+            }
+            FillOrdering::Custom(order) => {
+                let inverse = inverse_permutation(order, n)?;
+                let perm = PermRef::new_checked(order, &inverse, n);
+                factorize_symbolic_cholesky(
+                    sym,
+                    Side::Upper,
+                    SymmetricOrdering::Custom(perm),
+                    params,
+                )
+            }
+        }
         .map_err(|e| SparseError::Analysis(format!("{e:?}")))?;
+        // Renumber once in the elimination order found above and analyse the renumbered
+        // pattern in its natural order (same elimination, hence same fill and supernodes).
+        let (symbolic, permuted) = match symbolic.perm() {
+            None => (symbolic, None),
+            Some(perm) => {
+                let (_, inv) = perm.arrays();
+                let permuted = Permuted::new(pattern, inv.to_vec())?;
+                let pp = &permuted.pattern;
+                let psym =
+                    SymbolicSparseColMatRef::new_checked(n, n, pp.col_ptr(), None, pp.row_idx());
+                let sym2 = factorize_symbolic_cholesky(
+                    psym,
+                    Side::Upper,
+                    SymmetricOrdering::Identity,
+                    params,
+                )
+                .map_err(|e| SparseError::Analysis(format!("{e:?}")))?;
+                (sym2, Some(permuted))
+            }
+        };
         let req = StackReq::or(
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
             symbolic.solve_in_place_scratch::<f64>(1, Par::Seq),
@@ -334,6 +491,7 @@ impl SparseCholesky {
         let l_diag_pos = diagonal_positions(&symbolic);
         Ok(Self {
             symbolic,
+            permuted,
             l_values,
             l_diag_pos,
             scratch,
@@ -401,14 +559,23 @@ impl SparseCholesky {
             // No positive diagonal (or NaN/inf): certainly not positive definite.
             return Err(SparseError::NotPositiveDefinite { pivot: None });
         }
+        let (fpat, fvals): (&SymmetricPattern, &[f64]) = match self.permuted.as_mut() {
+            None => (pattern, values),
+            Some(p) => {
+                for (&s, &v) in p.slot_map.iter().zip(values) {
+                    p.values[s] = v;
+                }
+                (&p.pattern, &p.values)
+            }
+        };
         let sym = SymbolicSparseColMatRef::new_checked(
             self.n,
             self.n,
-            pattern.col_ptr(),
+            fpat.col_ptr(),
             None,
-            pattern.row_idx(),
+            fpat.row_idx(),
         );
-        let a = SparseColMatRef::new(sym, values);
+        let a = SparseColMatRef::new(sym, fvals);
         let stack = MemStack::new(&mut self.scratch);
         let result = self.symbolic.factorize_numeric_llt(
             &mut self.l_values,
@@ -459,12 +626,28 @@ impl SparseCholesky {
         let llt = LltRef::new(&self.symbolic, &self.l_values);
         let stack = MemStack::new(&mut self.scratch);
         let n = self.n;
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(rhs, n, 1),
-            Par::Seq,
-            stack,
-        );
+        match self.permuted.as_mut() {
+            None => llt.solve_in_place_with_conj(
+                Conj::No,
+                MatMut::from_column_major_slice_mut(rhs, n, 1),
+                Par::Seq,
+                stack,
+            ),
+            Some(p) => {
+                for (&k, &v) in p.new_of.iter().zip(rhs.iter()) {
+                    p.rhs[k] = v;
+                }
+                llt.solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(&mut p.rhs, n, 1),
+                    Par::Seq,
+                    stack,
+                );
+                for (&k, v) in p.new_of.iter().zip(rhs.iter_mut()) {
+                    *v = p.rhs[k];
+                }
+            }
+        }
         Ok(())
     }
 }
