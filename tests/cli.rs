@@ -371,6 +371,40 @@ grad_tol = 1e-5
     assert!(metrics["sim_time_s"].as_f64().unwrap() > 0.0);
 }
 
+/// deployed.json does not depend on the number of threads: the assembly reduces in a fixed
+/// order. Everything but the measured wall time must be bit-identical.
+#[test]
+fn deployment_is_identical_for_one_and_two_threads() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut outputs = Vec::new();
+    for threads in ["1", "2"] {
+        let out = tmp.path().join(format!("r{threads}"));
+        let o = Command::new(BIN)
+            .args([
+                "run",
+                "jobs/reference/dome02-deploy.toml",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .current_dir(ROOT)
+            .env("RUST_LOG", "warn")
+            .env("RAYON_NUM_THREADS", threads)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let mut v: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(out.join("dome02-deploy/deployed.json")).unwrap(),
+        )
+        .unwrap();
+        v.as_object_mut().unwrap().remove("wall_time_s");
+        outputs.push(serde_json::to_string(&v).unwrap());
+    }
+    assert!(
+        outputs[0] == outputs[1],
+        "deployed.json differs between 1 and 2 threads"
+    );
+}
+
 /// Every malformed job: (file name, body, text the error line must contain).
 fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
     let curves_path = data("dome02/cshell_initial.json.gz");

@@ -137,15 +137,24 @@ pub fn run_batch(
         work.push((file.clone(), job));
     }
 
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.jobs.max(1))
-        .build();
+    // One job at a time runs on the caller's thread, so the stages' own parallel work uses the
+    // global rayon pool (sized by RAYON_NUM_THREADS). Several jobs at a time share a pool of
+    // that many threads, which then also carries their inner parallel work.
+    if opts.jobs <= 1 {
+        return work
+            .iter()
+            .map(|(file, job)| run_one(file, job, opts, observer))
+            .collect();
+    }
     let run_all = || {
         work.par_iter()
             .map(|(file, job)| run_one(file, job, opts, observer))
             .collect::<Vec<_>>()
     };
-    match pool {
+    match rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.jobs)
+        .build()
+    {
         Ok(pool) => pool.install(run_all),
         Err(_) => run_all(),
     }
