@@ -151,6 +151,7 @@ pub fn continue_to<P: Problem + ?Sized>(
         } else {
             start + delta * step as f64
         };
+        // The first step follows a solve with other fixed variables (the flat pre-solve).
         let (rep, predicted) = advance(
             problem,
             solver,
@@ -160,6 +161,7 @@ pub fn continue_to<P: Problem + ?Sized>(
             opts,
             &mut x,
             &mut sensitivity,
+            step > 1,
         )?;
         let mut iterations = rep.iterations;
         let mut halved = false;
@@ -171,7 +173,9 @@ pub fn continue_to<P: Problem + ?Sized>(
             iterations = 0;
             let mid = 0.5 * (last_good[control] + goal);
             let mut ok = true;
-            for sub_goal in [mid, goal] {
+            for (half, sub_goal) in [mid, goal].into_iter().enumerate() {
+                // After restoring the last equilibrium the factorisation is the failed
+                // solve's: refactorise for the first half step.
                 let (r, _) = advance(
                     problem,
                     solver,
@@ -181,6 +185,7 @@ pub fn continue_to<P: Problem + ?Sized>(
                     opts,
                     &mut x,
                     &mut sensitivity,
+                    half == 1,
                 )?;
                 iterations += r.iterations;
                 let converged = r.converged();
@@ -244,7 +249,8 @@ pub fn continue_to<P: Problem + ?Sized>(
 }
 
 /// Sets the control variable to `goal` (zeroth order), optionally applies the first-order
-/// prediction when it lowers the energy, and solves.
+/// prediction when it lowers the energy, and solves. `reuse_factor`: the solver's current
+/// factorisation comes from a solve with these same fixed variables (so it may be reused).
 #[allow(clippy::too_many_arguments)]
 fn advance<P: Problem + ?Sized>(
     problem: &mut P,
@@ -255,17 +261,23 @@ fn advance<P: Problem + ?Sized>(
     opts: &ContinuationOptions,
     x: &mut [f64],
     sensitivity: &mut [f64],
+    reuse_factor: bool,
 ) -> Result<(NewtonReport, bool), SolveError> {
     let mut predicted = false;
     let step = goal - problem.vars()[control];
     if opts.prediction == Prediction::FirstOrder {
-        // The sensitivity must come from the Hessian at the current equilibrium, evaluated with
-        // the source frames updated there.
-        problem.begin_iteration();
-        let have_factor = solver
-            .factorize_free_hessian(problem, fixed, &opts.step_newton)
-            .map(|tau| tau == 0.0)
-            .unwrap_or(false);
+        // The sensitivity comes from the last unshifted factorisation of the previous solve:
+        // it belongs to the iterate one Newton step before the equilibrium (or to the
+        // equilibrium itself when the solve took 0 iterations), which at quadratic convergence
+        // is as good as a fresh one and costs nothing. Only if that factorisation was shifted
+        // is the Hessian refactorised at the equilibrium (source frames updated there first).
+        let have_factor = (reuse_factor && solver.last_shift() == Some(0.0)) || {
+            problem.begin_iteration();
+            solver
+                .factorize_free_hessian(problem, fixed, &opts.step_newton)
+                .map(|tau| tau == 0.0)
+                .unwrap_or(false)
+        };
         if have_factor && solver.first_order_sensitivity(control, sensitivity).is_ok() {
             x.copy_from_slice(problem.vars());
             x[control] = goal;
