@@ -26,21 +26,9 @@ pub struct RefDeformedState {
     pub source_reference_twist: Vec<f64>,
 }
 
-#[derive(Clone, Debug, Deserialize)]
-pub struct RefMaterial {
-    pub area: f64,
-    pub stretching_stiffness: f64,
-    pub twisting_stiffness: f64,
-    pub bending_stiffness: [f64; 2],
-    pub moment_of_inertia: [f64; 2],
-    pub torsion_stress_coefficient: f64,
-    pub young_modulus: f64,
-    pub shear_modulus: f64,
-    pub cross_section_height: f64,
-    pub cross_section_boundary_pts: Vec<[f64; 2]>,
-    #[serde(default)]
-    pub cross_section_boundary_edges: Vec<[usize; 2]>,
-}
+/// Material objects deserialise straight into the material layer's record of stored numbers
+/// (same field names as the reference JSON).
+pub use crate::rod::material::StoredMaterial as RefMaterial;
 
 #[derive(Clone, Debug, Deserialize)]
 pub struct RefRod {
@@ -155,24 +143,6 @@ pub struct ReferenceLinkage {
     #[serde(default)]
     pub free_angles: Vec<usize>,
     pub derived: Option<RefDerived>,
-}
-
-impl RefMaterial {
-    /// The stored numbers in the material layer's record.
-    pub fn to_stored(&self) -> crate::rod::material::StoredMaterial {
-        crate::rod::material::StoredMaterial {
-            young_modulus: self.young_modulus,
-            shear_modulus: self.shear_modulus,
-            area: self.area,
-            stretching_stiffness: self.stretching_stiffness,
-            twisting_stiffness: self.twisting_stiffness,
-            bending_stiffness: self.bending_stiffness,
-            moment_of_inertia: self.moment_of_inertia,
-            torsion_stress_coefficient: self.torsion_stress_coefficient,
-            cross_section_height: self.cross_section_height,
-            boundary_points: self.cross_section_boundary_pts.clone(),
-        }
-    }
 }
 
 impl ReferenceLinkage {

@@ -369,9 +369,8 @@ pub fn execute(
     observer.stage("layout");
     let t = Instant::now();
     let (flat, reference) = build_flat_design_and_reference(job)?;
-    let stored_material: Option<StoredMaterial> = reference
-        .as_ref()
-        .map(|r| r.homogeneous_material.to_stored());
+    let stored_material: Option<StoredMaterial> =
+        reference.as_ref().map(|r| r.homogeneous_material.clone());
     stages.insert(
         "layout".to_string(),
         StageMetrics {

@@ -291,6 +291,29 @@ mod tests {
     use crate::geom::align::aligned_deviation;
     use crate::import::linkage::read_reference_linkage;
 
+    /// (max, RMS) joint deviation after Kabsch, relative to the stored joints' bbox diagonal,
+    /// and the relative elastic-energy difference, of `result` against a stored deployed state.
+    fn compare_with_stored(
+        result: &DeployResult,
+        stored: &crate::import::linkage::ReferenceLinkage,
+    ) -> (f64, f64, f64) {
+        let ours: Vec<Vector3<f64>> = result
+            .joint_positions
+            .iter()
+            .map(|p| Vector3::new(p[0], p[1], p[2]))
+            .collect();
+        let theirs: Vec<Vector3<f64>> = stored
+            .joints
+            .iter()
+            .map(|j| Vector3::new(j.pos[0], j.pos[1], j.pos[2]))
+            .collect();
+        let diag = crate::geom::mesh::bbox_diagonal(&theirs);
+        let (max, rms) = aligned_deviation(&ours, &theirs).unwrap();
+        let e_ref = stored.derived.as_ref().unwrap().elastic_energy.total;
+        let e_rel = (result.elastic_energy.total() - e_ref).abs() / e_ref;
+        (max / diag, rms / diag, e_rel)
+    }
+
     fn data(p: &str) -> std::path::PathBuf {
         std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("tests/data")
@@ -336,30 +359,17 @@ mod tests {
         .unwrap();
         assert_eq!(records, 31);
         assert!((result.average_angle - target).abs() < 1e-12);
-        let ours: Vec<Vector3<f64>> = result
-            .joint_positions
-            .iter()
-            .map(|p| Vector3::new(p[0], p[1], p[2]))
-            .collect();
-        let theirs: Vec<Vector3<f64>> = deployed
-            .joints
-            .iter()
-            .map(|j| Vector3::new(j.pos[0], j.pos[1], j.pos[2]))
-            .collect();
-        let diag = crate::geom::mesh::bbox_diagonal(&theirs);
-        let (max, rms) = aligned_deviation(&ours, &theirs).unwrap();
-        let e_ref = deployed.derived.as_ref().unwrap().elastic_energy.total;
-        let e_rel = (result.elastic_energy.total() - e_ref).abs() / e_ref;
+        let (max, rms, e_rel) = compare_with_stored(&result, &deployed);
         println!(
             "dome02 pinned: {} Newton iterations, {:.3} s, joints max {:.5}% rms {:.5}% of bbox, energy {:.10} (rel. diff {:.2e})",
             result.newton_iterations,
             result.wall_time_s,
-            100.0 * max / diag,
-            100.0 * rms / diag,
+            100.0 * max,
+            100.0 * rms,
             result.elastic_energy.total(),
             e_rel
         );
-        assert!(max / diag < 0.003, "max deviation {}", max / diag);
+        assert!(max < 0.003, "max deviation {max}");
         assert!(e_rel < 0.005, "energy {e_rel}");
     }
 
@@ -409,26 +419,13 @@ mod tests {
         // flat energy by a similar relative amount.
         let flat_rel = (result.flat_energy - 4.6632789854500293e-07).abs() / 4.6632789854500293e-07;
         let deployed = read_reference_linkage(&data("dome02/deployed_initial.json.gz")).unwrap();
-        let ours: Vec<Vector3<f64>> = result
-            .joint_positions
-            .iter()
-            .map(|p| Vector3::new(p[0], p[1], p[2]))
-            .collect();
-        let theirs: Vec<Vector3<f64>> = deployed
-            .joints
-            .iter()
-            .map(|j| Vector3::new(j.pos[0], j.pos[1], j.pos[2]))
-            .collect();
-        let diag = crate::geom::mesh::bbox_diagonal(&theirs);
-        let (max, _) = aligned_deviation(&ours, &theirs).unwrap();
-        let e_ref = deployed.derived.as_ref().unwrap().elastic_energy.total;
-        let e_rel = (result.elastic_energy.total() - e_ref).abs() / e_ref;
+        let (max, _, e_rel) = compare_with_stored(&result, &deployed);
         println!(
             "dome02 from q: flat presolve {} its, flat energy {:e} (rel {:.1e}); deployed joints max {:.4}%, energy rel {:.1e}",
-            result.flat_presolve_iterations, result.flat_energy, flat_rel, 100.0 * max / diag, e_rel
+            result.flat_presolve_iterations, result.flat_energy, flat_rel, 100.0 * max, e_rel
         );
         assert!(flat_rel < 1e-3, "flat energy {}", result.flat_energy);
-        assert!(max / diag < 0.0005, "joints {}", max / diag);
+        assert!(max < 0.0005, "joints {max}");
         assert!(e_rel < 1e-4, "energy {e_rel}");
     }
 }
