@@ -15,7 +15,10 @@
 use std::time::{Duration, Instant};
 
 use super::problem::Problem;
-use super::sparse::{SparseCholesky, SparseError, SubPattern, SymmetricPattern};
+use super::sparse::{
+    CholeskyOptions, FactorKind, FillOrdering, SparseCholesky, SparseError, SubPattern,
+    SymmetricPattern,
+};
 
 /// Errors that prevent a solve from starting (bad input), as opposed to numerical outcomes,
 /// which are reported as a [`NewtonStatus`].
@@ -270,7 +273,7 @@ pub struct IterationInfo {
 
 /// Rayleigh quotients within this fraction of `s = ‖H‖/‖M‖` of zero are null modes (rigid
 /// motions, round-off), not negative curvature: stepping along them cannot lower the energy.
-const NC_NULL_REL: f64 = 1e-10;
+const NC_NULL_REL: f64 = 1e-13;
 
 /// Symbolic data tied to one (pattern, fixed set) pair.
 #[derive(Debug)]
@@ -310,8 +313,6 @@ struct Workspace {
 struct ShiftState {
     beta: f64,
     beta_min: f64,
-    scale: f64,
-    trace_at_estimate: Option<f64>,
 }
 
 /// Newton solver owning the factorisation and workspaces (see the module docs).
@@ -321,6 +322,10 @@ pub struct NewtonSolver {
     ws: Workspace,
     analyses: usize,
     last_shift: Option<f64>,
+    /// `(s, trace(H) at the estimate)` of the last `‖H‖₂/‖M‖₂` estimate for this structure.
+    norm_scale: Option<(f64, f64)>,
+    /// Whether `ws.m_sub` holds the metric at the state of the current factorisation.
+    metric_current: bool,
 }
 
 /// Numerical failure inside an iteration that ends the solve with a status.
@@ -423,8 +428,6 @@ impl NewtonSolver {
         let mut shift = ShiftState {
             beta: opts.beta,
             beta_min: opts.beta.min(opts.beta_min),
-            scale: 1.0,
-            trace_at_estimate: None,
         };
         let mut report_sink = NewtonReport {
             status: NewtonStatus::IterationLimit,
@@ -552,7 +555,7 @@ impl NewtonSolver {
             let t0 = Instant::now();
             let keep: Vec<bool> = fixed_mask.iter().map(|&f| !f).collect();
             let sub = pattern.sub_pattern(&keep)?;
-            let chol = SparseCholesky::analyze(sub.pattern())?;
+            let chol = SparseCholesky::analyze_with(sub.pattern(), &newton_cholesky_options(sub.pattern()))?;
             self.structure = Some(Structure {
                 full_pattern: pattern.clone(),
                 fixed_mask,
@@ -560,6 +563,7 @@ impl NewtonSolver {
                 chol,
             });
             self.analyses += 1;
+            self.norm_scale = None;
             t_sym = t0.elapsed();
         }
         let st = self.structure.as_ref().ok_or(SolveError::NoFactorization)?;
@@ -648,8 +652,6 @@ impl NewtonSolver {
         let mut shift = ShiftState {
             beta: opts.beta,
             beta_min: opts.beta.min(opts.beta_min),
-            scale: 1.0,
-            trace_at_estimate: None,
         };
         let mut tiny_with_shift = 0usize;
         let mut consecutive_gd = 0usize;
@@ -729,7 +731,7 @@ impl NewtonSolver {
             let mut nc = false;
             if opts.negative_curvature && tau > 0.0 && gn < opts.nc_grad_factor * opts.grad_tol {
                 let t0 = Instant::now();
-                nc = self.add_negative_curvature(problem, opts, &shift)?;
+                nc = self.add_negative_curvature(problem, opts)?;
                 report.timings.solve += t0.elapsed();
             }
 
@@ -771,6 +773,16 @@ impl NewtonSolver {
             }
             report.iterations += 1;
             report.energy = e_new;
+            tracing::trace!(
+                iteration = k,
+                energy = e,
+                gradient = gn,
+                tau,
+                step = alpha,
+                negative_curvature = nc,
+                gradient_descent = gd_step,
+                "newton iteration"
+            );
             observer(&IterationInfo {
                 iteration: k,
                 energy: e,
@@ -819,8 +831,12 @@ impl NewtonSolver {
         any
     }
 
-    /// Assembles the reduced Hessian and metric, then factors `H + τ s M` with the shift
-    /// schedule of §7.3. Returns `τ`.
+    /// Assembles the reduced Hessian and factors it, modified to `H + τ s M` with the shift
+    /// schedule of §7.3 when it is not positive definite. Returns `τ`.
+    ///
+    /// The metric `M` and the scale `s = ‖H‖₂/‖M‖₂` are only needed once a shift is: they are
+    /// assembled (and `s` estimated) lazily, on the first failed factorisation. Near a stable
+    /// equilibrium, i.e. in most iterations of a deployment, neither is computed.
     fn assemble_and_factor<P: Problem + ?Sized>(
         &mut self,
         problem: &mut P,
@@ -833,71 +849,84 @@ impl NewtonSolver {
         let ws = &mut self.ws;
         ws.h_full.fill(0.0);
         problem.hessian_values(&mut ws.h_full);
-        ws.m_full.fill(0.0);
-        problem.metric_values(&mut ws.m_full);
         st.sub.gather_values(&ws.h_full, &mut ws.h_sub);
-        st.sub.gather_values(&ws.m_full, &mut ws.m_sub);
         let sp = st.sub.pattern();
-        if ws.h_sub.iter().chain(&ws.m_sub).any(|v| !v.is_finite()) {
+        if ws.h_sub.iter().any(|v| !v.is_finite()) {
             return Err(Stop::Status(NewtonStatus::InvalidState));
         }
-        if ws.sub_active.iter().any(|&a| a) {
+        let any_active = ws.sub_active.iter().any(|&a| a);
+        if any_active {
             // Active variables are decoupled with a unit diagonal (and no metric), so their
             // step component is exactly 0 while the pattern, and the symbolic analysis, stay.
-            let (cp, ri) = (sp.col_ptr(), sp.row_idx());
-            for c in 0..sp.n() {
-                for (s, &r) in ri.iter().enumerate().take(cp[c + 1]).skip(cp[c]) {
-                    if ws.sub_active[r] || ws.sub_active[c] {
-                        ws.h_sub[s] = if r == c { 1.0 } else { 0.0 };
-                        ws.m_sub[s] = 0.0;
-                    }
-                }
-            }
+            decouple_active(sp, &ws.sub_active, &mut ws.h_sub, 1.0);
         }
-        if ws.m_sub.iter().all(|&v| v == 0.0) {
-            // No metric supplied on the free variables: use the identity.
-            for k in 0..sp.n() {
-                if !ws.sub_active[k] {
-                    ws.m_sub[sp.diag_slot(k)] = 1.0;
-                }
-            }
-        }
+        self.metric_current = false;
         report.timings.assembly += t0.elapsed();
 
-        // Scale s = ‖H‖₂/‖M‖₂, re-estimated when trace(H) moved by more than the threshold.
-        if opts.hessian_scaled_beta {
-            let tr = sp.trace(&ws.h_sub);
-            let stale = match shift.trace_at_estimate {
-                None => true,
-                Some(t0) => (tr - t0).abs() > opts.trace_change_reestimate * t0.abs(),
-            };
-            if stale {
-                let t1 = Instant::now();
-                let (mask, b1, b2, b3) = (&ws.sub_active, &mut ws.t1, &mut ws.t2, &mut ws.v_sub);
-                let hn = lanczos_norm(sp, &ws.h_sub, mask, b1, b2, b3, opts);
-                let mn = lanczos_norm(sp, &ws.m_sub, mask, b1, b2, b3, opts);
-                shift.scale = if hn > 0.0 && mn > 0.0 { hn / mn } else { 1.0 };
-                shift.trace_at_estimate = Some(tr);
-                report.timings.norm_estimates += t1.elapsed();
-            }
-        } else {
-            shift.scale = 1.0;
-        }
-
         // Shift schedule: τ = 0, then max(4τ, β) until the factorisation succeeds.
-        let t2 = Instant::now();
         let mut tau = 0.0_f64;
         let outcome = loop {
             if tau == 0.0 {
                 ws.a_sub.copy_from_slice(&ws.h_sub);
             } else {
-                let ts = tau * shift.scale;
+                if !self.metric_current {
+                    let t1 = Instant::now();
+                    ws.m_full.fill(0.0);
+                    problem.metric_values(&mut ws.m_full);
+                    st.sub.gather_values(&ws.m_full, &mut ws.m_sub);
+                    if ws.m_sub.iter().any(|v| !v.is_finite()) {
+                        return Err(Stop::Status(NewtonStatus::InvalidState));
+                    }
+                    if any_active {
+                        decouple_active(sp, &ws.sub_active, &mut ws.m_sub, 0.0);
+                    }
+                    if ws.m_sub.iter().all(|&v| v == 0.0) {
+                        // No metric supplied on the free variables: use the identity.
+                        for k in 0..sp.n() {
+                            if !ws.sub_active[k] {
+                                ws.m_sub[sp.diag_slot(k)] = 1.0;
+                            }
+                        }
+                    }
+                    self.metric_current = true;
+                    report.timings.assembly += t1.elapsed();
+                    // Scale s = ‖H‖₂/‖M‖₂, re-estimated when trace(H) moved by more than the
+                    // threshold since the last estimate (kept across the solves of one
+                    // structure: a continuation's consecutive Hessians are alike).
+                    if opts.hessian_scaled_beta {
+                        let tr = sp.trace(&ws.h_sub);
+                        let stale = match self.norm_scale {
+                            None => true,
+                            Some((_, t_est)) => {
+                                (tr - t_est).abs() > opts.trace_change_reestimate * t_est.abs()
+                            }
+                        };
+                        if stale {
+                            let t2 = Instant::now();
+                            let (mask, b1, b2, b3) =
+                                (&ws.sub_active, &mut ws.t1, &mut ws.t2, &mut ws.v_sub);
+                            let hn = lanczos_norm(sp, &ws.h_sub, mask, b1, b2, b3, opts);
+                            let mn = lanczos_norm(sp, &ws.m_sub, mask, b1, b2, b3, opts);
+                            let scale = if hn > 0.0 && mn > 0.0 { hn / mn } else { 1.0 };
+                            self.norm_scale = Some((scale, tr));
+                            report.timings.norm_estimates += t2.elapsed();
+                        }
+                    }
+                }
+                let scale = match self.norm_scale {
+                    Some((s, _)) if opts.hessian_scaled_beta => s,
+                    _ => 1.0,
+                };
+                let ts = tau * scale;
                 for ((a, h), mv) in ws.a_sub.iter_mut().zip(&ws.h_sub).zip(&ws.m_sub) {
                     *a = h + ts * mv;
                 }
             }
             report.factorizations += 1;
-            match st.chol.factorize(sp, &ws.a_sub, opts.min_pivot_rel) {
+            let t3 = Instant::now();
+            let result = st.chol.factorize(sp, &ws.a_sub, opts.min_pivot_rel);
+            report.timings.factorization += t3.elapsed();
+            match result {
                 Ok(()) => break Ok(tau),
                 Err(SparseError::NotPositiveDefinite { .. }) => {
                     tau = (4.0 * tau).max(shift.beta);
@@ -908,12 +937,20 @@ impl NewtonSolver {
                 Err(e) => break Err(Stop::Error(e.into())),
             }
         };
-        report.timings.factorization += t2.elapsed();
         let tau = outcome?;
         shift.beta = (tau / 2.0).max(shift.beta_min);
         self.last_shift = Some(tau);
         report.shifts.push(tau);
         Ok(tau)
+    }
+
+    /// The scale `s` of the metric shift (1 without `hessian_scaled_beta` or before any
+    /// estimate).
+    fn shift_scale(&self, opts: &NewtonOptions) -> f64 {
+        match self.norm_scale {
+            Some((s, _)) if opts.hessian_scaled_beta => s,
+            _ => 1.0,
+        }
     }
 
     /// Adds the scaled, downhill eigenvector of the smallest generalised eigenvalue of (H, M)
@@ -922,8 +959,8 @@ impl NewtonSolver {
         &mut self,
         problem: &mut P,
         opts: &NewtonOptions,
-        shift: &ShiftState,
     ) -> Result<bool, SolveError> {
+        let scale_s = self.shift_scale(opts);
         let l_char = problem.characteristic_length();
         if !(l_char > 0.0 && l_char.is_finite()) {
             return Ok(false);
@@ -960,7 +997,7 @@ impl NewtonSolver {
                 break;
             }
         }
-        if !(lambda < -NC_NULL_REL * shift.scale) {
+        if !(lambda < -NC_NULL_REL * scale_s) {
             return Ok(false);
         }
         if dot(&ws.v_sub, &ws.g_sub) > 0.0 {
@@ -1035,6 +1072,38 @@ impl NewtonSolver {
         }
         problem.set_vars(&ws.x);
         None
+    }
+}
+
+/// Below this many free variables faer's own simplicial/supernodal heuristic is kept.
+const FORCE_SUPERNODAL_FROM: usize = 1000;
+
+/// Factorisation options of the Newton solver. On linkage Hessians faer's heuristic picks the
+/// simplicial kernel up to ~10⁴ variables, where the supernodal one is already about twice as
+/// fast (dome02, n = 3281: 0.87 ms vs 1.75 ms per numeric factorisation; shell02, n = 5327:
+/// 1.3 ms vs 2.3 ms; `linkage::problem::factor_timing`).
+fn newton_cholesky_options(pattern: &SymmetricPattern) -> CholeskyOptions {
+    CholeskyOptions {
+        ordering: FillOrdering::Amd,
+        kind: if pattern.n() >= FORCE_SUPERNODAL_FROM {
+            FactorKind::Supernodal
+        } else {
+            FactorKind::Auto
+        },
+    }
+}
+
+/// Decouples the bound-active variables in the reduced values: their rows and columns are
+/// zeroed and their diagonal set to `diag`.
+fn decouple_active(sp: &SymmetricPattern, active: &[bool], values: &mut [f64], diag: f64) {
+    let (cp, ri) = (sp.col_ptr(), sp.row_idx());
+    for c in 0..sp.n() {
+        for s in cp[c]..cp[c + 1] {
+            let r = ri[s];
+            if active[r] || active[c] {
+                values[s] = if r == c { diag } else { 0.0 };
+            }
+        }
     }
 }
 
