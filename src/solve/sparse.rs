@@ -330,47 +330,82 @@ pub struct CholeskyOptions {
     pub kind: FactorKind,
 }
 
-/// A pattern renumbered in elimination order, with the maps between the two numberings.
+/// A pattern renumbered in elimination order and stored in the triangle faer's numeric kernel
+/// reads, with the maps between the two numberings.
+///
+/// faer's simplicial kernel reads the upper triangle and its supernodal kernel the lower one;
+/// given the other triangle it transposes the matrix inside every numeric factorisation (3 % of a
+/// flower01 deployment). Storing the kernel's triangle here makes that a plain scatter.
 #[derive(Debug)]
 struct Permuted {
-    pattern: SymmetricPattern,
+    /// Which triangle `col_ptr`/`row_idx` hold.
+    side: Side,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
     /// New index of every original variable.
     new_of: Vec<usize>,
-    /// Slot in `pattern` of every original slot.
+    /// Slot in the renumbered storage of every original slot.
     slot_map: Vec<usize>,
-    /// Values in the permuted pattern (scratch of `factorize`).
+    /// Values in the renumbered storage (scratch of `factorize`).
     values: Vec<f64>,
     /// Permuted right-hand side (scratch of `solve_in_place`).
     rhs: Vec<f64>,
 }
 
 impl Permuted {
-    fn new(pattern: &SymmetricPattern, new_of: Vec<usize>) -> Result<Self, SparseError> {
+    fn new(pattern: &SymmetricPattern, new_of: Vec<usize>, side: Side) -> Result<Self, SparseError> {
         let n = pattern.n();
         let (cp, ri) = (pattern.col_ptr(), pattern.row_idx());
+        // Every stored entry as (column, row, original slot) in the target triangle.
         let mut entries = Vec::with_capacity(pattern.nnz());
         for c in 0..n {
-            for &r in &ri[cp[c]..cp[c + 1]] {
-                entries.push((new_of[r], new_of[c]));
+            for s in cp[c]..cp[c + 1] {
+                let (i, j) = (new_of[ri[s]], new_of[c]);
+                let (col, row) = match side {
+                    Side::Upper => (i.max(j), i.min(j)),
+                    Side::Lower => (i.min(j), i.max(j)),
+                };
+                entries.push((col, row, s));
             }
         }
-        let p = SymmetricPattern::from_entries(n, entries)?;
-        let mut slot_map = Vec::with_capacity(pattern.nnz());
+        entries.sort_unstable();
+        if entries.windows(2).any(|w| w[0].0 == w[1].0 && w[0].1 == w[1].1) {
+            return Err(SparseError::Analysis(
+                "renumbering is not a permutation".into(),
+            ));
+        }
+        let mut col_ptr = vec![0usize; n + 1];
+        let mut row_idx = Vec::with_capacity(entries.len());
+        let mut slot_map = vec![0usize; entries.len()];
+        for (k, &(col, row, s)) in entries.iter().enumerate() {
+            col_ptr[col + 1] += 1;
+            row_idx.push(row);
+            slot_map[s] = k;
+        }
         for c in 0..n {
-            for &r in &ri[cp[c]..cp[c + 1]] {
-                let s = p.slot(new_of[r], new_of[c]).ok_or(SparseError::Analysis(
-                    "permuted pattern lost an entry".into(),
-                ))?;
-                slot_map.push(s);
-            }
+            col_ptr[c + 1] += col_ptr[c];
         }
         Ok(Self {
-            values: vec![0.0; p.nnz()],
+            side,
+            values: vec![0.0; row_idx.len()],
             rhs: vec![0.0; n],
-            pattern: p,
+            col_ptr,
+            row_idx,
             new_of,
             slot_map,
         })
+    }
+
+    /// The renumbered pattern as an upper triangle (for the symbolic analysis).
+    fn upper_pattern(&self) -> Result<SymmetricPattern, SparseError> {
+        let n = self.rhs.len();
+        let mut entries = Vec::with_capacity(self.row_idx.len());
+        for c in 0..n {
+            for &r in &self.row_idx[self.col_ptr[c]..self.col_ptr[c + 1]] {
+                entries.push((r, c));
+            }
+        }
+        SymmetricPattern::from_entries(n, entries)
     }
 }
 
@@ -461,16 +496,30 @@ impl SparseCholesky {
             }
         }
         .map_err(|e| SparseError::Analysis(format!("{e:?}")))?;
-        // Renumber once in the elimination order found above and analyse the renumbered
-        // pattern in its natural order (same elimination, hence same fill and supernodes).
-        let (symbolic, permuted) = match symbolic.perm() {
+        // Renumber once in the elimination order found above (in the triangle the numeric kernel
+        // reads) and analyse the renumbered pattern in its natural order: same elimination, hence
+        // same fill and supernodes.
+        let kernel_side = match symbolic.raw() {
+            SymbolicCholeskyRaw::Simplicial(_) => Side::Upper,
+            SymbolicCholeskyRaw::Supernodal(_) => Side::Lower,
+        };
+        let new_of = match symbolic.perm() {
+            Some(perm) => Some(perm.arrays().1.to_vec()),
+            None if kernel_side == Side::Lower => Some((0..n).collect()),
+            None => None,
+        };
+        let (symbolic, permuted) = match new_of {
             None => (symbolic, None),
-            Some(perm) => {
-                let (_, inv) = perm.arrays();
-                let permuted = Permuted::new(pattern, inv.to_vec())?;
-                let pp = &permuted.pattern;
-                let psym =
-                    SymbolicSparseColMatRef::new_checked(n, n, pp.col_ptr(), None, pp.row_idx());
+            Some(new_of) => {
+                let permuted = Permuted::new(pattern, new_of, kernel_side)?;
+                let upper = permuted.upper_pattern()?;
+                let psym = SymbolicSparseColMatRef::new_checked(
+                    n,
+                    n,
+                    upper.col_ptr(),
+                    None,
+                    upper.row_idx(),
+                );
                 let sym2 = factorize_symbolic_cholesky(
                     psym,
                     Side::Upper,
@@ -559,28 +608,36 @@ impl SparseCholesky {
             // No positive diagonal (or NaN/inf): certainly not positive definite.
             return Err(SparseError::NotPositiveDefinite { pivot: None });
         }
-        let (fpat, fvals): (&SymmetricPattern, &[f64]) = match self.permuted.as_mut() {
-            None => (pattern, values),
+        let (a, side) = match self.permuted.as_mut() {
+            None => {
+                let sym = SymbolicSparseColMatRef::new_checked(
+                    self.n,
+                    self.n,
+                    pattern.col_ptr(),
+                    None,
+                    pattern.row_idx(),
+                );
+                (SparseColMatRef::new(sym, values), Side::Upper)
+            }
             Some(p) => {
                 for (&s, &v) in p.slot_map.iter().zip(values) {
                     p.values[s] = v;
                 }
-                (&p.pattern, &p.values)
+                let sym = SymbolicSparseColMatRef::new_checked(
+                    self.n,
+                    self.n,
+                    &p.col_ptr,
+                    None,
+                    &p.row_idx,
+                );
+                (SparseColMatRef::new(sym, &p.values), p.side)
             }
         };
-        let sym = SymbolicSparseColMatRef::new_checked(
-            self.n,
-            self.n,
-            fpat.col_ptr(),
-            None,
-            fpat.row_idx(),
-        );
-        let a = SparseColMatRef::new(sym, fvals);
         let stack = MemStack::new(&mut self.scratch);
         let result = self.symbolic.factorize_numeric_llt(
             &mut self.l_values,
             a,
-            Side::Upper,
+            side,
             LltRegularization::default(),
             Par::Seq,
             stack,
