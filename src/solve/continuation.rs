@@ -279,25 +279,20 @@ fn advance<P: Problem + ?Sized>(
                 .unwrap_or(false)
         };
         if have_factor && solver.first_order_sensitivity(control, sensitivity).is_ok() {
+            // The prediction is kept whenever its energy is finite. It used to be kept only if
+            // its energy was below the zeroth-order state's, but after buckling a linear
+            // prediction stretches the rods (a stiff, Newton-cheap error) while the
+            // zeroth-order state is far off along the soft modes: on shell02 that test rejected
+            // 15 good predictions and doubled the Newton iterations (390 vs 195).
             x.copy_from_slice(problem.vars());
-            x[control] = goal;
-            problem.set_vars(x);
-            let zeroth = problem.energy();
             for (xi, si) in x.iter_mut().zip(sensitivity.iter()) {
                 *xi += si * step;
             }
             x[control] = goal;
             problem.set_vars(x);
             let first = problem.energy();
-            if first.is_finite() && first <= zeroth {
-                predicted = true;
-            } else {
-                for (xi, si) in x.iter_mut().zip(sensitivity.iter()) {
-                    *xi -= si * step;
-                }
-                x[control] = goal;
-                problem.set_vars(x);
-            }
+            tracing::debug!(energy = first, "first-order prediction");
+            predicted = first.is_finite();
         }
     }
     if !predicted {
