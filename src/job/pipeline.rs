@@ -295,6 +295,13 @@ fn run_deploy(
             torque = r.torque,
             iterations = r.iterations,
             gradient = r.free_gradient_norm,
+            factorizations = r.factorizations,
+            assembly_ms = r.phase_times_s[0] * 1e3,
+            factor_ms = r.phase_times_s[1] * 1e3,
+            solve_ms = r.phase_times_s[2] * 1e3,
+            line_search_ms = r.phase_times_s[3] * 1e3,
+            norm_estimate_ms = r.phase_times_s[4] * 1e3,
+            wall_ms = r.wall_time_s * 1e3,
             "continuation step"
         );
     })
