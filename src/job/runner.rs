@@ -137,14 +137,18 @@ pub fn run_batch(
         work.push((file.clone(), job));
     }
 
-    // One job at a time runs on the caller's thread, so the stages' own parallel work uses the
-    // global rayon pool (sized by RAYON_NUM_THREADS). Several jobs at a time share a pool of
-    // that many threads, which then also carries their inner parallel work.
+    // One job at a time runs on a worker of the global rayon pool (sized by RAYON_NUM_THREADS),
+    // not on the caller's thread: a Newton iteration opens some ten parallel loops, and from
+    // outside the pool each would hand its work to a worker and sleep until it is done (a
+    // futex wake-up and two context switches per loop, ~10 % of a dome02 deployment). Several
+    // jobs at a time share a pool of that many threads, which then also carries their inner
+    // parallel work.
     if opts.jobs <= 1 {
-        return work
-            .iter()
-            .map(|(file, job)| run_one(file, job, opts, observer))
-            .collect();
+        return rayon::scope(|_| {
+            work.iter()
+                .map(|(file, job)| run_one(file, job, opts, observer))
+                .collect()
+        });
     }
     let run_all = || {
         work.par_iter()
