@@ -189,6 +189,10 @@ pub struct Linkage {
     maps: Vec<SegmentMap>,
     work: Vec<SegmentWork>,
     joint_duals: Vec<JointDuals>,
+    /// Whether `joint_duals` and every `SegmentWork::terminal` belong to the current state
+    /// (joint variables and rod source frames). The gradient, Hessian and metric passes of one
+    /// Newton iteration share them; `set_dofs` and source-frame updates invalidate them.
+    terminal_current: bool,
     pattern: SymmetricPattern,
     /// Slots of each joint's 9 × 9 block (upper entries `(a, b)`, `a ≤ b` in joint-local
     /// order), used by the barrier and by attraction terms.
@@ -403,6 +407,7 @@ impl Linkage {
             maps,
             work,
             joint_duals: joint_duals_v,
+            terminal_current: false,
             pattern,
             joint_block_slots,
         };
@@ -491,6 +496,7 @@ impl Linkage {
         if let Some(i) = x.iter().position(|v| !v.is_finite()) {
             return Err(LinkageError::NonFinite(i));
         }
+        self.terminal_current = false;
         self.dofs.copy_from_slice(x);
         for (j, &o) in self.joints.iter_mut().zip(&self.layout.joint_offset) {
             j.position = V3::new(x[o], x[o + 1], x[o + 2]);
@@ -528,6 +534,7 @@ impl Linkage {
         for s in &mut self.segments {
             s.rod.update_source_frame();
         }
+        self.terminal_current = false;
         Ok(())
     }
 
@@ -563,25 +570,35 @@ impl Linkage {
         self.energy_breakdown().total()
     }
 
-    fn refresh_joint_duals(&mut self) {
+    /// Joint duals and the terminal derivatives of every segment end at the current state,
+    /// computed once per state (they cost about a quarter of a Hessian evaluation).
+    fn ensure_terminal_derivatives(&mut self) {
+        if self.terminal_current {
+            return;
+        }
         let joints = &self.joints;
         self.joint_duals
             .par_iter_mut()
             .zip(joints.par_iter())
             .for_each(|(d, j)| *d = joint_duals(j));
+        let duals = &self.joint_duals;
+        self.segments
+            .par_iter()
+            .zip(self.work.par_iter_mut())
+            .for_each(|(seg, w)| compute_terminal(seg, w, duals));
+        self.terminal_current = true;
     }
 
     /// Per-segment evaluation into the workspaces: rod gradient (and Hessian) mapped to local
     /// variables. `hessian`: also the local Hessian.
     fn evaluate_segments(&mut self, hessian: bool) {
-        self.refresh_joint_duals();
-        let duals = &self.joint_duals;
+        self.ensure_terminal_derivatives();
         let maps = &self.maps;
         self.segments
             .par_iter()
             .zip(self.work.par_iter_mut())
             .zip(maps.par_iter())
-            .for_each(|((seg, w), m)| evaluate_segment(seg, w, m, duals, hessian));
+            .for_each(|((seg, w), m)| evaluate_segment(seg, w, m, hessian));
     }
 
     /// Energy and gradient (joint-angle variables) at the current state; `g` is overwritten.
@@ -639,8 +656,7 @@ impl Linkage {
     /// `values` (overwritten, Hessian pattern).
     pub fn mass_values(&mut self, values: &mut [f64]) -> Result<(), LinkageError> {
         check_len("mass values", self.pattern.nnz(), values.len())?;
-        self.refresh_joint_duals();
-        let duals = &self.joint_duals;
+        self.ensure_terminal_derivatives();
         let maps = &self.maps;
         let sec = self.section;
         self.segments
@@ -649,7 +665,6 @@ impl Linkage {
             .zip(maps.par_iter())
             .for_each(|((seg, w), m)| {
                 let nr = seg.rod.num_dofs();
-                compute_terminal(seg, w, duals);
                 // Lumped diagonal into the rod buffer, then the same Jᵀ(·)J as the Hessian.
                 let _ = seg.rod.lumped_mass_into(
                     sec.area,
@@ -990,16 +1005,9 @@ fn compute_terminal(seg: &Segment, w: &mut SegmentWork, duals: &[JointDuals]) {
 }
 
 /// One segment: energy parts, local gradient `Jᵀ g` and optionally local Hessian.
-fn evaluate_segment(
-    seg: &Segment,
-    w: &mut SegmentWork,
-    m: &SegmentMap,
-    duals: &[JointDuals],
-    hessian: bool,
-) {
+fn evaluate_segment(seg: &Segment, w: &mut SegmentWork, m: &SegmentMap, hessian: bool) {
     let rod = &seg.rod;
     let nr = rod.num_dofs();
-    compute_terminal(seg, w, duals);
     if rod.has_invalid_rest_lengths() {
         // ē ≤ 0 makes the energy +∞ (§2.6); derivatives are meaningless then.
         w.energy = EnergyBreakdown {

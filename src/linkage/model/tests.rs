@@ -405,3 +405,85 @@ fn terminal_angles_unwrap_through_whole_turns() {
             .collect::<Vec<_>>()
     );
 }
+
+/// Per-segment cost of the pieces of a Hessian evaluation (release build, one thread:
+/// `cargo test --release --lib segment_hessian_costs -- --ignored --nocapture`).
+#[test]
+#[ignore = "timing report"]
+fn segment_hessian_costs() {
+    use std::time::Instant;
+    let (_, mut l) = load("flower01", "deployed_initial");
+    l.begin_iteration().unwrap();
+    l.ensure_terminal_derivatives();
+    let reps = 200;
+    let ns = l.segments.len();
+    let time = |f: &mut dyn FnMut()| {
+        let t0 = Instant::now();
+        for _ in 0..reps {
+            f();
+        }
+        t0.elapsed().as_secs_f64() * 1e6 / (reps * ns) as f64
+    };
+    let Linkage {
+        segments,
+        work,
+        maps,
+        joint_duals,
+        ..
+    } = &mut l;
+    let t_terminal = time(&mut || {
+        for (seg, w) in segments.iter().zip(work.iter_mut()) {
+            compute_terminal(seg, w, joint_duals);
+        }
+    });
+    let mut rod_h = Vec::new();
+    let mut local = Vec::new();
+    let t_zero = time(&mut || {
+        for (seg, m) in segments.iter().zip(maps.iter()) {
+            let nr = seg.rod.num_dofs();
+            let nl = m.num_local();
+            rod_h.clear();
+            rod_h.resize(nr * nr, 0.0);
+            local.clear();
+            local.resize(nl * nl, 0.0);
+        }
+    });
+    let t_stencils = time(&mut || {
+        for (seg, w) in segments.iter().zip(work.iter_mut()) {
+            let nr = seg.rod.num_dofs();
+            rod_h.clear();
+            rod_h.resize(nr * nr, 0.0);
+            w.energy = rod_stencils(&seg.rod, &mut w.rod_grad, Some(&mut rod_h));
+        }
+    });
+    let t_gradient_stencils = time(&mut || {
+        for (seg, w) in segments.iter().zip(work.iter_mut()) {
+            w.energy = rod_stencils(&seg.rod, &mut w.rod_grad, None);
+        }
+    });
+    let t_pull = time(&mut || {
+        for ((seg, w), m) in segments.iter().zip(work.iter_mut()).zip(maps.iter()) {
+            let nr = seg.rod.num_dofs();
+            let nl = m.num_local();
+            local.clear();
+            local.resize(nl * nl, 0.0);
+            pull_back_hessian(&rod_h, &mut local, &w.terminal, Some(&w.rod_grad), m, nr);
+            gather_local(&local, m, &mut w.local_vals);
+        }
+    });
+    let nnz = l.pattern.nnz();
+    let mut g = vec![0.0; l.layout.num_dofs];
+    let mut v = vec![0.0; nnz];
+    let t0 = Instant::now();
+    for _ in 0..reps {
+        g.fill(0.0);
+        v.fill(0.0);
+        l.reduce(&mut g, Some(&mut v));
+    }
+    let t_reduce = t0.elapsed().as_secs_f64() * 1e6 / (reps * ns) as f64;
+    println!(
+        "flower01, µs per segment: terminal derivatives {t_terminal:.2}, zeroing {t_zero:.2}, \
+         rod stencils with Hessian {t_stencils:.2} (gradient only {t_gradient_stencils:.2}), \
+         pull-back + gather {t_pull:.2}, reduce {t_reduce:.2}"
+    );
+}
