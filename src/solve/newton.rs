@@ -275,6 +275,10 @@ pub struct IterationInfo {
 /// motions, round-off), not negative curvature: stepping along them cannot lower the energy.
 const NC_NULL_REL: f64 = 1e-13;
 
+/// A step with a negative-curvature component is doubled at most this many times while the
+/// energy decreases (up to 64× the §7.4 displacement of 10⁻²·L_char).
+const NC_MAX_EXPANSIONS: usize = 6;
+
 /// Symbolic data tied to one (pattern, fixed set) pair.
 #[derive(Debug)]
 struct Structure {
@@ -738,7 +742,9 @@ impl NewtonSolver {
             // 8. Line search with bounds; gradient-descent fallbacks.
             let t0 = Instant::now();
             let mut gd_step = false;
-            let mut accepted = self.line_search(problem, e, opts);
+            // A step along negative curvature has no natural length (the quadratic model is
+            // unbounded below): let it grow while the energy keeps falling.
+            let mut accepted = self.line_search(problem, e, opts, nc);
             if accepted.is_none() && consecutive_gd < opts.gd_fallbacks {
                 let ws = &mut self.ws;
                 for (d, g) in ws.d_sub.iter_mut().zip(&ws.g_sub) {
@@ -746,7 +752,7 @@ impl NewtonSolver {
                 }
                 nc = false;
                 gd_step = true;
-                accepted = self.line_search(problem, e, opts);
+                accepted = self.line_search(problem, e, opts, false);
             }
             report.timings.line_search += t0.elapsed();
             let (alpha, e_new) = match accepted {
@@ -1024,6 +1030,7 @@ impl NewtonSolver {
         problem: &mut P,
         e0: f64,
         opts: &NewtonOptions,
+        expand: bool,
     ) -> Option<(f64, f64)> {
         let st = self.structure.as_ref()?;
         let ws = &mut self.ws;
@@ -1042,7 +1049,7 @@ impl NewtonSolver {
             }
         }
         let mut a = (2.0 * a_max).min(1.0);
-        for _ in 0..opts.max_backtracks {
+        let trial = |ws: &mut Workspace, problem: &mut P, a: f64| -> f64 {
             for &i in st.sub.to_full() {
                 ws.x_trial[i] = (ws.x[i] + a * ws.d_full[i]).max(ws.lb[i]);
             }
@@ -1052,11 +1059,32 @@ impl NewtonSolver {
                 }
             }
             problem.set_vars(&ws.x_trial);
-            let e = problem.energy();
+            problem.energy()
+        };
+        for backtrack in 0..opts.max_backtracks {
+            let mut e = trial(ws, problem, a);
             let armijo = e <= e0 + opts.armijo_c1 * a * gd;
             // Round-off regime: the predicted decrease is below the energy's resolution.
             let roundoff = (a * gd).abs() < 1e-8 * e0.abs() && e - e0 <= 1e-10 * e0.abs();
             if e.is_finite() && (armijo || roundoff) {
+                if expand && backtrack == 0 {
+                    // Double the step while the energy keeps decreasing (and bounds allow),
+                    // then return to the best point.
+                    let mut expansions = 0;
+                    while expansions < NC_MAX_EXPANSIONS && 2.0 * a <= a_max {
+                        let e2 = trial(ws, problem, 2.0 * a);
+                        if !(e2 < e) {
+                            break;
+                        }
+                        a *= 2.0;
+                        e = e2;
+                        expansions += 1;
+                    }
+                    if expansions < NC_MAX_EXPANSIONS && 2.0 * a <= a_max {
+                        // The last trial was rejected: the problem is not at `a`.
+                        let _ = trial(ws, problem, a);
+                    }
+                }
                 for (k, &i) in st.sub.to_full().iter().enumerate() {
                     if !ws.active[i]
                         && ws.lb[i].is_finite()
