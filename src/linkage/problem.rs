@@ -33,6 +33,9 @@ pub struct LinkageProblem {
     lower: Vec<f64>,
     /// The last `set_vars` gave an invalid state: energy is +∞ until a valid one is set.
     invalid: bool,
+    /// Whether `h_ja` holds the linkage Hessian (joint-angle form, no attraction) at the
+    /// current state, computed by [`Problem::energy_gradient`] for the Hessian that follows.
+    hessian_current: bool,
     positions: Vec<Vector3<f64>>,
 }
 
@@ -70,6 +73,7 @@ impl LinkageProblem {
             h_ja: vec![0.0; nnz],
             lower,
             invalid: false,
+            hessian_current: false,
         };
         p.refresh_attraction();
         Ok(p)
@@ -121,6 +125,21 @@ impl LinkageProblem {
             .as_ref()
             .map_or(0.0, |a| a.energy(&self.positions))
     }
+
+    /// Adds the attraction gradient to `g_ja`, pulls it back to average-angle variables and
+    /// writes it to `g`.
+    fn finish_gradient(&mut self, g: &mut [f64]) {
+        if let Some(a) = &self.attraction {
+            for (j, &o) in self.linkage.layout().joint_offset.iter().enumerate() {
+                let gp = a.gradient(j, &self.positions[j]);
+                for c in 0..3 {
+                    self.g_ja[o + c] += gp[c];
+                }
+            }
+        }
+        self.avg.pull_back_gradient(&mut self.g_ja);
+        g.copy_from_slice(&self.g_ja);
+    }
 }
 
 impl Problem for LinkageProblem {
@@ -133,6 +152,7 @@ impl Problem for LinkageProblem {
     }
 
     fn set_vars(&mut self, x: &[f64]) {
+        self.hessian_current = false;
         self.x_avg.copy_from_slice(x);
         self.avg.to_joint_angle(x, &mut self.x_ja);
         self.invalid = self.linkage.set_dofs(&self.x_ja).is_err();
@@ -142,6 +162,7 @@ impl Problem for LinkageProblem {
     }
 
     fn begin_iteration(&mut self) {
+        self.hessian_current = false;
         if self.invalid {
             return;
         }
@@ -167,16 +188,31 @@ impl Problem for LinkageProblem {
             g.fill(f64::NAN);
             return;
         }
-        if let Some(a) = &self.attraction {
-            for (j, &o) in self.linkage.layout().joint_offset.iter().enumerate() {
-                let gp = a.gradient(j, &self.positions[j]);
-                for c in 0..3 {
-                    self.g_ja[o + c] += gp[c];
-                }
+        self.finish_gradient(g);
+    }
+
+    /// One pass for energy, gradient and the linkage Hessian: the rod stencils give all three
+    /// at once, and the solver asks for the Hessian next unless this point is converged (once
+    /// per solve), so this costs less than separate gradient and Hessian passes.
+    fn energy_gradient(&mut self, g: &mut [f64]) -> f64 {
+        let elastic = if self.invalid {
+            Err(())
+        } else {
+            self.linkage
+                .energy_gradient_hessian(&mut self.g_ja, &mut self.h_ja)
+                .map_err(|_| ())
+        };
+        match elastic {
+            Ok(e) => {
+                self.hessian_current = true;
+                self.finish_gradient(g);
+                e + self.attraction_energy()
+            }
+            Err(()) => {
+                g.fill(f64::NAN);
+                f64::INFINITY
             }
         }
-        self.avg.pull_back_gradient(&mut self.g_ja);
-        g.copy_from_slice(&self.g_ja);
     }
 
     fn hessian_pattern(&self) -> &SymmetricPattern {
@@ -185,14 +221,18 @@ impl Problem for LinkageProblem {
 
     fn hessian_values(&mut self, values: &mut [f64]) {
         if self.invalid
-            || self
-                .linkage
-                .energy_gradient_hessian(&mut self.g_ja, &mut self.h_ja)
-                .is_err()
+            || (!self.hessian_current
+                && self
+                    .linkage
+                    .energy_gradient_hessian(&mut self.g_ja, &mut self.h_ja)
+                    .is_err())
         {
             values.fill(f64::NAN);
             return;
         }
+        // The attraction blocks are added into h_ja itself, so it no longer holds the bare
+        // linkage Hessian.
+        self.hessian_current = false;
         if let Some(a) = &self.attraction {
             for j in 0..self.linkage.joints().len() {
                 let hb = a.hessian(j);
@@ -208,6 +248,8 @@ impl Problem for LinkageProblem {
     }
 
     fn metric_values(&mut self, values: &mut [f64]) {
+        // h_ja is the scratch of the mass matrix too.
+        self.hessian_current = false;
         if self.linkage.mass_values(&mut self.h_ja).is_err() {
             return;
         }
@@ -370,5 +412,98 @@ mod tests {
             t.elapsed().as_secs_f64() * 1e3
         );
         assert!(report.converged());
+    }
+}
+
+/// Timings of the pieces of one Newton iteration on the reference deployed states (release
+/// build: `cargo test --release --lib iteration_costs -- --ignored --nocapture`).
+#[cfg(test)]
+mod iteration_costs {
+    use super::*;
+    use crate::linkage::model::tests::load;
+    use crate::solve::sparse::{CholeskyOptions, FactorKind, FillOrdering};
+    use crate::solve::SparseCholesky;
+    use std::time::Instant;
+
+    /// Median wall time of `f` over `reps` calls, in milliseconds.
+    fn median_ms(reps: usize, mut f: impl FnMut()) -> f64 {
+        let mut t: Vec<f64> = (0..reps)
+            .map(|_| {
+                let t0 = Instant::now();
+                f();
+                t0.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        t.sort_by(|a, b| a.total_cmp(b));
+        t[reps / 2]
+    }
+
+    #[test]
+    #[ignore = "timing report"]
+    fn iteration_costs_on_deployed_states() {
+        for model in ["dome02", "shell02", "torus_symmetric", "flower01"] {
+            let (_, l) = load(model, "deployed_initial");
+            let mut p = LinkageProblem::new(l, &[], None).unwrap();
+            p.begin_iteration();
+            let x = p.vars().to_vec();
+            let n = x.len();
+            let pat = p.hessian_pattern().clone();
+            let mut g = vec![0.0; n];
+            let mut h = vec![0.0; pat.nnz()];
+            let mut m = vec![0.0; pat.nnz()];
+            let reps = 11;
+            let t_set = median_ms(reps, || p.set_vars(&x));
+            let t_energy = median_ms(reps, || {
+                std::hint::black_box(p.energy());
+            });
+            let t_grad = median_ms(reps, || p.gradient(&mut g));
+            let t_hess = median_ms(reps, || p.hessian_values(&mut h));
+            let t_metric = median_ms(reps, || p.metric_values(&mut m));
+            let t_begin = median_ms(reps, || p.begin_iteration());
+            let h_ja = p.h_ja.clone();
+            let t_transform = median_ms(reps, || p.avg.transform_matrix(&h_ja, &mut h));
+            let mut g_ja = vec![0.0; n];
+            let mut hv_ja = vec![0.0; h_ja.len()];
+            let t_linkage_h = median_ms(reps, || {
+                p.linkage.energy_gradient_hessian(&mut g_ja, &mut hv_ja).unwrap();
+            });
+            println!("   transform {t_transform:.2} ms, linkage energy_gradient_hessian {t_linkage_h:.2} ms");
+            let fixed = p.fixed_vars(SolveMode::Pinned);
+            let keep: Vec<bool> = (0..n).map(|i| !fixed.contains(&i)).collect();
+            let sub = pat.sub_pattern(&keep).unwrap();
+            let sp = sub.pattern();
+            let mut a = vec![0.0; sp.nnz()];
+            let mut ms = vec![0.0; sp.nnz()];
+            sub.gather_values(&h, &mut a);
+            sub.gather_values(&m, &mut ms);
+            let t_gather = median_ms(reps, || sub.gather_values(&h, &mut a));
+            let opts = CholeskyOptions {
+                ordering: FillOrdering::Amd,
+                kind: FactorKind::Supernodal,
+            };
+            let mut chol = SparseCholesky::analyze_with(sp, &opts).unwrap();
+            // The stored states are near equilibria; a small metric shift makes sure of PD.
+            let mut shift = 0.0;
+            while chol.factorize(sp, &a, 1e-14).is_err() {
+                shift = if shift == 0.0 { 1e-8 } else { 4.0 * shift };
+                for (v, mv) in a.iter_mut().zip(&ms) {
+                    *v += shift * mv;
+                }
+            }
+            let t_factor = median_ms(reps, || chol.factorize(sp, &a, 1e-14).unwrap());
+            let mut rhs = vec![1.0; sp.n()];
+            let t_solve = median_ms(reps, || chol.solve_in_place(&mut rhs).unwrap());
+            // Fill of the joint-angle pattern (no average-angle coupling) for comparison.
+            let ja = p.linkage().hessian_pattern();
+            let ja_sub = ja.sub_pattern(&keep).unwrap();
+            let ja_chol = SparseCholesky::analyze_with(ja_sub.pattern(), &opts).unwrap();
+            println!("   joint-angle pattern: nnz {} vs {}, nnz(L) {}", ja_sub.pattern().nnz(), sp.nnz(), ja_chol.factor_nnz());
+            println!(
+                "{model:16} n {n:6}: set_vars {t_set:.2} ms, energy {t_energy:.2}, gradient {t_grad:.2}, \
+                 hessian {t_hess:.2}, metric {t_metric:.2}, begin_iteration {t_begin:.2}, \
+                 gather {t_gather:.2}, factor {t_factor:.2} (supernodal, nnz(L) {}), solve {t_solve:.2}",
+                chol.factor_nnz()
+            );
+        }
     }
 }

@@ -666,9 +666,8 @@ impl NewtonSolver {
             self.ws.x.copy_from_slice(problem.vars());
 
             // 2. Energy and free gradient.
-            let e = problem.energy();
             self.ws.g.fill(0.0);
-            problem.gradient(&mut self.ws.g);
+            let e = problem.energy_gradient(&mut self.ws.g);
             report.energy = e;
             if !e.is_finite() || self.ws.g.iter().any(|v| !v.is_finite()) {
                 report.free_gradient_norm = f64::NAN;

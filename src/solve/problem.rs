@@ -38,6 +38,15 @@ pub trait Problem {
     /// Gradient at the current point, written into `g` (length `n`; the solver zero-fills it
     /// before the call so implementations may accumulate).
     fn gradient(&mut self, g: &mut [f64]);
+    /// Energy and gradient at the current point (`g` zero-filled before the call). The default
+    /// calls [`Problem::energy`] and [`Problem::gradient`]; a problem whose gradient pass yields
+    /// the energy anyway (or that can prepare its Hessian in the same pass, because the solver
+    /// asks for it next in all but the last iteration of a solve) overrides it.
+    fn energy_gradient(&mut self, g: &mut [f64]) -> f64 {
+        let e = self.energy();
+        self.gradient(g);
+        e
+    }
 
     /// Sparsity pattern of the Hessian; must not change during the problem's lifetime.
     fn hessian_pattern(&self) -> &SymmetricPattern;
