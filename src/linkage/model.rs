@@ -144,6 +144,25 @@ struct SegmentMap {
     /// Structural entries of the rod's stand-alone Hessian, row by row (CSR).
     rod_row_ptr: Vec<usize>,
     rod_cols: Vec<u32>,
+    /// The pull-back `Jᵀ H J` as a fixed plan (see [`PullBackPlan`]).
+    plan: PullBackPlan,
+}
+
+/// Index lists of a segment's pull-back `H_loc = Jᵀ H_rod J`, built once from the rod's
+/// structural entries, so that the hot loop has no per-entry role dispatch and computes each
+/// free–terminal product once for both triangles.
+#[derive(Clone, Debug, Default)]
+struct PullBackPlan {
+    /// Free–free structural entries: (dense rod index `i·nr + j`, dense local index).
+    free_free: Vec<(u32, u32)>,
+    /// Per jointed end: its local base and the rod DOF of each terminal row (tail xyz, tip
+    /// xyz, θ).
+    ends: [Option<(usize, [usize; 7])>; 2],
+    /// Per end: (free rod DOF, its local index) structurally coupled to that end's terminal
+    /// DOFs.
+    free_terminal: [Vec<(usize, usize)>; 2],
+    /// Whether the two ends' terminal DOFs are coupled (only for very short segments).
+    ends_coupled: bool,
 }
 
 impl SegmentMap {
@@ -366,6 +385,7 @@ impl Linkage {
                 })
                 .collect::<Result<_, _>>()?;
             m.entries = entries;
+            m.plan = pull_back_plan(m);
         }
         let mut joint_block_slots = Vec::with_capacity(nj);
         for &o in &layout.joint_offset {
@@ -891,7 +911,57 @@ fn segment_map(seg: &Segment, si: usize, layout: &DofLayout) -> SegmentMap {
         slots: Vec::new(),
         rod_row_ptr: Vec::new(),
         rod_cols: Vec::new(),
+        plan: PullBackPlan::default(),
     }
+}
+
+/// Builds the pull-back plan of a segment from its roles and the rod's structural entries.
+fn pull_back_plan(m: &SegmentMap) -> PullBackPlan {
+    let nr = m.rod_dofs.len();
+    let nl = m.num_local();
+    let mut plan = PullBackPlan::default();
+    let mut rows = [[usize::MAX; 7]; 2];
+    for (r, role) in m.rod_dofs.iter().enumerate() {
+        if let RodDof::Terminal(e, row) = *role {
+            rows[e][row] = r;
+        }
+    }
+    for e in 0..2 {
+        if let Some(base) = m.end_base[e] {
+            if rows[e].iter().all(|&r| r != usize::MAX) {
+                plan.ends[e] = Some((base, rows[e]));
+            }
+        }
+    }
+    let mut coupled = [vec![false; nr], vec![false; nr]];
+    for i in 0..nr {
+        for &j in &m.rod_cols[m.rod_row_ptr[i]..m.rod_row_ptr[i + 1]] {
+            let j = j as usize;
+            match (m.rod_dofs[i], m.rod_dofs[j]) {
+                (RodDof::Free(a), RodDof::Free(b)) => {
+                    plan.free_free.push(((i * nr + j) as u32, (a * nl + b) as u32));
+                }
+                (RodDof::Free(_), RodDof::Terminal(e, _)) => coupled[e][i] = true,
+                (RodDof::Terminal(e, _), RodDof::Terminal(f, _)) if e != f => {
+                    plan.ends_coupled = true;
+                }
+                _ => {}
+            }
+        }
+    }
+    for e in 0..2 {
+        if plan.ends[e].is_none() {
+            continue;
+        }
+        plan.free_terminal[e] = (0..nr)
+            .filter(|&i| coupled[e][i])
+            .filter_map(|i| match m.rod_dofs[i] {
+                RodDof::Free(a) => Some((i, a)),
+                RodDof::Terminal(..) => None,
+            })
+            .collect();
+    }
+    plan
 }
 
 /// Structural nonzeros of a segment's local Hessian: `Jᵀ H J` with the rod's emitted entry
@@ -1114,9 +1184,10 @@ fn gather_local(local: &[f64], m: &SegmentMap, out: &mut [f64]) {
 }
 
 /// `H_loc = Jᵀ H_rod J (+ Σ_r g_r ∂²v_r if `rod_grad` is given)` from `rod_hess` (dense,
-/// row-major) into `lh` (dense, zeroed by the caller), visiting only the rod's structural entries
-/// (`m.rod_row_ptr`/`m.rod_cols`, a banded set): free–free entries map by the identity, entries
-/// touching a terminal DOF through that end's 9-column Jacobian row.
+/// row-major) into `lh` (dense, zeroed by the caller), following the segment's
+/// [`PullBackPlan`]: free–free entries map by the identity, a free row coupled to an end goes
+/// through that end's 7 × 9 terminal Jacobian (written to both triangles), and each end's
+/// terminal block becomes `J_eᵀ H_ee J_e`.
 fn pull_back_hessian(
     rod_hess: &[f64],
     lh: &mut [f64],
@@ -1126,72 +1197,82 @@ fn pull_back_hessian(
     nr: usize,
 ) {
     let nl = m.num_local();
-    let jac_row = |e: usize, row: usize| -> Option<(usize, &[f64; JOINT_COLS])> {
-        match (m.end_base[e], &terminal[e]) {
-            (Some(base), Some(td)) => Some((base, &td.jac[row])),
+    let plan = &m.plan;
+    for &(r, l) in &plan.free_free {
+        lh[l as usize] += rod_hess[r as usize];
+    }
+    let ends: [Option<(usize, &[usize; 7], &TerminalDerivatives)>; 2] =
+        std::array::from_fn(|e| match (&plan.ends[e], &terminal[e]) {
+            (Some((base, rows)), Some(td)) => Some((*base, rows, td)),
             _ => None,
+        });
+    for (e, end) in ends.iter().enumerate() {
+        let Some((base, rows, td)) = end else {
+            continue;
+        };
+        for &(i, a) in &plan.free_terminal[e] {
+            let hrow = &rod_hess[i * nr..(i + 1) * nr];
+            let mut v = [0.0f64; JOINT_COLS];
+            for (t, &r) in rows.iter().enumerate() {
+                let h = hrow[r];
+                if h != 0.0 {
+                    for c in 0..JOINT_COLS {
+                        v[c] += h * td.jac[t][c];
+                    }
+                }
+            }
+            let row = &mut lh[a * nl + base..a * nl + base + JOINT_COLS];
+            for c in 0..JOINT_COLS {
+                row[c] += v[c];
+            }
+            for c in 0..JOINT_COLS {
+                lh[(base + c) * nl + a] += v[c];
+            }
+        }
+    }
+    // Terminal–terminal blocks J_eᵀ H_ef J_f.
+    let block = |e: usize, f: usize, lh: &mut [f64]| {
+        let (Some((be, re, te)), Some((bf, rf, tf))) = (ends[e], ends[f]) else {
+            return;
+        };
+        // hj[t][d] = Σ_u H[T_e t][T_f u] J_f[u][d]
+        let mut hj = [[0.0f64; JOINT_COLS]; 7];
+        for (t, &rt) in re.iter().enumerate() {
+            let hrow = &rod_hess[rt * nr..(rt + 1) * nr];
+            for (u, &ru) in rf.iter().enumerate() {
+                let h = hrow[ru];
+                if h != 0.0 {
+                    for d in 0..JOINT_COLS {
+                        hj[t][d] += h * tf.jac[u][d];
+                    }
+                }
+            }
+        }
+        for c in 0..JOINT_COLS {
+            let mut out = [0.0f64; JOINT_COLS];
+            for t in 0..7 {
+                let j = te.jac[t][c];
+                if j != 0.0 {
+                    for d in 0..JOINT_COLS {
+                        out[d] += j * hj[t][d];
+                    }
+                }
+            }
+            let row = &mut lh[(be + c) * nl + bf..(be + c) * nl + bf + JOINT_COLS];
+            for d in 0..JOINT_COLS {
+                row[d] += out[d];
+            }
+            if e != f {
+                for d in 0..JOINT_COLS {
+                    lh[(bf + d) * nl + be + c] += out[d];
+                }
+            }
         }
     };
-    for i in 0..nr {
-        let hrow = &rod_hess[i * nr..(i + 1) * nr];
-        let cols = &m.rod_cols[m.rod_row_ptr[i]..m.rod_row_ptr[i + 1]];
-        match m.rod_dofs[i] {
-            RodDof::Free(a) => {
-                for &j in cols {
-                    let h = hrow[j as usize];
-                    match m.rod_dofs[j as usize] {
-                        RodDof::Free(b) => lh[a * nl + b] += h,
-                        RodDof::Terminal(e, row) => {
-                            if let Some((base, jr)) = jac_row(e, row) {
-                                let dst = &mut lh[a * nl + base..a * nl + base + JOINT_COLS];
-                                for c in 0..JOINT_COLS {
-                                    dst[c] += h * jr[c];
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-            RodDof::Terminal(ei, rowi) => {
-                let Some((base_i, ji)) = jac_row(ei, rowi) else {
-                    continue;
-                };
-                // acc[e][d] = Σ_{j terminal of end e} H[i][j] J_j[d]
-                let mut acc = [[0.0f64; JOINT_COLS]; 2];
-                for &j in cols {
-                    let h = hrow[j as usize];
-                    match m.rod_dofs[j as usize] {
-                        RodDof::Free(b) => {
-                            for c in 0..JOINT_COLS {
-                                lh[(base_i + c) * nl + b] += ji[c] * h;
-                            }
-                        }
-                        RodDof::Terminal(e, row) => {
-                            if let Some((_, jr)) = jac_row(e, row) {
-                                for d in 0..JOINT_COLS {
-                                    acc[e][d] += h * jr[d];
-                                }
-                            }
-                        }
-                    }
-                }
-                for (e, acc_e) in acc.iter().enumerate() {
-                    let Some(base_e) = m.end_base[e] else {
-                        continue;
-                    };
-                    for c in 0..JOINT_COLS {
-                        if ji[c] == 0.0 {
-                            continue;
-                        }
-                        let dst = &mut lh
-                            [(base_i + c) * nl + base_e..(base_i + c) * nl + base_e + JOINT_COLS];
-                        for d in 0..JOINT_COLS {
-                            dst[d] += ji[c] * acc_e[d];
-                        }
-                    }
-                }
-            }
-        }
+    block(0, 0, lh);
+    block(1, 1, lh);
+    if plan.ends_coupled {
+        block(0, 1, lh);
     }
     if let Some(rod_grad) = rod_grad {
         for (r, role) in m.rod_dofs.iter().enumerate() {
