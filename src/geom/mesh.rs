@@ -388,8 +388,20 @@ impl ClosestPointTree {
     /// Exact closest point of the mesh to `p`; identical (bit for bit, including the face chosen
     /// among exact ties: the smallest index) to [`TriMesh::closest_point_brute_force`].
     pub fn closest_point(&self, p: &Vector3<f64>) -> MeshClosestPoint {
+        self.closest_point_near(p, None)
+    }
+
+    /// [`Self::closest_point`] starting from face `hint` (e.g. the query's closest face at a
+    /// nearby earlier position): its distance prunes the tree from the start. The result is
+    /// the same as without the hint (same minimum and tie rule).
+    pub fn closest_point_near(&self, p: &Vector3<f64>, hint: Option<usize>) -> MeshClosestPoint {
         let mut best: Option<MeshClosestPoint> = None;
         let mut best_d = f64::INFINITY;
+        if let Some(f) = hint.filter(|&f| f < self.mesh.faces().len()) {
+            let c = self.mesh.closest_point_on_face(f, p);
+            best_d = c.squared_distance;
+            best = Some(c);
+        }
         let mut stack = [0u32; STACK];
         let mut top = 1usize;
         while top > 0 {

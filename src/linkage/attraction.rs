@@ -83,7 +83,7 @@ impl Attraction {
         self.closest
             .par_iter_mut()
             .zip(positions.par_iter())
-            .for_each(|(c, p)| *c = tree.closest_point(p));
+            .for_each(|(c, p)| *c = tree.closest_point_near(p, Some(c.face)));
     }
 
     /// Current closest points.
