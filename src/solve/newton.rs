@@ -273,10 +273,10 @@ pub struct IterationInfo {
 
 /// Rayleigh quotients within this fraction of `s = ‖H‖/‖M‖` of zero are null modes (rigid
 /// motions, round-off), not negative curvature: stepping along them cannot lower the energy.
-const NC_NULL_REL: f64 = 1e-13;
+const NC_NULL_REL: f64 = 1e-10;
 
-/// A step with a negative-curvature component is doubled at most this many times while the
-/// energy decreases (up to 64× the §7.4 displacement of 10⁻²·L_char).
+/// A step on an indefinite Hessian is doubled at most this many times while the energy
+/// decreases (up to 64× its Newton length).
 const NC_MAX_EXPANSIONS: usize = 6;
 
 /// Symbolic data tied to one (pattern, fixed set) pair.
@@ -741,9 +741,10 @@ impl NewtonSolver {
             // 8. Line search with bounds; gradient-descent fallbacks.
             let t0 = Instant::now();
             let mut gd_step = false;
-            // A step along negative curvature has no natural length (the quadratic model is
-            // unbounded below): let it grow while the energy keeps falling.
-            let mut accepted = self.line_search(problem, e, opts, nc);
+            // On an indefinite Hessian (τ > 0) the step has no natural length along the
+            // negative curvature (the quadratic model is unbounded below there): let it grow
+            // while the energy keeps falling.
+            let mut accepted = self.line_search(problem, e, opts, tau > 0.0);
             if accepted.is_none() && consecutive_gd < opts.gd_fallbacks {
                 let ws = &mut self.ws;
                 for (d, g) in ws.d_sub.iter_mut().zip(&ws.g_sub) {

@@ -91,6 +91,9 @@ pub enum DeployError {
     },
 }
 
+/// Floor of the persistent Hessian shift `β` in deployment solves (see [`deploy`]).
+const DEPLOY_SHIFT_FLOOR: f64 = 1e-13;
+
 /// Deploys `linkage` (normally a flat state) to `opts.target_angle`. `observer` sees every
 /// continuation record as it is produced.
 pub fn deploy(
@@ -151,13 +154,21 @@ pub fn deploy(
     // under-constrained after a few shifted iterations. Fixed variables remove the rigid
     // motions here, so a genuine null space cannot occur; the iteration cap still bounds it.
     let patience = |niter: usize| niter.max(1);
+    // Shift floor 1e−13 instead of the reference's 1e−10 (our choice): just past a buckling
+    // bifurcation the reduced Hessian has a negative eigenvalue far below 1e−10·s, and with the
+    // shift pinned at the floor each Newton step grows the buckling mode by only ~8 %
+    // (flower01: 399 iterations in one step). A lower floor lets the shift settle just above
+    // that eigenvalue, where the growth per step is large, while the branch taken is the one the
+    // state already leans to (the reference's). 1e−13·s is still far above round-off.
     let step_newton = NewtonOptions {
+        beta_min: DEPLOY_SHIFT_FLOOR,
         grad_tol: opts.grad_tol,
         niter: opts.newton_iters_per_step,
         under_constrained_patience: patience(opts.newton_iters_per_step),
         ..NewtonOptions::default()
     };
     let final_newton = NewtonOptions {
+        beta_min: DEPLOY_SHIFT_FLOOR,
         grad_tol: opts.grad_tol_final,
         niter: opts.newton_iters_final,
         under_constrained_patience: patience(opts.newton_iters_final),
