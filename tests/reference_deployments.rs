@@ -79,7 +79,9 @@ fn reproduce(model: &str, attract: bool) {
     let mut last = None;
     for _ in 0..3 {
         let linkage = Linkage::from_reference(&flat).unwrap();
-        let result = deploy(linkage, &opts, &mut |_| {}).unwrap();
+        // On a rayon worker, as the CLI runs a job: the deployment's parallel loops then do
+        // not hand their work to the pool and sleep.
+        let result = rayon::scope(|_| deploy(linkage, &opts, &mut |_| {})).unwrap();
         times.push(result.wall_time_s);
         last = Some(result);
     }
@@ -95,6 +97,20 @@ fn reproduce(model: &str, attract: bool) {
     let e = result.elastic_energy.total();
     let t = median(times);
     let max_per_step = result.steps.iter().map(|s| s.iterations).max().unwrap_or(0);
+    let per_step: Vec<String> = result
+        .steps
+        .iter()
+        .map(|s| s.iterations.to_string())
+        .collect();
+    let peer_per_step: Vec<String> = peer["runs"][mode]["newton_iters_per_step"]
+        .as_array()
+        .map(|a| a.iter().map(|v| v.to_string()).collect())
+        .unwrap_or_default();
+    println!(
+        "iterations per step {model}: ours {} | reference {}",
+        per_step.join(" "),
+        peer_per_step.join(" ")
+    );
     println!(
         "| {model} | {} | {:.4} | {:.4} | {:.10} | {:.2e} | {} ({}) | {} | {:.3} | {:.2} | {:.1}× |",
         if attract { "attracted" } else { "pinned" },
