@@ -331,14 +331,14 @@ mod tests {
             .join(p)
     }
 
-    /// VALIDATION.md §6: deploy dome02's flat state to the stored deployed mean angle in 30
-    /// steps (pinned mode, gradTol 1e−5) and compare with the stored deployed state after a
-    /// rigid alignment. Acceptance (issue): joints within 0.3 % of the joint bbox diagonal,
-    /// energy within 0.5 %; VALIDATION §6.3 aims at 0.05 % and 1e−4.
-    #[test]
-    fn dome02_pinned_deployment_matches_the_reference() {
-        let flat = read_reference_linkage(&data("dome02/flat_initial.json.gz")).unwrap();
-        let deployed = read_reference_linkage(&data("dome02/deployed_initial.json.gz")).unwrap();
+    /// Deploys `model`'s stored flat state to its stored deployed mean angle with the issue's
+    /// reference settings (30 steps, pinned, gradTol 1e−5) and returns the result with its
+    /// comparison against the stored deployed state (see [`compare_with_stored`]).
+    fn deploy_reference_pinned(model: &str) -> (DeployResult, (f64, f64, f64)) {
+        let flat =
+            read_reference_linkage(&data(&format!("{model}/flat_initial.json.gz"))).unwrap();
+        let deployed =
+            read_reference_linkage(&data(&format!("{model}/deployed_initial.json.gz"))).unwrap();
         let target = deployed
             .derived
             .as_ref()
@@ -359,7 +359,7 @@ mod tests {
         let result = deploy(linkage, &opts, &mut |r| {
             records += 1;
             println!(
-                "step {:2}: {:3} its, {:2} factorisations, phases {:?}, {:.1} ms",
+                "{model} step {:2}: {:3} its, {:2} factorisations, phases {:?}, {:.1} ms",
                 r.step,
                 r.iterations,
                 r.factorizations,
@@ -370,16 +370,34 @@ mod tests {
         .unwrap();
         assert_eq!(records, 31);
         assert!((result.average_angle - target).abs() < 1e-12);
-        let (max, rms, e_rel) = compare_with_stored(&result, &deployed);
+        let cmp = compare_with_stored(&result, &deployed);
         println!(
-            "dome02 pinned: {} Newton iterations, {:.3} s, joints max {:.5}% rms {:.5}% of bbox, energy {:.10} (rel. diff {:.2e})",
+            "{model} pinned: {} Newton iterations, {:.3} s, joints max {:.5}% rms {:.5}% of bbox, energy {:.10} (rel. diff {:.2e})",
             result.newton_iterations,
             result.wall_time_s,
-            100.0 * max,
-            100.0 * rms,
+            100.0 * cmp.0,
+            100.0 * cmp.1,
             result.elastic_energy.total(),
-            e_rel
+            cmp.2
         );
+        (result, cmp)
+    }
+
+    /// VALIDATION.md §6 / issue 4: dome02's flat state deployed to the stored mean angle is
+    /// within 0.3 % (joints, of the bbox diagonal, after Kabsch) and 0.5 % (elastic energy) of
+    /// the stored deployed state. Measured: 0.0021 % and 1.5e−7.
+    #[test]
+    fn dome02_pinned_deployment_matches_the_reference() {
+        let (_, (max, _, e_rel)) = deploy_reference_pinned("dome02");
+        assert!(max < 0.003, "max deviation {max}");
+        assert!(e_rel < 0.005, "energy {e_rel}");
+    }
+
+    /// The same for shell02 (buckles out of plane between steps 7 and 9). Measured: 0.083 %
+    /// and 2.7e−6.
+    #[test]
+    fn shell02_pinned_deployment_matches_the_reference() {
+        let (_, (max, _, e_rel)) = deploy_reference_pinned("shell02");
         assert!(max < 0.003, "max deviation {max}");
         assert!(e_rel < 0.005, "energy {e_rel}");
     }
