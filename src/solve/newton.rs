@@ -872,9 +872,7 @@ impl NewtonSolver {
         // Shift schedule: τ = 0, then max(4τ, β) until the factorisation succeeds.
         let mut tau = 0.0_f64;
         let outcome = loop {
-            if tau == 0.0 {
-                ws.a_sub.copy_from_slice(&ws.h_sub);
-            } else {
+            if tau > 0.0 {
                 if !self.metric_current {
                     let t1 = Instant::now();
                     ws.m_full.fill(0.0);
@@ -930,7 +928,8 @@ impl NewtonSolver {
             }
             report.factorizations += 1;
             let t3 = Instant::now();
-            let result = st.chol.factorize(sp, &ws.a_sub, opts.min_pivot_rel);
+            let values = if tau == 0.0 { &ws.h_sub } else { &ws.a_sub };
+            let result = st.chol.factorize(sp, values, opts.min_pivot_rel);
             report.timings.factorization += t3.elapsed();
             match result {
                 Ok(()) => break Ok(tau),

@@ -23,7 +23,7 @@ use faer::sparse::linalg::cholesky::{
     SymbolicCholeskyRaw, SymmetricOrdering,
 };
 use faer::sparse::linalg::SupernodalThreshold;
-use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
 /// Errors of the sparse layer.
@@ -338,10 +338,10 @@ pub struct CholeskyOptions {
 /// flower01 deployment). Storing the kernel's triangle here makes that a plain scatter.
 #[derive(Debug)]
 struct Permuted {
-    /// Which triangle `col_ptr`/`row_idx` hold.
+    /// Which triangle `structure` holds.
     side: Side,
-    col_ptr: Vec<usize>,
-    row_idx: Vec<usize>,
+    /// The renumbered structure, checked by faer once (a per-factorisation check costs 1 %).
+    structure: SymbolicSparseColMat<usize>,
     /// New index of every original variable.
     new_of: Vec<usize>,
     /// Slot in the renumbered storage of every original slot.
@@ -389,8 +389,7 @@ impl Permuted {
             side,
             values: vec![0.0; row_idx.len()],
             rhs: vec![0.0; n],
-            col_ptr,
-            row_idx,
+            structure: SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx),
             new_of,
             slot_map,
         })
@@ -399,9 +398,10 @@ impl Permuted {
     /// The renumbered pattern as an upper triangle (for the symbolic analysis).
     fn upper_pattern(&self) -> Result<SymmetricPattern, SparseError> {
         let n = self.rhs.len();
-        let mut entries = Vec::with_capacity(self.row_idx.len());
+        let st = self.structure.as_ref();
+        let mut entries = Vec::with_capacity(st.row_idx().len());
         for c in 0..n {
-            for &r in &self.row_idx[self.col_ptr[c]..self.col_ptr[c + 1]] {
+            for &r in st.row_idx_of_col_raw(c) {
                 entries.push((r, c));
             }
         }
@@ -623,14 +623,7 @@ impl SparseCholesky {
                 for (&s, &v) in p.slot_map.iter().zip(values) {
                     p.values[s] = v;
                 }
-                let sym = SymbolicSparseColMatRef::new_checked(
-                    self.n,
-                    self.n,
-                    &p.col_ptr,
-                    None,
-                    &p.row_idx,
-                );
-                (SparseColMatRef::new(sym, &p.values), p.side)
+                (SparseColMatRef::new(p.structure.as_ref(), &p.values), p.side)
             }
         };
         let stack = MemStack::new(&mut self.scratch);
