@@ -8,6 +8,9 @@ use super::average_angle::AverageAngleMap;
 use super::dofs::DofLayout;
 use crate::solve::{SparseError, SymmetricPattern};
 
+/// Target slots per parallel task of [`AverageAngleSystem::transform_matrix`].
+const TRANSFORM_CHUNK: usize = 1 << 14;
+
 /// The average-angle change of variables of one linkage.
 #[derive(Clone, Debug)]
 pub struct AverageAngleSystem {
@@ -18,6 +21,9 @@ pub struct AverageAngleSystem {
     actuated_pos: Vec<usize>,
     pattern: SymmetricPattern,
     transfers: Vec<(usize, usize, f64)>,
+    /// `transfers[chunk_start[c]..chunk_start[c + 1]]` are the transfers into target slots
+    /// `c·TRANSFORM_CHUNK..(c + 1)·TRANSFORM_CHUNK` (they are sorted by target).
+    chunk_start: Vec<usize>,
     scratch: Vec<f64>,
     gathered: Vec<f64>,
 }
@@ -101,12 +107,17 @@ impl AverageAngleSystem {
             }
         }
         merged.retain(|t| t.2 != 0.0);
+        let chunks = pat.nnz().div_ceil(TRANSFORM_CHUNK);
+        let chunk_start = (0..=chunks)
+            .map(|c| merged.partition_point(|t| t.1 < c * TRANSFORM_CHUNK))
+            .collect();
         Some(Ok(AverageAngleSystem {
             map,
             alpha_slots,
             actuated_pos,
             pattern: pat,
             transfers: merged,
+            chunk_start,
             scratch: vec![0.0; na],
             gathered: vec![0.0; na],
         }))
@@ -164,11 +175,21 @@ impl AverageAngleSystem {
     }
 
     /// `AᵀHA` values (pattern [`Self::pattern`]) from joint-angle values; `out` overwritten.
+    ///
+    /// Parallel over fixed chunks of target slots, each summed in the same order whatever the
+    /// number of threads.
     pub fn transform_matrix(&self, values: &[f64], out: &mut [f64]) {
-        out.fill(0.0);
-        for &(s, d, w) in &self.transfers {
-            out[d] += w * values[s];
-        }
+        use rayon::prelude::*;
+        out.par_chunks_mut(TRANSFORM_CHUNK)
+            .enumerate()
+            .for_each(|(c, chunk)| {
+                chunk.fill(0.0);
+                let base = c * TRANSFORM_CHUNK;
+                let range = self.chunk_start[c]..self.chunk_start[c + 1];
+                for &(s, d, w) in &self.transfers[range] {
+                    chunk[d - base] += w * values[s];
+                }
+            });
     }
 
     /// Whether global DOF `i` is an actuated α slot.

@@ -275,10 +275,19 @@ impl SubPattern {
     }
 
     /// Copies the values of the kept entries from the full value array.
+    ///
+    /// Parallel in chunks for large patterns (a plain gather: the result does not depend on
+    /// the number of threads).
     pub fn gather_values(&self, full: &[f64], sub: &mut [f64]) {
-        for (dst, &s) in sub.iter_mut().zip(&self.src_slots) {
-            *dst = full[s];
-        }
+        use rayon::prelude::*;
+        const CHUNK: usize = 1 << 14;
+        sub.par_chunks_mut(CHUNK)
+            .zip(self.src_slots.par_chunks(CHUNK))
+            .for_each(|(dst, src)| {
+                for (d, &s) in dst.iter_mut().zip(src) {
+                    *d = full[s];
+                }
+            });
     }
 
     /// Restricts a full vector to the kept variables.
