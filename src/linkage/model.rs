@@ -213,6 +213,12 @@ pub struct Linkage {
     /// Newton iteration share them; `set_dofs` and source-frame updates invalidate them.
     terminal_current: bool,
     pattern: SymmetricPattern,
+    /// For every slot of `pattern`, the per-segment local entries summed into it, as
+    /// `(segment, entry)` in segment order: `slot_sources[slot_source_ptr[q]..slot_source_ptr[q + 1]]`.
+    /// Summing by slot (a gather) runs in parallel and adds in the same order as a sequential
+    /// pass over the segments.
+    slot_source_ptr: Vec<usize>,
+    slot_sources: Vec<(u32, u32)>,
     /// Slots of each joint's 9 × 9 block (upper entries `(a, b)`, `a ≤ b` in joint-local
     /// order), used by the barrier and by attraction terms.
     joint_block_slots: Vec<[[usize; JOINT_DOFS]; JOINT_DOFS]>,
@@ -387,6 +393,7 @@ impl Linkage {
             m.entries = entries;
             m.plan = pull_back_plan(m);
         }
+        let (slot_source_ptr, slot_sources) = slot_sources_of(&maps, pattern.nnz());
         let mut joint_block_slots = Vec::with_capacity(nj);
         for &o in &layout.joint_offset {
             let mut blk = [[0usize; JOINT_DOFS]; JOINT_DOFS];
@@ -428,6 +435,8 @@ impl Linkage {
             work,
             joint_duals: joint_duals_v,
             terminal_current: false,
+            slot_source_ptr,
+            slot_sources,
             pattern,
             joint_block_slots,
         };
@@ -641,11 +650,32 @@ impl Linkage {
         check_len("hessian values", self.pattern.nnz(), values.len())?;
         self.evaluate_segments(true);
         g.fill(0.0);
-        values.fill(0.0);
         Ok(self.reduce(g, Some(values)))
     }
 
-    /// Sequential, fixed-order sum of the per-segment buffers plus the joint barrier.
+    /// Overwrites `values` (pattern slots) with the sums of the segments' local values.
+    fn sum_local_values(&self, values: &mut [f64]) {
+        const CHUNK: usize = 1 << 14;
+        let work = &self.work;
+        values
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(c, chunk)| {
+                for (i, v) in chunk.iter_mut().enumerate() {
+                    let q = c * CHUNK + i;
+                    let mut sum = 0.0;
+                    for &(seg, k) in
+                        &self.slot_sources[self.slot_source_ptr[q]..self.slot_source_ptr[q + 1]]
+                    {
+                        sum += work[seg as usize].local_vals[k as usize];
+                    }
+                    *v = sum;
+                }
+            });
+    }
+
+    /// Fixed-order sum of the per-segment buffers plus the joint barrier (`values`, if given,
+    /// is overwritten).
     fn reduce(&self, g: &mut [f64], mut values: Option<&mut [f64]>) -> f64 {
         let mut energy = EnergyBreakdown::default();
         for (w, m) in self.work.iter().zip(&self.maps) {
@@ -655,11 +685,9 @@ impl Linkage {
             for (a, &gi) in m.local_to_global.iter().enumerate() {
                 g[gi] += w.local_grad[a];
             }
-            if let Some(v) = values.as_deref_mut() {
-                for (&val, &slot) in w.local_vals.iter().zip(&m.slots) {
-                    v[slot] += val;
-                }
-            }
+        }
+        if let Some(v) = values.as_deref_mut() {
+            self.sum_local_values(v);
         }
         for (j, joint) in self.joints.iter().enumerate() {
             let (e, d, dd) = joint_angle_barrier(joint.alpha);
@@ -700,12 +728,7 @@ impl Linkage {
                     gather_local(local, m, &mut w.local_vals);
                 });
             });
-        values.fill(0.0);
-        for (w, m) in self.work.iter().zip(&self.maps) {
-            for (&val, &slot) in w.local_vals.iter().zip(&m.slots) {
-                values[slot] += val;
-            }
-        }
+        self.sum_local_values(values);
         Ok(())
     }
 
@@ -804,6 +827,29 @@ impl Linkage {
         let x = self.dofs.clone();
         self.set_dofs(&x)
     }
+}
+
+/// The per-slot source lists of [`Linkage::sum_local_values`] (counting sort by slot, stable in
+/// segment and entry order).
+fn slot_sources_of(maps: &[SegmentMap], nnz: usize) -> (Vec<usize>, Vec<(u32, u32)>) {
+    let mut ptr = vec![0usize; nnz + 1];
+    for m in maps {
+        for &q in &m.slots {
+            ptr[q + 1] += 1;
+        }
+    }
+    for q in 0..nnz {
+        ptr[q + 1] += ptr[q];
+    }
+    let mut next = ptr.clone();
+    let mut sources = vec![(0u32, 0u32); ptr[nnz]];
+    for (si, m) in maps.iter().enumerate() {
+        for (k, &q) in m.slots.iter().enumerate() {
+            sources[next[q]] = (si as u32, k as u32);
+            next[q] += 1;
+        }
+    }
+    (ptr, sources)
 }
 
 /// Builds one segment rod from its stored record.
