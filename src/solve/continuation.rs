@@ -69,7 +69,17 @@ pub struct ContinuationReport {
     pub wall_time_s: f64,
 }
 
-fn gradient_component<P: Problem + ?Sized>(problem: &mut P, index: usize, g: &mut [f64]) -> f64 {
+/// Component `index` of the gradient at the problem's current state: from the solver's last
+/// evaluation when it was made there, else computed.
+fn gradient_component<P: Problem + ?Sized>(
+    problem: &mut P,
+    solver: &NewtonSolver,
+    index: usize,
+    g: &mut [f64],
+) -> f64 {
+    if let Some(last) = solver.final_gradient() {
+        return last[index];
+    }
     g.fill(0.0);
     problem.gradient(g);
     g[index]
@@ -79,6 +89,7 @@ fn gradient_component<P: Problem + ?Sized>(problem: &mut P, index: usize, g: &mu
 #[allow(clippy::too_many_arguments)]
 fn record<P: Problem + ?Sized>(
     problem: &mut P,
+    solver: &NewtonSolver,
     control: usize,
     g: &mut [f64],
     step: usize,
@@ -92,7 +103,7 @@ fn record<P: Problem + ?Sized>(
         step,
         control: problem.vars()[control],
         energy: rep.energy,
-        torque: gradient_component(problem, control, g),
+        torque: gradient_component(problem, solver, control, g),
         iterations,
         free_gradient_norm: rep.free_gradient_norm,
         status: rep.status,
@@ -198,7 +209,8 @@ pub fn continue_to<P: Problem + ?Sized>(
             if !ok {
                 report.total_iterations += iterations;
                 let record = record(
-                    problem, control, &mut g, step, &final_rep, iterations, predicted, halved, t,
+                    problem, solver, control, &mut g, step, &final_rep, iterations, predicted,
+                    halved, t,
                 );
                 observer(&record);
                 report.steps.push(record);
@@ -213,7 +225,8 @@ pub fn continue_to<P: Problem + ?Sized>(
         }
         report.total_iterations += iterations;
         let record = record(
-            problem, control, &mut g, step, &final_rep, iterations, predicted, halved, t,
+            problem, solver, control, &mut g, step, &final_rep, iterations, predicted, halved,
+            t,
         );
         observer(&record);
         report.steps.push(record);
@@ -226,6 +239,7 @@ pub fn continue_to<P: Problem + ?Sized>(
     report.total_iterations += rep.iterations;
     let record = record(
         problem,
+        solver,
         control,
         &mut g,
         steps + 1,

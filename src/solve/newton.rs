@@ -330,6 +330,8 @@ pub struct NewtonSolver {
     norm_scale: Option<(f64, f64)>,
     /// Whether `ws.m_sub` holds the metric at the state of the current factorisation.
     metric_current: bool,
+    /// Whether `ws.g` is the gradient at the problem's current state.
+    gradient_current: bool,
 }
 
 /// Numerical failure inside an iteration that ends the solve with a status.
@@ -368,6 +370,13 @@ impl NewtonSolver {
         self.last_shift
     }
 
+    /// The full gradient at the state where the last solve stopped, when that solve evaluated
+    /// it there (every stop except an all-fixed problem or an error). Saves a gradient pass to
+    /// callers that need, e.g., the torque `∂E/∂ᾱ` at the equilibrium.
+    pub fn final_gradient(&self) -> Option<&[f64]> {
+        self.gradient_current.then_some(self.ws.g.as_slice())
+    }
+
     /// Minimises `problem` over the variables not listed in `fixed`, starting at its current
     /// variables; the problem is left at the final state.
     pub fn solve<P: Problem + ?Sized>(
@@ -403,6 +412,7 @@ impl NewtonSolver {
         };
         report.timings.symbolic = self.prepare(problem, fixed)?;
         self.last_shift = None;
+        self.gradient_current = false;
         let outcome = self.run(problem, opts, &mut report, observer);
         report.timings.total = t_total.elapsed();
         match outcome {
@@ -668,6 +678,7 @@ impl NewtonSolver {
             // 2. Energy and free gradient.
             self.ws.g.fill(0.0);
             let e = problem.energy_gradient(&mut self.ws.g);
+            self.gradient_current = true;
             report.energy = e;
             if !e.is_finite() || self.ws.g.iter().any(|v| !v.is_finite()) {
                 report.free_gradient_norm = f64::NAN;
@@ -756,7 +767,10 @@ impl NewtonSolver {
             }
             report.timings.line_search += t0.elapsed();
             let (alpha, e_new) = match accepted {
-                Some(step) => step,
+                Some(step) => {
+                    self.gradient_current = false;
+                    step
+                }
                 // Below the gradient tolerance no descent is measurable in round-off (e.g.
                 // E ≈ 0 at a relaxed but unpinned state): keep the point and let the
                 // small-gradient-with-shift counter decide (UnderConstrained), instead of
