@@ -985,7 +985,8 @@ fn pull_back_plan(m: &SegmentMap) -> PullBackPlan {
             let j = j as usize;
             match (m.rod_dofs[i], m.rod_dofs[j]) {
                 (RodDof::Free(a), RodDof::Free(b)) => {
-                    plan.free_free.push(((i * nr + j) as u32, (a * nl + b) as u32));
+                    plan.free_free
+                        .push(((i * nr + j) as u32, (a * nl + b) as u32));
                 }
                 (RodDof::Free(_), RodDof::Terminal(e, _)) => coupled[e][i] = true,
                 (RodDof::Terminal(e, _), RodDof::Terminal(f, _)) if e != f => {

@@ -415,8 +415,10 @@ mod tests {
     }
 }
 
-/// Timings of the pieces of one Newton iteration on the reference deployed states (release
-/// build: `cargo test --release --lib iteration_costs -- --ignored --nocapture`).
+/// Timings of the pieces of one Newton iteration on the reference deployed states, and of the
+/// factorisation kinds and patterns the solver could use (release build:
+/// `cargo test --release --lib iteration_costs -- --ignored --nocapture`). Each piece is
+/// repeated at one state: cache-warm numbers, a lower bound of the in-loop costs.
 #[cfg(test)]
 mod iteration_costs {
     use super::*;
@@ -438,9 +440,38 @@ mod iteration_costs {
         t[reps / 2]
     }
 
+    /// Analyses `sp` with `kind`, makes `a` positive definite with a metric shift if needed
+    /// (the stored states are near, not at, our equilibria), and returns the factor's stored
+    /// values and the median numeric factorisation and solve times.
+    fn factor_costs(
+        sp: &SymmetricPattern,
+        a: &mut [f64],
+        m: &[f64],
+        kind: FactorKind,
+        reps: usize,
+    ) -> (usize, f64, f64) {
+        let opts = CholeskyOptions {
+            ordering: FillOrdering::Amd,
+            kind,
+        };
+        let mut chol = SparseCholesky::analyze_with(sp, &opts).unwrap();
+        let mut shift = 0.0;
+        while chol.factorize(sp, a, 1e-14).is_err() {
+            shift = if shift == 0.0 { 1e-8 } else { 4.0 * shift };
+            for (v, mv) in a.iter_mut().zip(m) {
+                *v += shift * mv;
+            }
+        }
+        let t_factor = median_ms(reps, || chol.factorize(sp, a, 1e-14).unwrap());
+        let mut rhs = vec![1.0; sp.n()];
+        let t_solve = median_ms(reps, || chol.solve_in_place(&mut rhs).unwrap());
+        (chol.factor_nnz(), t_factor, t_solve)
+    }
+
     #[test]
     #[ignore = "timing report"]
     fn iteration_costs_on_deployed_states() {
+        let reps = 11;
         for model in ["dome02", "shell02", "torus_symmetric", "flower01"] {
             let (_, l) = load(model, "deployed_initial");
             let mut p = LinkageProblem::new(l, &[], None).unwrap();
@@ -451,58 +482,53 @@ mod iteration_costs {
             let mut g = vec![0.0; n];
             let mut h = vec![0.0; pat.nnz()];
             let mut m = vec![0.0; pat.nnz()];
-            let reps = 11;
             let t_set = median_ms(reps, || p.set_vars(&x));
             let t_energy = median_ms(reps, || {
                 std::hint::black_box(p.energy());
             });
             let t_grad = median_ms(reps, || p.gradient(&mut g));
-            let t_hess = median_ms(reps, || p.hessian_values(&mut h));
+            let t_egh = median_ms(reps, || {
+                p.set_vars(&x);
+                p.energy_gradient(&mut g);
+                p.hessian_values(&mut h);
+            }) - t_set;
             let t_metric = median_ms(reps, || p.metric_values(&mut m));
             let t_begin = median_ms(reps, || p.begin_iteration());
-            let h_ja = p.h_ja.clone();
-            let t_transform = median_ms(reps, || p.avg.transform_matrix(&h_ja, &mut h));
-            let mut g_ja = vec![0.0; n];
-            let mut hv_ja = vec![0.0; h_ja.len()];
-            let t_linkage_h = median_ms(reps, || {
-                p.linkage.energy_gradient_hessian(&mut g_ja, &mut hv_ja).unwrap();
-            });
-            println!("   transform {t_transform:.2} ms, linkage energy_gradient_hessian {t_linkage_h:.2} ms");
+            println!(
+                "{model} (n = {n}): set_vars {t_set:.2} ms, energy {t_energy:.2}, gradient \
+                 {t_grad:.2}, energy + gradient + Hessian {t_egh:.2}, metric {t_metric:.2}, \
+                 begin_iteration {t_begin:.2}"
+            );
             let fixed = p.fixed_vars(SolveMode::Pinned);
             let keep: Vec<bool> = (0..n).map(|i| !fixed.contains(&i)).collect();
             let sub = pat.sub_pattern(&keep).unwrap();
             let sp = sub.pattern();
-            let mut a = vec![0.0; sp.nnz()];
             let mut ms = vec![0.0; sp.nnz()];
-            sub.gather_values(&h, &mut a);
             sub.gather_values(&m, &mut ms);
-            let t_gather = median_ms(reps, || sub.gather_values(&h, &mut a));
+            for (name, kind) in [
+                ("simplicial", FactorKind::Simplicial),
+                ("supernodal", FactorKind::Supernodal),
+            ] {
+                let mut a = vec![0.0; sp.nnz()];
+                sub.gather_values(&h, &mut a);
+                let (nnz_l, t_factor, t_solve) = factor_costs(sp, &mut a, &ms, kind, reps);
+                println!(
+                    "  {name}: nnz(L) {nnz_l}, numeric factorisation {t_factor:.2} ms, solve \
+                     {t_solve:.2} ms"
+                );
+            }
+            // Fill without the average-angle coupling, for comparison.
+            let ja_sub = p.linkage().hessian_pattern().sub_pattern(&keep).unwrap();
             let opts = CholeskyOptions {
                 ordering: FillOrdering::Amd,
                 kind: FactorKind::Supernodal,
             };
-            let mut chol = SparseCholesky::analyze_with(sp, &opts).unwrap();
-            // The stored states are near equilibria; a small metric shift makes sure of PD.
-            let mut shift = 0.0;
-            while chol.factorize(sp, &a, 1e-14).is_err() {
-                shift = if shift == 0.0 { 1e-8 } else { 4.0 * shift };
-                for (v, mv) in a.iter_mut().zip(&ms) {
-                    *v += shift * mv;
-                }
-            }
-            let t_factor = median_ms(reps, || chol.factorize(sp, &a, 1e-14).unwrap());
-            let mut rhs = vec![1.0; sp.n()];
-            let t_solve = median_ms(reps, || chol.solve_in_place(&mut rhs).unwrap());
-            // Fill of the joint-angle pattern (no average-angle coupling) for comparison.
-            let ja = p.linkage().hessian_pattern();
-            let ja_sub = ja.sub_pattern(&keep).unwrap();
             let ja_chol = SparseCholesky::analyze_with(ja_sub.pattern(), &opts).unwrap();
-            println!("   joint-angle pattern: nnz {} vs {}, nnz(L) {}", ja_sub.pattern().nnz(), sp.nnz(), ja_chol.factor_nnz());
             println!(
-                "{model:16} n {n:6}: set_vars {t_set:.2} ms, energy {t_energy:.2}, gradient {t_grad:.2}, \
-                 hessian {t_hess:.2}, metric {t_metric:.2}, begin_iteration {t_begin:.2}, \
-                 gather {t_gather:.2}, factor {t_factor:.2} (supernodal, nnz(L) {}), solve {t_solve:.2}",
-                chol.factor_nnz()
+                "  joint-angle pattern (no average-angle coupling): nnz {} vs {}, nnz(L) {}",
+                ja_sub.pattern().nnz(),
+                sp.nnz(),
+                ja_chol.factor_nnz()
             );
         }
     }

@@ -225,8 +225,7 @@ pub fn continue_to<P: Problem + ?Sized>(
         }
         report.total_iterations += iterations;
         let record = record(
-            problem, solver, control, &mut g, step, &final_rep, iterations, predicted, halved,
-            t,
+            problem, solver, control, &mut g, step, &final_rep, iterations, predicted, halved, t,
         );
         observer(&record);
         report.steps.push(record);

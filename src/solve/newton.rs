@@ -569,7 +569,10 @@ impl NewtonSolver {
             let t0 = Instant::now();
             let keep: Vec<bool> = fixed_mask.iter().map(|&f| !f).collect();
             let sub = pattern.sub_pattern(&keep)?;
-            let chol = SparseCholesky::analyze_with(sub.pattern(), &newton_cholesky_options(sub.pattern()))?;
+            let chol = SparseCholesky::analyze_with(
+                sub.pattern(),
+                &newton_cholesky_options(sub.pattern()),
+            )?;
             self.structure = Some(Structure {
                 full_pattern: pattern.clone(),
                 fixed_mask,
@@ -1122,7 +1125,7 @@ const FORCE_SUPERNODAL_FROM: usize = 1000;
 /// Factorisation options of the Newton solver. On linkage Hessians faer's heuristic picks the
 /// simplicial kernel up to ~10⁴ variables, where the supernodal one is already about twice as
 /// fast (dome02, n = 3281: 0.87 ms vs 1.75 ms per numeric factorisation; shell02, n = 5327:
-/// 1.3 ms vs 2.3 ms; `linkage::problem::factor_timing`).
+/// 1.3 ms vs 2.3 ms; `linkage::problem::iteration_costs`).
 fn newton_cholesky_options(pattern: &SymmetricPattern) -> CholeskyOptions {
     CholeskyOptions {
         ordering: FillOrdering::Amd,

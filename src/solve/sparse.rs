@@ -362,7 +362,11 @@ struct Permuted {
 }
 
 impl Permuted {
-    fn new(pattern: &SymmetricPattern, new_of: Vec<usize>, side: Side) -> Result<Self, SparseError> {
+    fn new(
+        pattern: &SymmetricPattern,
+        new_of: Vec<usize>,
+        side: Side,
+    ) -> Result<Self, SparseError> {
         let n = pattern.n();
         let (cp, ri) = (pattern.col_ptr(), pattern.row_idx());
         // Every stored entry as (column, row, original slot) in the target triangle.
@@ -378,7 +382,10 @@ impl Permuted {
             }
         }
         entries.sort_unstable();
-        if entries.windows(2).any(|w| w[0].0 == w[1].0 && w[0].1 == w[1].1) {
+        if entries
+            .windows(2)
+            .any(|w| w[0].0 == w[1].0 && w[0].1 == w[1].1)
+        {
             return Err(SparseError::Analysis(
                 "renumbering is not a permutation".into(),
             ));
@@ -632,7 +639,10 @@ impl SparseCholesky {
                 for (&s, &v) in p.slot_map.iter().zip(values) {
                     p.values[s] = v;
                 }
-                (SparseColMatRef::new(p.structure.as_ref(), &p.values), p.side)
+                (
+                    SparseColMatRef::new(p.structure.as_ref(), &p.values),
+                    p.side,
+                )
             }
         };
         let stack = MemStack::new(&mut self.scratch);

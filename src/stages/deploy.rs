@@ -335,8 +335,7 @@ mod tests {
     /// reference settings (30 steps, pinned, gradTol 1e−5) and returns the result with its
     /// comparison against the stored deployed state (see [`compare_with_stored`]).
     fn deploy_reference_pinned(model: &str) -> (DeployResult, (f64, f64, f64)) {
-        let flat =
-            read_reference_linkage(&data(&format!("{model}/flat_initial.json.gz"))).unwrap();
+        let flat = read_reference_linkage(&data(&format!("{model}/flat_initial.json.gz"))).unwrap();
         let deployed =
             read_reference_linkage(&data(&format!("{model}/deployed_initial.json.gz"))).unwrap();
         let target = deployed
