@@ -13,7 +13,7 @@ status=0
 out=$(cargo test --release --quiet --test reference_deployments -- --ignored --nocapture --test-threads 1 "$@" 2>&1) || status=$?
 grep -oE '\| [a-z0-9_]+ \| (pinned|attracted) .*\|$' <<<"$out" || true
 echo
-grep -E '^iterations per step' <<<"$out" || true
+grep -oE 'iterations per step.*' <<<"$out" || true
 if [ "$status" -ne 0 ]; then
   grep -E 'panicked|FAILED' <<<"$out" || true
 fi
