@@ -105,6 +105,10 @@ pub struct NewtonOptions {
     /// exactly singular Hessian (unpinned rigid motions) always needs a shift (pitfall 22,
     /// VALIDATION.md §5) instead of "factoring" on round-off.
     pub min_pivot_rel: f64,
+    /// Double a step taken on a shifted (indefinite) factorisation and accepted at full length,
+    /// at most 6 times, while the energy keeps decreasing: along negative curvature the
+    /// quadratic model gives the step no natural length (our choice, not the reference's).
+    pub grow_indefinite_steps: bool,
 }
 
 impl Default for NewtonOptions {
@@ -129,6 +133,7 @@ impl Default for NewtonOptions {
             bound_release_factor: 10.0,
             under_constrained_patience: 5,
             min_pivot_rel: 1e-13,
+            grow_indefinite_steps: true,
         }
     }
 }
@@ -277,7 +282,7 @@ const NC_NULL_REL: f64 = 1e-10;
 
 /// A step on an indefinite Hessian is doubled at most this many times while the energy
 /// decreases (up to 64× its Newton length).
-const NC_MAX_EXPANSIONS: usize = 6;
+const INDEFINITE_MAX_EXPANSIONS: usize = 6;
 
 /// Symbolic data tied to one (pattern, fixed set) pair.
 #[derive(Debug)]
@@ -758,7 +763,8 @@ impl NewtonSolver {
             // On an indefinite Hessian (τ > 0) the step has no natural length along the
             // negative curvature (the quadratic model is unbounded below there): let it grow
             // while the energy keeps falling.
-            let mut accepted = self.line_search(problem, e, opts, tau > 0.0);
+            let mut accepted =
+                self.line_search(problem, e, opts, opts.grow_indefinite_steps && tau > 0.0);
             if accepted.is_none() && consecutive_gd < opts.gd_fallbacks {
                 let ws = &mut self.ws;
                 for (d, g) in ws.d_sub.iter_mut().zip(&ws.g_sub) {
@@ -1087,7 +1093,7 @@ impl NewtonSolver {
                     // Double the step while the energy keeps decreasing (and bounds allow),
                     // then return to the best point.
                     let mut expansions = 0;
-                    while expansions < NC_MAX_EXPANSIONS && 2.0 * a <= a_max {
+                    while expansions < INDEFINITE_MAX_EXPANSIONS && 2.0 * a <= a_max {
                         let e2 = trial(ws, problem, 2.0 * a);
                         if !(e2 < e) {
                             break;
@@ -1096,7 +1102,7 @@ impl NewtonSolver {
                         e = e2;
                         expansions += 1;
                     }
-                    if expansions < NC_MAX_EXPANSIONS && 2.0 * a <= a_max {
+                    if expansions < INDEFINITE_MAX_EXPANSIONS && 2.0 * a <= a_max {
                         // The last trial was rejected: the problem is not at `a`.
                         let _ = trial(ws, problem, a);
                     }
@@ -1728,6 +1734,39 @@ mod tests {
         show("saddle_start_escapes_with_negative_curvature_step", &r);
         assert_ne!(r.status, NewtonStatus::Converged);
         assert_eq!(p.x, vec![0.0, 0.0]);
+    }
+
+    /// Just off the saddle of the double well (x = 10⁻⁶, no negative-curvature step, shift
+    /// held at τ = 10 with s = 1): each shifted step is d = −g/(H + 10) ≈ x/9, so plain steps
+    /// grow x by ≈ 1.11 per iteration (≈ 130 iterations to leave the saddle). Doubling the
+    /// accepted step while the energy falls (up to 64×) leaves it in a few, to the same
+    /// minimum x = +1 (the side it leans to).
+    #[test]
+    fn indefinite_steps_grow_while_the_energy_falls() {
+        let solve = |grow: bool| {
+            let mut p = double_well();
+            p.x = vec![1e-6, 0.0];
+            let o = NewtonOptions {
+                negative_curvature: false,
+                hessian_scaled_beta: false,
+                beta: 10.0,
+                beta_min: 10.0,
+                grow_indefinite_steps: grow,
+                ..opts(1e-12, 400)
+            };
+            let r = NewtonSolver::new().solve(&mut p, &[], &o).unwrap();
+            show("indefinite_steps_grow_while_the_energy_falls", &r);
+            assert_eq!(r.status, NewtonStatus::Converged, "{r:?}");
+            assert!(
+                (p.x[0] - 1.0).abs() < 1e-12 && p.x[1].abs() < 1e-12,
+                "{:?}",
+                p.x
+            );
+            r.iterations
+        };
+        let (grown, plain) = (solve(true), solve(false));
+        assert!(plain > 100, "plain shifted steps: {plain} iterations");
+        assert!(grown < 25, "grown steps: {grown} iterations");
     }
 
     /// Unpinned spring chain: translation null space. The springs do relax (all lengths 1),
