@@ -6,3 +6,4 @@ pub mod der;
 pub mod harness;
 pub mod material;
 pub mod section;
+pub mod stress;
