@@ -109,6 +109,7 @@ fn default_job_runs_and_writes_complete_results() {
         "flat.json",
         "deployed.json",
         "deployment.csv",
+        "stress.json",
         "metrics.json",
         "log.txt",
     ] {
@@ -116,6 +117,14 @@ fn default_job_runs_and_writes_complete_results() {
     }
     let metrics: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();
+    // Stresses of the flat equilibrium are ~1e-3 of the deployed ones (its elastic energy is
+    // ~6e-7 of the deployed energy; stresses go like its square root).
+    let flat_max = metrics["von_mises"]["flat"]["max"].as_f64().unwrap();
+    let deployed_max = metrics["von_mises"]["deployed"]["max"].as_f64().unwrap();
+    assert!(
+        deployed_max > 1.0 && flat_max < 2e-3 * deployed_max,
+        "{flat_max} vs {deployed_max}"
+    );
     assert_eq!(metrics["num_joints"], 56);
     assert_eq!(metrics["num_rods"], 16);
     assert_eq!(metrics["num_segments"], 96);
@@ -520,6 +529,16 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "stage_not_available",
             format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[optimise]\nw_t = 1e4\n"),
             "optimise",
+        ),
+        (
+            "stress_unknown_state",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[stress]\nstates = [\"bent\"]\n"),
+            "stress.states",
+        ),
+        (
+            "stress_deployed_without_deploy",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[stress]\nstates = [\"deployed\"]\n"),
+            "stress.states",
         ),
         (
             "bad_name",

@@ -41,8 +41,20 @@ pub struct Metrics {
     /// "Sim. Time" (Table 1): wall time of the deployment continuation, excluding set-up and
     /// the flat pre-solve; `None` when the job does not deploy.
     pub sim_time_s: Option<f64>,
+    /// Von Mises stress summaries per evaluated state (`"flat"`, `"deployed"`), when the job
+    /// has a `[stress]` section.
+    pub von_mises: Option<BTreeMap<String, StressMetrics>>,
     pub stages: BTreeMap<String, StageMetrics>,
     pub wall_time_s: f64,
+}
+
+/// Von Mises stress over the reported centreline vertices of one state (material units).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct StressMetrics {
+    pub max: f64,
+    pub median: f64,
+    pub p90: f64,
+    pub p99: f64,
 }
 
 /// The job hash recorded in a results folder, if the folder holds complete results.

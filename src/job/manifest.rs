@@ -315,6 +315,32 @@ pub enum PredictionMode {
     None,
 }
 
+/// A linkage state the stress stage evaluates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StressState {
+    /// The flat linkage as built from the layout (stress-free for a spline design).
+    Flat,
+    /// The deployed equilibrium (needs `[deploy]`).
+    Deployed,
+}
+
+impl StressState {
+    /// Name used in the job file and in `stress.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            StressState::Flat => "flat",
+            StressState::Deployed => "deployed",
+        }
+    }
+}
+
+/// The `[stress]` section (MATH.md §10).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StressSpec {
+    /// States to evaluate, without repetition, in the order given.
+    pub states: Vec<StressState>,
+}
+
 /// The `[deploy]` section (MATH.md §7.7–§7.8).
 #[derive(Clone, Debug, PartialEq)]
 pub struct DeploySpec {
@@ -354,6 +380,7 @@ pub struct Job {
     pub layout: LayoutSpec,
     pub surface: Option<SurfaceSpec>,
     pub deploy: Option<DeploySpec>,
+    pub stress: Option<StressSpec>,
     pub output: OutputSpec,
     /// Files the job reads (their contents enter the job hash).
     pub inputs: Vec<PathBuf>,
@@ -632,7 +659,6 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
     for (present, stage) in [
         (raw.flatten.is_some(), "flatten"),
         (raw.optimise.is_some(), "optimise"),
-        (raw.stress.is_some(), "stress"),
     ] {
         if present {
             return Err(ctx.err(
@@ -644,6 +670,12 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
             ));
         }
     }
+
+    let stress = raw
+        .stress
+        .as_ref()
+        .map(|st| validate_stress(ctx, st, deploy.is_some()))
+        .transpose()?;
 
     let output = OutputSpec {
         flat_json: raw
@@ -663,9 +695,43 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         layout,
         surface,
         deploy,
+        stress,
         output,
         inputs,
     })
+}
+
+fn validate_stress(ctx: &Ctx, raw: &RawStress, has_deploy: bool) -> Result<StressSpec, JobError> {
+    let states = match &raw.states {
+        None if has_deploy => vec![StressState::Flat, StressState::Deployed],
+        None => vec![StressState::Flat],
+        Some(list) => {
+            let mut states = Vec::new();
+            for name in list {
+                let state = match name.as_str() {
+                    "flat" => StressState::Flat,
+                    "deployed" => StressState::Deployed,
+                    other => {
+                        return Err(ctx.err(
+                            "stress.states",
+                            format!("unknown state \"{other}\"; expected \"flat\" or \"deployed\""),
+                        ))
+                    }
+                };
+                if state == StressState::Deployed && !has_deploy {
+                    return Err(ctx.err("stress.states", "\"deployed\" needs a [deploy] section"));
+                }
+                if !states.contains(&state) {
+                    states.push(state);
+                }
+            }
+            if states.is_empty() {
+                return Err(ctx.err("stress.states", "must name at least one state"));
+            }
+            states
+        }
+    };
+    Ok(StressSpec { states })
 }
 
 fn validate_deploy(

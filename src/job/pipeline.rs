@@ -9,13 +9,15 @@ use anyhow::{Context, Result};
 use crate::design::spline_map::SplineMapOptions;
 use crate::export::atomic::{write_atomic, write_json_atomic};
 use crate::export::design_json::{design_json, MaterialOut};
-use crate::export::metrics::{Metrics, StageMetrics, SurfaceMetrics, METRICS_FORMAT};
+use crate::export::metrics::{
+    Metrics, StageMetrics, StressMetrics, SurfaceMetrics, METRICS_FORMAT,
+};
 use crate::geom::bspline::{preprocess_saddle, BSplineSurface};
 use crate::geom::mesh::TriMesh;
 use crate::geom::network::{CurveNetwork, NetworkCurve, PlanarDesign};
 use crate::import::linkage::ReferenceLinkage;
 use crate::job::manifest::{
-    DeploySpec, Job, LayoutSource, PredictionMode, RigidMode, SurfaceNet, SurfaceSpec,
+    DeploySpec, Job, LayoutSource, PredictionMode, RigidMode, StressState, SurfaceNet, SurfaceSpec,
 };
 use crate::linkage::model::Linkage;
 use crate::rod::material::{Material, StoredMaterial};
@@ -358,6 +360,99 @@ fn run_deploy(
     Ok(result)
 }
 
+/// The stress stage (MATH.md §10) for the given states: writes `stress.json` and returns the
+/// per-state summaries for `metrics.json`.
+fn run_stress(
+    job: &Job,
+    material: &Material,
+    flat: &FlatDesign,
+    states: &[(StressState, Linkage)],
+    dir: &Path,
+) -> Result<BTreeMap<String, StressMetrics>> {
+    use crate::rod::section::SectionAnalysis;
+    use crate::rod::stress::SectionStress;
+    use crate::stages::stress::linkage_stresses;
+    let file = job.file.display();
+    let section = SectionAnalysis::new(
+        &material.shape,
+        &SectionOptions {
+            stiff_axis: material.stiff_axis,
+            ..SectionOptions::default()
+        },
+    )
+    .with_context(|| format!("{file}: key `stress`: the cross-section analysis"))?;
+    let section = SectionStress::new(&section, material.young_modulus, material.shear_modulus);
+    let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
+    let mut summaries = BTreeMap::new();
+    let mut out = serde_json::Map::new();
+    for (state, linkage) in states {
+        let st = linkage_stresses(linkage, &section, &rods).ok_or_else(|| {
+            anyhow::anyhow!(
+                "{file}: key `stress`: the {} linkage has no vertices",
+                state.name()
+            )
+        })?;
+        let summary = |s: &crate::rod::stress::StressSummary| serde_json::json!({"max": s.max, "median": s.median, "p90": s.p90, "p99": s.p99});
+        let segments: Vec<serde_json::Value> = st
+            .segments
+            .iter()
+            .map(|seg| {
+                let pick = |f: &dyn Fn(&crate::rod::stress::VertexStress) -> f64| {
+                    seg.reported
+                        .iter()
+                        .map(|&v| f(&seg.vertices[v]))
+                        .collect::<Vec<f64>>()
+                };
+                serde_json::json!({
+                    "vertices": seg.reported,
+                    "von_mises": pick(&|v| v.von_mises),
+                    "normal_max": pick(&|v| v.normal_max),
+                    "normal_min": pick(&|v| v.normal_min),
+                    "shear_max": pick(&|v| v.shear_max),
+                    "axial_strain": pick(&|v| v.axial_strain),
+                    "curvature_change": pick(&|v| v.curvature_change),
+                    "twist_rate": pick(&|v| v.twist_rate),
+                })
+            })
+            .collect();
+        out.insert(
+            state.name().to_string(),
+            serde_json::json!({
+                "von_mises": summary(&st.summary),
+                "max_location": {"segment": st.max_location.0, "vertex": st.max_location.1},
+                "per_rod": st.per_rod.iter().map(|(rod, s)| {
+                    let mut v = summary(s);
+                    v["rod"] = serde_json::json!(rod);
+                    v
+                }).collect::<Vec<_>>(),
+                "segments": segments,
+            }),
+        );
+        tracing::info!(
+            state = state.name(),
+            max = st.summary.max,
+            median = st.summary.median,
+            "von Mises stress"
+        );
+        summaries.insert(
+            state.name().to_string(),
+            StressMetrics {
+                max: st.summary.max,
+                median: st.summary.median,
+                p90: st.summary.p90,
+                p99: st.summary.p99,
+            },
+        );
+    }
+    let value = serde_json::json!({
+        "format": "cshell-batch-stress/1",
+        "stress_unit": "the unit of the material's Young's modulus",
+        "states": out,
+    });
+    write_json_atomic(&dir.join("stress.json"), &value, job.output.pretty)?;
+    Ok(summaries)
+}
+
 /// Runs every stage of `job`, writing into `dir` (a staging folder; the caller commits it).
 /// `metrics.json` is written last and marks the folder complete.
 pub fn execute(
@@ -481,9 +576,8 @@ pub fn execute(
     }
 
     let mut sim_time_s = None;
-    if let Some(spec) = &job.deploy {
-        observer.stage("deploy");
-        let t = Instant::now();
+    let mut von_mises = None;
+    if job.deploy.is_some() || job.stress.is_some() {
         let file = job.file.display();
         let linkage = match &reference {
             Some(r) => Linkage::from_reference(r)
@@ -491,33 +585,63 @@ pub fn execute(
             None => linkage_from_design(&flat, &material)
                 .with_context(|| format!("{file}: key `layout`: cannot build the linkage"))?,
         };
-        // Attraction target: the job's [surface], else the layout file's stored target mesh.
-        let target_mesh = match (surface_mesh.take(), &reference, &job.layout.source) {
-            (Some(m), _, _) => Some(m),
-            (None, Some(r), _) => Some(
-                TriMesh::from_arrays(&r.target_surface.vertices, &r.target_surface.faces)
-                    .with_context(|| format!("{file}: key `layout.path`: the target surface"))?,
-            ),
-            (None, None, LayoutSource::CurvesFile { path }) => {
-                match crate::import::cshell::read_cshell_design(path)?.target_mesh {
-                    Some(m) => Some(
-                        TriMesh::from_arrays(&m.vertices, &m.faces).with_context(|| {
-                            format!("{file}: key `layout.path`: the target mesh")
+        let mut states: Vec<(StressState, Linkage)> = Vec::new();
+        let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
+        if wants(StressState::Flat) {
+            // The flat state as it rests once assembled: the flat equilibrium (the linkage
+            // as built from a spline design is not exactly at equilibrium, MATH.md §1.7).
+            let (relaxed, iterations) = crate::stages::deploy::flat_equilibrium(linkage.clone())
+                .with_context(|| {
+                    format!("{file}: key `stress`: the flat equilibrium did not converge")
+                })?;
+            tracing::debug!(iterations, "flat equilibrium for the stress stage");
+            states.push((StressState::Flat, relaxed));
+        }
+        if let Some(spec) = &job.deploy {
+            observer.stage("deploy");
+            let t = Instant::now();
+            // Attraction target: the job's [surface], else the layout file's stored target mesh.
+            let target_mesh = match (surface_mesh.take(), &reference, &job.layout.source) {
+                (Some(m), _, _) => Some(m),
+                (None, Some(r), _) => Some(
+                    TriMesh::from_arrays(&r.target_surface.vertices, &r.target_surface.faces)
+                        .with_context(|| {
+                            format!("{file}: key `layout.path`: the target surface")
                         })?,
-                    ),
-                    None => None,
+                ),
+                (None, None, LayoutSource::CurvesFile { path }) => {
+                    match crate::import::cshell::read_cshell_design(path)?.target_mesh {
+                        Some(m) => Some(TriMesh::from_arrays(&m.vertices, &m.faces).with_context(
+                            || format!("{file}: key `layout.path`: the target mesh"),
+                        )?),
+                        None => None,
+                    }
                 }
+                _ => None,
+            };
+            let result = run_deploy(job, spec, linkage, target_mesh, dir, observer)?;
+            sim_time_s = Some(result.wall_time_s);
+            stages.insert(
+                "deploy".to_string(),
+                StageMetrics {
+                    wall_time_s: t.elapsed().as_secs_f64(),
+                },
+            );
+            if wants(StressState::Deployed) {
+                states.push((StressState::Deployed, result.linkage));
             }
-            _ => None,
-        };
-        let result = run_deploy(job, spec, linkage, target_mesh, dir, observer)?;
-        sim_time_s = Some(result.wall_time_s);
-        stages.insert(
-            "deploy".to_string(),
-            StageMetrics {
-                wall_time_s: t.elapsed().as_secs_f64(),
-            },
-        );
+        }
+        if !states.is_empty() {
+            observer.stage("stress");
+            let t = Instant::now();
+            von_mises = Some(run_stress(job, &material, &flat, &states, dir)?);
+            stages.insert(
+                "stress".to_string(),
+                StageMetrics {
+                    wall_time_s: t.elapsed().as_secs_f64(),
+                },
+            );
+        }
     }
 
     let metrics = Metrics {
@@ -533,6 +657,7 @@ pub fn execute(
         n_q: flat.n_q(),
         target_surface,
         sim_time_s,
+        von_mises,
         stages,
         wall_time_s: started.elapsed().as_secs_f64(),
     };

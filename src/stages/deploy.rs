@@ -70,6 +70,8 @@ pub struct DeployResult {
     pub flat_energy: f64,
     /// `‖g_free‖₂` at the end.
     pub final_gradient_norm: f64,
+    /// The deployed linkage (for later stages: stresses, meshes).
+    pub linkage: Linkage,
 }
 
 #[derive(Debug, Error)]
@@ -256,7 +258,31 @@ pub fn deploy(
         flat_presolve_iterations,
         flat_energy,
         final_gradient_norm,
+        linkage,
     })
+}
+
+/// The flat equilibrium of `linkage` (central joint pinned, gradTol 1e−7, ≤ 500 Newton
+/// iterations, no attraction): the state a cut and assembled C-shell rests in before it is
+/// opened. Returns the relaxed linkage and the Newton iterations (0 for a stored equilibrium).
+pub fn flat_equilibrium(linkage: Linkage) -> Result<(Linkage, usize), DeployError> {
+    let mut problem = LinkageProblem::new(linkage, &[], None)?;
+    let fixed = problem.fixed_vars(SolveMode::Flat);
+    let opts = NewtonOptions {
+        grad_tol: 1e-7,
+        niter: 500,
+        ..NewtonOptions::default()
+    };
+    let report = NewtonSolver::new().solve(&mut problem, &fixed, &opts)?;
+    if !report.converged() {
+        return Err(DeployError::StepFailed {
+            step: 0,
+            steps: 0,
+            status: report.status,
+            residual: report.free_gradient_norm,
+        });
+    }
+    Ok((problem.into_linkage(), report.iterations))
 }
 
 /// Builds the linkage of a spline-based flat design (MATH.md §4.7) with a homogeneous

@@ -3,3 +3,4 @@
 
 pub mod deploy;
 pub mod layout;
+pub mod stress;

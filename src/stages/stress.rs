@@ -1,0 +1,173 @@
+//! The stress stage (MATH.md §10): von Mises stresses of every centreline vertex of a linkage
+//! state, with summaries per rod and for the whole structure.
+//!
+//! Reporting follows MATH.md §10: the two vertices of a joint edge exist in both segments of a
+//! rod that passes through the joint; each is reported once, from the segment in which it is
+//! interior. A segment's end vertex at a joint is therefore dropped when the same rod continues
+//! through that joint in another segment, and kept at free rod ends and where a rod stops.
+
+use std::collections::HashMap;
+
+use rayon::prelude::*;
+
+use crate::linkage::Linkage;
+use crate::rod::stress::{summarize, vertex_stresses, SectionStress, StressSummary, VertexStress};
+
+/// Stresses of one segment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SegmentStress {
+    /// Indices of the reported centreline vertices (see the module docs).
+    pub reported: Vec<usize>,
+    /// Stress measures of every vertex of the segment's rod.
+    pub vertices: Vec<VertexStress>,
+}
+
+/// Stresses of a linkage state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinkageStress {
+    pub segments: Vec<SegmentStress>,
+    /// Summary of the reported vertices' von Mises stresses.
+    pub summary: StressSummary,
+    /// `(segment, vertex)` of the maximum.
+    pub max_location: (usize, usize),
+    /// Per rod (curve) id, in increasing id order: the summary of its reported vertices.
+    pub per_rod: Vec<(usize, StressSummary)>,
+}
+
+/// Stresses of `linkage` in its current state, with `rod_of_segment[s]` the rod (curve) id of
+/// segment `s` (per-rod summaries); `None` for a linkage without vertices or a wrong-length
+/// rod map.
+pub fn linkage_stresses(
+    linkage: &Linkage,
+    section: &SectionStress,
+    rod_of_segment: &[usize],
+) -> Option<LinkageStress> {
+    let segments = linkage.segments();
+    if rod_of_segment.len() != segments.len() {
+        return None;
+    }
+    // How many segment ends of each rod family meet at each joint.
+    let mut ends_at: HashMap<(usize, bool), usize> = HashMap::new();
+    for seg in segments {
+        for end in seg.ends.iter().flatten() {
+            *ends_at.entry((end.joint, end.rod_b)).or_default() += 1;
+        }
+    }
+    let per_segment: Vec<SegmentStress> = segments
+        .par_iter()
+        .map(|seg| {
+            let vertices = vertex_stresses(&seg.rod, section);
+            let nv = vertices.len();
+            let continues = |k: usize| {
+                seg.ends[k].is_some_and(|e| ends_at.get(&(e.joint, e.rod_b)).copied() >= Some(2))
+            };
+            let reported = (0..nv)
+                .filter(|&v| !((v == 0 && continues(0)) || (v + 1 == nv && continues(1))))
+                .collect();
+            SegmentStress { reported, vertices }
+        })
+        .collect();
+    let mut values = Vec::new();
+    let mut locations = Vec::new();
+    let mut by_rod: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
+    for (si, s) in per_segment.iter().enumerate() {
+        for &v in &s.reported {
+            let vm = s.vertices[v].von_mises;
+            values.push(vm);
+            locations.push((si, v));
+            by_rod.entry(rod_of_segment[si]).or_default().push(vm);
+        }
+    }
+    let summary = summarize(&values)?;
+    let per_rod = by_rod
+        .into_iter()
+        .filter_map(|(rod, v)| summarize(&v).map(|s| (rod, s)))
+        .collect();
+    Some(LinkageStress {
+        max_location: locations[summary.argmax],
+        segments: per_segment,
+        summary,
+        per_rod,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::import::linkage::read_reference_linkage;
+    use crate::rod::material::Material;
+    use crate::rod::section::{SectionAnalysis, SectionOptions};
+
+    fn load(model: &str, state: &str) -> (crate::import::linkage::ReferenceLinkage, Linkage) {
+        let p = format!(
+            "{}/tests/data/{model}/{state}.json.gz",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        let r = read_reference_linkage(std::path::Path::new(&p)).unwrap();
+        let l = Linkage::from_reference(&r).unwrap();
+        (r, l)
+    }
+
+    /// dome02's stored flat and deployed states: every distinct vertex is reported once (the
+    /// two vertices of every joint edge a rod passes through appear in two segments), and the
+    /// flat state's stresses are small against the deployed ones. The flat state is not
+    /// exactly stress-free: its stored elastic energy is 6.4e−7 of the deployed one, so the
+    /// stresses, which scale like the square root of the energy, are ~1e−3 of the deployed
+    /// ones (measured below; issue 5 asks for 1e−6, which this state cannot meet).
+    #[test]
+    fn dome02_flat_is_nearly_stress_free_against_deployed() {
+        let (r, flat) = load("dome02", "flat_initial");
+        let (_, deployed) = load("dome02", "deployed_initial");
+        let material = Material::from_stored(&r.homogeneous_material).unwrap();
+        let sec = SectionAnalysis::new(
+            &material.shape,
+            &SectionOptions {
+                stiff_axis: material.stiff_axis,
+                ..SectionOptions::default()
+            },
+        )
+        .unwrap();
+        let section = SectionStress::new(&sec, material.young_modulus, material.shear_modulus);
+        let rods = r.rod_of_segment();
+        let f = linkage_stresses(&flat, &section, &rods).unwrap();
+        let d = linkage_stresses(&deployed, &section, &rods).unwrap();
+        // Distinct vertices: 96 segments × 11 vertices minus one per continuing segment end.
+        let reported: usize = d.segments.iter().map(|s| s.reported.len()).sum();
+        let total: usize = d.segments.iter().map(|s| s.vertices.len()).sum();
+        let mut positions: Vec<[i64; 3]> = Vec::new();
+        for (seg, s) in deployed.segments().iter().zip(&d.segments) {
+            for &v in &s.reported {
+                let p = seg.rod.positions()[v];
+                positions.push([p.x, p.y, p.z].map(|c| (c * 1e6).round() as i64));
+            }
+        }
+        positions.sort_unstable();
+        let before = positions.len();
+        positions.dedup();
+        assert_eq!(positions.len(), before, "a vertex is reported twice");
+        // ... and none is lost: the reported set covers every distinct centreline position.
+        let mut all: Vec<[i64; 3]> = deployed
+            .segments()
+            .iter()
+            .flat_map(|seg| seg.rod.positions().iter())
+            .map(|p| [p.x, p.y, p.z].map(|c| (c * 1e6).round() as i64))
+            .collect();
+        all.sort_unstable();
+        all.dedup();
+        assert_eq!(
+            all, positions,
+            "reported vertices differ from the distinct vertices"
+        );
+        println!(
+            "dome02: {reported} of {total} vertices reported; max von Mises flat {:.3e}, \
+             deployed {:.3e} (ratio {:.2e}) at {:?}; median deployed {:.3e}",
+            f.summary.max,
+            d.summary.max,
+            f.summary.max / d.summary.max,
+            d.max_location,
+            d.summary.median
+        );
+        assert!(f.summary.max < 1e-2 * d.summary.max);
+        assert_eq!(d.per_rod.len(), 16);
+    }
+}
