@@ -110,10 +110,29 @@ fn default_job_runs_and_writes_complete_results() {
         "deployed.json",
         "deployment.csv",
         "stress.json",
+        "beams_flat.ply",
+        "beams_flat.obj",
+        "beams_deployed.ply",
+        "beams_deployed.obj",
+        "centerlines_flat.obj",
+        "centerlines_deployed.obj",
+        "target_surface.ply",
         "metrics.json",
         "log.txt",
     ] {
         assert!(dir.join(f).is_file(), "missing {f}");
+    }
+    // The beam meshes read back with an independent PLY parser: 96 segments × 11 centreline
+    // vertices × 4 rectangle corners, 84 triangles per segment (10 edges × 8 + 2 caps × 2).
+    for state in ["flat", "deployed"] {
+        use ply_rs::parser::Parser;
+        use ply_rs::ply::DefaultElement;
+        let mut f = std::fs::File::open(dir.join(format!("beams_{state}.ply"))).unwrap();
+        let ply = Parser::<DefaultElement>::new().read_ply(&mut f).unwrap();
+        assert_eq!(ply.payload["vertex"].len(), 96 * 11 * 4);
+        assert_eq!(ply.payload["face"].len(), 96 * 84);
+        let props: Vec<&String> = ply.header.elements["vertex"].properties.keys().collect();
+        assert_eq!(props, ["x", "y", "z", "von_mises", "rod_id", "family"]);
     }
     let metrics: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();

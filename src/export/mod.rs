@@ -3,4 +3,5 @@
 
 pub mod atomic;
 pub mod design_json;
+pub mod mesh;
 pub mod metrics;

@@ -9,3 +9,4 @@ pub mod mesh;
 pub mod network;
 pub mod scalar;
 pub mod spline;
+pub mod sweep;

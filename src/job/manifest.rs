@@ -168,6 +168,8 @@ pub struct RawStress {
 pub struct RawOutput {
     pub flat_json: Option<bool>,
     pub pretty: Option<bool>,
+    pub meshes: Option<bool>,
+    pub ply: Option<String>,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -367,6 +369,10 @@ pub struct DeploySpec {
 pub struct OutputSpec {
     pub flat_json: bool,
     pub pretty: bool,
+    /// Write the beam meshes and centrelines of the flat and deployed states (PLY and OBJ).
+    pub meshes: bool,
+    /// PLY encoding: binary little-endian (default) or ASCII.
+    pub ply_ascii: bool,
 }
 
 /// A validated job, ready for the pipeline.
@@ -684,6 +690,17 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
             .and_then(|o| o.flat_json)
             .unwrap_or(true),
         pretty: raw.output.as_ref().and_then(|o| o.pretty).unwrap_or(false),
+        meshes: raw.output.as_ref().and_then(|o| o.meshes).unwrap_or(true),
+        ply_ascii: match raw.output.as_ref().and_then(|o| o.ply.as_deref()) {
+            None | Some("binary") => false,
+            Some("ascii") => true,
+            Some(other) => {
+                return Err(ctx.err(
+                    "output.ply",
+                    format!("unknown PLY encoding \"{other}\"; expected \"binary\" or \"ascii\""),
+                ))
+            }
+        },
     };
 
     Ok(Job {

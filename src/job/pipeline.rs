@@ -360,15 +360,13 @@ fn run_deploy(
     Ok(result)
 }
 
-/// The stress stage (MATH.md §10) for the given states: writes `stress.json` and returns the
-/// per-state summaries for `metrics.json`.
-fn run_stress(
+/// Stresses (MATH.md §10) of the given linkage states, in order.
+fn state_stresses(
     job: &Job,
     material: &Material,
     flat: &FlatDesign,
     states: &[(StressState, Linkage)],
-    dir: &Path,
-) -> Result<BTreeMap<String, StressMetrics>> {
+) -> Result<Vec<crate::stages::stress::LinkageStress>> {
     use crate::rod::section::SectionAnalysis;
     use crate::rod::stress::SectionStress;
     use crate::stages::stress::linkage_stresses;
@@ -380,18 +378,42 @@ fn run_stress(
             ..SectionOptions::default()
         },
     )
-    .with_context(|| format!("{file}: key `stress`: the cross-section analysis"))?;
+    .with_context(|| format!("{file}: the cross-section analysis for stresses"))?;
     let section = SectionStress::new(&section, material.young_modulus, material.shear_modulus);
     let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
+    states
+        .iter()
+        .map(|(state, linkage)| {
+            let st = linkage_stresses(linkage, &section, &rods).ok_or_else(|| {
+                anyhow::anyhow!("{file}: the {} linkage has no vertices", state.name())
+            })?;
+            tracing::info!(
+                state = state.name(),
+                max = st.summary.max,
+                median = st.summary.median,
+                "von Mises stress"
+            );
+            Ok(st)
+        })
+        .collect()
+}
+
+/// Writes `stress.json` for the states `[stress]` asks for; returns their summaries for
+/// `metrics.json`.
+fn write_stress(
+    job: &Job,
+    states: &[(StressState, Linkage)],
+    stresses: &[crate::stages::stress::LinkageStress],
+    dir: &Path,
+    wants: &dyn Fn(StressState) -> bool,
+) -> Result<BTreeMap<String, StressMetrics>> {
     let mut summaries = BTreeMap::new();
     let mut out = serde_json::Map::new();
-    for (state, linkage) in states {
-        let st = linkage_stresses(linkage, &section, &rods).ok_or_else(|| {
-            anyhow::anyhow!(
-                "{file}: key `stress`: the {} linkage has no vertices",
-                state.name()
-            )
-        })?;
+    for ((state, _), st) in states.iter().zip(stresses) {
+        let state = *state;
+        if !wants(state) {
+            continue;
+        }
         let summary = |s: &crate::rod::stress::StressSummary| serde_json::json!({"max": s.max, "median": s.median, "p90": s.p90, "p99": s.p99});
         let segments: Vec<serde_json::Value> = st
             .segments
@@ -428,12 +450,6 @@ fn run_stress(
                 "segments": segments,
             }),
         );
-        tracing::info!(
-            state = state.name(),
-            max = st.summary.max,
-            median = st.summary.median,
-            "von Mises stress"
-        );
         summaries.insert(
             state.name().to_string(),
             StressMetrics {
@@ -451,6 +467,52 @@ fn run_stress(
     });
     write_json_atomic(&dir.join("stress.json"), &value, job.output.pretty)?;
     Ok(summaries)
+}
+
+/// Writes `beams_<state>.{ply,obj}` and `centerlines_<state>.obj` for every state, and
+/// `target_surface.ply` when there is a target surface.
+fn write_meshes(
+    job: &Job,
+    material: &Material,
+    flat: &FlatDesign,
+    states: &[(StressState, Linkage)],
+    stresses: &[crate::stages::stress::LinkageStress],
+    target: Option<&TriMesh>,
+    dir: &Path,
+) -> Result<()> {
+    use crate::export::mesh::{
+        beam_mesh, write_obj, write_obj_polylines, write_ply, PlyEncoding, PropertyMesh,
+    };
+    let encoding = if job.output.ply_ascii {
+        PlyEncoding::Ascii
+    } else {
+        PlyEncoding::BinaryLittleEndian
+    };
+    let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
+    for ((state, linkage), st) in states.iter().zip(stresses) {
+        let name = state.name();
+        let mesh =
+            beam_mesh(linkage, &material.boundary_points, &rods, Some(st)).ok_or_else(|| {
+                anyhow::anyhow!("{}: cannot sweep the {name} beams", job.file.display())
+            })?;
+        write_ply(&dir.join(format!("beams_{name}.ply")), &mesh, encoding)?;
+        write_obj(&dir.join(format!("beams_{name}.obj")), &mesh)?;
+        let lines: Vec<Vec<[f64; 3]>> = linkage
+            .segments()
+            .iter()
+            .map(|s| s.rod.positions().iter().map(|p| [p.x, p.y, p.z]).collect())
+            .collect();
+        write_obj_polylines(&dir.join(format!("centerlines_{name}.obj")), &lines)?;
+    }
+    if let Some(t) = target {
+        let mesh = PropertyMesh {
+            vertices: t.vertices().iter().map(|v| [v.x, v.y, v.z]).collect(),
+            faces: t.faces().to_vec(),
+            ..PropertyMesh::default()
+        };
+        write_ply(&dir.join("target_surface.ply"), &mesh, encoding)?;
+    }
+    Ok(())
 }
 
 /// Runs every stage of `job`, writing into `dir` (a staging folder; the caller commits it).
@@ -577,7 +639,8 @@ pub fn execute(
 
     let mut sim_time_s = None;
     let mut von_mises = None;
-    if job.deploy.is_some() || job.stress.is_some() {
+    let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
+    if job.deploy.is_some() || job.stress.is_some() || job.output.meshes {
         let file = job.file.display();
         let linkage = match &reference {
             Some(r) => Linkage::from_reference(r)
@@ -585,41 +648,39 @@ pub fn execute(
             None => linkage_from_design(&flat, &material)
                 .with_context(|| format!("{file}: key `layout`: cannot build the linkage"))?,
         };
+        // Attraction target and exported target surface: the job's [surface], else the
+        // layout file's stored target mesh.
+        let target_mesh = match (surface_mesh.take(), &reference, &job.layout.source) {
+            (Some(m), _, _) => Some(m),
+            (None, Some(r), _) => Some(
+                TriMesh::from_arrays(&r.target_surface.vertices, &r.target_surface.faces)
+                    .with_context(|| format!("{file}: key `layout.path`: the target surface"))?,
+            ),
+            (None, None, LayoutSource::CurvesFile { path }) => {
+                match crate::import::cshell::read_cshell_design(path)?.target_mesh {
+                    Some(m) => Some(
+                        TriMesh::from_arrays(&m.vertices, &m.faces).with_context(|| {
+                            format!("{file}: key `layout.path`: the target mesh")
+                        })?,
+                    ),
+                    None => None,
+                }
+            }
+            _ => None,
+        };
         let mut states: Vec<(StressState, Linkage)> = Vec::new();
-        let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
-        if wants(StressState::Flat) {
+        if wants(StressState::Flat) || job.output.meshes {
             // The flat state as it rests once assembled: the flat equilibrium (the linkage
             // as built from a spline design is not exactly at equilibrium, MATH.md §1.7).
             let (relaxed, iterations) = crate::stages::deploy::flat_equilibrium(linkage.clone())
-                .with_context(|| {
-                    format!("{file}: key `stress`: the flat equilibrium did not converge")
-                })?;
-            tracing::debug!(iterations, "flat equilibrium for the stress stage");
+                .with_context(|| format!("{file}: the flat equilibrium did not converge"))?;
+            tracing::debug!(iterations, "flat equilibrium for stresses and meshes");
             states.push((StressState::Flat, relaxed));
         }
         if let Some(spec) = &job.deploy {
             observer.stage("deploy");
             let t = Instant::now();
-            // Attraction target: the job's [surface], else the layout file's stored target mesh.
-            let target_mesh = match (surface_mesh.take(), &reference, &job.layout.source) {
-                (Some(m), _, _) => Some(m),
-                (None, Some(r), _) => Some(
-                    TriMesh::from_arrays(&r.target_surface.vertices, &r.target_surface.faces)
-                        .with_context(|| {
-                            format!("{file}: key `layout.path`: the target surface")
-                        })?,
-                ),
-                (None, None, LayoutSource::CurvesFile { path }) => {
-                    match crate::import::cshell::read_cshell_design(path)?.target_mesh {
-                        Some(m) => Some(TriMesh::from_arrays(&m.vertices, &m.faces).with_context(
-                            || format!("{file}: key `layout.path`: the target mesh"),
-                        )?),
-                        None => None,
-                    }
-                }
-                _ => None,
-            };
-            let result = run_deploy(job, spec, linkage, target_mesh, dir, observer)?;
+            let result = run_deploy(job, spec, linkage, target_mesh.clone(), dir, observer)?;
             sim_time_s = Some(result.wall_time_s);
             stages.insert(
                 "deploy".to_string(),
@@ -627,20 +688,40 @@ pub fn execute(
                     wall_time_s: t.elapsed().as_secs_f64(),
                 },
             );
-            if wants(StressState::Deployed) {
-                states.push((StressState::Deployed, result.linkage));
-            }
+            states.push((StressState::Deployed, result.linkage));
         }
         if !states.is_empty() {
             observer.stage("stress");
             let t = Instant::now();
-            von_mises = Some(run_stress(job, &material, &flat, &states, dir)?);
+            let stresses = state_stresses(job, &material, &flat, &states)?;
+            if job.stress.is_some() {
+                von_mises = Some(write_stress(job, &states, &stresses, dir, &wants)?);
+            }
             stages.insert(
                 "stress".to_string(),
                 StageMetrics {
                     wall_time_s: t.elapsed().as_secs_f64(),
                 },
             );
+            if job.output.meshes {
+                observer.stage("meshes");
+                let t = Instant::now();
+                write_meshes(
+                    job,
+                    &material,
+                    &flat,
+                    &states,
+                    &stresses,
+                    target_mesh.as_ref(),
+                    dir,
+                )?;
+                stages.insert(
+                    "meshes".to_string(),
+                    StageMetrics {
+                        wall_time_s: t.elapsed().as_secs_f64(),
+                    },
+                );
+            }
         }
     }
 

@@ -265,6 +265,8 @@ pub fn deploy(
 /// The flat equilibrium of `linkage` (central joint pinned, gradTol 1e−7, ≤ 500 Newton
 /// iterations, no attraction): the state a cut and assembled C-shell rests in before it is
 /// opened. Returns the relaxed linkage and the Newton iterations (0 for a stored equilibrium).
+/// A flat state with a zero-energy mechanism counts as relaxed once its gradient is below the
+/// tolerance.
 pub fn flat_equilibrium(linkage: Linkage) -> Result<(Linkage, usize), DeployError> {
     let mut problem = LinkageProblem::new(linkage, &[], None)?;
     let fixed = problem.fixed_vars(SolveMode::Flat);
@@ -274,7 +276,10 @@ pub fn flat_equilibrium(linkage: Linkage) -> Result<(Linkage, usize), DeployErro
         ..NewtonOptions::default()
     };
     let report = NewtonSolver::new().solve(&mut problem, &fixed, &opts)?;
-    if !report.converged() {
+    // A linkage with a zero-energy mechanism in its flat state (e.g. a grid of straight rods,
+    // whose deployment costs no energy) ends "under-constrained": its gradient is below the
+    // tolerance, but the Hessian is singular. That is still its resting state.
+    if !(report.converged() || report.status == NewtonStatus::UnderConstrained) {
         return Err(DeployError::StepFailed {
             step: 0,
             steps: 0,
