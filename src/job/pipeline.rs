@@ -367,19 +367,16 @@ fn state_stresses(
     flat: &FlatDesign,
     states: &[(StressState, Linkage)],
 ) -> Result<Vec<crate::stages::stress::LinkageStress>> {
-    use crate::rod::section::SectionAnalysis;
     use crate::rod::stress::SectionStress;
     use crate::stages::stress::linkage_stresses;
     let file = job.file.display();
-    let section = SectionAnalysis::new(
-        &material.shape,
-        &SectionOptions {
-            stiff_axis: material.stiff_axis,
-            ..SectionOptions::default()
-        },
-    )
-    .with_context(|| format!("{file}: the cross-section analysis for stresses"))?;
-    let section = SectionStress::new(&section, material.young_modulus, material.shear_modulus);
+    // The material's own section analysis (mesh boundary and unit-twist shear field).
+    let section = SectionStress {
+        boundary: material.stress.boundary_points.clone(),
+        unit_twist_shear: material.stress.boundary_shear.clone(),
+        young_modulus: material.young_modulus,
+        shear_modulus: material.shear_modulus,
+    };
     let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
     states
         .iter()

@@ -96,7 +96,6 @@ mod tests {
     use super::*;
     use crate::import::linkage::read_reference_linkage;
     use crate::rod::material::Material;
-    use crate::rod::section::{SectionAnalysis, SectionOptions};
 
     fn load(model: &str, state: &str) -> (crate::import::linkage::ReferenceLinkage, Linkage) {
         let p = format!(
@@ -119,15 +118,12 @@ mod tests {
         let (r, flat) = load("dome02", "flat_initial");
         let (_, deployed) = load("dome02", "deployed_initial");
         let material = Material::from_stored(&r.homogeneous_material).unwrap();
-        let sec = SectionAnalysis::new(
-            &material.shape,
-            &SectionOptions {
-                stiff_axis: material.stiff_axis,
-                ..SectionOptions::default()
-            },
-        )
-        .unwrap();
-        let section = SectionStress::new(&sec, material.young_modulus, material.shear_modulus);
+        let section = SectionStress {
+            boundary: material.stress.boundary_points.clone(),
+            unit_twist_shear: material.stress.boundary_shear.clone(),
+            young_modulus: material.young_modulus,
+            shear_modulus: material.shear_modulus,
+        };
         let rods = r.rod_of_segment();
         let f = linkage_stresses(&flat, &section, &rods).unwrap();
         let d = linkage_stresses(&deployed, &section, &rods).unwrap();
