@@ -333,8 +333,6 @@ pub struct NewtonSolver {
     last_shift: Option<f64>,
     /// `(s, trace(H) at the estimate)` of the last `‖H‖₂/‖M‖₂` estimate for this structure.
     norm_scale: Option<(f64, f64)>,
-    /// Whether `ws.m_sub` holds the metric at the state of the current factorisation.
-    metric_current: bool,
     /// Whether `ws.g` is the gradient at the problem's current state.
     gradient_current: bool,
 }
@@ -889,14 +887,15 @@ impl NewtonSolver {
             // step component is exactly 0 while the pattern, and the symbolic analysis, stay.
             decouple_active(sp, &ws.sub_active, &mut ws.h_sub, 1.0);
         }
-        self.metric_current = false;
+        // Whether `ws.m_sub` holds the metric at this state (assembled on the first shift).
+        let mut metric_current = false;
         report.timings.assembly += t0.elapsed();
 
         // Shift schedule: τ = 0, then max(4τ, β) until the factorisation succeeds.
         let mut tau = 0.0_f64;
         let outcome = loop {
             if tau > 0.0 {
-                if !self.metric_current {
+                if !metric_current {
                     let t1 = Instant::now();
                     ws.m_full.fill(0.0);
                     problem.metric_values(&mut ws.m_full);
@@ -915,7 +914,7 @@ impl NewtonSolver {
                             }
                         }
                     }
-                    self.metric_current = true;
+                    metric_current = true;
                     report.timings.assembly += t1.elapsed();
                     // Scale s = ‖H‖₂/‖M‖₂, re-estimated when trace(H) moved by more than the
                     // threshold since the last estimate (kept across the solves of one
@@ -940,11 +939,7 @@ impl NewtonSolver {
                         }
                     }
                 }
-                let scale = match self.norm_scale {
-                    Some((s, _)) if opts.hessian_scaled_beta => s,
-                    _ => 1.0,
-                };
-                let ts = tau * scale;
+                let ts = tau * shift_scale(self.norm_scale, opts);
                 for ((a, h), mv) in ws.a_sub.iter_mut().zip(&ws.h_sub).zip(&ws.m_sub) {
                     *a = h + ts * mv;
                 }
@@ -972,15 +967,6 @@ impl NewtonSolver {
         Ok(tau)
     }
 
-    /// The scale `s` of the metric shift (1 without `hessian_scaled_beta` or before any
-    /// estimate).
-    fn shift_scale(&self, opts: &NewtonOptions) -> f64 {
-        match self.norm_scale {
-            Some((s, _)) if opts.hessian_scaled_beta => s,
-            _ => 1.0,
-        }
-    }
-
     /// Adds the scaled, downhill eigenvector of the smallest generalised eigenvalue of (H, M)
     /// to `d_sub` (§7.4). Returns whether a step was added.
     fn add_negative_curvature<P: Problem + ?Sized>(
@@ -988,7 +974,7 @@ impl NewtonSolver {
         problem: &mut P,
         opts: &NewtonOptions,
     ) -> Result<bool, SolveError> {
-        let scale_s = self.shift_scale(opts);
+        let scale_s = shift_scale(self.norm_scale, opts);
         let l_char = problem.characteristic_length();
         if !(l_char > 0.0 && l_char.is_finite()) {
             return Ok(false);
@@ -1140,6 +1126,15 @@ fn newton_cholesky_options(pattern: &SymmetricPattern) -> CholeskyOptions {
         } else {
             FactorKind::Auto
         },
+    }
+}
+
+/// The scale `s` of the metric shift from the last norm estimate `(s, trace)` (1 without
+/// `hessian_scaled_beta` or before any estimate).
+fn shift_scale(norm_scale: Option<(f64, f64)>, opts: &NewtonOptions) -> f64 {
+    match norm_scale {
+        Some((s, _)) if opts.hessian_scaled_beta => s,
+        _ => 1.0,
     }
 }
 
