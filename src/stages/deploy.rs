@@ -184,14 +184,7 @@ pub fn deploy(
     let (presolve_fixed, presolve_newton) = if mode == SolveMode::Attracted {
         (fixed.clone(), step_newton.clone())
     } else {
-        (
-            problem.fixed_vars(SolveMode::Flat),
-            NewtonOptions {
-                grad_tol: 1e-7,
-                niter: 500,
-                ..NewtonOptions::default()
-            },
-        )
+        (problem.fixed_vars(SolveMode::Flat), flat_newton_options())
     };
     let presolve = solver.solve(&mut problem, &presolve_fixed, &presolve_newton)?;
     if !presolve.converged() {
@@ -262,6 +255,16 @@ pub fn deploy(
     })
 }
 
+/// Newton settings of a flat equilibrium (pinned central joint): gradTol 1e−7, ≤ 500
+/// iterations (the reference's C-shell flat re-solve, MATH.md §7.8).
+fn flat_newton_options() -> NewtonOptions {
+    NewtonOptions {
+        grad_tol: 1e-7,
+        niter: 500,
+        ..NewtonOptions::default()
+    }
+}
+
 /// The flat equilibrium of `linkage` (central joint pinned, gradTol 1e−7, ≤ 500 Newton
 /// iterations, no attraction): the state a cut and assembled C-shell rests in before it is
 /// opened. Returns the relaxed linkage and the Newton iterations (0 for a stored equilibrium).
@@ -270,12 +273,7 @@ pub fn deploy(
 pub fn flat_equilibrium(linkage: Linkage) -> Result<(Linkage, usize), DeployError> {
     let mut problem = LinkageProblem::new(linkage, &[], None)?;
     let fixed = problem.fixed_vars(SolveMode::Flat);
-    let opts = NewtonOptions {
-        grad_tol: 1e-7,
-        niter: 500,
-        ..NewtonOptions::default()
-    };
-    let report = NewtonSolver::new().solve(&mut problem, &fixed, &opts)?;
+    let report = NewtonSolver::new().solve(&mut problem, &fixed, &flat_newton_options())?;
     // A linkage with a zero-energy mechanism in its flat state (e.g. a grid of straight rods,
     // whose deployment costs no energy) ends "under-constrained": its gradient is below the
     // tolerance, but the Hessian is singular. That is still its resting state.
