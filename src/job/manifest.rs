@@ -697,7 +697,7 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
             Some(other) => {
                 return Err(ctx.err(
                     "output.ply",
-                    format!("unknown PLY encoding \"{other}\"; expected \"binary\" or \"ascii\""),
+                    format!("expected \"binary\" or \"ascii\", found \"{other}\""),
                 ))
             }
         },
@@ -731,7 +731,7 @@ fn validate_stress(ctx: &Ctx, raw: &RawStress, has_deploy: bool) -> Result<Stres
                     other => {
                         return Err(ctx.err(
                             "stress.states",
-                            format!("unknown state \"{other}\"; expected \"flat\" or \"deployed\""),
+                            format!("expected \"flat\" or \"deployed\", found \"{other}\""),
                         ))
                     }
                 };

@@ -370,13 +370,7 @@ fn state_stresses(
     use crate::rod::stress::SectionStress;
     use crate::stages::stress::linkage_stresses;
     let file = job.file.display();
-    // The material's own section analysis (mesh boundary and unit-twist shear field).
-    let section = SectionStress {
-        boundary: material.stress.boundary_points.clone(),
-        unit_twist_shear: material.stress.boundary_shear.clone(),
-        young_modulus: material.young_modulus,
-        shear_modulus: material.shear_modulus,
-    };
+    let section = SectionStress::of_material(material);
     let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
     states
         .iter()
@@ -512,6 +506,16 @@ fn write_meshes(
     Ok(())
 }
 
+/// Records the wall time of a finished stage for `metrics.json`.
+fn stage_done(stages: &mut BTreeMap<String, StageMetrics>, name: &str, started: Instant) {
+    stages.insert(
+        name.to_string(),
+        StageMetrics {
+            wall_time_s: started.elapsed().as_secs_f64(),
+        },
+    );
+}
+
 /// Runs every stage of `job`, writing into `dir` (a staging folder; the caller commits it).
 /// `metrics.json` is written last and marks the folder complete.
 pub fn execute(
@@ -532,12 +536,7 @@ pub fn execute(
     let (flat, reference) = build_flat_design_and_reference(job)?;
     let stored_material: Option<StoredMaterial> =
         reference.as_ref().map(|r| r.homogeneous_material.clone());
-    stages.insert(
-        "layout".to_string(),
-        StageMetrics {
-            wall_time_s: t.elapsed().as_secs_f64(),
-        },
-    );
+    stage_done(&mut stages, "layout", t);
     tracing::info!(
         joints = flat.num_joints,
         rods = flat.num_rods,
@@ -565,12 +564,7 @@ pub fn execute(
             job.file.display()
         ),
     };
-    stages.insert(
-        "material".to_string(),
-        StageMetrics {
-            wall_time_s: t.elapsed().as_secs_f64(),
-        },
-    );
+    stage_done(&mut stages, "material", t);
     tracing::info!(
         EA = material.stretching_stiffness,
         GJ = material.twisting_stiffness,
@@ -602,12 +596,7 @@ pub fn execute(
             bbox_diagonal: mesh.bbox_diagonal(),
         });
         surface_mesh = Some(mesh);
-        stages.insert(
-            "surface".to_string(),
-            StageMetrics {
-                wall_time_s: t.elapsed().as_secs_f64(),
-            },
-        );
+        stage_done(&mut stages, "surface", t);
     }
 
     if job.output.flat_json {
@@ -679,12 +668,7 @@ pub fn execute(
             let t = Instant::now();
             let result = run_deploy(job, spec, linkage, target_mesh.clone(), dir, observer)?;
             sim_time_s = Some(result.wall_time_s);
-            stages.insert(
-                "deploy".to_string(),
-                StageMetrics {
-                    wall_time_s: t.elapsed().as_secs_f64(),
-                },
-            );
+            stage_done(&mut stages, "deploy", t);
             states.push((StressState::Deployed, result.linkage));
         }
         if !states.is_empty() {
@@ -694,12 +678,7 @@ pub fn execute(
             if job.stress.is_some() {
                 von_mises = Some(write_stress(job, &states, &stresses, dir, &wants)?);
             }
-            stages.insert(
-                "stress".to_string(),
-                StageMetrics {
-                    wall_time_s: t.elapsed().as_secs_f64(),
-                },
-            );
+            stage_done(&mut stages, "stress", t);
             if job.output.meshes {
                 observer.stage("meshes");
                 let t = Instant::now();
@@ -712,12 +691,7 @@ pub fn execute(
                     target_mesh.as_ref(),
                     dir,
                 )?;
-                stages.insert(
-                    "meshes".to_string(),
-                    StageMetrics {
-                        wall_time_s: t.elapsed().as_secs_f64(),
-                    },
-                );
+                stage_done(&mut stages, "meshes", t);
             }
         }
     }

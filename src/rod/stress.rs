@@ -26,6 +26,16 @@ pub struct SectionStress {
 }
 
 impl SectionStress {
+    /// From a material's own section analysis (mesh boundary and unit-twist shear).
+    pub fn of_material(material: &super::material::Material) -> Self {
+        SectionStress {
+            boundary: material.stress.boundary_points.clone(),
+            unit_twist_shear: material.stress.boundary_shear.clone(),
+            young_modulus: material.young_modulus,
+            shear_modulus: material.shear_modulus,
+        }
+    }
+
     /// From a section analysis and the material's moduli.
     pub fn new(section: &super::section::SectionAnalysis, young: f64, shear: f64) -> Self {
         SectionStress {

@@ -94,18 +94,8 @@ pub fn linkage_stresses(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::import::linkage::read_reference_linkage;
+    use crate::linkage::model::tests::load;
     use crate::rod::material::Material;
-
-    fn load(model: &str, state: &str) -> (crate::import::linkage::ReferenceLinkage, Linkage) {
-        let p = format!(
-            "{}/tests/data/{model}/{state}.json.gz",
-            env!("CARGO_MANIFEST_DIR")
-        );
-        let r = read_reference_linkage(std::path::Path::new(&p)).unwrap();
-        let l = Linkage::from_reference(&r).unwrap();
-        (r, l)
-    }
 
     /// dome02's stored flat and deployed states: every distinct vertex is reported once (the
     /// two vertices of every joint edge a rod passes through appear in two segments), and the
@@ -118,12 +108,7 @@ mod tests {
         let (r, flat) = load("dome02", "flat_initial");
         let (_, deployed) = load("dome02", "deployed_initial");
         let material = Material::from_stored(&r.homogeneous_material).unwrap();
-        let section = SectionStress {
-            boundary: material.stress.boundary_points.clone(),
-            unit_twist_shear: material.stress.boundary_shear.clone(),
-            young_modulus: material.young_modulus,
-            shear_modulus: material.shear_modulus,
-        };
+        let section = SectionStress::of_material(&material);
         let rods = r.rod_of_segment();
         let f = linkage_stresses(&flat, &section, &rods).unwrap();
         let d = linkage_stresses(&deployed, &section, &rods).unwrap();
