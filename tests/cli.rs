@@ -144,6 +144,7 @@ fn default_job_runs_and_writes_complete_results() {
         deployed_max > 1.0 && flat_max < 2e-3 * deployed_max,
         "{flat_max} vs {deployed_max}"
     );
+    check_cut_sheets(&dir, &metrics);
     assert_eq!(metrics["num_joints"], 56);
     assert_eq!(metrics["num_rods"], 16);
     assert_eq!(metrics["num_segments"], 96);
@@ -174,6 +175,136 @@ fn default_job_runs_and_writes_complete_results() {
     );
     assert!(o3.status.success());
     assert!(stdout(&o3).contains("done"), "{}", stdout(&o3));
+}
+
+/// A polygon of a cut path `M x,y L x,y … Z`.
+fn parse_path(d: &str) -> Vec<[f64; 2]> {
+    d.split_whitespace()
+        .filter(|t| *t != "Z")
+        .map(|t| {
+            let (x, y) = t.trim_start_matches(['M', 'L']).split_once(',').unwrap();
+            [x.parse().unwrap(), y.parse().unwrap()]
+        })
+        .collect()
+}
+
+/// Whether two polygons' boundaries cross or one lies inside the other (brute force, an
+/// oracle independent of the nesting code).
+fn polygons_touch(a: &[[f64; 2]], b: &[[f64; 2]]) -> bool {
+    let orient = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
+        ((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])).signum()
+    };
+    let edges = |p: &[[f64; 2]]| {
+        (0..p.len())
+            .map(|i| (p[i], p[(i + 1) % p.len()]))
+            .collect::<Vec<_>>()
+    };
+    for (p, q) in edges(a) {
+        for (r, s) in edges(b) {
+            if orient(p, q, r) != orient(p, q, s) && orient(r, s, p) != orient(r, s, q) {
+                return true;
+            }
+        }
+    }
+    let inside = |pt: [f64; 2], poly: &[[f64; 2]]| {
+        edges(poly)
+            .iter()
+            .filter(|(u, v)| {
+                (u[1] > pt[1]) != (v[1] > pt[1])
+                    && pt[0] < u[0] + (pt[1] - u[1]) * (v[0] - u[0]) / (v[1] - u[1])
+            })
+            .count()
+            % 2
+            == 1
+    };
+    inside(a[0], b) || inside(b[0], a)
+}
+
+/// The laser-cut SVGs of the default job: well-formed XML in millimetres, the two Inkscape
+/// layers, every beam once with a hole per joint, and no two outlines on a sheet overlapping.
+fn check_cut_sheets(dir: &Path, metrics: &serde_json::Value) {
+    const INKSCAPE: &str = "http://www.inkscape.org/namespaces/inkscape";
+    let files: Vec<String> = metrics["cut"]["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(files.last().unwrap(), "cut_layout.svg");
+    assert_eq!(
+        files.len(),
+        metrics["cut"]["sheets"].as_u64().unwrap() as usize + 1
+    );
+    let mut beams_seen = Vec::new();
+    let mut holes = 0;
+    for file in &files {
+        let text = std::fs::read_to_string(dir.join(file)).unwrap();
+        let doc = roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{file}: {e}"));
+        let svg = doc.root_element();
+        assert_eq!(svg.tag_name().name(), "svg");
+        let mm = |key: &str| -> f64 {
+            let v = svg.attribute(key).unwrap();
+            v.strip_suffix("mm")
+                .unwrap_or_else(|| panic!("{file}: {key}={v} not in mm"))
+                .parse()
+                .unwrap()
+        };
+        let (w, h) = (mm("width"), mm("height"));
+        let view: Vec<f64> = svg
+            .attribute("viewBox")
+            .unwrap()
+            .split_whitespace()
+            .map(|v| v.parse().unwrap())
+            .collect();
+        assert!(
+            (view[2] - w).abs() < 1e-6 && (view[3] - h).abs() < 1e-6,
+            "{file}: one unit = 1 mm"
+        );
+        let layer = |name: &str| {
+            svg.children()
+                .find(|n| {
+                    n.attribute((INKSCAPE, "groupmode")) == Some("layer")
+                        && n.attribute((INKSCAPE, "label")) == Some(name)
+                })
+                .unwrap_or_else(|| panic!("{file}: no {name} layer"))
+        };
+        let engrave = layer("engrave");
+        assert!(engrave.descendants().any(|n| n.has_tag_name("text")));
+        let mut outlines: Vec<(String, Vec<[f64; 2]>)> = Vec::new();
+        for beam in layer("cut").children().filter(|n| n.is_element()) {
+            let id = beam.attribute("id").unwrap().to_string();
+            for n in beam.children().filter(|n| n.is_element()) {
+                match n.tag_name().name() {
+                    "path" => outlines.push((id.clone(), parse_path(n.attribute("d").unwrap()))),
+                    "circle" => holes += usize::from(file != "cut_layout.svg"),
+                    other => panic!("{file}: unexpected <{other}> in the cut layer"),
+                }
+            }
+            if file != "cut_layout.svg" {
+                beams_seen.push(id);
+            }
+        }
+        if file == "cut_layout.svg" {
+            continue;
+        }
+        for (id, poly) in &outlines {
+            for p in poly {
+                assert!(
+                    p[0] >= 0.0 && p[0] <= w && p[1] >= 0.0 && p[1] <= h,
+                    "{file}: {id} leaves the sheet"
+                );
+            }
+        }
+        for (i, (ia, a)) in outlines.iter().enumerate() {
+            for (ib, b) in &outlines[i + 1..] {
+                assert!(!polygons_touch(a, b), "{file}: {ia} and {ib} overlap");
+            }
+        }
+    }
+    beams_seen.sort();
+    beams_seen.dedup();
+    assert_eq!(beams_seen.len(), 16, "every beam on exactly one sheet");
+    assert_eq!(holes, 2 * 56, "one hole per joint in each of its two beams");
 }
 
 /// Runs a `layout.source = "curves"` job on a model's design file and compares its flat.json
@@ -600,6 +731,21 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "surface.degree_u",
         ),
         (
+            "cut_sheet_not_a_pair",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[cut]\nsheet = [600.0]\n"),
+            "cut.sheet",
+        ),
+        (
+            "cut_sheet_too_small",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[cut]\nsheet = [60.0, 40.0]\n"),
+            "cut.sheet",
+        ),
+        (
+            "cut_narrowing_joints",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[cut]\njoint_widening = 0.5\n"),
+            "cut.joint_widening",
+        ),
+        (
             "wrong_family",
             format!("name = \"x\"\n{MATERIAL}{}", INLINE_LAYOUT.replace("\"B\", \"B\"", "\"B\", \"C\"")),
             "layout.families[3]",
@@ -660,9 +806,15 @@ fn malformed_jobs_give_one_clear_error_and_no_results() {
             "{name}: left files in {}",
             job_dir.display()
         );
-        // `check` rejects it the same way.
+        // `check` rejects it the same way, but for what only running a stage finds out
+        // (whether the beams fit the sheets needs the flat equilibrium).
         let c = run(&["check", file.to_str().unwrap()], tmp.path());
-        assert!(!c.status.success(), "{name}: check must fail");
+        let found_by_stages = ["cut_sheet_too_small"];
+        assert_eq!(
+            c.status.success(),
+            found_by_stages.contains(&name),
+            "{name}: check must fail"
+        );
     }
 }
 

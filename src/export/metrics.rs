@@ -44,6 +44,8 @@ pub struct Metrics {
     /// Von Mises stress summaries per evaluated state (`"flat"`, `"deployed"`), when the job
     /// has a `[stress]` section.
     pub von_mises: Option<BTreeMap<String, StressMetrics>>,
+    /// The laser-cut sheets, when written.
+    pub cut: Option<CutMetrics>,
     pub stages: BTreeMap<String, StageMetrics>,
     pub wall_time_s: f64,
 }
@@ -55,6 +57,19 @@ pub struct StressMetrics {
     pub median: f64,
     pub p90: f64,
     pub p99: f64,
+}
+
+/// The laser-cut output of the flat state.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct CutMetrics {
+    pub sheets: usize,
+    pub beams: usize,
+    /// Sheet width and height in mm.
+    pub sheet_mm: [f64; 2],
+    /// In-plane beam width in mm.
+    pub beam_width_mm: f64,
+    /// The SVG files, sheets first, then the assembled layout.
+    pub files: Vec<String>,
 }
 
 /// The job hash recorded in a results folder, if the folder holds complete results.

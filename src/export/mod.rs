@@ -2,6 +2,7 @@
 //! Every file is written atomically.
 
 pub mod atomic;
+pub mod cut_svg;
 pub mod design_json;
 pub mod mesh;
 pub mod metrics;

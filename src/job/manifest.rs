@@ -30,6 +30,7 @@ pub struct RawJob {
     pub deploy: Option<RawDeploy>,
     pub optimise: Option<RawOptimise>,
     pub stress: Option<RawStress>,
+    pub cut: Option<RawCut>,
     pub output: Option<RawOutput>,
 }
 
@@ -165,10 +166,22 @@ pub struct RawStress {
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
+pub struct RawCut {
+    pub sheet: Option<Vec<f64>>,
+    pub margin: Option<f64>,
+    pub spacing: Option<f64>,
+    pub joint_widening: Option<f64>,
+    pub hole_diameter: Option<f64>,
+    pub label_height: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RawOutput {
     pub flat_json: Option<bool>,
     pub pretty: Option<bool>,
     pub meshes: Option<bool>,
+    pub cut_sheets: Option<bool>,
     pub ply: Option<String>,
 }
 
@@ -343,6 +356,35 @@ pub struct StressSpec {
     pub states: Vec<StressState>,
 }
 
+/// The `[cut]` section: laser-cut sheets of the flat state. Lengths in millimetres.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CutSpec {
+    /// Sheet width and height.
+    pub sheet: [f64; 2],
+    /// Free border along the sheet edges.
+    pub margin: f64,
+    /// Minimum gap between the bounding boxes of two beams.
+    pub spacing: f64,
+    /// Beam width multiplier around joints (≥ 1).
+    pub joint_widening: f64,
+    pub hole_diameter: f64,
+    /// Engraved text height; `None` = 40 % of the beam width, at most 5 mm.
+    pub label_height: Option<f64>,
+}
+
+impl Default for CutSpec {
+    fn default() -> Self {
+        CutSpec {
+            sheet: [600.0, 400.0],
+            margin: 5.0,
+            spacing: 3.0,
+            joint_widening: 1.6,
+            hole_diameter: 3.0,
+            label_height: None,
+        }
+    }
+}
+
 /// The `[deploy]` section (MATH.md §7.7–§7.8).
 #[derive(Clone, Debug, PartialEq)]
 pub struct DeploySpec {
@@ -373,6 +415,8 @@ pub struct OutputSpec {
     pub meshes: bool,
     /// PLY encoding: binary little-endian (default) or ASCII.
     pub ply_ascii: bool,
+    /// Write the laser-cut SVG sheets and the assembled layout SVG of the flat state.
+    pub cut_sheets: bool,
 }
 
 /// A validated job, ready for the pipeline.
@@ -387,6 +431,7 @@ pub struct Job {
     pub surface: Option<SurfaceSpec>,
     pub deploy: Option<DeploySpec>,
     pub stress: Option<StressSpec>,
+    pub cut: CutSpec,
     pub output: OutputSpec,
     /// Files the job reads (their contents enter the job hash).
     pub inputs: Vec<PathBuf>,
@@ -691,6 +736,11 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
             .unwrap_or(true),
         pretty: raw.output.as_ref().and_then(|o| o.pretty).unwrap_or(false),
         meshes: raw.output.as_ref().and_then(|o| o.meshes).unwrap_or(true),
+        cut_sheets: raw
+            .output
+            .as_ref()
+            .and_then(|o| o.cut_sheets)
+            .unwrap_or(true),
         ply_ascii: match raw.output.as_ref().and_then(|o| o.ply.as_deref()) {
             None | Some("binary") => false,
             Some("ascii") => true,
@@ -703,6 +753,13 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         },
     };
 
+    let cut = raw
+        .cut
+        .as_ref()
+        .map(|c| validate_cut(ctx, c))
+        .transpose()?
+        .unwrap_or_default();
+
     Ok(Job {
         file: ctx.file.to_path_buf(),
         name,
@@ -713,8 +770,64 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         surface,
         deploy,
         stress,
+        cut,
         output,
         inputs,
+    })
+}
+
+fn validate_cut(ctx: &Ctx, raw: &RawCut) -> Result<CutSpec, JobError> {
+    let d = CutSpec::default();
+    let sheet = match &raw.sheet {
+        None => d.sheet,
+        Some(v) if v.len() == 2 => [
+            positive(ctx, "cut.sheet", v[0])?,
+            positive(ctx, "cut.sheet", v[1])?,
+        ],
+        Some(v) => {
+            return Err(ctx.err(
+                "cut.sheet",
+                format!("expected [width, height] in mm, found {} numbers", v.len()),
+            ))
+        }
+    };
+    let non_negative = |key: &str, v: Option<f64>, default: f64| -> Result<f64, JobError> {
+        match v {
+            None => Ok(default),
+            Some(v) if v.is_finite() && v >= 0.0 => Ok(v),
+            Some(v) => Err(ctx.err(key, format!("expected a number ≥ 0 (mm), found {v}"))),
+        }
+    };
+    let margin = non_negative("cut.margin", raw.margin, d.margin)?;
+    if 2.0 * margin >= sheet[0].min(sheet[1]) {
+        return Err(ctx.err(
+            "cut.margin",
+            format!(
+                "{margin} mm leaves no room on a {} × {} mm sheet",
+                sheet[0], sheet[1]
+            ),
+        ));
+    }
+    let joint_widening = match raw.joint_widening {
+        None => d.joint_widening,
+        Some(v) if v.is_finite() && v >= 1.0 => v,
+        Some(v) => {
+            return Err(ctx.err(
+                "cut.joint_widening",
+                format!("expected a factor ≥ 1, found {v}"),
+            ))
+        }
+    };
+    Ok(CutSpec {
+        sheet,
+        margin,
+        spacing: non_negative("cut.spacing", raw.spacing, d.spacing)?,
+        joint_widening,
+        hole_diameter: non_negative("cut.hole_diameter", raw.hole_diameter, d.hole_diameter)?,
+        label_height: raw
+            .label_height
+            .map(|v| positive(ctx, "cut.label_height", v))
+            .transpose()?,
     })
 }
 

@@ -10,7 +10,7 @@ use crate::design::spline_map::SplineMapOptions;
 use crate::export::atomic::{write_atomic, write_json_atomic};
 use crate::export::design_json::{design_json, MaterialOut};
 use crate::export::metrics::{
-    Metrics, StageMetrics, StressMetrics, SurfaceMetrics, METRICS_FORMAT,
+    CutMetrics, Metrics, StageMetrics, StressMetrics, SurfaceMetrics, METRICS_FORMAT,
 };
 use crate::geom::bspline::{preprocess_saddle, BSplineSurface};
 use crate::geom::mesh::TriMesh;
@@ -506,6 +506,57 @@ fn write_meshes(
     Ok(())
 }
 
+/// Nests the flat state's beams onto sheets and writes `cut_sheet_NN.svg` and
+/// `cut_layout.svg`.
+fn write_cut_sheets(
+    job: &Job,
+    material: &Material,
+    flat: &FlatDesign,
+    linkage: &Linkage,
+    dir: &Path,
+) -> Result<CutMetrics> {
+    use crate::stages::cut::{cut_layout, CutOptions};
+    let mm_per_unit = job.units.to_mm();
+    // d2 is the joint normal, so the section's extent along d1 lies in the flat plane.
+    let (lo, hi) = material
+        .boundary_points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p.x), hi.max(p.x))
+        });
+    let beam_width = (hi - lo) * mm_per_unit;
+    let spec = &job.cut;
+    let options = CutOptions {
+        mm_per_unit,
+        beam_width,
+        joint_widening: spec.joint_widening,
+        hole_diameter: spec.hole_diameter,
+        sheet: spec.sheet,
+        margin: spec.margin,
+        spacing: spec.spacing,
+        label_height: spec
+            .label_height
+            .unwrap_or_else(|| (0.4 * beam_width).min(5.0)),
+    };
+    let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
+    let layout = cut_layout(linkage, &rods, &options)
+        .with_context(|| format!("{}: key `cut`", job.file.display()))?;
+    let files = crate::export::cut_svg::write_cut_files(dir, &layout, &job.name)?;
+    tracing::info!(
+        sheets = layout.sheets.len(),
+        beams = layout.assembled.len(),
+        beam_width_mm = beam_width,
+        "laser-cut sheets written"
+    );
+    Ok(CutMetrics {
+        sheets: layout.sheets.len(),
+        beams: layout.assembled.len(),
+        sheet_mm: spec.sheet,
+        beam_width_mm: beam_width,
+        files: files.iter().map(|f| f.display().to_string()).collect(),
+    })
+}
+
 /// Records the wall time of a finished stage for `metrics.json`.
 fn stage_done(stages: &mut BTreeMap<String, StageMetrics>, name: &str, started: Instant) {
     stages.insert(
@@ -626,7 +677,8 @@ pub fn execute(
     let mut sim_time_s = None;
     let mut von_mises = None;
     let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
-    if job.deploy.is_some() || job.stress.is_some() || job.output.meshes {
+    let mut cut = None;
+    if job.deploy.is_some() || job.stress.is_some() || job.output.meshes || job.output.cut_sheets {
         let file = job.file.display();
         let linkage = match &reference {
             Some(r) => Linkage::from_reference(r)
@@ -655,7 +707,7 @@ pub fn execute(
             _ => None,
         };
         let mut states: Vec<(StressState, Linkage)> = Vec::new();
-        if wants(StressState::Flat) || job.output.meshes {
+        if wants(StressState::Flat) || job.output.meshes || job.output.cut_sheets {
             // The flat state as it rests once assembled: the flat equilibrium (the linkage
             // as built from a spline design is not exactly at equilibrium, MATH.md §1.7).
             let (relaxed, iterations) = crate::stages::deploy::flat_equilibrium(linkage.clone())
@@ -671,7 +723,15 @@ pub fn execute(
             stage_done(&mut stages, "deploy", t);
             states.push((StressState::Deployed, result.linkage));
         }
-        if !states.is_empty() {
+        if job.output.cut_sheets {
+            if let Some((_, linkage)) = states.iter().find(|(s, _)| *s == StressState::Flat) {
+                observer.stage("cut sheets");
+                let t = Instant::now();
+                cut = Some(write_cut_sheets(job, &material, &flat, linkage, dir)?);
+                stage_done(&mut stages, "cut", t);
+            }
+        }
+        if !states.is_empty() && (job.stress.is_some() || job.output.meshes) {
             observer.stage("stress");
             let t = Instant::now();
             let stresses = state_stresses(job, &material, &flat, &states)?;
@@ -710,6 +770,7 @@ pub fn execute(
         target_surface,
         sim_time_s,
         von_mises,
+        cut,
         stages,
         wall_time_s: started.elapsed().as_secs_f64(),
     };
