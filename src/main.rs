@@ -49,6 +49,18 @@ enum Command {
         #[arg(required = true, value_name = "JOB")]
         files: Vec<PathBuf>,
     },
+    /// Print one Markdown table of results like the paper's Table 1.
+    Table {
+        /// Job results folders (holding metrics.json), or folders of them.
+        #[arg(required = true, value_name = "RESULTS")]
+        results: Vec<PathBuf>,
+        /// Also write the table as CSV to this file.
+        #[arg(long, value_name = "FILE")]
+        csv: Option<PathBuf>,
+        /// Also write the Markdown table to this file.
+        #[arg(long, value_name = "FILE")]
+        markdown: Option<PathBuf>,
+    },
 }
 
 struct Bars {
@@ -103,6 +115,11 @@ fn main() -> ExitCode {
     cshell_batch::job::log::init(&multi);
     match cli.command {
         Command::Check { files } => check(&files),
+        Command::Table {
+            results,
+            csv,
+            markdown,
+        } => table(&results, csv, markdown),
         Command::Run {
             files,
             out,
@@ -146,6 +163,29 @@ fn check(args: &[PathBuf]) -> ExitCode {
     } else {
         ExitCode::SUCCESS
     }
+}
+
+fn table(results: &[PathBuf], csv: Option<PathBuf>, markdown: Option<PathBuf>) -> ExitCode {
+    use cshell_batch::export::atomic::write_atomic;
+    use cshell_batch::export::table::{csv_table, markdown_table};
+    let rows = match cshell_batch::export::metrics::collect_metrics(results) {
+        Ok(rows) => rows,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let md = markdown_table(&rows);
+    print!("{md}");
+    for (path, text) in [(csv, csv_table(&rows)), (markdown, md)] {
+        if let Some(path) = path {
+            if let Err(e) = write_atomic(&path, text.as_bytes()) {
+                eprintln!("error: cannot write {}: {e}", path.display());
+                return ExitCode::FAILURE;
+            }
+        }
+    }
+    ExitCode::SUCCESS
 }
 
 fn run(args: &[PathBuf], out: PathBuf, jobs: usize, force: bool, multi: MultiProgress) -> ExitCode {

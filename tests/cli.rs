@@ -118,6 +118,8 @@ fn default_job_runs_and_writes_complete_results() {
         "centerlines_deployed.obj",
         "target_surface.ply",
         "metrics.json",
+        "metrics.md",
+        "metrics.csv",
         "log.txt",
     ] {
         assert!(dir.join(f).is_file(), "missing {f}");
@@ -175,6 +177,59 @@ fn default_job_runs_and_writes_complete_results() {
     );
     assert!(o3.status.success());
     assert!(stdout(&o3).contains("done"), "{}", stdout(&o3));
+
+    // `table` assembles the Table-1 columns from the results folder.
+    let csv = tmp.path().join("table.csv");
+    let t = run(
+        &[
+            "table",
+            out.to_str().unwrap(),
+            "--csv",
+            csv.to_str().unwrap(),
+        ],
+        Path::new(ROOT),
+    );
+    assert!(t.status.success(), "{}", stderr(&t));
+    let md = stdout(&t);
+    let lines: Vec<&str> = md.lines().collect();
+    for column in [
+        "Model",
+        "#J",
+        "#R",
+        "n_q",
+        "Sim. Time",
+        "Opt. Time",
+        "Tgt. Fit. (%)",
+        "Final En. (%)",
+        "Final Obj. (%)",
+        "max σ_vM",
+        "median σ_vM",
+        "Tgt. dev. mean (%)",
+        "Tgt. dev. max (%)",
+    ] {
+        assert!(
+            lines[0].contains(&format!("| {column} |")),
+            "{column}: {}",
+            lines[0]
+        );
+    }
+    let row: Vec<&str> = lines[2].split('|').map(str::trim).collect();
+    assert_eq!(&row[1..5], ["dome02", "56", "16", "304"]);
+    // No optimisation ran: its four columns are n/a, the others computed.
+    assert_eq!(&row[6..10], ["n/a"; 4]);
+    assert!(row[5].ends_with(" s") && row[10].parse::<f64>().unwrap() > 1.0);
+    let csv = std::fs::read_to_string(&csv).unwrap();
+    assert!(csv.starts_with("model,num_joints,num_rods,n_q,sim_time_s,opt_time_s,"));
+    assert!(csv.lines().nth(1).unwrap().starts_with("dome02,56,16,304,"));
+    // The job's own tables agree with it.
+    let own = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    assert_eq!(own, csv);
+    let t = run(
+        &["table", tmp.path().join("nothing").to_str().unwrap()],
+        Path::new(ROOT),
+    );
+    assert!(!t.status.success());
+    assert!(stderr(&t).contains("nothing"), "{}", stderr(&t));
 }
 
 /// A polygon of a cut path `M x,y L x,y … Z`.

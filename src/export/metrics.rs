@@ -6,6 +6,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::stages::deviation::DeviationStats;
+
 pub const METRICS_FORMAT: &str = "cshell-batch-metrics/1";
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -41,6 +43,15 @@ pub struct Metrics {
     /// "Sim. Time" (Table 1): wall time of the deployment continuation, excluding set-up and
     /// the flat pre-solve; `None` when the job does not deploy.
     pub sim_time_s: Option<f64>,
+    /// "Opt. Time", "Tgt. Fit. (%)", "Final En. (%)", "Final Obj. (%)" (Table 1, MATH.md
+    /// §11.2): computed by the design optimisation; `None` (n/a) until a job optimises.
+    pub opt_time_s: Option<f64>,
+    pub target_fit_percent: Option<f64>,
+    pub final_energy_percent: Option<f64>,
+    pub final_objective_percent: Option<f64>,
+    /// Distance of the deployed state to the target surface, when the job deploys and has a
+    /// target surface.
+    pub target_deviation: Option<DeviationMetrics>,
     /// Von Mises stress summaries per evaluated state (`"flat"`, `"deployed"`), when the job
     /// has a `[stress]` section.
     pub von_mises: Option<BTreeMap<String, StressMetrics>>,
@@ -48,6 +59,54 @@ pub struct Metrics {
     pub cut: Option<CutMetrics>,
     pub stages: BTreeMap<String, StageMetrics>,
     pub wall_time_s: f64,
+    /// Where the timings were taken.
+    #[serde(default)]
+    pub machine: Machine,
+}
+
+/// Target deviation statistics of one state (MATH.md §11.2).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct DeviationMetrics {
+    pub state: String,
+    /// `l0_T`, the bounding-box diagonal of the target mesh's vertices.
+    pub target_bbox_diagonal: f64,
+    pub joint_samples: usize,
+    pub centerline_samples: usize,
+    /// Over all samples, in length units.
+    pub absolute: DeviationStats,
+    /// The same in % of `l0_T`.
+    pub percent: DeviationStats,
+    /// Over the joints only, in length units.
+    pub joints_only: DeviationStats,
+}
+
+/// The machine and thread count of a run.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Machine {
+    pub cpu: String,
+    pub logical_cores: usize,
+    /// Worker threads of the run's thread pool.
+    pub threads: usize,
+}
+
+impl Machine {
+    /// The machine this process runs on.
+    pub fn current() -> Self {
+        let cpu = std::fs::read_to_string("/proc/cpuinfo")
+            .ok()
+            .and_then(|text| {
+                text.lines()
+                    .find(|l| l.starts_with("model name"))
+                    .and_then(|l| l.split_once(':'))
+                    .map(|(_, v)| v.trim().to_string())
+            })
+            .unwrap_or_else(|| "unknown".to_string());
+        Machine {
+            cpu,
+            logical_cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            threads: rayon::current_num_threads(),
+        }
+    }
 }
 
 /// Von Mises stress over the reported centreline vertices of one state (material units).
@@ -81,4 +140,58 @@ pub fn recorded_hash(results_dir: &Path) -> Option<String> {
     } else {
         None
     }
+}
+
+/// Reads one results folder's `metrics.json`, refusing incomplete or foreign files.
+pub fn read_metrics(results_dir: &Path) -> anyhow::Result<Metrics> {
+    use anyhow::Context;
+    let file = results_dir.join("metrics.json");
+    let bytes = std::fs::read(&file).with_context(|| format!("cannot read {}", file.display()))?;
+    let metrics: Metrics = serde_json::from_slice(&bytes)
+        .with_context(|| format!("{}: not a {METRICS_FORMAT} file", file.display()))?;
+    anyhow::ensure!(
+        metrics.format == METRICS_FORMAT,
+        "{}: format \"{}\", expected \"{METRICS_FORMAT}\"",
+        file.display(),
+        metrics.format
+    );
+    anyhow::ensure!(
+        metrics.complete,
+        "{}: the results are incomplete",
+        file.display()
+    );
+    Ok(metrics)
+}
+
+/// The metrics of every result named by `paths`: a job's results folder (holding
+/// `metrics.json`) or a folder of them (e.g. `results/`, whose job folders are taken in name
+/// order). A path that is neither is an error.
+pub fn collect_metrics(paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<Metrics>> {
+    let mut out = Vec::new();
+    for path in paths {
+        if path.join("metrics.json").is_file() {
+            out.push(read_metrics(path)?);
+            continue;
+        }
+        let entries = std::fs::read_dir(path).map_err(|e| {
+            anyhow::anyhow!(
+                "{}: {e}; expected a job's results folder or a folder of them",
+                path.display()
+            )
+        })?;
+        let mut dirs: Vec<std::path::PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.join("metrics.json").is_file())
+            .collect();
+        dirs.sort();
+        anyhow::ensure!(
+            !dirs.is_empty(),
+            "{}: no metrics.json in it or in its sub-folders; expected a job's results folder or a folder of them",
+            path.display()
+        );
+        for d in dirs {
+            out.push(read_metrics(&d)?);
+        }
+    }
+    Ok(out)
 }

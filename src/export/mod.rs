@@ -6,3 +6,4 @@ pub mod cut_svg;
 pub mod design_json;
 pub mod mesh;
 pub mod metrics;
+pub mod table;

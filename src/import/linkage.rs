@@ -118,6 +118,34 @@ pub struct RefDerived {
     pub design_parameters: Vec<f64>,
     #[serde(default)]
     pub joint_valence: Vec<usize>,
+    /// The authors' tools' report of the state's distance to the target surface.
+    #[serde(default)]
+    pub target_deviation: Option<RefTargetDeviation>,
+}
+
+/// `derived.target_deviation`: distances of the joints and of the free centreline vertices
+/// to the target surface (MATH.md §11.2).
+#[derive(Clone, Debug, Deserialize)]
+pub struct RefTargetDeviation {
+    pub target_bbox_diagonal: f64,
+    pub num_joint_samples: usize,
+    pub num_centerline_samples: usize,
+    pub report: RefDeviationReport,
+    pub joint_only_mean: f64,
+    pub joint_only_max: f64,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+pub struct RefDeviationReport {
+    pub mean: f64,
+    pub median: f64,
+    pub std: f64,
+    pub min: f64,
+    pub max: f64,
+    #[serde(rename = "5")]
+    pub p5: f64,
+    #[serde(rename = "95")]
+    pub p95: f64,
 }
 
 #[derive(Clone, Debug, Deserialize)]

@@ -10,7 +10,8 @@ use crate::design::spline_map::SplineMapOptions;
 use crate::export::atomic::{write_atomic, write_json_atomic};
 use crate::export::design_json::{design_json, MaterialOut};
 use crate::export::metrics::{
-    CutMetrics, Metrics, StageMetrics, StressMetrics, SurfaceMetrics, METRICS_FORMAT,
+    CutMetrics, DeviationMetrics, Machine, Metrics, StageMetrics, StressMetrics, SurfaceMetrics,
+    METRICS_FORMAT,
 };
 use crate::geom::bspline::{preprocess_saddle, BSplineSurface};
 use crate::geom::mesh::TriMesh;
@@ -678,6 +679,7 @@ pub fn execute(
     let mut von_mises = None;
     let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
     let mut cut = None;
+    let mut target_deviation = None;
     if job.deploy.is_some() || job.stress.is_some() || job.output.meshes || job.output.cut_sheets {
         let file = job.file.display();
         let linkage = match &reference {
@@ -721,6 +723,20 @@ pub fn execute(
             let result = run_deploy(job, spec, linkage, target_mesh.clone(), dir, observer)?;
             sim_time_s = Some(result.wall_time_s);
             stage_done(&mut stages, "deploy", t);
+            if let Some(mesh) = &target_mesh {
+                let t = Instant::now();
+                let tree = crate::geom::mesh::ClosestPointTree::new(mesh.clone());
+                if let Some(d) = crate::stages::deviation::target_deviation(&result.linkage, &tree)
+                {
+                    tracing::info!(
+                        mean_percent = d.all_percent.mean,
+                        max_percent = d.all_percent.max,
+                        "target deviation of the deployed state"
+                    );
+                    target_deviation = Some(d);
+                }
+                stage_done(&mut stages, "target deviation", t);
+            }
             states.push((StressState::Deployed, result.linkage));
         }
         if job.output.cut_sheets {
@@ -769,11 +785,36 @@ pub fn execute(
         n_q: flat.n_q(),
         target_surface,
         sim_time_s,
+        opt_time_s: None,
+        target_fit_percent: None,
+        final_energy_percent: None,
+        final_objective_percent: None,
+        target_deviation: target_deviation.as_ref().map(|d| DeviationMetrics {
+            state: "deployed".to_string(),
+            target_bbox_diagonal: d.target_bbox_diagonal,
+            joint_samples: d.joint_distances.len(),
+            centerline_samples: d.centerline_distances.len(),
+            absolute: d.all,
+            percent: d.all_percent,
+            joints_only: d.joints,
+        }),
         von_mises,
         cut,
         stages,
         wall_time_s: started.elapsed().as_secs_f64(),
+        machine: Machine::current(),
     };
+    {
+        use crate::export::table::{csv_table, job_report_markdown};
+        write_atomic(
+            &dir.join("metrics.md"),
+            job_report_markdown(&metrics).as_bytes(),
+        )?;
+        write_atomic(
+            &dir.join("metrics.csv"),
+            csv_table(std::slice::from_ref(&metrics)).as_bytes(),
+        )?;
+    }
     write_json_atomic(&dir.join("metrics.json"), &metrics, true)?;
     Ok(metrics)
 }

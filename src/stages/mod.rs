@@ -3,5 +3,6 @@
 
 pub mod cut;
 pub mod deploy;
+pub mod deviation;
 pub mod layout;
 pub mod stress;

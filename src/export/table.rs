@@ -1,0 +1,316 @@
+//! Metric tables in the shape of the paper's Table 1 (MATH.md §11): one row per job, as
+//! Markdown and CSV. A value no stage computed is "n/a" (empty in CSV), never invented.
+
+use std::fmt::Write as _;
+
+use super::metrics::Metrics;
+
+/// One table column: Markdown header, CSV header, and the cell of a job.
+struct Column {
+    markdown: &'static str,
+    csv: &'static str,
+    value: fn(&Metrics) -> Option<Cell>,
+}
+
+/// A cell: its Markdown text and its CSV text (full precision).
+struct Cell {
+    text: String,
+    raw: String,
+}
+
+fn int(v: usize) -> Option<Cell> {
+    Some(Cell {
+        text: v.to_string(),
+        raw: v.to_string(),
+    })
+}
+
+fn num(v: f64, decimals: usize) -> Cell {
+    Cell {
+        text: format!("{v:.decimals$}"),
+        raw: format!("{v}"),
+    }
+}
+
+/// `m:ss.ss` above a minute, else seconds, like the paper's `mm:ss` but readable for the
+/// sub-second runs of this tool.
+fn duration(s: f64) -> Cell {
+    let text = if s >= 60.0 {
+        let minutes = (s / 60.0).floor();
+        format!("{}:{:05.2}", minutes as u64, s - 60.0 * minutes)
+    } else {
+        format!("{s:.2} s")
+    };
+    Cell {
+        text,
+        raw: format!("{s}"),
+    }
+}
+
+fn deployed_von_mises(m: &Metrics) -> Option<&super::metrics::StressMetrics> {
+    m.von_mises.as_ref()?.get("deployed")
+}
+
+const COLUMNS: &[Column] = &[
+    Column {
+        markdown: "Model",
+        csv: "model",
+        value: |m| {
+            Some(Cell {
+                text: m.job.clone(),
+                raw: m.job.clone(),
+            })
+        },
+    },
+    Column {
+        markdown: "#J",
+        csv: "num_joints",
+        value: |m| int(m.num_joints),
+    },
+    Column {
+        markdown: "#R",
+        csv: "num_rods",
+        value: |m| int(m.num_rods),
+    },
+    Column {
+        markdown: "n_q",
+        csv: "n_q",
+        value: |m| m.n_q.and_then(int),
+    },
+    Column {
+        markdown: "Sim. Time",
+        csv: "sim_time_s",
+        value: |m| m.sim_time_s.map(duration),
+    },
+    Column {
+        markdown: "Opt. Time",
+        csv: "opt_time_s",
+        value: |m| m.opt_time_s.map(duration),
+    },
+    Column {
+        markdown: "Tgt. Fit. (%)",
+        csv: "target_fit_percent",
+        value: |m| m.target_fit_percent.map(|v| num(v, 2)),
+    },
+    Column {
+        markdown: "Final En. (%)",
+        csv: "final_energy_percent",
+        value: |m| m.final_energy_percent.map(|v| num(v, 2)),
+    },
+    Column {
+        markdown: "Final Obj. (%)",
+        csv: "final_objective_percent",
+        value: |m| m.final_objective_percent.map(|v| num(v, 2)),
+    },
+    Column {
+        markdown: "max σ_vM",
+        csv: "von_mises_max",
+        value: |m| deployed_von_mises(m).map(|s| num(s.max, 3)),
+    },
+    Column {
+        markdown: "median σ_vM",
+        csv: "von_mises_median",
+        value: |m| deployed_von_mises(m).map(|s| num(s.median, 3)),
+    },
+    Column {
+        markdown: "Tgt. dev. mean (%)",
+        csv: "target_deviation_mean_percent",
+        value: |m| m.target_deviation.as_ref().map(|d| num(d.percent.mean, 3)),
+    },
+    Column {
+        markdown: "Tgt. dev. max (%)",
+        csv: "target_deviation_max_percent",
+        value: |m| m.target_deviation.as_ref().map(|d| num(d.percent.max, 3)),
+    },
+];
+
+/// The table of `rows` as Markdown (with a header row and the alignment row).
+pub fn markdown_table(rows: &[Metrics]) -> String {
+    let mut s = String::new();
+    let header: Vec<&str> = COLUMNS.iter().map(|c| c.markdown).collect();
+    let _ = writeln!(s, "| {} |", header.join(" | "));
+    let align: Vec<&str> = COLUMNS
+        .iter()
+        .enumerate()
+        .map(|(i, _)| if i == 0 { "---" } else { "---:" })
+        .collect();
+    let _ = writeln!(s, "|{}|", align.join("|"));
+    for m in rows {
+        let cells: Vec<String> = COLUMNS
+            .iter()
+            .map(|c| (c.value)(m).map_or_else(|| "n/a".to_string(), |v| v.text.replace('|', "\\|")))
+            .collect();
+        let _ = writeln!(s, "| {} |", cells.join(" | "));
+    }
+    s
+}
+
+fn csv_field(v: &str) -> String {
+    if v.contains([',', '"', '\n']) {
+        format!("\"{}\"", v.replace('"', "\"\""))
+    } else {
+        v.to_string()
+    }
+}
+
+/// The table of `rows` as CSV; a value not computed is an empty field.
+pub fn csv_table(rows: &[Metrics]) -> String {
+    let mut s = String::new();
+    let header: Vec<&str> = COLUMNS.iter().map(|c| c.csv).collect();
+    let _ = writeln!(s, "{}", header.join(","));
+    for m in rows {
+        let cells: Vec<String> = COLUMNS
+            .iter()
+            .map(|c| (c.value)(m).map_or_else(String::new, |v| csv_field(&v.raw)))
+            .collect();
+        let _ = writeln!(s, "{}", cells.join(","));
+    }
+    s
+}
+
+/// A job's `metrics.md`: its Table-1 row, then the details behind it.
+pub fn job_report_markdown(m: &Metrics) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# {}\n", m.job);
+    s.push_str(&markdown_table(std::slice::from_ref(m)));
+    let _ = writeln!(
+        s,
+        "\nLengths in {}; stresses in the unit of the material's Young's modulus. n/a: not computed by this job's stages (the design optimisation gives Opt. Time, Tgt. Fit., Final En. and Final Obj.).\n",
+        m.units
+    );
+    let _ = writeln!(
+        s,
+        "{} segments; {} wall time in all, on {} ({} logical cores, {} worker threads).\n",
+        m.num_segments,
+        duration(m.wall_time_s).text,
+        m.machine.cpu,
+        m.machine.logical_cores,
+        m.machine.threads
+    );
+    if let Some(vm) = &m.von_mises {
+        s.push_str("## Von Mises stress\n\n| state | max | median | p90 | p99 |\n|---|---:|---:|---:|---:|\n");
+        for (state, v) in vm {
+            let _ = writeln!(
+                s,
+                "| {state} | {:.4} | {:.4} | {:.4} | {:.4} |",
+                v.max, v.median, v.p90, v.p99
+            );
+        }
+        s.push('\n');
+    }
+    if let Some(d) = &m.target_deviation {
+        let _ = writeln!(
+            s,
+            "## Target deviation ({} state)\n\n{} joints and {} centreline vertices; l0_T (target bounding-box diagonal) = {:.6} {}.\n",
+            d.state, d.joint_samples, d.centerline_samples, d.target_bbox_diagonal, m.units
+        );
+        s.push_str("| samples | mean | median | std | min | max | p5 | p95 |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
+        for (name, st) in [
+            (format!("all ({})", m.units), &d.absolute),
+            ("all (% of l0_T)".to_string(), &d.percent),
+            (format!("joints ({})", m.units), &d.joints_only),
+        ] {
+            let _ = writeln!(
+                s,
+                "| {name} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+                st.mean, st.median, st.std, st.min, st.max, st.p5, st.p95
+            );
+        }
+        s.push('\n');
+    }
+    if let Some(c) = &m.cut {
+        let _ = writeln!(
+            s,
+            "## Laser cutting\n\n{} beams ({:.2} mm wide) on {} sheets of {} × {} mm: {}.\n",
+            c.beams,
+            c.beam_width_mm,
+            c.sheets,
+            c.sheet_mm[0],
+            c.sheet_mm[1],
+            c.files.join(", ")
+        );
+    }
+    s.push_str("## Stage times\n\n| stage | wall time (s) |\n|---|---:|\n");
+    for (stage, t) in &m.stages {
+        let _ = writeln!(s, "| {stage} | {:.4} |", t.wall_time_s);
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::export::metrics::{DeviationMetrics, Machine, StressMetrics, METRICS_FORMAT};
+    use crate::stages::deviation::DeviationStats;
+
+    fn metrics(name: &str, deployed: bool) -> Metrics {
+        let stats = DeviationStats::of(&[1.0, 2.0, 3.0]).unwrap();
+        Metrics {
+            format: METRICS_FORMAT.to_string(),
+            job: name.to_string(),
+            job_hash: String::new(),
+            complete: true,
+            tool_version: "0".to_string(),
+            units: "cm".to_string(),
+            num_joints: 56,
+            num_rods: 16,
+            num_segments: 96,
+            n_q: deployed.then_some(304),
+            target_surface: None,
+            sim_time_s: deployed.then_some(75.5),
+            opt_time_s: None,
+            target_fit_percent: None,
+            final_energy_percent: None,
+            final_objective_percent: None,
+            target_deviation: deployed.then(|| DeviationMetrics {
+                state: "deployed".to_string(),
+                target_bbox_diagonal: 10.0,
+                joint_samples: 1,
+                centerline_samples: 2,
+                absolute: stats,
+                percent: stats.scaled(10.0),
+                joints_only: stats,
+            }),
+            von_mises: deployed.then(|| {
+                [(
+                    "deployed".to_string(),
+                    StressMetrics {
+                        max: 16.17,
+                        median: 7.6,
+                        p90: 12.0,
+                        p99: 15.0,
+                    },
+                )]
+                .into()
+            }),
+            cut: None,
+            stages: Default::default(),
+            wall_time_s: 1.0,
+            machine: Machine::default(),
+        }
+    }
+
+    #[test]
+    fn columns_and_missing_values() {
+        let rows = [metrics("dome, v2", true), metrics("flat-only", false)];
+        let md = markdown_table(&rows);
+        let lines: Vec<&str> = md.lines().collect();
+        assert_eq!(
+            lines[0],
+            "| Model | #J | #R | n_q | Sim. Time | Opt. Time | Tgt. Fit. (%) | Final En. (%) | Final Obj. (%) | max σ_vM | median σ_vM | Tgt. dev. mean (%) | Tgt. dev. max (%) |"
+        );
+        assert_eq!(
+            lines[2],
+            "| dome, v2 | 56 | 16 | 304 | 1:15.50 | n/a | n/a | n/a | n/a | 16.170 | 7.600 | 20.000 | 30.000 |"
+        );
+        assert_eq!(lines[3].matches("n/a").count(), 10);
+        let csv = csv_table(&rows);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines[0].split(',').count(), COLUMNS.len());
+        assert_eq!(lines[1], "\"dome, v2\",56,16,304,75.5,,,,,16.17,7.6,20,30");
+        assert_eq!(lines[2], "flat-only,56,16,,,,,,,,,,");
+        let report = job_report_markdown(&rows[0]);
+        assert!(report.contains("## Target deviation (deployed state)"));
+        assert!(report.contains("| deployed | 16.1700 |"));
+    }
+}

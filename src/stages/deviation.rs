@@ -1,0 +1,185 @@
+//! Target deviation (MATH.md §11.2): distances of a linkage state to the target surface.
+//!
+//! Samples are every joint and every centreline vertex except the two vertices at each
+//! jointed segment end (the joint-edge vertices, which sit half an edge from the joint and
+//! are offset by the layer thickness). Distances are exact closest points on the triangle
+//! mesh.
+
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+use crate::geom::mesh::ClosestPointTree;
+use crate::linkage::Linkage;
+
+/// Order statistics of a set of distances. Percentiles interpolate linearly between order
+/// statistics (rank `p (n − 1)`); `std` is the population standard deviation.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DeviationStats {
+    pub mean: f64,
+    pub median: f64,
+    pub std: f64,
+    pub min: f64,
+    pub max: f64,
+    pub p5: f64,
+    pub p95: f64,
+}
+
+impl DeviationStats {
+    /// `None` for an empty set.
+    pub fn of(values: &[f64]) -> Option<Self> {
+        if values.is_empty() {
+            return None;
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        let pct = |p: f64| {
+            let r = p * (v.len() - 1) as f64;
+            let (lo, hi) = (r.floor() as usize, r.ceil() as usize);
+            v[lo] + (r - lo as f64) * (v[hi] - v[lo])
+        };
+        Some(DeviationStats {
+            mean,
+            median: pct(0.5),
+            std: var.sqrt(),
+            min: v[0],
+            max: v[v.len() - 1],
+            p5: pct(0.05),
+            p95: pct(0.95),
+        })
+    }
+
+    /// Every statistic scaled by `factor` (e.g. 100 / l0_T for percentages).
+    pub fn scaled(&self, factor: f64) -> Self {
+        DeviationStats {
+            mean: self.mean * factor,
+            median: self.median * factor,
+            std: self.std * factor,
+            min: self.min * factor,
+            max: self.max * factor,
+            p5: self.p5 * factor,
+            p95: self.p95 * factor,
+        }
+    }
+}
+
+/// Target deviation of one state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TargetDeviation {
+    /// `l0_T`: bounding-box diagonal of the target mesh's vertices.
+    pub target_bbox_diagonal: f64,
+    /// Distances of the joints, then of the centreline samples.
+    pub joint_distances: Vec<f64>,
+    pub centerline_distances: Vec<f64>,
+    /// Over all samples, in length units and in % of `l0_T`.
+    pub all: DeviationStats,
+    pub all_percent: DeviationStats,
+    /// Over the joints only.
+    pub joints: DeviationStats,
+}
+
+/// Deviation of `linkage` from the mesh of `tree`; `None` for a linkage without joints.
+pub fn target_deviation(linkage: &Linkage, tree: &ClosestPointTree) -> Option<TargetDeviation> {
+    let distance = |p: &Vector3<f64>| tree.closest_point(p).squared_distance.sqrt();
+    let joint_distances: Vec<f64> = linkage
+        .joints()
+        .par_iter()
+        .map(|j| distance(&j.position))
+        .collect();
+    let centerline_distances: Vec<f64> = linkage
+        .segments()
+        .par_iter()
+        .flat_map_iter(|seg| {
+            let p = seg.rod.positions();
+            let start = if seg.ends[0].is_some() { 2 } else { 0 };
+            let end = p.len() - if seg.ends[1].is_some() { 2 } else { 0 };
+            p[start.min(end)..end]
+                .iter()
+                .map(distance)
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let all: Vec<f64> = joint_distances
+        .iter()
+        .chain(&centerline_distances)
+        .copied()
+        .collect();
+    let l0 = tree.mesh().bbox_diagonal();
+    let stats = DeviationStats::of(&all)?;
+    Some(TargetDeviation {
+        target_bbox_diagonal: l0,
+        all_percent: stats.scaled(100.0 / l0),
+        all: stats,
+        joints: DeviationStats::of(&joint_distances)?,
+        joint_distances,
+        centerline_distances,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::mesh::TriMesh;
+    use crate::linkage::model::tests::load;
+
+    /// The percentile convention on a small set: rank p(n−1), linear in between.
+    #[test]
+    fn statistics_of_a_small_set() {
+        let s = DeviationStats::of(&[4.0, 1.0, 3.0, 2.0]).unwrap();
+        assert_eq!((s.min, s.max, s.mean, s.median), (1.0, 4.0, 2.5, 2.5));
+        assert!((s.p5 - 1.15).abs() < 1e-12 && (s.p95 - 3.85).abs() < 1e-12);
+        assert!((s.std - 1.25f64.sqrt()).abs() < 1e-12);
+        assert!(DeviationStats::of(&[]).is_none());
+    }
+
+    /// The reference models carry the report the authors' tools computed on the same states
+    /// (`derived.target_deviation`); the sample set and statistics must reproduce it. The
+    /// closest points are exact on both sides, so the agreement is to rounding.
+    #[test]
+    fn reproduces_the_reference_reports() {
+        for (model, state) in [
+            ("dome02", "deployed_initial"),
+            ("shell02", "deployed_initial"),
+            ("flower01", "deployed_initial"),
+            ("torus_symmetric", "deployed_initial"),
+            ("torus_symmetric", "deployed_optimized"),
+        ] {
+            let (r, linkage) = load(model, state);
+            let mesh =
+                TriMesh::from_arrays(&r.target_surface.vertices, &r.target_surface.faces).unwrap();
+            let tree = ClosestPointTree::new(mesh);
+            let d = target_deviation(&linkage, &tree).unwrap();
+            let reference = r
+                .derived
+                .as_ref()
+                .and_then(|d| d.target_deviation.as_ref())
+                .unwrap();
+            assert_eq!(d.joint_distances.len(), reference.num_joint_samples);
+            assert_eq!(
+                d.centerline_distances.len(),
+                reference.num_centerline_samples
+            );
+            let l0 = reference.target_bbox_diagonal;
+            assert!((d.target_bbox_diagonal - l0).abs() <= 1e-12 * l0);
+            let (rep, ours) = (&reference.report, d.all);
+            for (key, value, want) in [
+                ("mean", ours.mean, rep.mean),
+                ("median", ours.median, rep.median),
+                ("std", ours.std, rep.std),
+                ("min", ours.min, rep.min),
+                ("max", ours.max, rep.max),
+                ("p5", ours.p5, rep.p5),
+                ("p95", ours.p95, rep.p95),
+                ("joint mean", d.joints.mean, reference.joint_only_mean),
+                ("joint max", d.joints.max, reference.joint_only_max),
+            ] {
+                assert!(
+                    (value - want).abs() <= 1e-9 * l0,
+                    "{model} {state} {key}: {value} vs {want}"
+                );
+            }
+        }
+    }
+}
