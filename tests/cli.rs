@@ -120,6 +120,10 @@ fn default_job_runs_and_writes_complete_results() {
         "metrics.json",
         "metrics.md",
         "metrics.csv",
+        "plot_deployment.svg",
+        "plot_target_deviation.svg",
+        "plot_von_mises.svg",
+        "report.html",
         "log.txt",
     ] {
         assert!(dir.join(f).is_file(), "missing {f}");
@@ -147,6 +151,35 @@ fn default_job_runs_and_writes_complete_results() {
         "{flat_max} vs {deployed_max}"
     );
     check_cut_sheets(&dir, &metrics);
+    // The plots are SVG; the report shows them and links only to files that exist.
+    for plot in ["plot_deployment", "plot_target_deviation", "plot_von_mises"] {
+        let text = std::fs::read_to_string(dir.join(format!("{plot}.svg"))).unwrap();
+        roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{plot}: {e}"));
+    }
+    let report = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    let links: Vec<&str> = report
+        .split("href=\"")
+        .skip(1)
+        .map(|s| s.split('"').next().unwrap())
+        .collect();
+    for needed in [
+        "plot_deployment.svg",
+        "stress.json",
+        "cut_sheet_01.svg",
+        "metrics.json",
+    ] {
+        assert!(
+            links.contains(&needed),
+            "report.html does not link {needed}"
+        );
+    }
+    for link in &links {
+        assert!(
+            dir.join(link).is_file(),
+            "report.html links the missing {link}"
+        );
+    }
+    assert!(report.contains("<td>dome02</td><td>56</td><td>16</td><td>304</td>"));
     assert_eq!(metrics["num_joints"], 56);
     assert_eq!(metrics["num_rods"], 16);
     assert_eq!(metrics["num_segments"], 96);
@@ -956,4 +989,59 @@ fn duplicate_job_names_are_refused() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("already used"), "{}", stderr(&o));
     assert!(out.join("same/metrics.json").is_file());
+}
+
+/// The `[output]` switches: each optional artifact can be turned off, and a job without
+/// `[deploy]` or a target surface gets no deployment or deviation plot and n/a in its table.
+#[test]
+fn output_switches_and_flat_only_jobs() {
+    let all_on = RanJob::run(
+        "flat_only",
+        &format!("name = \"flat_only\"\n{MATERIAL}{INLINE_LAYOUT}\n[stress]\n"),
+    );
+    let dir = all_on.tmp.path().join("r/flat_only");
+    for f in [
+        "cut_sheet_01.svg",
+        "cut_layout.svg",
+        "plot_von_mises.svg",
+        "report.html",
+        "beams_flat.ply",
+    ] {
+        assert!(dir.join(f).is_file(), "missing {f}");
+    }
+    for f in [
+        "plot_deployment.svg",
+        "plot_target_deviation.svg",
+        "deployed.json",
+    ] {
+        assert!(!dir.join(f).exists(), "unexpected {f}");
+    }
+    let metrics = all_on.json("metrics.json");
+    assert!(metrics["target_deviation"].is_null() && metrics["sim_time_s"].is_null());
+    let md = std::fs::read_to_string(dir.join("metrics.md")).unwrap();
+    assert!(md.contains("| flat_only | 4 | 4 |"), "{md}");
+
+    let all_off = RanJob::run(
+        "quiet",
+        &format!(
+            "name = \"quiet\"\n{MATERIAL}{INLINE_LAYOUT}\n[output]\nmeshes = false\ncut_sheets = false\nplots = false\nreport = false\n"
+        ),
+    );
+    let dir = all_off.tmp.path().join("r/quiet");
+    let mut files: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    files.sort();
+    assert_eq!(
+        files,
+        [
+            "flat.json",
+            "job.toml",
+            "log.txt",
+            "metrics.csv",
+            "metrics.json",
+            "metrics.md"
+        ]
+    );
 }

@@ -6,4 +6,6 @@ pub mod cut_svg;
 pub mod design_json;
 pub mod mesh;
 pub mod metrics;
+pub mod plot;
+pub mod report;
 pub mod table;

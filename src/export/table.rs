@@ -145,6 +145,33 @@ pub fn markdown_table(rows: &[Metrics]) -> String {
     s
 }
 
+/// Escapes text for HTML.
+pub fn html_escape(text: &str) -> String {
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// The table of `rows` as an HTML `<table>`.
+pub fn html_table(rows: &[Metrics]) -> String {
+    let mut s = String::from("<table>\n<tr>");
+    for c in COLUMNS {
+        let _ = write!(s, "<th>{}</th>", html_escape(c.markdown));
+    }
+    s.push_str("</tr>\n");
+    for m in rows {
+        s.push_str("<tr>");
+        for c in COLUMNS {
+            let text = (c.value)(m).map_or_else(|| "n/a".to_string(), |v| v.text);
+            let _ = write!(s, "<td>{}</td>", html_escape(&text));
+        }
+        s.push_str("</tr>\n");
+    }
+    s.push_str("</table>\n");
+    s
+}
+
 fn csv_field(v: &str) -> String {
     if v.contains([',', '"', '\n']) {
         format!("\"{}\"", v.replace('"', "\"\""))

@@ -182,6 +182,8 @@ pub struct RawOutput {
     pub pretty: Option<bool>,
     pub meshes: Option<bool>,
     pub cut_sheets: Option<bool>,
+    pub plots: Option<bool>,
+    pub report: Option<bool>,
     pub ply: Option<String>,
 }
 
@@ -417,6 +419,10 @@ pub struct OutputSpec {
     pub ply_ascii: bool,
     /// Write the laser-cut SVG sheets and the assembled layout SVG of the flat state.
     pub cut_sheets: bool,
+    /// Write the SVG plots (deployment curves, histograms).
+    pub plots: bool,
+    /// Write `report.html`.
+    pub report: bool,
 }
 
 /// A validated job, ready for the pipeline.
@@ -741,6 +747,8 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
             .as_ref()
             .and_then(|o| o.cut_sheets)
             .unwrap_or(true),
+        plots: raw.output.as_ref().and_then(|o| o.plots).unwrap_or(true),
+        report: raw.output.as_ref().and_then(|o| o.report).unwrap_or(true),
         ply_ascii: match raw.output.as_ref().and_then(|o| o.ply.as_deref()) {
             None | Some("binary") => false,
             Some("ascii") => true,

@@ -558,6 +558,100 @@ fn write_cut_sheets(
     })
 }
 
+/// Writes the plots the job's results allow; returns `(file, caption)` of each.
+fn write_plots(
+    job: &Job,
+    dir: &Path,
+    deployment: Option<&[(f64, f64, f64)]>,
+    deviation: Option<&crate::stages::deviation::TargetDeviation>,
+    stress: Option<&(StressState, Vec<f64>)>,
+) -> Result<Vec<(String, String)>> {
+    use crate::export::plot::{deployment_plot, histogram_plot};
+    let units = job.units.name();
+    let mut plots = Vec::new();
+    let mut write = |file: &str, caption: String, svg: String| -> Result<()> {
+        write_atomic(&dir.join(file), svg.as_bytes())?;
+        plots.push((file.to_string(), caption));
+        Ok(())
+    };
+    if let Some(series) = deployment.filter(|s| !s.is_empty()) {
+        let (angle, (energy, torque)): (Vec<f64>, (Vec<f64>, Vec<f64>)) =
+            series.iter().map(|&(a, e, t)| (a, (e, t))).unzip();
+        let caption = format!(
+            "{}: energy and actuation torque along the deployment (end of each step; with rigid = \"attract\" the energy includes the attraction term)",
+            job.name
+        );
+        let energy_unit = format!("MPa·{units}³");
+        let title = format!(
+            "{}: energy and actuation torque along the deployment",
+            job.name
+        );
+        write(
+            "plot_deployment.svg",
+            caption,
+            deployment_plot(&title, &angle, &energy, &torque, &energy_unit)?,
+        )?;
+    }
+    if let Some(d) = deviation {
+        let percent: Vec<f64> = d
+            .joint_distances
+            .iter()
+            .chain(&d.centerline_distances)
+            .map(|v| 100.0 * v / d.target_bbox_diagonal)
+            .collect();
+        let caption = format!(
+            "{}: distance of the deployed joints and centreline vertices to the target surface",
+            job.name
+        );
+        write(
+            "plot_target_deviation.svg",
+            caption.clone(),
+            histogram_plot(&caption, &percent, 30, "distance to the target (% of l0_T)")?,
+        )?;
+    }
+    if let Some((state, values)) = stress.filter(|(_, v)| !v.is_empty()) {
+        let caption = format!(
+            "{}: von Mises stress of the {} state (per centreline vertex)",
+            job.name,
+            state.name()
+        );
+        write(
+            "plot_von_mises.svg",
+            caption.clone(),
+            histogram_plot(&caption, values, 30, "von Mises stress (MPa)")?,
+        )?;
+    }
+    Ok(plots)
+}
+
+/// Writes `report.html`, linking every file of the results folder.
+fn write_report(
+    job: &Job,
+    metrics: &Metrics,
+    plots: &[(String, String)],
+    dir: &Path,
+) -> Result<()> {
+    use crate::export::report::{report_html, PlotRef};
+    let mut files: Vec<String> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot list {}", dir.display()))?
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().is_file())
+        .filter_map(|e| e.file_name().to_str().map(str::to_string))
+        .filter(|f| !f.starts_with('.'))
+        .collect();
+    // Written after the report: the metrics file and the job log.
+    files.extend(["metrics.json".to_string(), "log.txt".to_string()]);
+    files.sort();
+    files.dedup();
+    let plot_refs: Vec<PlotRef> = plots
+        .iter()
+        .map(|(file, caption)| PlotRef { file, caption })
+        .collect();
+    let html = report_html(metrics, job.description.as_deref(), &plot_refs, &files);
+    write_atomic(&dir.join("report.html"), html.as_bytes())?;
+    Ok(())
+}
+
 /// Records the wall time of a finished stage for `metrics.json`.
 fn stage_done(stages: &mut BTreeMap<String, StageMetrics>, name: &str, started: Instant) {
     stages.insert(
@@ -680,6 +774,10 @@ pub fn execute(
     let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
     let mut cut = None;
     let mut target_deviation = None;
+    // For the plots: (angle°, energy, torque) per continuation step, and the von Mises
+    // values of the last evaluated state.
+    let mut deployment_series: Option<Vec<(f64, f64, f64)>> = None;
+    let mut stress_values: Option<(StressState, Vec<f64>)> = None;
     if job.deploy.is_some() || job.stress.is_some() || job.output.meshes || job.output.cut_sheets {
         let file = job.file.display();
         let linkage = match &reference {
@@ -723,6 +821,13 @@ pub fn execute(
             let result = run_deploy(job, spec, linkage, target_mesh.clone(), dir, observer)?;
             sim_time_s = Some(result.wall_time_s);
             stage_done(&mut stages, "deploy", t);
+            deployment_series = Some(
+                result
+                    .steps
+                    .iter()
+                    .map(|r| (r.control.to_degrees(), r.energy, r.torque))
+                    .collect(),
+            );
             if let Some(mesh) = &target_mesh {
                 let t = Instant::now();
                 let tree = crate::geom::mesh::ClosestPointTree::new(mesh.clone());
@@ -751,6 +856,14 @@ pub fn execute(
             observer.stage("stress");
             let t = Instant::now();
             let stresses = state_stresses(job, &material, &flat, &states)?;
+            if let (Some((state, _)), Some(st)) = (states.last(), stresses.last()) {
+                let values = st
+                    .segments
+                    .iter()
+                    .flat_map(|seg| seg.reported.iter().map(|&v| seg.vertices[v].von_mises))
+                    .collect();
+                stress_values = Some((*state, values));
+            }
             if job.stress.is_some() {
                 von_mises = Some(write_stress(job, &states, &stresses, dir, &wants)?);
             }
@@ -772,6 +885,18 @@ pub fn execute(
         }
     }
 
+    let mut plots = Vec::new();
+    if job.output.plots {
+        let t = Instant::now();
+        plots = write_plots(
+            job,
+            dir,
+            deployment_series.as_deref(),
+            target_deviation.as_ref(),
+            stress_values.as_ref(),
+        )?;
+        stage_done(&mut stages, "plots", t);
+    }
     let metrics = Metrics {
         format: METRICS_FORMAT.to_string(),
         job: job.name.clone(),
@@ -814,6 +939,9 @@ pub fn execute(
             &dir.join("metrics.csv"),
             csv_table(std::slice::from_ref(&metrics)).as_bytes(),
         )?;
+    }
+    if job.output.report {
+        write_report(job, &metrics, &plots, dir)?;
     }
     write_json_atomic(&dir.join("metrics.json"), &metrics, true)?;
     Ok(metrics)
