@@ -230,19 +230,19 @@ mod tests {
         ElasticRod::new(&pts, Stiffness::Homogeneous(mat)).unwrap()
     }
 
-    /// A straight rod bent onto a circular arc of radius R (edges keep their rest length, no
-    /// twist): at interior vertices the max von Mises stress is E·κ·c with κ = 1/R and c the
-    /// section's half-extent along the bending direction (issue 5: within 1 %). The discrete
-    /// curvature 2 tan(φ/2)/ℓ exceeds 1/R by φ²/12 (here 1e−4).
-    #[test]
-    fn uniform_bending_gives_e_kappa_c() {
+    fn section(shape: SectionShape) -> SectionStress {
+        let sec = SectionAnalysis::new(&shape, &SectionOptions::default()).unwrap();
+        SectionStress::new(&sec, E, G)
+    }
+
+    /// Bends a straight rod onto a circular arc of radius `r` in the plane of its first
+    /// material director (edges keep their rest length, no twist). Returns the vertex
+    /// stresses, `c1` (the section's largest |d1| coordinate) and `r`.
+    fn bent_onto_arc(sec: &SectionStress) -> (Vec<VertexStress>, f64, f64) {
         let (n, r) = (40, 10.0);
         let phi: f64 = 0.035; // turning angle per edge
         let edge = 2.0 * r * (phi / 2.0).sin();
         let mut rod = straight_rod(n, edge * n as f64);
-        let (_, sec) = rectangle(0.5, 0.2);
-        // Arc in the rod's d1–t plane or d2–t plane: bend in the plane of the first material
-        // director of edge 0 (whichever the rest frame chose).
         let d1 = rod.material_directors().0[0];
         let pts: Vec<V3> = (0..=n)
             .map(|i| {
@@ -252,9 +252,21 @@ mod tests {
             .collect();
         let thetas = rod.thetas().to_vec();
         rod.set_state(&pts, &thetas).unwrap();
-        let st = vertex_stresses(&rod, &sec);
+        let st = vertex_stresses(&rod, sec);
+        for v in &st {
+            assert!(v.twist_rate.abs() < 1e-12 && v.axial_strain.abs() < 1e-12);
+        }
+        // End vertices carry only the (zero) axial strain.
+        assert!(st[0].von_mises < 1e-9 && st[n].von_mises < 1e-9);
         let c1 = sec.boundary.iter().fold(0.0f64, |m, b| m.max(b.x.abs()));
+        (st, c1, r)
+    }
+
+    /// Interior vertices of a bent rod against E·κ·c within 1 % (issue 5). The discrete
+    /// curvature 2 tan(φ/2)/ℓ exceeds 1/R by φ²/12 (here 1e−4).
+    fn assert_bending(st: &[VertexStress], c1: f64, r: f64) {
         let expected = E * c1 / r;
+        let n = st.len() - 1;
         for (i, v) in st.iter().enumerate().skip(1).take(n - 1) {
             let rel = (v.von_mises - expected).abs() / expected;
             assert!(
@@ -262,14 +274,81 @@ mod tests {
                 "vertex {i}: {} vs {expected} ({rel:e})",
                 v.von_mises
             );
-            assert!(v.twist_rate.abs() < 1e-12 && v.axial_strain.abs() < 1e-12);
         }
-        // End vertices carry only the (zero) axial strain.
-        assert!(st[0].von_mises < 1e-9 && st[n].von_mises < 1e-9);
         println!(
             "bending: σ_vM {} vs E κ c = {expected} (c = {c1})",
             st[n / 2].von_mises
         );
+    }
+
+    /// A straight rectangular rod bent onto a circular arc: max von Mises E·κ·c with κ = 1/R
+    /// and c the half-extent along the bending direction.
+    #[test]
+    fn uniform_bending_gives_e_kappa_c() {
+        let (_, sec) = rectangle(0.5, 0.2);
+        let (st, c1, r) = bent_onto_arc(&sec);
+        assert!(
+            (c1 - 0.25).abs() < 1e-12 || (c1 - 0.1).abs() < 1e-12,
+            "c1 = {c1}"
+        );
+        assert_bending(&st, c1, r);
+    }
+
+    /// The same for an ellipse: c is the semi-axis along the bending direction.
+    #[test]
+    fn ellipse_bending_gives_e_kappa_c() {
+        let sec = section(SectionShape::Ellipse {
+            semi_axis_a: 0.25,
+            semi_axis_b: 0.1,
+        });
+        let (st, c1, r) = bent_onto_arc(&sec);
+        assert!(
+            (c1 - 0.25).abs() < 1e-9 || (c1 - 0.1).abs() < 1e-9,
+            "c1 = {c1}"
+        );
+        assert_bending(&st, c1, r);
+    }
+
+    /// An L section is neither symmetric nor axis-aligned in its principal frame: the
+    /// extreme fibre distance must be measured from the centroid along the principal axis,
+    /// which the test computes independently from the polygon's area moments.
+    #[test]
+    fn l_section_bending_uses_the_principal_frame() {
+        let (a, b, h1, h2) = (0.6, 0.4, 0.1, 0.15);
+        let sec = section(SectionShape::LShape { a, b, h1, h2 });
+        let poly = [[0.0, 0.0], [a, 0.0], [a, h1], [h2, h1], [h2, b], [0.0, b]];
+        // Area, centroid and central second moments of the polygon (Green's theorem).
+        let (mut area, mut cx, mut cy, mut ixx, mut iyy, mut ixy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for k in 0..poly.len() {
+            let ([x0, y0], [x1, y1]) = (poly[k], poly[(k + 1) % poly.len()]);
+            let c = x0 * y1 - x1 * y0;
+            area += c / 2.0;
+            cx += (x0 + x1) * c / 6.0;
+            cy += (y0 + y1) * c / 6.0;
+            ixx += (y0 * y0 + y0 * y1 + y1 * y1) * c / 12.0;
+            iyy += (x0 * x0 + x0 * x1 + x1 * x1) * c / 12.0;
+            ixy += (x0 * y1 + 2.0 * x0 * y0 + 2.0 * x1 * y1 + x1 * y0) * c / 24.0;
+        }
+        let (cx, cy) = (cx / area, cy / area);
+        let (ixx, iyy, ixy) = (
+            ixx - area * cy * cy,
+            iyy - area * cx * cx,
+            ixy - area * cx * cy,
+        );
+        let angle = 0.5 * (2.0 * ixy).atan2(iyy - ixx);
+        let extent = |theta: f64| {
+            let (u, v) = (theta.cos(), theta.sin());
+            poly.iter()
+                .map(|p| ((p[0] - cx) * u + (p[1] - cy) * v).abs())
+                .fold(0.0, f64::max)
+        };
+        let candidates = [extent(angle), extent(angle + std::f64::consts::FRAC_PI_2)];
+        let (st, c1, r) = bent_onto_arc(&sec);
+        assert!(
+            candidates.iter().any(|c| (c - c1).abs() < 1e-6 * c),
+            "c1 = {c1}, principal extents {candidates:?}"
+        );
+        assert_bending(&st, c1, r);
     }
 
     /// Uniform twist rate τ of a straight rectangular rod: the max shear is G·τ·b·k(a/b)
@@ -315,6 +394,34 @@ mod tests {
             "twist: σ_vM {} vs √3·G·τ·b·k = {expected} (k = {k})",
             st[n / 2].von_mises
         );
+    }
+
+    /// Uniform twist of an elliptical rod: the max shear is 2Gτ a² b/(a² + b²) at the ends of
+    /// the minor axis (Saint-Venant's elliptical solution, a ≥ b semi-axes); within 2 %.
+    #[test]
+    fn uniform_twist_matches_the_ellipse_torsion_formula() {
+        let (a, b) = (0.25, 0.1);
+        let sec = section(SectionShape::Ellipse {
+            semi_axis_a: a,
+            semi_axis_b: b,
+        });
+        let (n, length, rate) = (20, 4.0, 0.05);
+        let mut rod = straight_rod(n, length);
+        let edge = length / n as f64;
+        let thetas: Vec<f64> = (0..n).map(|j| rate * edge * j as f64).collect();
+        let pts = rod.positions().to_vec();
+        rod.set_state(&pts, &thetas).unwrap();
+        let st = vertex_stresses(&rod, &sec);
+        let expected = 3f64.sqrt() * 2.0 * G * rate * a * a * b / (a * a + b * b);
+        for (i, v) in st.iter().enumerate().skip(1).take(n - 1) {
+            let rel = (v.von_mises - expected).abs() / expected;
+            assert!(
+                rel < 0.02,
+                "vertex {i}: {} vs {expected} ({rel:e})",
+                v.von_mises
+            );
+        }
+        println!("ellipse twist: σ_vM {} vs {expected}", st[n / 2].von_mises);
     }
 
     /// The rest state carries no stress, and the summary picks the maximum and ranks.
