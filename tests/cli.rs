@@ -829,6 +829,16 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "cut.sheet",
         ),
         (
+            "cut_unknown_nesting",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[cut]\nnesting = \"tetris\"\n"),
+            "cut.nesting",
+        ),
+        (
+            "cut_zero_spacing",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[cut]\nspacing = 0.0\n"),
+            "cut.spacing",
+        ),
+        (
             "cut_narrowing_joints",
             format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[cut]\njoint_widening = 0.5\n"),
             "cut.joint_widening",

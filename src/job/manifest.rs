@@ -173,6 +173,7 @@ pub struct RawCut {
     pub joint_widening: Option<f64>,
     pub hole_diameter: Option<f64>,
     pub label_height: Option<f64>,
+    pub nesting: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -372,6 +373,8 @@ pub struct CutSpec {
     pub hole_diameter: f64,
     /// Engraved text height; `None` = 40 % of the beam width, at most 5 mm.
     pub label_height: Option<f64>,
+    /// `true`: skyline packing of the outlines; `false`: shelf packing of bounding boxes.
+    pub skyline: bool,
 }
 
 impl Default for CutSpec {
@@ -383,6 +386,7 @@ impl Default for CutSpec {
             joint_widening: 1.6,
             hole_diameter: 3.0,
             label_height: None,
+            skyline: true,
         }
     }
 }
@@ -826,10 +830,26 @@ fn validate_cut(ctx: &Ctx, raw: &RawCut) -> Result<CutSpec, JobError> {
             ))
         }
     };
+    let skyline = match raw.nesting.as_deref() {
+        None | Some("skyline") => true,
+        Some("shelf") => false,
+        Some(other) => {
+            return Err(ctx.err(
+                "cut.nesting",
+                format!("expected \"skyline\" or \"shelf\", found \"{other}\""),
+            ))
+        }
+    };
     Ok(CutSpec {
         sheet,
         margin,
-        spacing: non_negative("cut.spacing", raw.spacing, d.spacing)?,
+        // Outlines one spacing apart must not share a cut line, so the spacing is positive.
+        spacing: raw
+            .spacing
+            .map(|v| positive(ctx, "cut.spacing", v))
+            .transpose()?
+            .unwrap_or(d.spacing),
+        skyline,
         joint_widening,
         hole_diameter: non_negative("cut.hole_diameter", raw.hole_diameter, d.hole_diameter)?,
         label_height: raw

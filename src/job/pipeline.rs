@@ -516,7 +516,7 @@ fn write_cut_sheets(
     linkage: &Linkage,
     dir: &Path,
 ) -> Result<CutMetrics> {
-    use crate::stages::cut::{cut_layout, CutOptions};
+    use crate::stages::cut::{cut_layout, CutOptions, Nesting};
     let mm_per_unit = job.units.to_mm();
     // d2 is the joint normal, so the section's extent along d1 lies in the flat plane.
     let (lo, hi) = material
@@ -538,6 +538,11 @@ fn write_cut_sheets(
         label_height: spec
             .label_height
             .unwrap_or_else(|| (0.4 * beam_width).min(5.0)),
+        nesting: if spec.skyline {
+            Nesting::Skyline
+        } else {
+            Nesting::Shelf
+        },
     };
     let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
     let layout = cut_layout(linkage, &rods, &options)

@@ -9,7 +9,7 @@
 
 use std::collections::HashMap;
 
-use crate::geom::nesting::{shelf_pack, NestingError};
+use crate::geom::nesting::{quarter_turn, shelf_pack, skyline_pack, NestingError};
 use crate::geom::outline::{
     arclengths, beam_outline, bounding_box, closest_arclength, min_area_rotation,
     point_at_arclength, polygons_overlap, trim, OutlineError, OutlineOptions, P2,
@@ -31,6 +31,16 @@ pub struct CutOptions {
     pub spacing: f64,
     /// Text height of the engraved labels.
     pub label_height: f64,
+    pub nesting: Nesting,
+}
+
+/// How pieces are arranged on the sheets (docs/jobs.md, `[cut] nesting`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Nesting {
+    /// Skyline packing of the outlines: curved beams stack into each other's hollows.
+    Skyline,
+    /// Shelf packing of the pieces' minimum-area bounding rectangles.
+    Shelf,
 }
 
 /// A text label: anchor point, baseline direction (degrees, SVG frame), text.
@@ -395,28 +405,38 @@ pub fn cut_layout(
         sizes.push([hi[0] - lo[0], hi[1] - lo[1]]);
         normalised.push(turned);
     }
-    let placements = shelf_pack(&sizes, options.sheet, options.margin, options.spacing).map_err(
-        |e| match e {
-            NestingError::TooLarge { item, w, h, uw, uh } => CutError::TooLarge {
-                rod: assembled[item].rod,
-                w,
-                h,
-                uw,
-                uh,
-            },
-            other => CutError::Sheet(other),
+    let too_large = |e: NestingError| match e {
+        NestingError::TooLarge { item, w, h, uw, uh } => CutError::TooLarge {
+            rod: assembled[item].rod,
+            w,
+            h,
+            uw,
+            uh,
         },
-    )?;
-    let num_sheets = placements.iter().map(|p| p.sheet + 1).max().unwrap_or(0);
+        other => CutError::Sheet(other),
+    };
+    let (sheet, margin, spacing) = (options.sheet, options.margin, options.spacing);
+    // Per piece: sheet, quarter turns, and the corner its bounding box goes to.
+    let placements: Vec<(usize, u8, P2)> = match options.nesting {
+        Nesting::Shelf => shelf_pack(&sizes, sheet, margin, spacing)
+            .map_err(too_large)?
+            .iter()
+            .map(|p| (p.sheet, u8::from(p.turned), p.corner))
+            .collect(),
+        Nesting::Skyline => {
+            let loops: Vec<Vec<Vec<P2>>> = normalised.iter().map(|p| p.loops.clone()).collect();
+            skyline_pack(&loops, sheet, margin, spacing)
+                .map_err(too_large)?
+                .iter()
+                .map(|p| (p.sheet, p.quarter_turns, p.corner))
+                .collect()
+        }
+    };
+    let num_sheets = placements.iter().map(|p| p.0 + 1).max().unwrap_or(0);
     let mut sheets: Vec<Vec<CutPiece>> = vec![Vec::new(); num_sheets];
-    for (piece, place) in normalised.iter().zip(&placements) {
-        let piece = if place.turned {
-            rotate_to_origin(piece, std::f64::consts::FRAC_PI_2)
-        } else {
-            piece.clone()
-        };
-        let c = place.corner;
-        sheets[place.sheet].push(piece.map(&|p| [p[0] + c[0], p[1] + c[1]], 0.0));
+    for (piece, &(s, turns, c)) in normalised.iter().zip(&placements) {
+        let turned = quarter_turn_to_origin(piece, turns);
+        sheets[s].push(turned.map(&|p| [p[0] + c[0], p[1] + c[1]], 0.0));
     }
     // The boxes are disjoint by construction; the outlines are checked anyway, because a cut
     // file with touching beams ruins a sheet.
@@ -438,6 +458,14 @@ pub fn cut_layout(
         sheets,
         options: *options,
     })
+}
+
+/// `piece` turned by `k` exact quarter turns and moved so that its bounding box starts at the
+/// origin.
+fn quarter_turn_to_origin(piece: &CutPiece, k: u8) -> CutPiece {
+    let turned = piece.map(&|p| quarter_turn(p, k), 90.0 * f64::from(k % 4));
+    let (lo, _) = bounding_box(turned.points());
+    turned.map(&|p| [p[0] - lo[0], p[1] - lo[1]], 0.0)
 }
 
 /// `piece` rotated by `angle` (radians, counter-clockwise in a y-up reading of the
@@ -467,6 +495,7 @@ mod tests {
             margin: 5.0,
             spacing: 3.0,
             label_height: 4.0,
+            nesting: Nesting::Skyline,
         }
     }
 
@@ -478,7 +507,25 @@ mod tests {
     fn dome02_pieces_nest_without_overlap() {
         let (r, flat) = load("dome02", "flat_initial");
         let rods = r.rod_of_segment();
-        let layout = cut_layout(&flat, &rods, &options()).unwrap();
+        for nesting in [Nesting::Skyline, Nesting::Shelf] {
+            let layout = cut_layout(
+                &flat,
+                &rods,
+                &CutOptions {
+                    nesting,
+                    ..options()
+                },
+            )
+            .unwrap();
+            let sheets = layout.sheets.len();
+            // 16 congruent 357 × 161 mm arcs: two per sheet in shelves, stacked by skyline.
+            let expected = if nesting == Nesting::Shelf { 8 } else { 4 };
+            assert!(sheets <= expected, "{nesting:?}: {sheets} sheets");
+            check_dome02_layout(&flat, &rods, &layout);
+        }
+    }
+
+    fn check_dome02_layout(flat: &Linkage, rods: &[usize], layout: &CutLayout) {
         let num_rods = rods.iter().max().unwrap() + 1;
         assert_eq!(layout.assembled.len(), num_rods);
         // Every joint joins two rods: 2 × #J holes in all.
@@ -504,7 +551,7 @@ mod tests {
                 piece.rod
             );
         }
-        let [w, h] = options().sheet;
+        let [w, h] = layout.options.sheet;
         for sheet in &layout.sheets {
             for p in sheet {
                 let (lo, hi) = bounding_box(p.points());
