@@ -142,12 +142,12 @@ fn default_job_runs_and_writes_complete_results() {
     }
     let metrics: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();
-    // Stresses of the flat equilibrium are ~1e-3 of the deployed ones (its elastic energy is
-    // ~6e-7 of the deployed energy; stresses go like its square root).
+    // The default job is in clean mode: its flat C-shell is exactly stress-free (issue 5:
+    // flat max ≤ 1e-6 of the deployed max; measured at round-off level).
     let flat_max = metrics["von_mises"]["flat"]["max"].as_f64().unwrap();
     let deployed_max = metrics["von_mises"]["deployed"]["max"].as_f64().unwrap();
     assert!(
-        deployed_max > 1.0 && flat_max < 2e-3 * deployed_max,
+        deployed_max > 1.0 && flat_max <= 1e-6 * deployed_max,
         "{flat_max} vs {deployed_max}"
     );
     check_cut_sheets(&dir, &metrics);
@@ -827,6 +827,11 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "cut_sheet_too_small",
             format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[cut]\nsheet = [60.0, 40.0]\n"),
             "cut.sheet",
+        ),
+        (
+            "unknown_rest_state",
+            format!("name = \"x\"\n{MATERIAL}{}", INLINE_LAYOUT.replace("interior_control_points = 1", "interior_control_points = 1\nrest_state = \"relaxed\"")),
+            "layout.rest_state",
         ),
         (
             "cut_unknown_nesting",

@@ -83,6 +83,7 @@ pub struct RawLayout {
     pub mobius: Option<RawMobius>,
     // checks
     pub check_intersections: Option<bool>,
+    pub rest_state: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -285,6 +286,9 @@ pub struct LayoutSpec {
     /// file's value, else 5.
     pub mult: Option<usize>,
     pub check_intersections: bool,
+    /// `true`: clean mode, the assembled flat linkage is its own rest state (exactly
+    /// stress-free, MATH.md §1.14); `false`: the design's rest quantities (reference mode).
+    pub clean_rest_state: bool,
 }
 
 /// Where a target surface's control net comes from.
@@ -1635,10 +1639,21 @@ fn validate_layout(
             }
         }
     };
+    let clean_rest_state = match l.rest_state.as_deref() {
+        None | Some("reference") => false,
+        Some("clean") => true,
+        Some(other) => {
+            return Err(ctx.err(
+                "layout.rest_state",
+                format!("expected \"reference\" or \"clean\", found \"{other}\""),
+            ))
+        }
+    };
     Ok(LayoutSpec {
         source: src,
         subdivision,
         mult,
         check_intersections: l.check_intersections.unwrap_or(true),
+        clean_rest_state,
     })
 }

@@ -791,6 +791,19 @@ pub fn execute(
             None => linkage_from_design(&flat, &material)
                 .with_context(|| format!("{file}: key `layout`: cannot build the linkage"))?,
         };
+        let linkage = if job.layout.clean_rest_state {
+            let (clean, iterations) = crate::stages::deploy::stress_free_flat(linkage)
+                .with_context(|| {
+                    format!("{file}: key `layout.rest_state`: the clean flat state is not an equilibrium")
+                })?;
+            tracing::info!(
+                iterations,
+                "clean rest state: the assembled flat linkage is its own rest state"
+            );
+            clean
+        } else {
+            linkage
+        };
         // Attraction target and exported target surface: the job's [surface], else the
         // layout file's stored target mesh.
         let target_mesh = match (surface_mesh.take(), &reference, &job.layout.source) {

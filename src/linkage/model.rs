@@ -748,6 +748,24 @@ impl Linkage {
         crate::geom::mesh::bbox_diagonal(&pts)
     }
 
+    /// Makes the current state the rest state of every rod (`ElasticRod::adopt_current_as_rest`)
+    /// and each segment's rest length `L_s` the length of its centreline between the joint
+    /// centres (the midpoints of its terminal joint edges; the rod end at a free end). Applied
+    /// to a flat equilibrium, it gives the exactly stress-free flat C-shell whose beams are the
+    /// shapes the cutting stage exports.
+    pub fn adopt_current_as_rest(&mut self) {
+        for seg in &mut self.segments {
+            seg.rod.adopt_current_as_rest();
+            let len = seg.rod.lengths();
+            let ne = len.len();
+            let half = |jointed: bool, l: f64| if jointed { 0.5 * l } else { l };
+            let inner: f64 = len[1..ne - 1].iter().sum();
+            seg.rest_length = inner
+                + half(seg.ends[0].is_some(), len[0])
+                + half(seg.ends[1].is_some(), len[ne - 1]);
+        }
+    }
+
     /// `Σ_s L_s`.
     pub fn total_segment_rest_length(&self) -> f64 {
         self.segments.iter().map(|s| s.rest_length).sum()

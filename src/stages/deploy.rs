@@ -288,6 +288,21 @@ pub fn flat_equilibrium(linkage: Linkage) -> Result<(Linkage, usize), DeployErro
     Ok((problem.into_linkage(), report.iterations))
 }
 
+/// Clean mode (MATH.md §1.14): the linkage as assembled becomes its own rest state. Every
+/// rod's rest lengths, curvatures and twists become those of its current configuration, so
+/// that configuration is an equilibrium without energy or stress, and the beams to cut are
+/// exactly the shapes they have in it. Built from a spline design, the assembled linkage is
+/// exactly planar (each rod on its layer, the second director the plane normal), so nothing
+/// is left over; an imported state that is not quite planar keeps a residue where the two
+/// corner curvatures of a vertex differ (a rest curvature per vertex cannot match both).
+/// Reference mode instead keeps the design's rest quantities, whose flat state carries
+/// stresses ~1e-3 of the deployed ones (MATH.md §1.14 item 2). Returns the Newton iterations
+/// of the flat solve that confirms the equilibrium.
+pub fn stress_free_flat(mut linkage: Linkage) -> Result<(Linkage, usize), DeployError> {
+    linkage.adopt_current_as_rest();
+    flat_equilibrium(linkage)
+}
+
 /// Builds the linkage of a spline-based flat design (MATH.md §4.7) with a homogeneous
 /// material; the rods' deformed state is the rest layout, to be brought to equilibrium by the
 /// flat pre-solve of [`deploy`].

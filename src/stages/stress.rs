@@ -102,7 +102,7 @@ mod tests {
     /// flat state's stresses are small against the deployed ones. The flat state is not
     /// exactly stress-free: its stored elastic energy is 6.4e−7 of the deployed one, so the
     /// stresses, which scale like the square root of the energy, are ~1e−3 of the deployed
-    /// ones (measured below; issue 5 asks for 1e−6, which this state cannot meet).
+    /// ones (measured below; issue 5's 1e−6 needs clean mode, tested next).
     #[test]
     fn dome02_flat_is_nearly_stress_free_against_deployed() {
         let (r, flat) = load("dome02", "flat_initial");
@@ -150,5 +150,51 @@ mod tests {
         );
         assert!(f.summary.max < 1e-2 * d.summary.max);
         assert_eq!(d.per_rod.len(), 16);
+    }
+
+    /// Clean mode (MATH.md §1.14) on dome02 built from its spline design: the assembled flat
+    /// C-shell has no energy and no stress, and the flat solve takes no Newton step. Issue 5
+    /// asks for a flat maximum ≤ 1e-6 of the deployed one.
+    #[test]
+    fn dome02_is_stress_free_in_clean_mode() {
+        use crate::rod::section::{SectionOptions, SectionShape};
+        use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/data/dome02/cshell_initial.json.gz");
+        let file = crate::import::cshell::read_cshell_design(&path).unwrap();
+        let options = LayoutOptions {
+            spline: crate::design::spline_map::SplineMapOptions {
+                subdivision: file.subdivision,
+                mult: file.mult,
+            },
+            check_intersections: false,
+        };
+        let flat = flat_design_from_planar(file.design, &options).unwrap();
+        let material = Material::with_options(
+            2100.0,
+            0.35,
+            &SectionShape::Rectangle {
+                width: 1.0,
+                thickness: 0.2,
+            },
+            &SectionOptions::default(),
+        )
+        .unwrap();
+        let linkage = crate::stages::deploy::linkage_from_design(&flat, &material).unwrap();
+        let (clean, iterations) = crate::stages::deploy::stress_free_flat(linkage).unwrap();
+        assert_eq!(iterations, 0);
+        let e = clean.energy_breakdown();
+        let scale = material.stretching_stiffness * clean.total_segment_rest_length();
+        assert!(e.stretch + e.bend + e.twist <= 1e-20 * scale, "{e:?}");
+        let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
+        let section = SectionStress::of_material(&material);
+        let f = linkage_stresses(&clean, &section, &rods).unwrap();
+        // The deployed maximum of dome02 is 16.2 MPa (stored state and the default job).
+        let (r, deployed) = load("dome02", "deployed_initial");
+        let stored = Material::from_stored(&r.homogeneous_material).unwrap();
+        let d = linkage_stresses(&deployed, &SectionStress::of_material(&stored), &rods).unwrap();
+        let ratio = f.summary.max / d.summary.max;
+        assert!(ratio <= 1e-6, "flat/deployed {ratio:e}");
+        println!("clean-mode flat/deployed max von Mises: {ratio:e}");
     }
 }

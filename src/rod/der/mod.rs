@@ -428,6 +428,22 @@ impl ElasticRod {
         Ok(())
     }
 
+    /// Makes the current configuration the rest state: rest edge lengths, rest curvatures and
+    /// rest twists become the current ones (the rest curvature is the mean of the two corner
+    /// curvatures in the current material frames, as §2.3 defines it), so the elastic energy
+    /// and its gradient vanish here whenever the two corner curvatures agree, as in a planar
+    /// rod whose second director is the plane normal.
+    pub fn adopt_current_as_rest(&mut self) {
+        let nv = self.num_vertices();
+        self.rest_len.copy_from_slice(&self.len);
+        for i in 1..nv - 1 {
+            let kb = self.kb[i];
+            let corner = |j: usize| Vector2::new(kb.dot(&self.d2[j]), -kb.dot(&self.d1[j]));
+            self.rest_kappa[i] = (corner(i - 1) + corner(i)) * 0.5;
+            self.rest_twist[i] = self.theta[i] - self.theta[i - 1] + self.ref_twist[i];
+        }
+    }
+
     /// Set edge densities (0.5 on a joint edge shared by two segments of a rod, else 1; §2.6).
     pub fn set_densities(&mut self, density: &[f64]) -> Result<(), DerError> {
         check_len("densities", self.num_edges(), density.len())?;
