@@ -250,7 +250,12 @@ fn default_job_runs_and_writes_complete_results() {
     assert_eq!(&row[1..5], ["dome02", "56", "16", "304"]);
     // No optimisation ran: its four columns are n/a, the others computed.
     assert_eq!(&row[6..10], ["n/a"; 4]);
-    assert!(row[5].ends_with(" s") && row[10].parse::<f64>().unwrap() > 1.0);
+    assert!(
+        row[5].ends_with(" s") || row[5].contains(':'),
+        "Sim. Time {}",
+        row[5]
+    );
+    assert!(row[10].parse::<f64>().unwrap() > 1.0);
     let csv = std::fs::read_to_string(&csv).unwrap();
     assert!(csv.starts_with("model,num_joints,num_rods,n_q,sim_time_s,opt_time_s,"));
     assert!(csv.lines().nth(1).unwrap().starts_with("dome02,56,16,304,"));
@@ -276,20 +281,33 @@ fn parse_path(d: &str) -> Vec<[f64; 2]> {
         .collect()
 }
 
-/// Whether two polygons' boundaries cross or one lies inside the other (brute force, an
-/// oracle independent of the nesting code).
-fn polygons_touch(a: &[[f64; 2]], b: &[[f64; 2]]) -> bool {
-    let orient = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
-        ((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])).signum()
-    };
+/// Whether two polygons come closer than `gap` or one lies inside the other (brute force over
+/// every pair of edges, an oracle independent of the nesting code). Crossing and touching
+/// edges are closer than any positive gap.
+fn polygons_touch(a: &[[f64; 2]], b: &[[f64; 2]], gap: f64) -> bool {
     let edges = |p: &[[f64; 2]]| {
         (0..p.len())
             .map(|i| (p[i], p[(i + 1) % p.len()]))
             .collect::<Vec<_>>()
     };
+    // Distance of point p to the segment uv.
+    let dist = |p: [f64; 2], u: [f64; 2], v: [f64; 2]| {
+        let (dx, dy) = (v[0] - u[0], v[1] - u[1]);
+        let t = (((p[0] - u[0]) * dx + (p[1] - u[1]) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
+        (p[0] - u[0] - t * dx).hypot(p[1] - u[1] - t * dy)
+    };
+    let cross = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
+        (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+    };
     for (p, q) in edges(a) {
         for (r, s) in edges(b) {
-            if orient(p, q, r) != orient(p, q, s) && orient(r, s, p) != orient(r, s, q) {
+            let crossing =
+                cross(p, q, r) * cross(p, q, s) < 0.0 && cross(r, s, p) * cross(r, s, q) < 0.0;
+            let near = dist(p, r, s)
+                .min(dist(q, r, s))
+                .min(dist(r, p, q))
+                .min(dist(s, p, q));
+            if crossing || near < gap {
                 return true;
             }
         }
@@ -375,23 +393,29 @@ fn check_cut_sheets(dir: &Path, metrics: &serde_json::Value) {
         if file == "cut_layout.svg" {
             continue;
         }
+        // The job's margin is 5 mm and its spacing 3 mm (defaults).
         for (id, poly) in &outlines {
             for p in poly {
-                assert!(
-                    p[0] >= 0.0 && p[0] <= w && p[1] >= 0.0 && p[1] <= h,
-                    "{file}: {id} leaves the sheet"
-                );
+                let inside = p[0] >= 5.0 - 1e-3
+                    && p[0] <= w - 5.0 + 1e-3
+                    && p[1] >= 5.0 - 1e-3
+                    && p[1] <= h - 5.0 + 1e-3;
+                assert!(inside, "{file}: {id} enters the margin at {p:?}");
             }
         }
         for (i, (ia, a)) in outlines.iter().enumerate() {
             for (ib, b) in &outlines[i + 1..] {
-                assert!(!polygons_touch(a, b), "{file}: {ia} and {ib} overlap");
+                assert!(
+                    !polygons_touch(a, b, 3.0 - 1e-3),
+                    "{file}: {ia} and {ib} closer than 3 mm"
+                );
             }
         }
     }
+    assert_eq!(beams_seen.len(), 16, "16 beams on the sheets");
     beams_seen.sort();
     beams_seen.dedup();
-    assert_eq!(beams_seen.len(), 16, "every beam on exactly one sheet");
+    assert_eq!(beams_seen.len(), 16, "every beam exactly once");
     assert_eq!(holes, 2 * 56, "one hole per joint in each of its two beams");
 }
 
@@ -1012,7 +1036,7 @@ fn duplicate_job_names_are_refused() {
 fn output_switches_and_flat_only_jobs() {
     let all_on = RanJob::run(
         "flat_only",
-        &format!("name = \"flat_only\"\n{MATERIAL}{INLINE_LAYOUT}\n[stress]\n"),
+        &format!("name = \"flat_only\"\n{MATERIAL}{INLINE_LAYOUT}\n[stress]\n[cut]\n"),
     );
     let dir = all_on.tmp.path().join("r/flat_only");
     for f in [
@@ -1039,7 +1063,7 @@ fn output_switches_and_flat_only_jobs() {
     let all_off = RanJob::run(
         "quiet",
         &format!(
-            "name = \"quiet\"\n{MATERIAL}{INLINE_LAYOUT}\n[output]\nmeshes = false\ncut_sheets = false\nplots = false\nreport = false\n"
+            "name = \"quiet\"\n{MATERIAL}{INLINE_LAYOUT}\n[cut]\n[output]\nmeshes = false\ncut_sheets = false\nplots = false\nreport = false\n"
         ),
     );
     let dir = all_off.tmp.path().join("r/quiet");

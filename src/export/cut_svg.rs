@@ -12,17 +12,11 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 
 use super::atomic::write_atomic;
+use super::escape_markup as escape;
 use crate::stages::cut::{CutLayout, CutPiece};
 
 /// Stroke width of the cut paths: 0.025 mm, the "hairline" most laser drivers expect.
 const HAIRLINE_MM: f64 = 0.025;
-
-fn escape(text: &str) -> String {
-    text.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
 
 fn path_data(loop_: &[[f64; 2]]) -> String {
     let mut d = String::with_capacity(loop_.len() * 20);

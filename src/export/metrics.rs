@@ -85,7 +85,7 @@ pub struct DeviationMetrics {
 pub struct Machine {
     pub cpu: String,
     pub logical_cores: usize,
-    /// Worker threads of the run's thread pool.
+    /// Worker threads of the run's thread pool (shared by the jobs run at the same time).
     pub threads: usize,
 }
 
@@ -181,6 +181,12 @@ pub fn collect_metrics(paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<Metri
         })?;
         let mut dirs: Vec<std::path::PathBuf> = entries
             .filter_map(|e| e.ok().map(|e| e.path()))
+            // Hidden folders are the runner's staging folders of unfinished jobs.
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| !n.starts_with('.'))
+            })
             .filter(|p| p.join("metrics.json").is_file())
             .collect();
         dirs.sort();

@@ -9,3 +9,11 @@ pub mod metrics;
 pub mod plot;
 pub mod report;
 pub mod table;
+
+/// Escapes text for XML and HTML (element content and double-quoted attributes).
+pub fn escape_markup(text: &str) -> String {
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}

@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use super::metrics::Metrics;
-use super::table::{html_escape, html_table};
+use super::table::{detail_tables, html_escape, html_table, machine_note, units_note};
 
 /// A plot file of the results folder and its caption.
 pub struct PlotRef<'a> {
@@ -35,70 +35,31 @@ pub fn report_html(
     }
     let _ = writeln!(
         s,
-        "<p>cshell-batch {}; lengths in {}; stresses in the unit of the material's Young's modulus. {} segments. Wall time {:.2} s on {} ({} logical cores, {} worker threads).</p>",
+        "<p>cshell-batch {}. {}</p>",
         html_escape(&m.tool_version),
-        html_escape(&m.units),
-        m.num_segments,
-        m.wall_time_s,
-        html_escape(&m.machine.cpu),
-        m.machine.logical_cores,
-        m.machine.threads
+        html_escape(&machine_note(m))
     );
     s.push_str("<h2>Key numbers</h2>\n");
     s.push_str(&html_table(std::slice::from_ref(m)));
-    s.push_str("<p>n/a: not computed by this job's stages (the design optimisation gives Opt. Time, Tgt. Fit., Final En. and Final Obj.).</p>\n");
-    if let Some(vm) = &m.von_mises {
-        s.push_str("<h2>Von Mises stress</h2>\n<table>\n<tr><th>state</th><th>max</th><th>median</th><th>p90</th><th>p99</th></tr>\n");
-        for (state, v) in vm {
-            let _ = writeln!(
-                s,
-                "<tr><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{:.4}</td><td>{:.4}</td></tr>",
-                html_escape(state),
-                v.max,
-                v.median,
-                v.p90,
-                v.p99
-            );
+    let _ = writeln!(s, "<p>{}</p>", html_escape(&units_note(m)));
+    for t in detail_tables(m) {
+        let _ = writeln!(s, "<h2>{}</h2>", html_escape(&t.title));
+        if let Some(note) = &t.note {
+            let _ = writeln!(s, "<p>{}</p>", html_escape(note));
+        }
+        s.push_str("<table>\n<tr>");
+        for h in &t.header {
+            let _ = write!(s, "<th>{}</th>", html_escape(h));
+        }
+        s.push_str("</tr>\n");
+        for r in &t.rows {
+            s.push_str("<tr>");
+            for c in r {
+                let _ = write!(s, "<td>{}</td>", html_escape(c));
+            }
+            s.push_str("</tr>\n");
         }
         s.push_str("</table>\n");
-    }
-    if let Some(d) = &m.target_deviation {
-        let _ = writeln!(
-            s,
-            "<h2>Target deviation ({} state)</h2>\n<p>{} joints and {} centreline vertices; l0_T = {:.6} {}.</p>",
-            html_escape(&d.state),
-            d.joint_samples,
-            d.centerline_samples,
-            d.target_bbox_diagonal,
-            html_escape(&m.units)
-        );
-        s.push_str("<table>\n<tr><th>samples</th><th>mean</th><th>median</th><th>std</th><th>min</th><th>max</th><th>p5</th><th>p95</th></tr>\n");
-        for (label, st) in [
-            (format!("all ({})", m.units), &d.absolute),
-            ("all (% of l0_T)".to_string(), &d.percent),
-            (format!("joints ({})", m.units), &d.joints_only),
-        ] {
-            let _ = writeln!(
-                s,
-                "<tr><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{:.4}</td><td>{:.4}</td><td>{:.4}</td><td>{:.4}</td><td>{:.4}</td></tr>",
-                html_escape(&label),
-                st.mean,
-                st.median,
-                st.std,
-                st.min,
-                st.max,
-                st.p5,
-                st.p95
-            );
-        }
-        s.push_str("</table>\n");
-    }
-    if let Some(c) = &m.cut {
-        let _ = writeln!(
-            s,
-            "<h2>Laser cutting</h2>\n<p>{} beams, {:.2} mm wide, on {} sheets of {} × {} mm.</p>",
-            c.beams, c.beam_width_mm, c.sheets, c.sheet_mm[0], c.sheet_mm[1]
-        );
     }
     if !plots.is_empty() {
         s.push_str("<h2>Plots</h2>\n");

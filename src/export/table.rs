@@ -35,11 +35,17 @@ fn num(v: f64, decimals: usize) -> Cell {
 /// `m:ss.ss` above a minute, else seconds, like the paper's `mm:ss` but readable for the
 /// sub-second runs of this tool.
 fn duration(s: f64) -> Cell {
-    let text = if s >= 60.0 {
-        let minutes = (s / 60.0).floor();
-        format!("{}:{:05.2}", minutes as u64, s - 60.0 * minutes)
+    // Rounded to centiseconds first, so that 59.996 s reads 1:00.00, not 60.00 s.
+    let centis = (s * 100.0).round();
+    let text = if centis >= 6000.0 {
+        let minutes = (centis / 6000.0).floor();
+        format!(
+            "{}:{:05.2}",
+            minutes as u64,
+            (centis - 6000.0 * minutes) / 100.0
+        )
     } else {
-        format!("{s:.2} s")
+        format!("{:.2} s", centis / 100.0)
     };
     Cell {
         text,
@@ -145,13 +151,7 @@ pub fn markdown_table(rows: &[Metrics]) -> String {
     s
 }
 
-/// Escapes text for HTML.
-pub fn html_escape(text: &str) -> String {
-    text.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
+pub use super::escape_markup as html_escape;
 
 /// The table of `rows` as an HTML `<table>`.
 pub fn html_table(rows: &[Metrics]) -> String {
@@ -195,71 +195,117 @@ pub fn csv_table(rows: &[Metrics]) -> String {
     s
 }
 
-/// A job's `metrics.md`: its Table-1 row, then the details behind it.
-pub fn job_report_markdown(m: &Metrics) -> String {
-    let mut s = String::new();
-    let _ = writeln!(s, "# {}\n", m.job);
-    s.push_str(&markdown_table(std::slice::from_ref(m)));
-    let _ = writeln!(
-        s,
-        "\nLengths in {}; stresses in the unit of the material's Young's modulus. n/a: not computed by this job's stages (the design optimisation gives Opt. Time, Tgt. Fit., Final En. and Final Obj.).\n",
+/// A titled table of a job's details, rendered by `metrics.md` and `report.html` alike.
+pub struct DetailTable {
+    pub title: String,
+    /// A sentence under the title.
+    pub note: Option<String>,
+    pub header: Vec<&'static str>,
+    pub rows: Vec<Vec<String>>,
+}
+
+/// The detail tables of a job: von Mises stress per state, target deviation statistics, the
+/// laser cutting summary and the stage times.
+pub fn detail_tables(m: &Metrics) -> Vec<DetailTable> {
+    let f4 = |v: f64| format!("{v:.4}");
+    let mut tables = Vec::new();
+    if let Some(vm) = &m.von_mises {
+        tables.push(DetailTable {
+            title: "Von Mises stress".to_string(),
+            note: None,
+            header: vec!["state", "max", "median", "p90", "p99"],
+            rows: vm
+                .iter()
+                .map(|(state, v)| {
+                    vec![state.clone(), f4(v.max), f4(v.median), f4(v.p90), f4(v.p99)]
+                })
+                .collect(),
+        });
+    }
+    if let Some(d) = &m.target_deviation {
+        let row = |name: String, st: &super::metrics::DeviationStats| {
+            let mut r = vec![name];
+            r.extend([st.mean, st.median, st.std, st.min, st.max, st.p5, st.p95].map(f4));
+            r
+        };
+        tables.push(DetailTable {
+            title: format!("Target deviation ({} state)", d.state),
+            note: Some(format!(
+                "{} joints and {} centreline vertices; l0_T (target bounding-box diagonal) = {:.6} {}.",
+                d.joint_samples, d.centerline_samples, d.target_bbox_diagonal, m.units
+            )),
+            header: vec!["samples", "mean", "median", "std", "min", "max", "p5", "p95"],
+            rows: vec![
+                row(format!("all ({})", m.units), &d.absolute),
+                row("all (% of l0_T)".to_string(), &d.percent),
+                row(format!("joints ({})", m.units), &d.joints_only),
+            ],
+        });
+    }
+    if let Some(c) = &m.cut {
+        tables.push(DetailTable {
+            title: "Laser cutting".to_string(),
+            note: Some(format!(
+                "{} beams ({:.2} mm wide) on {} sheets of {} × {} mm.",
+                c.beams, c.beam_width_mm, c.sheets, c.sheet_mm[0], c.sheet_mm[1]
+            )),
+            header: vec!["file"],
+            rows: c.files.iter().map(|f| vec![f.clone()]).collect(),
+        });
+    }
+    tables.push(DetailTable {
+        title: "Stage times".to_string(),
+        note: None,
+        header: vec!["stage", "wall time (s)"],
+        rows: m
+            .stages
+            .iter()
+            .map(|(stage, t)| vec![stage.clone(), f4(t.wall_time_s)])
+            .collect(),
+    });
+    tables
+}
+
+/// The sentence on units and missing values under a job's Table-1 row.
+pub fn units_note(m: &Metrics) -> String {
+    format!(
+        "Lengths in {}; stresses in the unit of the material's Young's modulus. n/a: not computed by this job's stages (the design optimisation gives Opt. Time, Tgt. Fit., Final En. and Final Obj.).",
         m.units
-    );
-    let _ = writeln!(
-        s,
-        "{} segments; {} wall time in all, on {} ({} logical cores, {} worker threads).\n",
+    )
+}
+
+/// The sentence on where the job ran.
+pub fn machine_note(m: &Metrics) -> String {
+    format!(
+        "{} segments; {} wall time in all, on {} ({} logical cores, {} worker threads in the pool).",
         m.num_segments,
         duration(m.wall_time_s).text,
         m.machine.cpu,
         m.machine.logical_cores,
         m.machine.threads
-    );
-    if let Some(vm) = &m.von_mises {
-        s.push_str("## Von Mises stress\n\n| state | max | median | p90 | p99 |\n|---|---:|---:|---:|---:|\n");
-        for (state, v) in vm {
-            let _ = writeln!(
-                s,
-                "| {state} | {:.4} | {:.4} | {:.4} | {:.4} |",
-                v.max, v.median, v.p90, v.p99
-            );
+    )
+}
+
+/// A job's `metrics.md`: its Table-1 row, then the details behind it.
+pub fn job_report_markdown(m: &Metrics) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# {}\n", m.job);
+    s.push_str(&markdown_table(std::slice::from_ref(m)));
+    let _ = writeln!(s, "\n{}\n\n{}\n", units_note(m), machine_note(m));
+    for t in detail_tables(m) {
+        let _ = writeln!(s, "## {}\n", t.title);
+        if let Some(note) = &t.note {
+            let _ = writeln!(s, "{note}\n");
+        }
+        let _ = writeln!(s, "| {} |", t.header.join(" | "));
+        let align: Vec<&str> = (0..t.header.len())
+            .map(|i| if i == 0 { "---" } else { "---:" })
+            .collect();
+        let _ = writeln!(s, "|{}|", align.join("|"));
+        for r in &t.rows {
+            let _ = writeln!(s, "| {} |", r.join(" | "));
         }
         s.push('\n');
-    }
-    if let Some(d) = &m.target_deviation {
-        let _ = writeln!(
-            s,
-            "## Target deviation ({} state)\n\n{} joints and {} centreline vertices; l0_T (target bounding-box diagonal) = {:.6} {}.\n",
-            d.state, d.joint_samples, d.centerline_samples, d.target_bbox_diagonal, m.units
-        );
-        s.push_str("| samples | mean | median | std | min | max | p5 | p95 |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
-        for (name, st) in [
-            (format!("all ({})", m.units), &d.absolute),
-            ("all (% of l0_T)".to_string(), &d.percent),
-            (format!("joints ({})", m.units), &d.joints_only),
-        ] {
-            let _ = writeln!(
-                s,
-                "| {name} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
-                st.mean, st.median, st.std, st.min, st.max, st.p5, st.p95
-            );
-        }
-        s.push('\n');
-    }
-    if let Some(c) = &m.cut {
-        let _ = writeln!(
-            s,
-            "## Laser cutting\n\n{} beams ({:.2} mm wide) on {} sheets of {} × {} mm: {}.\n",
-            c.beams,
-            c.beam_width_mm,
-            c.sheets,
-            c.sheet_mm[0],
-            c.sheet_mm[1],
-            c.files.join(", ")
-        );
-    }
-    s.push_str("## Stage times\n\n| stage | wall time (s) |\n|---|---:|\n");
-    for (stage, t) in &m.stages {
-        let _ = writeln!(s, "| {stage} | {:.4} |", t.wall_time_s);
     }
     s
 }

@@ -18,7 +18,8 @@ pub struct Placement {
     /// Lower-left corner of the item's box on the sheet (before any turn, the box spans
     /// `size`; turned, it spans `[size[1], size[0]]`).
     pub corner: [f64; 2],
-    /// Turned by 90° (counter-clockwise in the sheet's coordinates).
+    /// Turned by 90° (the rotation `(x, y) → (−y, x)`: clockwise as seen in the y-down SVG
+    /// frame).
     pub turned: bool,
 }
 
@@ -138,7 +139,7 @@ pub fn shelf_pack(
 }
 
 /// Where one outline went in skyline packing: turned by `quarter_turns × 90°` (the
-/// rotation `(x, y) → (−y, x)` per quarter turn) and then moved so that its bounding box's
+/// rotation `(x, y) → (−y, x)` per quarter turn, clockwise as seen in the y-down SVG frame) and then moved so that its bounding box's
 /// minimum corner is at `corner` on sheet `sheet`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OutlinePlacement {
@@ -226,8 +227,9 @@ pub fn skyline_pack(
             sheet[0], sheet[1]
         )));
     }
-    let dx = usable[0] / 1200.0;
-    let columns = (usable[0] / dx).floor() as usize;
+    const COLUMNS: usize = 1200;
+    let columns = COLUMNS;
+    let dx = usable[0] / COLUMNS as f64;
     let reach_cols = (spacing / dx).ceil() as usize + 1;
     // Column profiles of the four turns of every piece.
     let turned: Vec<Vec<ColumnProfile>> = pieces

@@ -409,6 +409,65 @@ pub fn polygons_overlap(a: &[P2], b: &[P2]) -> bool {
     point_in_polygon(a[0], b) || point_in_polygon(b[0], a)
 }
 
+fn point_segment_distance(p: P2, a: P2, b: P2) -> f64 {
+    let ab = sub(b, a);
+    let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+    let u = if len2 > 0.0 {
+        (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    norm(sub(p, [a[0] + u * ab[0], a[1] + u * ab[1]]))
+}
+
+/// Distance between the closed segments `ab` and `cd`.
+pub fn segment_distance(a: P2, b: P2, c: P2, d: P2) -> f64 {
+    if segments_intersect(a, b, c, d) {
+        return 0.0;
+    }
+    point_segment_distance(a, c, d)
+        .min(point_segment_distance(b, c, d))
+        .min(point_segment_distance(c, a, b))
+        .min(point_segment_distance(d, a, b))
+}
+
+/// Whether two simple polygons come closer than `gap` to each other (overlapping ones
+/// included).
+pub fn polygons_closer_than(a: &[P2], b: &[P2], gap: f64) -> bool {
+    let (alo, ahi) = bounding_box(a.iter().copied());
+    let (blo, bhi) = bounding_box(b.iter().copied());
+    if alo[0] > bhi[0] + gap
+        || blo[0] > ahi[0] + gap
+        || alo[1] > bhi[1] + gap
+        || blo[1] > ahi[1] + gap
+    {
+        return false;
+    }
+    let (na, nb) = (a.len(), b.len());
+    for i in 0..na {
+        let (p, q) = (a[i], a[(i + 1) % na]);
+        let lo = [p[0].min(q[0]) - gap, p[1].min(q[1]) - gap];
+        let hi = [p[0].max(q[0]) + gap, p[1].max(q[1]) + gap];
+        if lo[0] > bhi[0] || hi[0] < blo[0] || lo[1] > bhi[1] || hi[1] < blo[1] {
+            continue;
+        }
+        for j in 0..nb {
+            let (r, s) = (b[j], b[(j + 1) % nb]);
+            if r[0].max(s[0]) < lo[0]
+                || r[0].min(s[0]) > hi[0]
+                || r[1].max(s[1]) < lo[1]
+                || r[1].min(s[1]) > hi[1]
+            {
+                continue;
+            }
+            if segment_distance(p, q, r, s) < gap {
+                return true;
+            }
+        }
+    }
+    point_in_polygon(a[0], b) || point_in_polygon(b[0], a)
+}
+
 /// Whether a closed polygon's boundary crosses itself (non-adjacent edges meet).
 pub fn self_intersects(poly: &[P2]) -> bool {
     let n = poly.len();

@@ -370,7 +370,7 @@ pub struct CutSpec {
     pub sheet: [f64; 2],
     /// Free border along the sheet edges.
     pub margin: f64,
-    /// Minimum gap between the bounding boxes of two beams.
+    /// Minimum gap between two beams (skyline: between outlines; shelf: between boxes).
     pub spacing: f64,
     /// Beam width multiplier around joints (≥ 1).
     pub joint_widening: f64,
@@ -750,11 +750,13 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
             .unwrap_or(true),
         pretty: raw.output.as_ref().and_then(|o| o.pretty).unwrap_or(false),
         meshes: raw.output.as_ref().and_then(|o| o.meshes).unwrap_or(true),
+        // Cutting files only where asked for: a design larger than the default sheet is no
+        // reason to fail a job that does not want them.
         cut_sheets: raw
             .output
             .as_ref()
             .and_then(|o| o.cut_sheets)
-            .unwrap_or(true),
+            .unwrap_or(raw.cut.is_some()),
         plots: raw.output.as_ref().and_then(|o| o.plots).unwrap_or(true),
         report: raw.output.as_ref().and_then(|o| o.report).unwrap_or(true),
         ply_ascii: match raw.output.as_ref().and_then(|o| o.ply.as_deref()) {
@@ -855,7 +857,11 @@ fn validate_cut(ctx: &Ctx, raw: &RawCut) -> Result<CutSpec, JobError> {
             .unwrap_or(d.spacing),
         skyline,
         joint_widening,
-        hole_diameter: non_negative("cut.hole_diameter", raw.hole_diameter, d.hole_diameter)?,
+        hole_diameter: raw
+            .hole_diameter
+            .map(|v| positive(ctx, "cut.hole_diameter", v))
+            .transpose()?
+            .unwrap_or(d.hole_diameter),
         label_height: raw
             .label_height
             .map(|v| positive(ctx, "cut.label_height", v))

@@ -752,7 +752,7 @@ pub fn execute(
 
     if job.output.flat_json {
         observer.stage("write flat.json");
-        let value = design_json(
+        let mut value = design_json(
             &job.name,
             job.units.name(),
             &flat,
@@ -771,6 +771,13 @@ pub fn execute(
                 })),
             },
         )?;
+        // In clean mode the simulated rest state is the assembled flat linkage, not the
+        // design's rest quantities this file holds; the field says which one applies.
+        value["rest_state"] = serde_json::json!(if job.layout.clean_rest_state {
+            "clean"
+        } else {
+            "reference"
+        });
         write_json_atomic(&dir.join("flat.json"), &value, job.output.pretty)?;
     }
 

@@ -72,11 +72,16 @@ pub fn collect_job_files(args: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// SHA-256 over the tool version, the job file and every input file the job reads, so that a
-/// changed input (not only a changed job file) reruns the job.
+/// Version of the set of files a job writes: raised whenever a results folder gains or changes
+/// files, so that results written by an older build are not taken as up to date.
+const RESULTS_LAYOUT: &str = "results-layout/2 (cut sheets, tables, plots, report)";
+
+/// SHA-256 over the tool version, the results layout, the job file and every input file the
+/// job reads, so that a changed input (not only a changed job file) reruns the job.
 pub fn job_hash(job: &Job) -> Result<String> {
     let mut h = Sha256::new();
     h.update(env!("CARGO_PKG_VERSION").as_bytes());
+    h.update(RESULTS_LAYOUT.as_bytes());
     for input in &job.inputs {
         let bytes =
             std::fs::read(input).with_context(|| format!("cannot read {}", input.display()))?;

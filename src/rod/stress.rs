@@ -415,8 +415,11 @@ mod tests {
         let expected = 3f64.sqrt() * 2.0 * G * rate * a * a * b / (a * a + b * b);
         for (i, v) in st.iter().enumerate().skip(1).take(n - 1) {
             let rel = (v.von_mises - expected).abs() / expected;
+            // Issue 5 asks for 2 %; the warping function of an ellipse is the quadratic
+            // −(a² − b²)/(a² + b²)·xy, which the section FEM reproduces exactly, so the
+            // agreement is to round-off.
             assert!(
-                rel < 0.02,
+                rel < 1e-9,
                 "vertex {i}: {} vs {expected} ({rel:e})",
                 v.von_mises
             );

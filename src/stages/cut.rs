@@ -12,7 +12,8 @@ use std::collections::HashMap;
 use crate::geom::nesting::{quarter_turn, shelf_pack, skyline_pack, NestingError};
 use crate::geom::outline::{
     arclengths, beam_outline, bounding_box, closest_arclength, min_area_rotation,
-    point_at_arclength, polygons_overlap, trim, OutlineError, OutlineOptions, P2,
+    point_at_arclength, polygons_closer_than, self_intersects, signed_area, trim, OutlineError,
+    OutlineOptions, P2,
 };
 use crate::linkage::Linkage;
 
@@ -90,6 +91,14 @@ impl CutPiece {
         }
     }
 
+    /// The loop enclosing the piece (the larger one of a ring).
+    pub fn outer(&self) -> &[P2] {
+        self.loops
+            .iter()
+            .max_by(|a, b| signed_area(a).abs().total_cmp(&signed_area(b).abs()))
+            .map_or(&[], |l| l.as_slice())
+    }
+
     fn points(&self) -> impl Iterator<Item = P2> + '_ {
         self.loops.iter().flatten().copied()
     }
@@ -140,8 +149,20 @@ pub enum CutError {
     Sheet(NestingError),
     #[error("invalid rod map: {0}")]
     Rods(String),
-    #[error("nesting check failed: beams {a} and {b} overlap on sheet {sheet}")]
+    #[error(
+        "nesting check failed: beams {a} and {b} come closer than cut.spacing on sheet {sheet}"
+    )]
     Overlap { a: usize, b: usize, sheet: usize },
+    #[error(
+        "beam {rod}: its outline runs into itself (the beam doubles back within one width of itself); it cannot be cut in one piece"
+    )]
+    SelfOverlap { rod: usize },
+    #[error("beam {rod}: its segments do not form one chain through the joints ({visited} of {total} reached)")]
+    Broken {
+        rod: usize,
+        visited: usize,
+        total: usize,
+    },
 }
 
 /// A rod as one ordered flat centreline.
@@ -246,6 +267,13 @@ fn rod_chains(
                 _ => break,
             }
         }
+        if visited != segs.len() {
+            return Err(CutError::Broken {
+                rod,
+                visited,
+                total: segs.len(),
+            });
+        }
         if closed {
             // The chain came back to its start: drop the repeated joint edge.
             let n = points.len();
@@ -331,6 +359,9 @@ pub fn cut_layout(
                 source,
             }
         })?;
+        if loops.iter().any(|l| self_intersects(l)) {
+            return Err(CutError::SelfOverlap { rod: chain.rod });
+        }
         let s = arclengths(&points, chain.closed);
         let total = *s.last().unwrap_or(&0.0);
         let closed = chain.closed;
@@ -438,12 +469,14 @@ pub fn cut_layout(
         let turned = quarter_turn_to_origin(piece, turns);
         sheets[s].push(turned.map(&|p| [p[0] + c[0], p[1] + c[1]], 0.0));
     }
-    // The boxes are disjoint by construction; the outlines are checked anyway, because a cut
-    // file with touching beams ruins a sheet.
+    // Both nestings keep the pieces `spacing` apart by construction; the outer outlines are
+    // checked anyway (a piece inside another's ring counts as too close), because a cut file
+    // with touching beams ruins a sheet. The tolerance absorbs the round-off of the moves.
+    let gap = spacing * (1.0 - 1e-9);
     for (k, sheet) in sheets.iter().enumerate() {
         for (i, a) in sheet.iter().enumerate() {
             for b in &sheet[i + 1..] {
-                if polygons_overlap(&a.loops[0], &b.loops[0]) {
+                if polygons_closer_than(a.outer(), b.outer(), gap) {
                     return Err(CutError::Overlap {
                         a: a.rod,
                         b: b.rod,
@@ -560,7 +593,11 @@ mod tests {
             }
             for (i, a) in sheet.iter().enumerate() {
                 for b in &sheet[i + 1..] {
-                    assert!(!polygons_overlap(&a.loops[0], &b.loops[0]));
+                    assert!(!polygons_closer_than(
+                        a.outer(),
+                        b.outer(),
+                        3.0 * (1.0 - 1e-9)
+                    ));
                 }
             }
         }
