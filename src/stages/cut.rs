@@ -171,8 +171,9 @@ struct RodChain {
     family_b: bool,
     points: Vec<P2>,
     closed: bool,
-    /// Joint ids along the rod, and whether the chain starts / ends at a joint.
+    /// Joint ids along the rod.
     joints: Vec<usize>,
+    /// The joints at the chain's start and end (`None` at a free end or for a ring).
     end_joints: [Option<usize>; 2],
 }
 
@@ -199,6 +200,7 @@ fn rod_chains(
     for (s, &r) in rod_of_segment.iter().enumerate() {
         by_rod.entry(r).or_default().push(s);
     }
+    let tol = 1e-9 * linkage_scale(linkage);
     let mut chains = Vec::with_capacity(by_rod.len());
     for (&rod, segs) in &by_rod {
         // Segment ends of this rod at each joint.
@@ -220,7 +222,6 @@ fn rod_chains(
         let closed = start.is_none();
         let (mut s, mut entry) = start.unwrap_or((segs[0], 0));
         let first = (s, entry);
-        let tol = 1e-9 * linkage_scale(linkage);
         let mut points: Vec<P2> = Vec::new();
         let mut joints = Vec::new();
         let mut visited = 0;
