@@ -6,7 +6,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-pub use crate::stages::deviation::DeviationStats;
+pub use crate::geom::mesh::DeviationStats;
 
 pub const METRICS_FORMAT: &str = "cshell-batch-metrics/1";
 

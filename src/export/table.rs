@@ -314,10 +314,9 @@ pub fn job_report_markdown(m: &Metrics) -> String {
 mod tests {
     use super::*;
     use crate::export::metrics::{DeviationMetrics, Machine, StressMetrics, METRICS_FORMAT};
-    use crate::stages::deviation::DeviationStats;
 
     fn metrics(name: &str, deployed: bool) -> Metrics {
-        let stats = DeviationStats::of(&[1.0, 2.0, 3.0]).unwrap();
+        let stats = crate::geom::mesh::deviation_statistics(&[1.0, 2.0, 3.0]).unwrap();
         Metrics {
             format: METRICS_FORMAT.to_string(),
             job: name.to_string(),

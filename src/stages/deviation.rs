@@ -6,64 +6,9 @@
 //! mesh.
 
 use nalgebra::Vector3;
-use rayon::prelude::*;
 
-use crate::geom::mesh::ClosestPointTree;
+use crate::geom::mesh::{deviation_statistics, ClosestPointTree, DeviationStats};
 use crate::linkage::Linkage;
-
-/// Order statistics of a set of distances. Percentiles interpolate linearly between order
-/// statistics (rank `p (n − 1)`); `std` is the population standard deviation.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct DeviationStats {
-    pub mean: f64,
-    pub median: f64,
-    pub std: f64,
-    pub min: f64,
-    pub max: f64,
-    pub p5: f64,
-    pub p95: f64,
-}
-
-impl DeviationStats {
-    /// `None` for an empty set.
-    pub fn of(values: &[f64]) -> Option<Self> {
-        if values.is_empty() {
-            return None;
-        }
-        let mut v = values.to_vec();
-        v.sort_by(f64::total_cmp);
-        let n = v.len() as f64;
-        let mean = v.iter().sum::<f64>() / n;
-        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-        let pct = |p: f64| {
-            let r = p * (v.len() - 1) as f64;
-            let (lo, hi) = (r.floor() as usize, r.ceil() as usize);
-            v[lo] + (r - lo as f64) * (v[hi] - v[lo])
-        };
-        Some(DeviationStats {
-            mean,
-            median: pct(0.5),
-            std: var.sqrt(),
-            min: v[0],
-            max: v[v.len() - 1],
-            p5: pct(0.05),
-            p95: pct(0.95),
-        })
-    }
-
-    /// Every statistic scaled by `factor` (e.g. 100 / l0_T for percentages).
-    pub fn scaled(&self, factor: f64) -> Self {
-        DeviationStats {
-            mean: self.mean * factor,
-            median: self.median * factor,
-            std: self.std * factor,
-            min: self.min * factor,
-            max: self.max * factor,
-            p5: self.p5 * factor,
-            p95: self.p95 * factor,
-        }
-    }
-}
 
 /// Target deviation of one state.
 #[derive(Clone, Debug, PartialEq)]
@@ -80,39 +25,31 @@ pub struct TargetDeviation {
     pub joints: DeviationStats,
 }
 
-/// Deviation of `linkage` from the mesh of `tree`; `None` for a linkage without joints.
+/// Deviation of `linkage` from the mesh of `tree`; `None` for a linkage without joints (or
+/// with a non-finite position).
 pub fn target_deviation(linkage: &Linkage, tree: &ClosestPointTree) -> Option<TargetDeviation> {
-    let distance = |p: &Vector3<f64>| tree.closest_point(p).squared_distance.sqrt();
-    let joint_distances: Vec<f64> = linkage
-        .joints()
-        .par_iter()
-        .map(|j| distance(&j.position))
-        .collect();
-    let centerline_distances: Vec<f64> = linkage
-        .segments()
-        .par_iter()
-        .flat_map_iter(|seg| {
-            let p = seg.rod.positions();
-            let start = if seg.ends[0].is_some() { 2 } else { 0 };
-            let end = p.len() - if seg.ends[1].is_some() { 2 } else { 0 };
-            p[start.min(end)..end]
-                .iter()
-                .map(distance)
-                .collect::<Vec<_>>()
-        })
-        .collect();
-    let all: Vec<f64> = joint_distances
+    let mut samples: Vec<Vector3<f64>> = linkage.joints().iter().map(|j| j.position).collect();
+    let num_joints = samples.len();
+    for seg in linkage.segments() {
+        let p = seg.rod.positions();
+        let start = if seg.ends[0].is_some() { 2 } else { 0 };
+        let end = p.len() - if seg.ends[1].is_some() { 2 } else { 0 };
+        samples.extend_from_slice(&p[start.min(end)..end]);
+    }
+    let distances: Vec<f64> = tree
+        .closest_points(&samples)
         .iter()
-        .chain(&centerline_distances)
-        .copied()
+        .map(|c| c.distance())
         .collect();
+    let stats = deviation_statistics(&distances).ok()?;
+    let mut joint_distances = distances;
+    let centerline_distances = joint_distances.split_off(num_joints);
     let l0 = tree.mesh().bbox_diagonal();
-    let stats = DeviationStats::of(&all)?;
     Some(TargetDeviation {
         target_bbox_diagonal: l0,
         all_percent: stats.scaled(100.0 / l0),
         all: stats,
-        joints: DeviationStats::of(&joint_distances)?,
+        joints: deviation_statistics(&joint_distances).ok()?,
         joint_distances,
         centerline_distances,
     })
@@ -127,11 +64,11 @@ mod tests {
     /// The percentile convention on a small set: rank p(n−1), linear in between.
     #[test]
     fn statistics_of_a_small_set() {
-        let s = DeviationStats::of(&[4.0, 1.0, 3.0, 2.0]).unwrap();
+        let s = deviation_statistics(&[4.0, 1.0, 3.0, 2.0]).unwrap();
         assert_eq!((s.min, s.max, s.mean, s.median), (1.0, 4.0, 2.5, 2.5));
         assert!((s.p5 - 1.15).abs() < 1e-12 && (s.p95 - 3.85).abs() < 1e-12);
         assert!((s.std - 1.25f64.sqrt()).abs() < 1e-12);
-        assert!(DeviationStats::of(&[]).is_none());
+        assert!(deviation_statistics(&[]).is_err());
     }
 
     /// The reference models carry the report the authors' tools computed on the same states
