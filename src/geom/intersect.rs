@@ -147,6 +147,12 @@ fn on_segment_collinear(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> bool {
         && p[1] <= a[1].max(b[1])
 }
 
+/// Whether the closed segments `p1p2` and `q1q2` meet (crossing, touching or overlapping),
+/// decided with the exact orientation predicate.
+pub fn segments_meet(p1: [f64; 2], p2: [f64; 2], q1: [f64; 2], q2: [f64; 2]) -> bool {
+    segment_contact(p1, p2, q1, q2).is_some()
+}
+
 fn segment_contact(p1: [f64; 2], p2: [f64; 2], q1: [f64; 2], q2: [f64; 2]) -> Option<Contact> {
     let d1 = orient2d(q1, q2, p1);
     let d2 = orient2d(q1, q2, p2);

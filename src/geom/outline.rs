@@ -2,6 +2,8 @@
 //! by a varying half width (widened around joints), round end caps, rotated bounding
 //! rectangles and polygon overlap tests. Units are whatever the caller uses (mm for cutting).
 
+use super::intersect::segments_meet;
+
 pub type P2 = [f64; 2];
 
 fn sub(a: P2, b: P2) -> P2 {
@@ -348,27 +350,6 @@ pub fn bounding_box(points: impl IntoIterator<Item = P2>) -> (P2, P2) {
     (lo, hi)
 }
 
-/// Whether the closed segments `ab` and `cd` intersect (touching counts).
-pub fn segments_intersect(a: P2, b: P2, c: P2, d: P2) -> bool {
-    let d1 = cross(sub(b, a), sub(c, a));
-    let d2 = cross(sub(b, a), sub(d, a));
-    let d3 = cross(sub(d, c), sub(a, c));
-    let d4 = cross(sub(d, c), sub(b, c));
-    if ((d1 > 0.0 && d2 < 0.0) || (d1 < 0.0 && d2 > 0.0))
-        && ((d3 > 0.0 && d4 < 0.0) || (d3 < 0.0 && d4 > 0.0))
-    {
-        return true;
-    }
-    let on = |p: P2, q: P2, r: P2| {
-        cross(sub(q, p), sub(r, p)) == 0.0
-            && r[0] >= p[0].min(q[0])
-            && r[0] <= p[0].max(q[0])
-            && r[1] >= p[1].min(q[1])
-            && r[1] <= p[1].max(q[1])
-    };
-    on(a, b, c) || on(a, b, d) || on(c, d, a) || on(c, d, b)
-}
-
 /// Even-odd point-in-polygon test.
 pub fn point_in_polygon(p: P2, poly: &[P2]) -> bool {
     let n = poly.len();
@@ -401,7 +382,7 @@ pub fn polygons_overlap(a: &[P2], b: &[P2]) -> bool {
             continue;
         }
         for j in 0..nb {
-            if segments_intersect(p, q, b[j], b[(j + 1) % nb]) {
+            if segments_meet(p, q, b[j], b[(j + 1) % nb]) {
                 return true;
             }
         }
@@ -422,7 +403,7 @@ fn point_segment_distance(p: P2, a: P2, b: P2) -> f64 {
 
 /// Distance between the closed segments `ab` and `cd`.
 pub fn segment_distance(a: P2, b: P2, c: P2, d: P2) -> f64 {
-    if segments_intersect(a, b, c, d) {
+    if segments_meet(a, b, c, d) {
         return 0.0;
     }
     point_segment_distance(a, c, d)
@@ -476,7 +457,7 @@ pub fn self_intersects(poly: &[P2]) -> bool {
             if i == 0 && j == n - 1 {
                 continue;
             }
-            if segments_intersect(poly[i], poly[(i + 1) % n], poly[j], poly[(j + 1) % n]) {
+            if segments_meet(poly[i], poly[(i + 1) % n], poly[j], poly[(j + 1) % n]) {
                 return true;
             }
         }
