@@ -39,6 +39,19 @@ pub enum NestingError {
     Sheet(String),
 }
 
+/// The sheet minus its margins, refused when nothing is left.
+fn usable_area(sheet: [f64; 2], margin: f64, spacing: f64) -> Result<[f64; 2], NestingError> {
+    let usable = [sheet[0] - 2.0 * margin, sheet[1] - 2.0 * margin];
+    if usable[0] > 0.0 && usable[1] > 0.0 && spacing >= 0.0 {
+        Ok(usable)
+    } else {
+        Err(NestingError::Sheet(format!(
+            "{} × {} with margin {margin} and spacing {spacing} leaves no usable area",
+            sheet[0], sheet[1]
+        )))
+    }
+}
+
 struct Shelf {
     sheet: usize,
     y: f64,
@@ -53,13 +66,7 @@ pub fn shelf_pack(
     margin: f64,
     spacing: f64,
 ) -> Result<Vec<Placement>, NestingError> {
-    let usable = [sheet[0] - 2.0 * margin, sheet[1] - 2.0 * margin];
-    if !(usable[0] > 0.0 && usable[1] > 0.0 && spacing >= 0.0) {
-        return Err(NestingError::Sheet(format!(
-            "{} × {} with margin {margin} and spacing {spacing} leaves no usable area",
-            sheet[0], sheet[1]
-        )));
-    }
+    let usable = usable_area(sheet, margin, spacing)?;
     // Orientation first: as given if it fits, else turned.
     let mut oriented = Vec::with_capacity(sizes.len());
     for (item, &[w, h]) in sizes.iter().enumerate() {
@@ -220,13 +227,7 @@ pub fn skyline_pack(
     margin: f64,
     spacing: f64,
 ) -> Result<Vec<OutlinePlacement>, NestingError> {
-    let usable = [sheet[0] - 2.0 * margin, sheet[1] - 2.0 * margin];
-    if !(usable[0] > 0.0 && usable[1] > 0.0 && spacing >= 0.0) {
-        return Err(NestingError::Sheet(format!(
-            "{} × {} with margin {margin} and spacing {spacing} leaves no usable area",
-            sheet[0], sheet[1]
-        )));
-    }
+    let usable = usable_area(sheet, margin, spacing)?;
     const COLUMNS: usize = 1200;
     let columns = COLUMNS;
     let dx = usable[0] / COLUMNS as f64;

@@ -121,21 +121,26 @@ pub fn point_at_arclength(points: &[P2], closed: bool, t: f64) -> P2 {
     point_at(points, &s, t)
 }
 
+/// Projection of `p` on the closed segment `ab`: the parameter `u ∈ [0, 1]` of the closest
+/// point and that point.
+fn project_on_segment(p: P2, a: P2, b: P2) -> (f64, P2) {
+    let ab = sub(b, a);
+    let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+    let u = if len2 > 0.0 {
+        (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (u, [a[0] + u * ab[0], a[1] + u * ab[1]])
+}
+
 /// Arclength of the point of the polyline closest to `p`.
 pub fn closest_arclength(points: &[P2], closed: bool, p: P2) -> f64 {
     let s = arclengths(points, closed);
     let n = points.len();
     let mut best = (f64::INFINITY, 0.0);
     for i in 0..s.len() - 1 {
-        let (a, b) = (points[i], points[(i + 1) % n]);
-        let ab = sub(b, a);
-        let len2 = ab[0] * ab[0] + ab[1] * ab[1];
-        let u = if len2 > 0.0 {
-            (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let q = [a[0] + u * ab[0], a[1] + u * ab[1]];
+        let (u, q) = project_on_segment(p, points[i], points[(i + 1) % n]);
         let d = norm(sub(p, q));
         if d < best.0 {
             best = (d, s[i] + u * (s[i + 1] - s[i]));
@@ -391,14 +396,7 @@ pub fn polygons_overlap(a: &[P2], b: &[P2]) -> bool {
 }
 
 fn point_segment_distance(p: P2, a: P2, b: P2) -> f64 {
-    let ab = sub(b, a);
-    let len2 = ab[0] * ab[0] + ab[1] * ab[1];
-    let u = if len2 > 0.0 {
-        (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    norm(sub(p, [a[0] + u * ab[0], a[1] + u * ab[1]]))
+    norm(sub(p, project_on_segment(p, a, b).1))
 }
 
 /// Distance between the closed segments `ab` and `cd`.
