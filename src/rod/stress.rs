@@ -351,21 +351,27 @@ mod tests {
         assert_bending(&st, c1, r);
     }
 
+    /// Vertex stresses of a straight rod of 20 edges and length 4 twisted at a uniform rate.
+    fn twisted_uniformly(sec: &SectionStress, rate: f64) -> Vec<VertexStress> {
+        let (n, length) = (20, 4.0);
+        let mut rod = straight_rod(n, length);
+        let edge = length / n as f64;
+        let thetas: Vec<f64> = (0..n).map(|j| rate * edge * j as f64).collect();
+        let pts = rod.positions().to_vec();
+        rod.set_state(&pts, &thetas).unwrap();
+        vertex_stresses(&rod, sec)
+    }
+
     /// Uniform twist rate τ of a straight rectangular rod: the max shear is G·τ·b·k(a/b)
     /// (Saint-Venant, a ≥ b the sides, k from the series below), so σ_vM = √3 of it (issue 5:
     /// within 2 %).
     #[test]
     fn uniform_twist_matches_the_rectangle_torsion_formula() {
         let (a, b) = (0.5, 0.2);
-        let (n, length) = (20, 4.0);
-        let mut rod = straight_rod(n, length);
         let (_, sec) = rectangle(a, b);
         let rate = 0.05;
-        let edge = length / n as f64;
-        let thetas: Vec<f64> = (0..n).map(|j| rate * edge * j as f64).collect();
-        let pts = rod.positions().to_vec();
-        rod.set_state(&pts, &thetas).unwrap();
-        let st = vertex_stresses(&rod, &sec);
+        let st = twisted_uniformly(&sec, rate);
+        let n = st.len() - 1;
         // k(a/b) = 1 − (8/π²) Σ_{n odd} 1/(n² cosh(nπa/(2b))) (Timoshenko & Goodier).
         let ratio = a / b;
         let series: f64 = (0..50)
@@ -397,7 +403,7 @@ mod tests {
     }
 
     /// Uniform twist of an elliptical rod: the max shear is 2Gτ a² b/(a² + b²) at the ends of
-    /// the minor axis (Saint-Venant's elliptical solution, a ≥ b semi-axes); within 2 %.
+    /// the minor axis (Saint-Venant's elliptical solution, a ≥ b semi-axes).
     #[test]
     fn uniform_twist_matches_the_ellipse_torsion_formula() {
         let (a, b) = (0.25, 0.1);
@@ -405,13 +411,9 @@ mod tests {
             semi_axis_a: a,
             semi_axis_b: b,
         });
-        let (n, length, rate) = (20, 4.0, 0.05);
-        let mut rod = straight_rod(n, length);
-        let edge = length / n as f64;
-        let thetas: Vec<f64> = (0..n).map(|j| rate * edge * j as f64).collect();
-        let pts = rod.positions().to_vec();
-        rod.set_state(&pts, &thetas).unwrap();
-        let st = vertex_stresses(&rod, &sec);
+        let rate = 0.05;
+        let st = twisted_uniformly(&sec, rate);
+        let n = st.len() - 1;
         let expected = 3f64.sqrt() * 2.0 * G * rate * a * a * b / (a * a + b * b);
         for (i, v) in st.iter().enumerate().skip(1).take(n - 1) {
             let rel = (v.von_mises - expected).abs() / expected;
