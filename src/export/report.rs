@@ -3,8 +3,9 @@
 
 use std::fmt::Write as _;
 
+use super::escape_markup as html_escape;
 use super::metrics::Metrics;
-use super::table::{detail_tables, html_escape, html_table, machine_note, units_note};
+use super::table::{detail_tables, html_table, machine_note, units_note};
 
 /// A plot file of the results folder and its caption.
 pub struct PlotRef<'a> {

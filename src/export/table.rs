@@ -151,7 +151,7 @@ pub fn markdown_table(rows: &[Metrics]) -> String {
     s
 }
 
-pub use super::escape_markup as html_escape;
+use super::escape_markup as html_escape;
 
 /// The table of `rows` as an HTML `<table>`.
 pub fn html_table(rows: &[Metrics]) -> String {

@@ -365,18 +365,17 @@ fn run_deploy(
 fn state_stresses(
     job: &Job,
     material: &Material,
-    flat: &FlatDesign,
+    rods: &[usize],
     states: &[(StressState, Linkage)],
 ) -> Result<Vec<crate::stages::stress::LinkageStress>> {
     use crate::rod::stress::SectionStress;
     use crate::stages::stress::linkage_stresses;
     let file = job.file.display();
     let section = SectionStress::of_material(material);
-    let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
     states
         .iter()
         .map(|(state, linkage)| {
-            let st = linkage_stresses(linkage, &section, &rods).ok_or_else(|| {
+            let st = linkage_stresses(linkage, &section, rods).ok_or_else(|| {
                 anyhow::anyhow!("{file}: the {} linkage has no vertices", state.name())
             })?;
             tracing::info!(
@@ -466,7 +465,7 @@ fn write_stress(
 fn write_meshes(
     job: &Job,
     material: &Material,
-    flat: &FlatDesign,
+    rods: &[usize],
     states: &[(StressState, Linkage)],
     stresses: &[crate::stages::stress::LinkageStress],
     target: Option<&TriMesh>,
@@ -480,11 +479,10 @@ fn write_meshes(
     } else {
         PlyEncoding::BinaryLittleEndian
     };
-    let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
     for ((state, linkage), st) in states.iter().zip(stresses) {
         let name = state.name();
         let mesh =
-            beam_mesh(linkage, &material.boundary_points, &rods, Some(st)).ok_or_else(|| {
+            beam_mesh(linkage, &material.boundary_points, rods, Some(st)).ok_or_else(|| {
                 anyhow::anyhow!("{}: cannot sweep the {name} beams", job.file.display())
             })?;
         write_ply(&dir.join(format!("beams_{name}.ply")), &mesh, encoding)?;
@@ -512,7 +510,7 @@ fn write_meshes(
 fn write_cut_sheets(
     job: &Job,
     material: &Material,
-    flat: &FlatDesign,
+    rods: &[usize],
     linkage: &Linkage,
     dir: &Path,
 ) -> Result<CutMetrics> {
@@ -544,8 +542,7 @@ fn write_cut_sheets(
             Nesting::Shelf
         },
     };
-    let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
-    let layout = cut_layout(linkage, &rods, &options)
+    let layout = cut_layout(linkage, rods, &options)
         .with_context(|| format!("{}: key `cut`", job.file.display()))?;
     let files = crate::export::cut_svg::write_cut_files(dir, &layout, &job.name)?;
     tracing::info!(
@@ -831,6 +828,8 @@ pub fn execute(
             }
             _ => None,
         };
+        // Rod (curve) id of every segment, for per-rod summaries, meshes and cut pieces.
+        let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
         let mut states: Vec<(StressState, Linkage)> = Vec::new();
         if wants(StressState::Flat) || job.output.meshes || job.output.cut_sheets {
             // The flat state as it rests once assembled: the flat equilibrium (the linkage
@@ -873,14 +872,14 @@ pub fn execute(
             if let Some((_, linkage)) = states.iter().find(|(s, _)| *s == StressState::Flat) {
                 observer.stage("cut sheets");
                 let t = Instant::now();
-                cut = Some(write_cut_sheets(job, &material, &flat, linkage, dir)?);
+                cut = Some(write_cut_sheets(job, &material, &rods, linkage, dir)?);
                 stage_done(&mut stages, "cut", t);
             }
         }
         if !states.is_empty() && (job.stress.is_some() || job.output.meshes) {
             observer.stage("stress");
             let t = Instant::now();
-            let stresses = state_stresses(job, &material, &flat, &states)?;
+            let stresses = state_stresses(job, &material, &rods, &states)?;
             if let (Some((state, _)), Some(st)) = (states.last(), stresses.last()) {
                 let values = st
                     .segments
@@ -899,7 +898,7 @@ pub fn execute(
                 write_meshes(
                     job,
                     &material,
-                    &flat,
+                    &rods,
                     &states,
                     &stresses,
                     target_mesh.as_ref(),
