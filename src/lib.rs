@@ -1,8 +1,19 @@
 //! cshell-batch: computational design of C-shells (Becker et al., ACM TOG 42(6), 2023).
 //!
-//! Layers, lowest first (a lower layer never imports a higher one):
-//! `geom` → `rod` → `linkage` → `solve` → `design` → `stages` → `job` / `export` / `import`.
-//! The geometry and physics cores do no I/O; only `job`, `export` and `import` touch files.
+//! Layers, lowest first; a module may use its own layer and the ones below, never a higher one
+//! (`scripts/check-layers.sh`, run by CI, enforces it outside test code):
+//!
+//! 1. `geom`, `solve` — geometry, and numerical engines that know nothing of rods;
+//! 2. `rod` — one discrete elastic rod, cross-sections, materials, stresses;
+//! 3. `linkage` — rods joined at rotational joints, the flat design they are built from;
+//! 4. `design` — design variables and the map q → p(q);
+//! 5. `import` — readers of the authors' files and of our inputs, into typed data;
+//! 6. `stages` — layout, deploy, stress, deviation, cut: typed inputs and results, no I/O;
+//! 7. `export` — the typed records and files a job writes;
+//! 8. `job` — manifests, the pipeline of one job, the batch runner and its outcomes;
+//!
+//! and the CLI (`main.rs`) on top. The geometry and physics cores do no I/O. The specification
+//! the code cites is in `docs/design/` (MATH.md, VALIDATION.md, ARCHITECTURE.md).
 
 pub mod design;
 pub mod export;

@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use cshell_batch::job::manifest::load_job;
+use cshell_batch::job::outcome::JobFailure;
 use cshell_batch::job::pipeline::build_flat_design;
 use cshell_batch::job::runner::{
     collect_job_files, run_batch, BatchObserver, JobReport, Outcome, RunOptions,
@@ -140,7 +141,7 @@ fn check(args: &[PathBuf]) -> ExitCode {
     let mut failed = 0;
     for f in &files {
         let checked = load_job(f)
-            .map_err(anyhow::Error::from)
+            .map_err(JobFailure::from)
             .and_then(|job| build_flat_design(&job).map(|flat| (job, flat)));
         match checked {
             Ok((job, flat)) => println!(
@@ -153,7 +154,7 @@ fn check(args: &[PathBuf]) -> ExitCode {
             ),
             Err(e) => {
                 failed += 1;
-                eprintln!("error: {e:#}");
+                eprintln!("error: {}", e.report());
             }
         }
     }
@@ -261,7 +262,7 @@ fn print_summary(reports: &[JobReport]) {
                     "{:<width$}  {:<7}  {:>8.2}",
                     r.name, "FAILED", r.wall_time_s
                 );
-                eprintln!("error: {e}");
+                eprintln!("error: {}", e.report());
             }
         }
     }

@@ -12,8 +12,14 @@ fn data(p: &str) -> String {
     format!("{ROOT}/tests/data/{p}")
 }
 
+/// The binary under test; `CSHELL_BATCH_BIN` overrides it (to record the malformed-job
+/// snapshot with another build, see `malformed_jobs_give_one_clear_error_and_no_results`).
+fn bin() -> String {
+    std::env::var("CSHELL_BATCH_BIN").unwrap_or_else(|_| BIN.to_string())
+}
+
 fn run(args: &[&str], cwd: &Path) -> Output {
-    Command::new(BIN)
+    Command::new(bin())
         .args(args)
         .current_dir(cwd)
         .env("RUST_LOG", "warn")
@@ -885,6 +891,11 @@ fn malformed_jobs_give_one_clear_error_and_no_results() {
     let tmp = tempfile::tempdir().unwrap();
     let cases = malformed_jobs();
     assert!(cases.len() >= 15);
+    // Every error line, with the temporary folder and the repository replaced by placeholders:
+    // compared with tests/data/malformed_errors.txt so that no message changes unnoticed
+    // (`UPDATE_MALFORMED_SNAPSHOT=1` rewrites it, e.g. with `CSHELL_BATCH_BIN` set to a
+    // previous build to check that a refactoring kept every message).
+    let mut lines = Vec::new();
     for (name, body, needle) in cases {
         let file = tmp.path().join(format!("{name}.toml"));
         std::fs::write(&file, &body).unwrap();
@@ -907,6 +918,11 @@ fn malformed_jobs_give_one_clear_error_and_no_results() {
             "{name}: one error line expected, got:\n{err}"
         );
         let line = error_lines[0];
+        lines.push(format!(
+            "{name}\t{}",
+            line.replace(tmp.path().to_str().unwrap(), "<tmp>")
+                .replace(ROOT, "<root>")
+        ));
         assert!(
             line.contains(&format!("{name}.toml")),
             "{name}: error names the file: {line}"
@@ -943,6 +959,16 @@ fn malformed_jobs_give_one_clear_error_and_no_results() {
             "{name}: check must fail"
         );
     }
+    let snapshot = Path::new(ROOT).join("tests/data/malformed_errors.txt");
+    let text = lines.join("\n") + "\n";
+    if std::env::var_os("UPDATE_MALFORMED_SNAPSHOT").is_some() {
+        std::fs::write(&snapshot, &text).unwrap();
+    }
+    let recorded = std::fs::read_to_string(&snapshot).unwrap();
+    for (got, want) in text.lines().zip(recorded.lines()) {
+        assert_eq!(got, want, "an error message changed");
+    }
+    assert_eq!(text.lines().count(), recorded.lines().count());
 }
 
 #[test]

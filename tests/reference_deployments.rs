@@ -11,7 +11,6 @@ use cshell_batch::geom::align::aligned_deviation;
 use cshell_batch::geom::mesh::{bbox_diagonal, TriMesh};
 use cshell_batch::import::linkage::read_reference_linkage;
 use cshell_batch::import::read_json;
-use cshell_batch::linkage::model::Linkage;
 use cshell_batch::solve::continuation::Prediction;
 use cshell_batch::stages::deploy::{deploy, DeployOptions, RigidHandling};
 
@@ -78,7 +77,7 @@ fn reproduce(model: &str, attract: bool) {
     let mut times = Vec::new();
     let mut last = None;
     for _ in 0..3 {
-        let linkage = Linkage::from_reference(&flat).unwrap();
+        let linkage = flat.to_linkage().unwrap();
         // On a rayon worker, as the CLI runs a job: the deployment's parallel loops then do
         // not hand their work to the pool and sleep.
         let result = rayon::scope(|_| deploy(linkage, &opts, &mut |_| {})).unwrap();

@@ -1,4 +1,4 @@
-//! The spline map `q → p(q)` of MATH.md §1 and its exact sparse Jacobian `∂p/∂q`.
+//! The spline map `q → p(q)` of docs/design/MATH.md §1 and its exact sparse Jacobian `∂p/∂q`.
 //!
 //! Per curve: control points (§1.3) → uniform-parameter spline `U` and constant-speed spline `C`
 //! (§1.5) → DER sample parameters (§1.6) → samples with straightened interior joint edges (§1.7)

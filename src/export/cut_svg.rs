@@ -9,10 +9,9 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::Result;
-
 use super::atomic::write_atomic;
 use super::escape_markup as escape;
+use super::ExportError;
 use crate::stages::cut::{CutLayout, CutPiece};
 
 /// Stroke width of the cut paths: 0.025 mm, the "hairline" most laser drivers expect.
@@ -154,15 +153,23 @@ pub fn assembled_svg(layout: &CutLayout, job: &str) -> String {
 }
 
 /// Writes `cut_sheet_NN.svg` for every sheet and `cut_layout.svg`; returns the file names.
-pub fn write_cut_files(dir: &Path, layout: &CutLayout, job: &str) -> Result<Vec<PathBuf>> {
+pub fn write_cut_files(
+    dir: &Path,
+    layout: &CutLayout,
+    job: &str,
+) -> Result<Vec<PathBuf>, ExportError> {
     let mut files = Vec::with_capacity(layout.sheets.len() + 1);
     for k in 0..layout.sheets.len() {
         let name = PathBuf::from(format!("cut_sheet_{:02}.svg", k + 1));
-        write_atomic(&dir.join(&name), sheet_svg(layout, k, job).as_bytes())?;
+        let path = dir.join(&name);
+        write_atomic(&path, sheet_svg(layout, k, job).as_bytes())
+            .map_err(ExportError::write(&path))?;
         files.push(name);
     }
     let name = PathBuf::from("cut_layout.svg");
-    write_atomic(&dir.join(&name), assembled_svg(layout, job).as_bytes())?;
+    let path = dir.join(&name);
+    write_atomic(&path, assembled_svg(layout, job).as_bytes())
+        .map_err(ExportError::write(&path))?;
     files.push(name);
     Ok(files)
 }

@@ -5,7 +5,7 @@ use serde::Serialize;
 
 use crate::geom::network::Family;
 use crate::job::manifest::MaterialSpec;
-use crate::stages::layout::FlatDesign;
+use crate::linkage::flat_design::FlatDesign;
 
 pub const DESIGN_FORMAT: &str = "cshell-batch-design/1";
 

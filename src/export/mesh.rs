@@ -4,9 +4,8 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use anyhow::Result;
-
 use super::atomic::write_atomic;
+use super::ExportError;
 
 /// A triangle mesh with the per-vertex properties of the beam meshes.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -30,7 +29,11 @@ pub enum PlyEncoding {
 
 /// Writes `mesh` as PLY: `element vertex` with `float x, y, z` and the present properties,
 /// `element face` with `list uchar int vertex_indices`.
-pub fn write_ply(path: &Path, mesh: &PropertyMesh, encoding: PlyEncoding) -> Result<()> {
+pub fn write_ply(
+    path: &Path,
+    mesh: &PropertyMesh,
+    encoding: PlyEncoding,
+) -> Result<(), ExportError> {
     let nv = mesh.vertices.len();
     for (name, len) in [
         ("von_mises", mesh.von_mises.as_ref().map(Vec::len)),
@@ -38,10 +41,11 @@ pub fn write_ply(path: &Path, mesh: &PropertyMesh, encoding: PlyEncoding) -> Res
         ("family", mesh.family.as_ref().map(Vec::len)),
     ] {
         if let Some(len) = len {
-            anyhow::ensure!(
-                len == nv,
-                "PLY property {name}: {len} values for {nv} vertices"
-            );
+            if len != nv {
+                return Err(ExportError::Invalid(format!(
+                    "PLY property {name}: {len} values for {nv} vertices"
+                )));
+            }
         }
     }
     let mut header = String::from("ply\n");
@@ -108,13 +112,13 @@ pub fn write_ply(path: &Path, mesh: &PropertyMesh, encoding: PlyEncoding) -> Res
             bytes.extend_from_slice(text.as_bytes());
         }
     }
-    write_atomic(path, &bytes)?;
+    write_atomic(path, &bytes).map_err(ExportError::write(path))?;
     Ok(())
 }
 
 /// Writes `mesh` as OBJ; with `von_mises`, each vertex carries an RGB colour (the `v x y z r g
 /// b` extension Blender and MeshLab read) from a blue–white–red map over `[0, max]`.
-pub fn write_obj(path: &Path, mesh: &PropertyMesh) -> Result<()> {
+pub fn write_obj(path: &Path, mesh: &PropertyMesh) -> Result<(), ExportError> {
     let mut text = String::from("# written by cshell-batch\n");
     let max = mesh
         .von_mises
@@ -134,12 +138,12 @@ pub fn write_obj(path: &Path, mesh: &PropertyMesh) -> Result<()> {
     for f in &mesh.faces {
         let _ = writeln!(text, "f {} {} {}", f[0] + 1, f[1] + 1, f[2] + 1);
     }
-    write_atomic(path, text.as_bytes())?;
+    write_atomic(path, text.as_bytes()).map_err(ExportError::write(path))?;
     Ok(())
 }
 
 /// Writes polylines (e.g. rod centrelines) as OBJ `l` elements, one per polyline.
-pub fn write_obj_polylines(path: &Path, lines: &[Vec<[f64; 3]>]) -> Result<()> {
+pub fn write_obj_polylines(path: &Path, lines: &[Vec<[f64; 3]>]) -> Result<(), ExportError> {
     let mut text = String::from("# written by cshell-batch\n");
     for line in lines {
         for v in line {
@@ -155,7 +159,7 @@ pub fn write_obj_polylines(path: &Path, lines: &[Vec<[f64; 3]>]) -> Result<()> {
         text.push('\n');
         base += line.len();
     }
-    write_atomic(path, text.as_bytes())?;
+    write_atomic(path, text.as_bytes()).map_err(ExportError::write(path))?;
     Ok(())
 }
 

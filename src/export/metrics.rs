@@ -43,8 +43,9 @@ pub struct Metrics {
     /// "Sim. Time" (Table 1): wall time of the deployment continuation, excluding set-up and
     /// the flat pre-solve; `None` when the job does not deploy.
     pub sim_time_s: Option<f64>,
-    /// "Opt. Time", "Tgt. Fit. (%)", "Final En. (%)", "Final Obj. (%)" (Table 1, MATH.md
-    /// §11.2): computed by the design optimisation; `None` (n/a) until a job optimises.
+    /// "Opt. Time", "Tgt. Fit. (%)", "Final En. (%)", "Final Obj. (%)" (Table 1,
+    /// docs/design/MATH.md §11.2): computed by the design optimisation; `None` (n/a) until a job
+    /// optimises.
     pub opt_time_s: Option<f64>,
     pub target_fit_percent: Option<f64>,
     pub final_energy_percent: Option<f64>,
@@ -64,7 +65,7 @@ pub struct Metrics {
     pub machine: Machine,
 }
 
-/// Target deviation statistics of one state (MATH.md §11.2).
+/// Target deviation statistics of one state (docs/design/MATH.md §11.2).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct DeviationMetrics {
     pub state: String,

@@ -1,5 +1,8 @@
-//! Outputs: the project's JSON design format, metrics tables, (later) meshes, SVG and plots.
-//! Every file is written atomically.
+//! Outputs: the typed JSON records a job writes (each with its format constant, documented in
+//! docs/formats.md), metrics tables, meshes, laser-cut SVG, plots and the report. Every file is
+//! written atomically.
+
+use std::path::PathBuf;
 
 pub mod atomic;
 pub mod cut_svg;
@@ -7,8 +10,35 @@ pub mod design_json;
 pub mod mesh;
 pub mod metrics;
 pub mod plot;
+pub mod records;
 pub mod report;
 pub mod table;
+
+/// Why an export failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    #[error("cannot write {path}: {source}", path = path.display())]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The data handed to a writer is inconsistent (a bug in the caller, not in the inputs).
+    #[error("{0}")]
+    Invalid(String),
+    #[error("plot: {0}")]
+    Plot(String),
+}
+
+impl ExportError {
+    /// Maps a file-system error of writing `path`.
+    pub fn write(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> ExportError + '_ {
+        move |source| ExportError::Write {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}
 
 /// Escapes text for XML and HTML (element content and double-quoted attributes).
 pub fn escape_markup(text: &str) -> String {

@@ -1,13 +1,15 @@
 //! SVG plots with plotters: energy and actuation torque along the deployment, histograms of
 //! target deviation and von Mises stress. Each returns the SVG text; the caller writes it.
 
-use anyhow::{anyhow, Result};
+use super::ExportError;
+
+type Result<T> = std::result::Result<T, ExportError>;
 use plotters::prelude::*;
 
 const SIZE: (u32, u32) = (720, 420);
 
-fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow!("plot: {e:?}")
+fn plot_err<E: std::fmt::Debug>(e: E) -> ExportError {
+    ExportError::Plot(format!("{e:?}"))
 }
 
 /// A range around `values` with a little headroom; a flat or empty set gets a unit range.
@@ -37,10 +39,14 @@ pub fn deployment_plot(
     torque: &[f64],
     energy_unit: &str,
 ) -> Result<String> {
-    anyhow::ensure!(
-        angle_deg.len() == energy.len() && angle_deg.len() == torque.len() && !angle_deg.is_empty(),
-        "plot: deployment series of different lengths or empty"
-    );
+    if !(angle_deg.len() == energy.len()
+        && angle_deg.len() == torque.len()
+        && !angle_deg.is_empty())
+    {
+        return Err(ExportError::Plot(
+            "deployment series of different lengths or empty".into(),
+        ));
+    }
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (SIZE.0, 2 * SIZE.1 - 60)).into_drawing_area();
@@ -104,10 +110,9 @@ pub fn bin_counts(values: &[f64], lo: f64, hi: f64, bins: usize) -> Vec<usize> {
 
 /// A histogram of `values` in `bins` equal bins between their minimum and maximum.
 pub fn histogram_plot(title: &str, values: &[f64], bins: usize, x_label: &str) -> Result<String> {
-    anyhow::ensure!(
-        !values.is_empty() && bins > 0,
-        "plot: no values for the histogram"
-    );
+    if values.is_empty() || bins == 0 {
+        return Err(ExportError::Plot("no values for the histogram".into()));
+    }
     let (lo, hi) = values
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {

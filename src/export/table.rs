@@ -1,4 +1,4 @@
-//! Metric tables in the shape of the paper's Table 1 (MATH.md §11): one row per job, as
+//! Metric tables in the shape of the paper's Table 1 (docs/design/MATH.md §11): one row per job, as
 //! Markdown and CSV. A value no stage computed is "n/a" (empty in CSV), never invented.
 
 use std::fmt::Write as _;

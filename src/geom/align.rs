@@ -1,5 +1,5 @@
 //! Rigid (Kabsch) alignment of point sets, used to compare deployed shapes that differ by a
-//! rigid motion (pinned-mode deployments fix an arbitrary joint frame, MATH.md §7.6).
+//! rigid motion (pinned-mode deployments fix an arbitrary joint frame, docs/design/MATH.md §7.6).
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 

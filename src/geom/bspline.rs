@@ -1,6 +1,6 @@
-//! Tensor-product B-spline and NURBS surfaces (MATH.md §9.2): point and first derivatives by
-//! Cox–de Boor recursion, clamped uniform knot vectors, tessellation into a triangle mesh (§9.8
-//! step 1), and the preprocessing of the saddle control net.
+//! Tensor-product B-spline and NURBS surfaces (docs/design/MATH.md §9.2): point and first
+//! derivatives by Cox–de Boor recursion, clamped uniform knot vectors, tessellation into a triangle
+//! mesh (§9.8 step 1), and the preprocessing of the saddle control net.
 //!
 //! Parameter policy: evaluation accepts parameters inside the knot domain `[t_p, t_n]` (for the
 //! clamped uniform knots of the reference this is `[0, 1]`). Values outside by at most a tiny

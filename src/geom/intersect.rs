@@ -1,5 +1,5 @@
-//! Planar self-intersection test of a layout (MATH.md §12: every layout must be an injective
-//! flat embedding). Input: one 2D polyline per segment with its curve and joints. Rules:
+//! Planar self-intersection test of a layout (docs/design/MATH.md §12: every layout must be an
+//! injective flat embedding). Input: one 2D polyline per segment with its curve and joints. Rules:
 //!
 //! * segments that share a joint may touch or cross only within `joint_radius` of that joint
 //!   (their polylines meet at the joint, and A/B rods pass over each other there);

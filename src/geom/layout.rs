@@ -1,6 +1,6 @@
-//! Planar layout generators for forward exploration (MATH.md §12): regular, rhombus and radial
-//! grids of straight beams, Möbius transforms of straight-beam layouts (§12.2), and ring layouts
-//! made of rotated copies of a generator curve (§12.3). Every generator returns a validated
+//! Planar layout generators for forward exploration (docs/design/MATH.md §12): regular, rhombus and
+//! radial grids of straight beams, Möbius transforms of straight-beam layouts (§12.2), and ring
+//! layouts made of rotated copies of a generator curve (§12.3). Every generator returns a validated
 //! [`PlanarDesign`] (joint xy, then perpendicular offsets of the interior control points, §1.2–1.3).
 //!
 //! Deviation from §12.1 for the radial topology (documented here and in the report): with the

@@ -1,6 +1,6 @@
 //! Triangle meshes: validation, bounding boxes, exact closest points with region classification
-//! through an AABB tree (MATH.md §6.3), the region-dependent Hessian blocks of the squared
-//! distance (§6.4), and target-deviation statistics (§11.2).
+//! through an AABB tree (docs/design/MATH.md §6.3), the region-dependent Hessian blocks of the
+//! squared distance (§6.4), and target-deviation statistics (§11.2).
 
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
@@ -837,7 +837,7 @@ mod tests {
     }
 
     /// Recomputes `derived.target_deviation` of dome02 deployed_initial (reference quantity,
-    /// VALIDATION.md §4: to 1e-9 relative) from its rod vertices and target mesh.
+    /// docs/design/VALIDATION.md §4: to 1e-9 relative) from its rod vertices and target mesh.
     #[test]
     fn target_deviation_matches_dome02_reference() {
         let path = concat!(

@@ -1,5 +1,5 @@
-//! The topology of a planar C-shell design (MATH.md §1.1–§1.3): joints, curves of two families,
-//! interior control points per segment, and the design vector `q`.
+//! The topology of a planar C-shell design (docs/design/MATH.md §1.1–§1.3): joints, curves of two
+//! families, interior control points per segment, and the design vector `q`.
 
 use thiserror::Error;
 
@@ -198,7 +198,7 @@ impl CurveNetwork {
         self.curves.iter().map(NetworkCurve::num_segments).sum()
     }
 
-    /// Number of perpendicular-offset design variables (`M` of MATH.md §1.2).
+    /// Number of perpendicular-offset design variables (`M` of docs/design/MATH.md §1.2).
     pub fn num_offsets(&self) -> usize {
         self.curves
             .iter()

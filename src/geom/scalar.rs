@@ -1,6 +1,6 @@
 //! A minimal scalar abstraction so geometry pipelines can be written once and evaluated either on
 //! plain `f64` or on forward-mode dual numbers (value + gradient), which gives exact Jacobians
-//! (MATH.md §1.13) without hand-derived derivative code.
+//! (docs/design/MATH.md §1.13) without hand-derived derivative code.
 //!
 //! The dual type [`Dual<N>`] stores its gradient in an inline `[f64; N]` array: it is `Copy`, never
 //! allocates, and the fixed trip count of every gradient loop lets the compiler vectorise it.
@@ -15,7 +15,7 @@ use std::ops::{Add, AddAssign, Div, DivAssign, Mul, MulAssign, Neg, Sub, SubAssi
 ///
 /// Comparisons (interval selection, minima, degeneracy checks) are made on [`Scalar::value`]:
 /// the branch taken is treated as locally constant when differentiating, which is exactly the
-/// convention of MATH.md §1.13.
+/// convention of docs/design/MATH.md §1.13.
 pub trait Scalar:
     Copy
     + Debug

@@ -1,7 +1,7 @@
 //! Natural cubic splines in ℝ^D, generic over the scalar type (f64 or dual numbers), with exactly
-//! the conventions of MATH.md §1.4: knot derivatives from the natural tridiagonal system, pieces
-//! `a + b f + c f² + d f³`, LEFT-sided interval selection with clamping, and cubic extrapolation
-//! of the end pieces outside the knot range.
+//! the conventions of docs/design/MATH.md §1.4: knot derivatives from the natural tridiagonal
+//! system, pieces `a + b f + c f² + d f³`, LEFT-sided interval selection with clamping, and cubic
+//! extrapolation of the end pieces outside the knot range.
 
 use thiserror::Error;
 
@@ -21,8 +21,8 @@ pub enum SplineError {
 }
 
 /// `i(t) = clamp(ℓ(t) − 1, 0, n − 2)` with `ℓ(t)` = number of knots strictly less than `t`
-/// (MATH.md §1.4). A parameter equal to an interior knot `t_k` therefore uses piece `k − 1`, and
-/// parameters outside the knot range use the first / last piece (extrapolation).
+/// (docs/design/MATH.md §1.4). A parameter equal to an interior knot `t_k` therefore uses piece `k
+/// − 1`, and parameters outside the knot range use the first / last piece (extrapolation).
 /// `knots` must hold at least two increasing values.
 #[inline]
 pub fn interval_index(knots: &[f64], t: f64) -> usize {
@@ -143,10 +143,10 @@ impl<T: Scalar, const D: usize> NaturalCubicSpline<T, D> {
     }
 }
 
-/// Solves the natural-spline tridiagonal system of MATH.md §1.4 for the knot derivatives `k_i`
-/// (`h.len() + 1 ≥ 3` knots) with the Thomas algorithm. The matrix is strictly diagonally
-/// dominant (|2/h_0| > |1/h_0|, |2(1/h_{i−1} + 1/h_i)| > 1/h_{i−1} + 1/h_i), so elimination
-/// without pivoting is stable.
+/// Solves the natural-spline tridiagonal system of docs/design/MATH.md §1.4 for the knot
+/// derivatives `k_i` (`h.len() + 1 ≥ 3` knots) with the Thomas algorithm. The matrix is strictly
+/// diagonally dominant (|2/h_0| > |1/h_0|, |2(1/h_{i−1} + 1/h_i)| > 1/h_{i−1} + 1/h_i), so
+/// elimination without pivoting is stable.
 fn solve_knot_derivatives<T: Scalar, const D: usize>(h: &[T], delta: &[[T; D]]) -> Vec<[T; D]> {
     let n = h.len() + 1;
     let inv_h: Vec<T> = h.iter().map(|&x| x.recip()).collect();

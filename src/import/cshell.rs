@@ -32,7 +32,8 @@ pub struct CShellDesignFile {
     pub design: PlanarDesign,
     /// `alphaTar`: target mean opening angle ᾱ_t (rad).
     pub alpha_target: f64,
-    /// `mult`: oversampling factor μ of the constant-speed reparametrisation (MATH.md §1.5).
+    /// `mult`: oversampling factor μ of the constant-speed reparametrisation (docs/design/MATH.md
+    /// §1.5).
     pub mult: usize,
     /// `subdivision`: DER edges per segment S.
     pub subdivision: usize,
@@ -112,7 +113,7 @@ fn convert(path: &Path, raw: RawCShell) -> Result<CShellDesignFile, ImportError>
     if raw.mult == 0 {
         return Err(bad("mult must be at least 1".into()));
     }
-    // S − 2 full steps per interior segment (MATH.md §1.6) must be positive.
+    // S − 2 full steps per interior segment (docs/design/MATH.md §1.6) must be positive.
     if raw.subdivision < 3 {
         return Err(bad(format!(
             "subdivision is {}, at least 3 edges per segment are needed",
@@ -530,9 +531,9 @@ mod tests {
 
     #[test]
     fn reads_dome02_and_shell02() {
-        // Counts from reference/README.md and VALIDATION.md §4 (exact integers); the angles and
-        // E0 are the values printed in VALIDATION.md (alphaTar is stored one ulp below the
-        // deployed state's ᾱ_t 1.3603544683194606, hence the 1e-15 tolerance).
+        // Counts from reference/README.md and docs/design/VALIDATION.md §4 (exact integers); the
+        // angles and E0 are the values printed in docs/design/VALIDATION.md (alphaTar is stored one
+        // ulp below the deployed state's ᾱ_t 1.3603544683194606, hence the 1e-15 tolerance).
         let cases = [
             (
                 "dome02",

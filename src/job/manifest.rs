@@ -287,7 +287,8 @@ pub struct LayoutSpec {
     pub mult: Option<usize>,
     pub check_intersections: bool,
     /// `true`: clean mode, the assembled flat linkage is its own rest state (exactly
-    /// stress-free, MATH.md §1.14); `false`: the design's rest quantities (reference mode).
+    /// stress-free, docs/design/MATH.md §1.14); `false`: the design's rest quantities (reference
+    /// mode).
     pub clean_rest_state: bool,
 }
 
@@ -304,7 +305,7 @@ pub enum SurfaceNet {
     },
 }
 
-/// A B-spline/NURBS target surface (MATH.md §9.2).
+/// A B-spline/NURBS target surface (docs/design/MATH.md §9.2).
 #[derive(Clone, Debug, PartialEq)]
 pub struct SurfaceSpec {
     pub net: SurfaceNet,
@@ -321,7 +322,7 @@ pub struct SurfaceSpec {
     pub tessellation: usize,
 }
 
-/// How rigid motions are removed during deployment (MATH.md §7.1, §7.6).
+/// How rigid motions are removed during deployment (docs/design/MATH.md §7.1, §7.6).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RigidMode {
     /// Fix position and rotation of the joint nearest the centroid of the flat joints.
@@ -356,7 +357,7 @@ impl StressState {
     }
 }
 
-/// The `[stress]` section (MATH.md §10).
+/// The `[stress]` section (docs/design/MATH.md §10).
 #[derive(Clone, Debug, PartialEq)]
 pub struct StressSpec {
     /// States to evaluate, without repetition, in the order given.
@@ -395,7 +396,7 @@ impl Default for CutSpec {
     }
 }
 
-/// The `[deploy]` section (MATH.md §7.7–§7.8).
+/// The `[deploy]` section (docs/design/MATH.md §7.7–§7.8).
 #[derive(Clone, Debug, PartialEq)]
 pub struct DeploySpec {
     /// Absolute average opening angle to reach (radians).

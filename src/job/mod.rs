@@ -4,5 +4,6 @@
 pub mod error;
 pub mod log;
 pub mod manifest;
+pub mod outcome;
 pub mod pipeline;
 pub mod runner;

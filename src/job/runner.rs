@@ -1,5 +1,6 @@
 //! The batch runner: expands job arguments, runs jobs in parallel, skips jobs whose results are
-//! complete and unchanged, isolates failures, and reports one outcome per job.
+//! complete and unchanged, isolates failures, and reports one typed outcome per job (also
+//! written as `status.json`).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -9,11 +10,14 @@ use anyhow::{Context, Result};
 use rayon::prelude::*;
 use sha2::{Digest, Sha256};
 
+use super::error::JobError;
 use super::log::{register_job_log, JOB_SPAN};
 use super::manifest::{load_job, Job};
+use super::outcome::{InStage, IoContext, JobFailure, Stage};
 use super::pipeline::{execute, StageObserver};
 use crate::export::atomic::{write_atomic, StagedDir};
 use crate::export::metrics::{recorded_hash, Metrics};
+use crate::export::records::{write_record, FailureRecord, StatusRecord, STATUS_FORMAT};
 
 #[derive(Clone, Debug)]
 pub struct RunOptions {
@@ -24,14 +28,14 @@ pub struct RunOptions {
     pub force: bool,
 }
 
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub enum Outcome {
     Done(Box<Metrics>),
     Skipped,
-    Failed(String),
+    Failed(Box<JobFailure>),
 }
 
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct JobReport {
     pub file: PathBuf,
     /// The job's name, or the file stem when the file did not parse.
@@ -78,13 +82,13 @@ const RESULTS_LAYOUT: &str = "results-layout/2 (cut sheets, tables, plots, repor
 
 /// SHA-256 over the tool version, the results layout, the job file and every input file the
 /// job reads, so that a changed input (not only a changed job file) reruns the job.
-pub fn job_hash(job: &Job) -> Result<String> {
+pub fn job_hash(job: &Job) -> Result<String, JobFailure> {
     let mut h = Sha256::new();
     h.update(env!("CARGO_PKG_VERSION").as_bytes());
     h.update(RESULTS_LAYOUT.as_bytes());
     for input in &job.inputs {
         let bytes =
-            std::fs::read(input).with_context(|| format!("cannot read {}", input.display()))?;
+            std::fs::read(input).io_context(|| format!("cannot read {}", input.display()))?;
         h.update((bytes.len() as u64).to_le_bytes());
         h.update(&bytes);
     }
@@ -116,21 +120,21 @@ pub fn run_batch(
     opts: &RunOptions,
     observer: &dyn BatchObserver,
 ) -> Vec<JobReport> {
-    let loaded: Vec<Result<Job, String>> = files
-        .iter()
-        .map(|f| load_job(f).map_err(|e| e.to_string()))
-        .collect();
+    let loaded: Vec<Result<Job, JobError>> = files.iter().map(|f| load_job(f)).collect();
     // Two jobs with one name would write one folder: refuse every job after the first.
     let mut first_of_name: HashMap<String, PathBuf> = HashMap::new();
     let mut work = Vec::with_capacity(files.len());
     for (file, job) in files.iter().zip(loaded) {
         let job = match job {
             Ok(job) => match first_of_name.get(&job.name) {
-                Some(other) => Err(format!(
-                    "{}: key `name`: job name `{}` is already used by {}; results would collide",
-                    file.display(),
-                    job.name,
-                    other.display()
+                Some(other) => Err(JobError::at_key(
+                    file,
+                    "name",
+                    format!(
+                        "job name `{}` is already used by {}; results would collide",
+                        job.name,
+                        other.display()
+                    ),
                 )),
                 None => {
                     first_of_name.insert(job.name.clone(), file.clone());
@@ -171,7 +175,7 @@ pub fn run_batch(
 
 fn run_one(
     file: &Path,
-    job: &Result<Job, String>,
+    job: &Result<Job, JobError>,
     opts: &RunOptions,
     observer: &dyn BatchObserver,
 ) -> JobReport {
@@ -185,36 +189,94 @@ fn run_one(
     let job = match job {
         Ok(job) => job,
         Err(e) => {
-            let r = report(stem(file), Outcome::Failed(e.clone()));
+            let failure = JobFailure::InvalidInput(e.clone());
+            let r = report(stem(file), Outcome::Failed(Box::new(failure)));
+            write_failure_status(&opts.out_dir, &r);
             observer.job_finished(&r);
             return r;
         }
     };
     observer.job_started(&job.name);
-    let result = run_job(job, opts, observer);
+    let result = run_job(job, opts, observer, started);
     let r = match result {
         Ok(Some(metrics)) => report(job.name.clone(), Outcome::Done(Box::new(metrics))),
         Ok(None) => report(job.name.clone(), Outcome::Skipped),
         Err(e) => {
-            let msg = format!("{e:#}");
-            tracing::error!(job = %job.name, "{msg}");
-            report(job.name.clone(), Outcome::Failed(msg))
+            tracing::error!(job = %job.name, "{}", e.report());
+            let r = report(job.name.clone(), Outcome::Failed(Box::new(e)));
+            write_failure_status(&opts.out_dir, &r);
+            r
         }
     };
     observer.job_finished(&r);
     r
 }
 
+/// `status.json` of a job: done, or failed with what failed.
+fn status_record<'a>(
+    name: &'a str,
+    file: &Path,
+    failure: Option<&JobFailure>,
+    wall_time_s: f64,
+) -> StatusRecord<'a> {
+    StatusRecord {
+        format: STATUS_FORMAT,
+        job: name,
+        file: file.display().to_string(),
+        status: if failure.is_some() { "failed" } else { "done" },
+        failure: failure.map(|f| {
+            let solver = f.solver_failure();
+            FailureRecord {
+                kind: f.kind(),
+                stage: f.failed_stage().map(|s| s.name()),
+                step: solver.as_ref().map(|s| s.step),
+                steps: solver.as_ref().map(|s| s.steps),
+                solver_status: solver.as_ref().map(|s| s.status.clone()),
+                residual: solver.as_ref().map(|s| s.residual),
+                message: f.report(),
+            }
+        }),
+        wall_time_s,
+    }
+}
+
+/// Writes `<name>.status.json` beside the failed job's error log, `<name>` being the file stem
+/// for a job file that did not validate (best effort: the failure is reported on the console
+/// either way).
+fn write_failure_status(out_dir: &Path, report: &JobReport) {
+    let Outcome::Failed(failure) = &report.outcome else {
+        return;
+    };
+    let record = status_record(
+        &report.name,
+        &report.file,
+        Some(failure),
+        report.wall_time_s,
+    );
+    let path = out_dir.join(format!("{}.status.json", report.name));
+    if std::fs::create_dir_all(out_dir).is_ok() {
+        if let Err(e) = write_record(&path, &record, true) {
+            tracing::warn!("{e}");
+        }
+    }
+}
+
 /// Runs one job unless its complete results are up to date. `Ok(None)` means skipped.
-fn run_job(job: &Job, opts: &RunOptions, observer: &dyn BatchObserver) -> Result<Option<Metrics>> {
+fn run_job(
+    job: &Job,
+    opts: &RunOptions,
+    observer: &dyn BatchObserver,
+    started: Instant,
+) -> Result<Option<Metrics>, JobFailure> {
     let target = opts.out_dir.join(&job.name);
     let hash = job_hash(job)?;
     let error_log = opts.out_dir.join(format!("{}.error.log", job.name));
+    let failure_status = opts.out_dir.join(format!("{}.status.json", job.name));
     if !opts.force && recorded_hash(&target).as_deref() == Some(hash.as_str()) {
         tracing::info!(job = %job.name, "results are complete and the job is unchanged: skipped");
         return Ok(None);
     }
-    let staged = StagedDir::new(&target).with_context(|| {
+    let staged = StagedDir::new(&target).io_context(|| {
         format!(
             "cannot create a results folder under {}",
             opts.out_dir.display()
@@ -230,10 +292,15 @@ fn run_job(job: &Job, opts: &RunOptions, observer: &dyn BatchObserver) -> Result
             name: &job.name,
             observer,
         };
-        let r = execute(job, staged.path(), &hash, &stages);
+        let r = execute(job, staged.path(), &hash, &stages).and_then(|m| {
+            let record = status_record(&job.name, &job.file, None, started.elapsed().as_secs_f64());
+            write_record(&staged.path().join("status.json"), &record, true)
+                .in_stage_bare(Stage::Report)?;
+            Ok(m)
+        });
         match &r {
             Ok(m) => tracing::info!(wall_time_s = m.wall_time_s, "job finished"),
-            Err(e) => tracing::error!("job failed: {e:#}"),
+            Err(e) => tracing::error!("job failed: {}", e.report()),
         }
         r
     };
@@ -242,8 +309,9 @@ fn run_job(job: &Job, opts: &RunOptions, observer: &dyn BatchObserver) -> Result
         Ok(metrics) => {
             staged
                 .commit()
-                .with_context(|| format!("cannot move results into {}", target.display()))?;
+                .io_context(|| format!("cannot move results into {}", target.display()))?;
             let _ = std::fs::remove_file(&error_log);
+            let _ = std::fs::remove_file(&failure_status);
             Ok(Some(metrics))
         }
         Err(e) => {

@@ -1,4 +1,4 @@
-//! Surface attraction / target fitting `T` on the joint positions (MATH.md §6):
+//! Surface attraction / target fitting `T` on the joint positions (docs/design/MATH.md §6):
 //!
 //! `T = (w / l0²) · ½ [ Σ_j W_j |p_j − x̂_j|² + Σ_j W_s |p_j − P(p_j)|² ]`,
 //!
@@ -120,7 +120,7 @@ mod tests {
     use super::*;
     use crate::linkage::model::tests::load;
 
-    /// VALIDATION.md §4 E0 check: dome02 deployed elastic energy + attraction with
+    /// docs/design/VALIDATION.md §4 E0 check: dome02 deployed elastic energy + attraction with
     /// w_a = 1e−4, ω_J = 0.1, μ = 1, l0 = the stored bbox diagonal, E·A·ΣL prefactor, mesh and
     /// targets from the cshell record = initE0 = 0.7250370068633527 (the reference reproduces
     /// it to 2e−16; we allow 1e−12 relative for summation-order differences).

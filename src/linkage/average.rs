@@ -1,5 +1,5 @@
-//! Linkage derivatives in average-angle variables (MATH.md §5.2): `x_ja = A x_avg` with `A` the
-//! identity outside the actuated α slots, so `∇_avg = Aᵀ∇`, `H_avg = AᵀHA`, `M_avg = AᵀMA`.
+//! Linkage derivatives in average-angle variables (docs/design/MATH.md §5.2): `x_ja = A x_avg` with
+//! `A` the identity outside the actuated α slots, so `∇_avg = Aᵀ∇`, `H_avg = AᵀHA`, `M_avg = AᵀMA`.
 //!
 //! The pattern of `AᵀHA` and a list of `(source slot, target slot, coefficient)` transfers are
 //! built once from the joint-angle pattern, so each transform is one pass over that list.

@@ -1,8 +1,8 @@
-//! The average-angle change of variables (MATH.md §5): the opening angles of the actuated joints
-//! `α_{a_0..a_{n−1}}` are replaced by partial sums of their deviations from the mean,
-//! `α̃_k = Σ_{i≤k}(α_{a_i} − ᾱ)` for `k < n − 1`, and `α̃_{n−1} = ᾱ`. Pinning the single DOF `ᾱ`
-//! then actuates the linkage while keeping the reduced Hessian sparse and positive definite near
-//! stable equilibria (unlike a KKT constraint, §5.3).
+//! The average-angle change of variables (docs/design/MATH.md §5): the opening angles of the
+//! actuated joints `α_{a_0..a_{n−1}}` are replaced by partial sums of their deviations from the
+//! mean, `α̃_k = Σ_{i≤k}(α_{a_i} − ᾱ)` for `k < n − 1`, and `α̃_{n−1} = ᾱ`. Pinning the single DOF
+//! `ᾱ` then actuates the linkage while keeping the reduced Hessian sparse and positive definite
+//! near stable equilibria (unlike a KKT constraint, §5.3).
 //!
 //! In matrix form `α = A α̃`: column `k < n−1` of `A` has `+1` in row `k` and `−1` in row
 //! `k + 1`; the last column (ᾱ) is all ones.

@@ -1,4 +1,4 @@
-//! The joint-angle barrier of MATH.md §4.5: `f(α − π) + f(−α)` per joint with
+//! The joint-angle barrier of docs/design/MATH.md §4.5: `f(α − π) + f(−α)` per joint with
 //! `f(c) = 0` for `c < −0.02` and `f(c) = (−ln((10 − c)/10.02))³` otherwise. It is C² at the
 //! activation point (value, slope and curvature vanish there) and part of the elastic energy.
 
@@ -43,8 +43,8 @@ mod tests {
 
     #[test]
     fn matches_the_stored_shell02_value() {
-        // VALIDATION.md §4: shell02 deployed has one joint at α = −0.087749 with barrier 1.26e−6
-        // (4 significant digits quoted).
+        // docs/design/VALIDATION.md §4: shell02 deployed has one joint at α = −0.087749 with
+        // barrier 1.26e−6 (4 significant digits quoted).
         let (e, _, _) = joint_angle_barrier(-0.087749);
         assert!((e - 1.2638e-6).abs() < 0.002e-6, "{e:e}");
     }

@@ -1,15 +1,15 @@
-//! Building blocks of the construction of a linkage from a planar network (MATH.md §4.7,
-//! §1.11): the joint frames from the two rod directions at every joint (with the majority rule
-//! for the normal), and the frozen linear map from segment rest lengths to edge rest lengths
+//! Building blocks of the construction of a linkage from a planar network (docs/design/MATH.md
+//! §4.7, §1.11): the joint frames from the two rod directions at every joint (with the majority
+//! rule for the normal), and the frozen linear map from segment rest lengths to edge rest lengths
 //! with its per-joint controllers.
 
 use nalgebra::{Vector2, Vector3};
 
+use super::flat_design::FlatDesign;
 use super::joint::JointState;
 use super::model::{Linkage, LinkageError, SectionData, Segment};
 use super::terminal::SegmentEnd;
 use crate::rod::der::{ElasticRod, RodMaterial, Stiffness};
-use crate::stages::layout::FlatDesign;
 
 type V3 = Vector3<f64>;
 
@@ -172,7 +172,8 @@ impl RestLengthMap {
     }
 }
 
-/// Builds a new linkage from a flat design (MATH.md §4.7, §1.11, §1.12 "our choice" seed):
+/// Builds a new linkage from a flat design (docs/design/MATH.md §4.7, §1.11, §1.12 "our choice"
+/// seed):
 ///
 /// * rods A/B from `rod_is_b` (family 1 = B) per rod of the design; at every joint the rod
 ///   direction runs from X0 into X1, where for A X0 is the segment ending at the joint (or, if
@@ -422,7 +423,7 @@ mod tests {
 
     /// The controller map built from the stored segment lengths reproduces the stored Mᵀ
     /// (edge order: free edges of every segment, then the (A, B) joint edges of every joint)
-    /// and every rod's rest lengths (VALIDATION.md §4: 2e-16; we allow 1e-14 relative).
+    /// and every rod's rest lengths (docs/design/VALIDATION.md §4: 2e-16; we allow 1e-14 relative).
     #[test]
     fn rest_length_map_reproduces_the_stored_map() {
         for model in ["dome02", "shell02"] {

@@ -1,4 +1,4 @@
-//! The global DOF layout of a linkage (MATH.md §4.4):
+//! The global DOF layout of a linkage (docs/design/MATH.md §4.4):
 //! `[segment 0: free vertex positions, free edge angles | segment 1 … | joint 0: p, ω, α, len_A,
 //! len_B | joint 1 …]`. A jointed segment end gives its two terminal vertices and its terminal
 //! edge to the joint, so a segment of `S` edges jointed at both ends has

@@ -3,9 +3,9 @@
 //!
 //! The terminal-edge quantities of a segment (`e`, `n`, and above all the material angle `θ`,
 //! which depends on the joint through the time-parallel transport of the source directors,
-//! MATH.md §4.3/§4.6) are short closed-form expressions of these variables. Evaluating them once
-//! with value, gradient and Hessian carried along gives the exact 7 × 6 Jacobian and the seven
-//! 6 × 6 Hessians of §4.6 at *any* ω (not only right after a rotation reset), without
+//! docs/design/MATH.md §4.3/§4.6) are short closed-form expressions of these variables. Evaluating
+//! them once with value, gradient and Hessian carried along gives the exact 7 × 6 Jacobian and the
+//! seven 6 × 6 Hessians of §4.6 at *any* ω (not only right after a rotation reset), without
 //! hand-derived second derivatives of the transport. Everything lives on the stack.
 
 // Index loops mirror the mathematical definitions of the product and chain rules.

@@ -1,5 +1,6 @@
-//! Joint kinematics (MATH.md §4.2): the 9 joint variables `(p, ω, α, len_A, len_B)` and the
-//! stored frame `(t_s, n_s, sign_B)` give the joint-edge vectors `e_A`, `e_B` and the normal `n`.
+//! Joint kinematics (docs/design/MATH.md §4.2): the 9 joint variables `(p, ω, α, len_A, len_B)` and
+//! the stored frame `(t_s, n_s, sign_B)` give the joint-edge vectors `e_A`, `e_B` and the normal
+//! `n`.
 //!
 //! Derivatives are needed only right after a rotation reset (ω folded into the frame, ω = 0),
 //! where they have simple closed forms; values are needed at any ω (line-search trials).
@@ -14,7 +15,7 @@ pub const LEN_A: usize = 4;
 pub const LEN_B: usize = 5;
 
 /// Rodrigues rotation `R(ω) v`, with Taylor expansions of `sin|ω|/|ω|` and `(1 − cos|ω|)/|ω|²`
-/// for tiny angles so the map is smooth and exact at ω = 0 (MATH.md §4.2).
+/// for tiny angles so the map is smooth and exact at ω = 0 (docs/design/MATH.md §4.2).
 pub fn rotate(omega: &Vector3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
     let th2 = omega.norm_squared();
     let (s, c) = if th2 < 2e-6 {
@@ -105,7 +106,7 @@ impl JointState {
     }
 
     /// Folds the rotation into the frame (`t_s ← R(ω)t_s`, `n_s ← R(ω)n_s`) and sets ω = 0
-    /// (MATH.md §4.2, done before every Newton iteration). Edge vectors are unchanged.
+    /// (docs/design/MATH.md §4.2, done before every Newton iteration). Edge vectors are unchanged.
     pub fn reset_rotation(&mut self) {
         if self.omega == Vector3::zeros() {
             return;
@@ -121,7 +122,7 @@ impl JointState {
     }
 
     /// `e_A` or `e_B` with first and second derivatives at ω = 0 (the rotation must have been
-    /// reset). Closed forms (MATH.md §4.6): `∂e/∂ω_a = ê_a × e`, `∂e/∂α = ∓½ n × e`,
+    /// reset). Closed forms (docs/design/MATH.md §4.6): `∂e/∂ω_a = ê_a × e`, `∂e/∂α = ∓½ n × e`,
     /// `∂e/∂len = e/len`, `∂²e/∂ω_a∂ω_b = ½(ê_a e_b + ê_b e_a) − δ_ab e`, `∂²e/∂α² = −e/4`,
     /// `∂²e/∂ω_a∂y = ê_a × ∂e/∂y`, `∂²e/∂α∂len = ∂t/∂α`.
     pub fn edge_derivatives(&self, rod_b: bool) -> VectorDerivatives {

@@ -1,5 +1,5 @@
-//! Rods joined by rotational joints (MATH.md §4–§6): joint kinematics, the DOF layout, the
-//! terminal-edge elimination, the linkage energy with its gradient and fixed-pattern Hessian,
+//! Rods joined by rotational joints (docs/design/MATH.md §4–§6): joint kinematics, the DOF layout,
+//! the terminal-edge elimination, the linkage energy with its gradient and fixed-pattern Hessian,
 //! the average-angle change of variables, the joint-angle barrier and surface attraction.
 
 pub mod attraction;
@@ -9,6 +9,7 @@ pub mod barrier;
 pub mod construct;
 pub mod dofs;
 pub mod dual;
+pub mod flat_design;
 pub mod joint;
 pub mod model;
 pub mod problem;

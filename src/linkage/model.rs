@@ -1,5 +1,5 @@
-//! The rod linkage (MATH.md §4): segments (each its own DER) whose terminal edges are owned by
-//! rotational joints; energy, gradient and Hessian in the joint-angle variables of §4.4.
+//! The rod linkage (docs/design/MATH.md §4): segments (each its own DER) whose terminal edges are
+//! owned by rotational joints; energy, gradient and Hessian in the joint-angle variables of §4.4.
 //!
 //! Assembly strategy (performance and determinism):
 //! * per segment, the rod's gradient and dense stand-alone Hessian are mapped to the segment's
@@ -11,10 +11,10 @@
 //!   into the global arrays sequentially in segment order, so results do not depend on the
 //!   number of threads.
 
-// Local index loops mirror the chain-rule formulas of MATH.md §4.6.
+// Local index loops mirror the chain-rule formulas of docs/design/MATH.md §4.6.
 #![allow(clippy::needless_range_loop)]
 
-use nalgebra::{Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 use thiserror::Error;
 
@@ -25,8 +25,7 @@ use super::terminal::{
     joint_duals, terminal_derivatives, terminal_positions, terminal_theta, JointDuals, SegmentEnd,
     TerminalDerivatives, JOINT_COLS,
 };
-use crate::import::linkage::ReferenceLinkage;
-use crate::rod::der::{BendingModel, DerError, ElasticRod, HessianSink, RodMaterial, Stiffness};
+use crate::rod::der::{DerError, ElasticRod, HessianSink};
 use crate::solve::{SparseError, SymmetricPattern};
 
 type V3 = Vector3<f64>;
@@ -234,93 +233,6 @@ fn terminal_indices(nv: usize, end: usize) -> (usize, usize) {
 }
 
 impl Linkage {
-    /// Builds the linkage exactly as stored in a reference file: joint variables and frames,
-    /// incidence with the stored signs, every segment's rod with its stored rest lengths, rest
-    /// curvatures and twists, stiffnesses, densities, bending model, deformed state and source
-    /// frame. The terminal edges are then regenerated from the joints (they agree with the
-    /// stored points to round-off, see the tests).
-    pub fn from_reference(r: &ReferenceLinkage) -> Result<Self, LinkageError> {
-        let mat = &r.homogeneous_material;
-        let section = SectionData {
-            area: mat.area,
-            inertia: mat.moment_of_inertia,
-            young_modulus: mat.young_modulus,
-            height: mat.cross_section_height,
-        };
-        let to_v = |a: &[f64; 3]| V3::new(a[0], a[1], a[2]);
-        let joints: Vec<JointState> = r
-            .joints
-            .iter()
-            .map(|j| JointState {
-                position: to_v(&j.pos),
-                omega: to_v(&j.omega),
-                alpha: j.alpha,
-                len_a: j.len_a,
-                len_b: j.len_b,
-                source_t: to_v(&j.source_t),
-                source_normal: to_v(&j.source_normal),
-                sign_b: j.sign_b,
-            })
-            .collect();
-        let ns = r.segments.len();
-        let mut ends: Vec<[Option<SegmentEnd>; 2]> = vec![[None, None]; ns];
-        for (ji, j) in r.joints.iter().enumerate() {
-            for (x, (segs, starts)) in [(j.segments_a, j.is_start_a), (j.segments_b, j.is_start_b)]
-                .into_iter()
-                .enumerate()
-            {
-                for k in 0..2 {
-                    let Some(s) = segs[k] else { continue };
-                    if s >= ns {
-                        return Err(LinkageError::Invalid(format!(
-                            "joint {ji} names segment {s} of {ns}"
-                        )));
-                    }
-                    let is_start = starts[k];
-                    // e_X points out of X0 and into X1 (§4.1): the terminal edge is +e_X when
-                    // the segment's orientation agrees with that direction.
-                    let sign = if is_start == (k == 1) { 1.0 } else { -1.0 };
-                    let end = SegmentEnd {
-                        joint: ji,
-                        rod_b: x == 1,
-                        sign,
-                        offset: if x == 0 { 0.5 } else { -0.5 } * section.height,
-                        sigma: j.normal_signs[2 * x + k],
-                    };
-                    let slot = &mut ends[s][usize::from(!is_start)];
-                    if slot.is_some() {
-                        return Err(LinkageError::Invalid(format!(
-                            "segment {s} end claimed by two joints"
-                        )));
-                    }
-                    *slot = Some(end);
-                }
-            }
-        }
-        let mut segments = Vec::with_capacity(ns);
-        for (si, seg) in r.segments.iter().enumerate() {
-            let expect = [seg.start_joint, seg.end_joint];
-            for k in 0..2 {
-                if ends[si][k].map(|e| e.joint) != expect[k] {
-                    return Err(LinkageError::Invalid(format!(
-                        "segment {si}: joint incidence disagrees with its {} joint",
-                        if k == 0 { "start" } else { "end" }
-                    )));
-                }
-            }
-            let rod = build_rod(&seg.rod).map_err(|source| LinkageError::Rod {
-                segment: si,
-                source,
-            })?;
-            segments.push(Segment {
-                rod,
-                ends: ends[si],
-                rest_length: r.per_segment_rest_length.get(si).copied().unwrap_or(0.0),
-            });
-        }
-        Self::assemble(joints, segments, section, r.initial_min_rest_length)
-    }
-
     /// Builds the index maps, pattern and workspaces, then sets the rods' terminal edges from
     /// the joints.
     pub fn assemble(
@@ -550,9 +462,9 @@ impl Linkage {
             })
     }
 
-    /// Start of a Newton iteration (MATH.md §2.10, §4.2): fold every joint rotation into its
-    /// frame (ω → 0), regenerate the terminal edges, and update every rod's source frame. The
-    /// energy is unchanged (to round-off); the DOF vector's ω entries become 0.
+    /// Start of a Newton iteration (docs/design/MATH.md §2.10, §4.2): fold every joint rotation
+    /// into its frame (ω → 0), regenerate the terminal edges, and update every rod's source frame.
+    /// The energy is unchanged (to round-off); the DOF vector's ω entries become 0.
     pub fn begin_iteration(&mut self) -> Result<(), LinkageError> {
         for (j, &o) in self.joints.iter_mut().zip(&self.layout.joint_offset) {
             j.reset_rotation();
@@ -868,63 +780,6 @@ fn slot_sources_of(maps: &[SegmentMap], nnz: usize) -> (Vec<usize>, Vec<(u32, u3
         }
     }
     (ptr, sources)
-}
-
-/// Builds one segment rod from its stored record.
-fn build_rod(r: &crate::import::linkage::RefRod) -> Result<ElasticRod, DerError> {
-    let to_v = |a: &[f64; 3]| V3::new(a[0], a[1], a[2]);
-    let rest: Vec<V3> = r.rest_points.iter().map(to_v).collect();
-    let m = r
-        .edge_materials
-        .first()
-        .map(|m| RodMaterial {
-            stretch: m.stretching_stiffness,
-            bend: m.bending_stiffness,
-            twist: m.twisting_stiffness,
-        })
-        .unwrap_or(RodMaterial {
-            stretch: 1.0,
-            bend: [1.0, 1.0],
-            twist: 1.0,
-        });
-    let mut rod = ElasticRod::new(&rest, Stiffness::Homogeneous(m))?;
-    rod.set_rest_lengths(&r.rest_lengths)?;
-    rod.set_rest_kappas(
-        &r.rest_kappas
-            .iter()
-            .map(|k| Vector2::new(k[0], k[1]))
-            .collect::<Vec<_>>(),
-    )?;
-    rod.set_rest_twists(&r.rest_twists)?;
-    rod.set_stiffnesses(
-        &r.stretching_stiffnesses,
-        &r.bending_stiffnesses
-            .iter()
-            .map(|b| Vector2::new(b[0], b[1]))
-            .collect::<Vec<_>>(),
-        &r.twisting_stiffnesses,
-    )?;
-    rod.set_densities(&r.densities)?;
-    rod.set_bending_model(match r.bending_energy_type.as_str() {
-        "Bergou2010" => BendingModel::Bergou2010,
-        _ => BendingModel::Bergou2008,
-    });
-    let ds = &r.deformed_state;
-    let ts: Vec<V3> = ds.source_tangent.iter().map(to_v).collect();
-    let us: Vec<V3> = ds
-        .source_reference_directors
-        .iter()
-        .map(|d| to_v(&d.d1))
-        .collect();
-    let vs: Vec<V3> = ds
-        .source_reference_directors
-        .iter()
-        .map(|d| to_v(&d.d2))
-        .collect();
-    rod.set_source_frame(&ts, &us, &vs, &ds.source_theta, &ds.source_reference_twist)?;
-    let pts: Vec<V3> = ds.points.iter().map(to_v).collect();
-    rod.set_state(&pts, &ds.thetas)?;
-    Ok(rod)
 }
 
 /// Local index map of a segment.

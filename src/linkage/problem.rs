@@ -1,4 +1,4 @@
-//! The linkage equilibrium problem for the Newton solver (MATH.md §7.1): variables in
+//! The linkage equilibrium problem for the Newton solver (docs/design/MATH.md §7.1): variables in
 //! average-angle form (§5), elastic energy plus an optional attraction (§6.2), the lumped mass
 //! metric `AᵀJᵀMJA` (§7.3), bounds `len ≥ 0.01·initial_min_rest_length` (§4.8), and the fixed
 //! variable lists of the flat / pinned / attracted modes.
@@ -364,7 +364,7 @@ mod tests {
         assert!((q - q_avg).abs() < 1e-12 * q.abs());
     }
 
-    /// VALIDATION.md §5: the stored flat state is a pinned-mode equilibrium: a solve at
+    /// docs/design/VALIDATION.md §5: the stored flat state is a pinned-mode equilibrium: a solve at
     /// gradTol 1e−7 takes 0 Newton iterations (dome02).
     #[test]
     fn stored_flat_state_is_an_equilibrium() {

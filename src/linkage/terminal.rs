@@ -1,4 +1,4 @@
-//! Terminal edges of a segment as functions of its joint (MATH.md §4.3, §4.6).
+//! Terminal edges of a segment as functions of its joint (docs/design/MATH.md §4.3, §4.6).
 //!
 //! A segment end owned by joint `J` on rod `X` has the oriented terminal edge `E = s_X e_X`, the
 //! vertices `x_tail = p − E/2 + o_X n`, `x_tip = p + E/2 + o_X n` and the material angle

@@ -2,8 +2,8 @@
 //! Hessian assembly into the fixed pattern of [`RodHarness`], and the symbolic / numeric
 //! sparse Cholesky of the shifted (SPD) Hessian under several orderings and factorisation kinds.
 //!
-//! Usable from a `cshell-batch bench` subcommand ([`bench_rod`]) and from the ignored test
-//! below, which prints the numbers recorded in `docs/validation.md`.
+//! Compiled for tests only: the ignored test below prints the numbers recorded in
+//! `docs/validation.md` (`cargo test --release --lib rod::bench -- --ignored --nocapture`).
 
 use std::time::{Duration, Instant};
 

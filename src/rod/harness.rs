@@ -1,4 +1,4 @@
-//! A single-rod [`Problem`] for the analytic validation cases (VALIDATION.md §1): one
+//! A single-rod [`Problem`] for the analytic validation cases (docs/design/VALIDATION.md §1): one
 //! [`ElasticRod`] with selectable fixed DOFs (clamps, pinned ends, planar restriction), dead
 //! loads (potential `−f·x`), a conservative planar end moment (potential `−M·ψ`, `ψ` the
 //! unwrapped in-plane angle of the last edge) and prescribed end rotations / displacements
@@ -7,12 +7,13 @@
 //! The Hessian pattern is built once from the rod's stencils (plus the end-moment block); every
 //! stencil owns a table of value slots in that pattern, so an assembly writes values directly
 //! into the fixed CSC array (no triplets, no sorting, no allocation). The metric is the rod's
-//! lumped mass (MATH.md §2.9) and [`Problem::begin_iteration`] updates the source frame
-//! (MATH.md §2.10 rule 1) together with the unwrapping reference of the end-moment angle.
+//! lumped mass (docs/design/MATH.md §2.9) and [`Problem::begin_iteration`] updates the source frame
+//! (docs/design/MATH.md §2.10 rule 1) together with the unwrapping reference of the end-moment
+//! angle.
 //!
-//! Clamp conventions (VALIDATION.md §1.0): a clamp always fixes the two vertices of the end edge
-//! and its material angle; the conventions differ in *where* that edge sits relative to the
-//! clamp point, i.e. in the rest geometry, which [`straight_points`] builds.
+//! Clamp conventions (docs/design/VALIDATION.md §1.0): a clamp always fixes the two vertices of the
+//! end edge and its material angle; the conventions differ in *where* that edge sits relative to
+//! the clamp point, i.e. in the rest geometry, which [`straight_points`] builds.
 
 use nalgebra::Vector3;
 use thiserror::Error;
@@ -62,7 +63,7 @@ pub enum HarnessError {
     PatternTooLarge(usize),
 }
 
-/// Where the clamped first edge sits relative to the clamp point (VALIDATION.md §1.0).
+/// Where the clamped first edge sits relative to the clamp point (docs/design/VALIDATION.md §1.0).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ClampConvention {
     /// Clamp at vertex 0, first edge rigid: free length `N·l`, first-order accurate.
@@ -71,7 +72,7 @@ pub enum ClampConvention {
     C,
 }
 
-/// Cross-section data of the lumped mass (MATH.md §2.9): area and `(I11, I22)`.
+/// Cross-section data of the lumped mass (docs/design/MATH.md §2.9): area and `(I11, I22)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SectionMass {
     /// Cross-section area `A`.
@@ -247,21 +248,6 @@ impl RodHarness {
         &self.rod
     }
 
-    /// Mutable access to the rod, e.g. to change rest quantities; call
-    /// [`RodHarness::sync_from_rod`] after changing its state.
-    pub fn rod_mut(&mut self) -> &mut ElasticRod {
-        &mut self.rod
-    }
-
-    /// Re-reads the variables (and the end-moment unwrapping reference) from the rod.
-    pub fn sync_from_rod(&mut self) {
-        self.vars = self.rod.dofs();
-        self.valid = true;
-        let e = self.last_edge_xy();
-        self.psi_src = e[1].atan2(e[0]);
-        self.e_src = e;
-    }
-
     /// Position of vertex `i`.
     pub fn vertex(&self, i: usize) -> Result<V3, HarnessError> {
         self.rod
@@ -362,44 +348,9 @@ impl RodHarness {
         }
     }
 
-    /// Releases every fixed DOF.
-    pub fn clear_fixed(&mut self) {
-        self.fixed.fill(false);
-    }
-
     /// Indices of the fixed DOFs (for [`NewtonSolver::solve`]).
     pub fn fixed_dofs(&self) -> Vec<usize> {
         (0..self.fixed.len()).filter(|&k| self.fixed[k]).collect()
-    }
-
-    /// Whether DOF `k` is fixed.
-    pub fn is_fixed(&self, k: usize) -> bool {
-        self.fixed.get(k).copied().unwrap_or(false)
-    }
-
-    /// Moves vertex `i` to `p` and fixes it (prescribed displacement).
-    pub fn prescribe_vertex(&mut self, i: usize, p: V3) -> Result<(), HarnessError> {
-        self.check_vertex(i)?;
-        if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
-            return Err(HarnessError::NonFinite("prescribed position"));
-        }
-        self.vars[3 * i..3 * i + 3].copy_from_slice(p.as_slice());
-        self.apply_vars()?;
-        self.fix_vertex(i)
-    }
-
-    /// Sets the material angle of edge `j` to `theta` and fixes it (prescribed rotation about
-    /// the edge axis, e.g. the twist of an end).
-    pub fn prescribe_theta(&mut self, j: usize, theta: f64) -> Result<(), HarnessError> {
-        self.check_edge(j)?;
-        if !theta.is_finite() {
-            return Err(HarnessError::NonFinite("prescribed angle"));
-        }
-        let k = self.rod.theta_dof(j);
-        self.vars[k] = theta;
-        self.apply_vars()?;
-        self.fixed[k] = true;
-        Ok(())
     }
 
     /// Sets all variables (rod DOF order) at once, e.g. an analytic pre-buckling state; the
@@ -409,12 +360,6 @@ impl RodHarness {
         self.vars.copy_from_slice(dofs);
         self.valid = true;
         self.begin_iteration();
-        Ok(())
-    }
-
-    fn apply_vars(&mut self) -> Result<(), HarnessError> {
-        self.rod.set_dofs(&self.vars)?;
-        self.valid = true;
         Ok(())
     }
 
@@ -620,24 +565,6 @@ impl RodHarness {
     ) -> Result<NewtonReport, HarnessError> {
         let fixed = self.fixed_dofs();
         Ok(solver.solve(self, &fixed, opts)?)
-    }
-
-    /// Ramps the loads linearly in `steps ≥ 1` equal increments, solving after each; returns
-    /// the reports (the load scale is left at 1).
-    pub fn solve_ramped(
-        &mut self,
-        solver: &mut NewtonSolver,
-        opts: &NewtonOptions,
-        steps: usize,
-    ) -> Result<Vec<NewtonReport>, HarnessError> {
-        let steps = steps.max(1);
-        let mut reports = Vec::with_capacity(steps);
-        for k in 1..=steps {
-            self.load_scale = k as f64 / steps as f64;
-            reports.push(self.solve(solver, opts)?);
-        }
-        self.load_scale = 1.0;
-        Ok(reports)
     }
 
     /// Solves with a continuation in the stretching stiffness: the rod's `k_s` is scaled by

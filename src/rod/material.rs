@@ -1,4 +1,4 @@
-//! Rod material record (MATH.md §3.5): elastic moduli, cross-section and every derived
+//! Rod material record (docs/design/MATH.md §3.5): elastic moduli, cross-section and every derived
 //! stiffness, plus the section mesh with its unit-twist shear field for stress evaluation (§10).
 //!
 //! Two constructors:
@@ -31,7 +31,7 @@ pub enum MaterialError {
 
 /// The section data needed by the stress evaluation: boundary sample points of the centred,
 /// principal-aligned section mesh in (d1, d2) coordinates and the unit-twist shear
-/// `s = ∇ψ + (−y, x)` there (MATH.md §10).
+/// `s = ∇ψ + (−y, x)` there (docs/design/MATH.md §10).
 #[derive(Clone, Debug, PartialEq)]
 pub struct StressSection {
     /// The full analysis (mesh, warping, vertex shear field).
@@ -78,7 +78,7 @@ pub struct StoredMaterial {
     pub boundary_points: Vec<[f64; 2]>,
 }
 
-/// A homogeneous rod material with its cross-section (MATH.md §3.5).
+/// A homogeneous rod material with its cross-section (docs/design/MATH.md §3.5).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Material {
     /// Young's modulus `E`.
@@ -129,7 +129,7 @@ pub fn shear_modulus(young_modulus: f64, poisson_ratio: f64) -> f64 {
 
 impl Material {
     /// Builds the material from `E`, `ν` and a section shape with the reference meshing
-    /// parameters (MATH.md §3.2).
+    /// parameters (docs/design/MATH.md §3.2).
     pub fn new(
         young_modulus: f64,
         poisson_ratio: f64,
@@ -160,8 +160,8 @@ impl Material {
         let g = shear_modulus(young_modulus, poisson_ratio);
         let analysis = SectionAnalysis::new(shape, opts)?;
         let p = analysis.properties;
-        // Display outline: ellipses with 20 points (MATH.md §3.1), mapped with the FE section's
-        // centroid and axes so that it overlays the mesh.
+        // Display outline: ellipses with 20 points (docs/design/MATH.md §3.1), mapped with the FE
+        // section's centroid and axes so that it overlays the mesh.
         let outline = shape.boundary_polygon(20)?;
         let boundary_points = outline
             .iter()
@@ -189,8 +189,8 @@ impl Material {
     }
 
     /// Builds the material from stored reference numbers. The stiffnesses are kept as stored; the
-    /// section mesh for stresses is rebuilt from the rectangle `w = A/h` by `h` (ref, MATH.md
-    /// §3.5) — every reference model uses rectangles.
+    /// section mesh for stresses is rebuilt from the rectangle `w = A/h` by `h` (ref,
+    /// docs/design/MATH.md §3.5) — every reference model uses rectangles.
     pub fn from_stored(stored: &StoredMaterial) -> Result<Self, MaterialError> {
         check_positive("young_modulus", stored.young_modulus)?;
         check_positive("shear_modulus", stored.shear_modulus)?;
@@ -298,7 +298,7 @@ mod tests {
                 assert!(rel(m.moment_of_inertia[k], s.moment_of_inertia[k]) < 1e-12);
             }
             assert!(rel(m.cross_section_height, s.cross_section_height) < 1e-12);
-            // VALIDATION.md §2: GJ to 5e-5 of the stored P2-FEM value, τ_c to 1%.
+            // docs/design/VALIDATION.md §2: GJ to 5e-5 of the stored P2-FEM value, τ_c to 1%.
             assert!(rel(m.twisting_stiffness, s.twisting_stiffness) < 5e-5);
             assert!(rel(m.torsion_stress_coefficient, s.torsion_stress_coefficient) < 0.01);
             // Same corner set (the stored order starts at an arbitrary corner).

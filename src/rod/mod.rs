@@ -1,9 +1,12 @@
 //! One discrete elastic rod (frames, curvature, stretch/bend/twist energies with analytic
 //! derivatives) and cross-sections / materials (2D FEM torsion).
 
-pub mod bench;
+// Test-only: the rod benchmark and the single-rod problem of the analytic validation cases.
+#[cfg(test)]
+mod bench;
 pub mod der;
-pub mod harness;
+#[cfg(test)]
+pub(crate) mod harness;
 pub mod material;
 pub mod section;
 pub mod stress;

@@ -1,5 +1,5 @@
-//! Stresses of one rod (MATH.md §10): Euler–Bernoulli bending plus axial strain for the normal
-//! stress, Saint-Venant torsion for the shear, evaluated at the boundary points of the
+//! Stresses of one rod (docs/design/MATH.md §10): Euler–Bernoulli bending plus axial strain for the
+//! normal stress, Saint-Venant torsion for the shear, evaluated at the boundary points of the
 //! cross-section and combined into a von Mises stress per centreline vertex.
 //!
 //! Stresses measure the change from the rest state (curved and stress-free for a C-shell), so a
@@ -17,7 +17,7 @@ pub struct SectionStress {
     /// Boundary sample points `b = (b1, b2)` of the centred, principal-aligned section, in the
     /// rod's material `(d1, d2)` coordinates.
     pub boundary: Vec<V2>,
-    /// Unit-twist shear field `s = ∇ψ + (−b2, b1)` at the same points (MATH.md §3.4).
+    /// Unit-twist shear field `s = ∇ψ + (−b2, b1)` at the same points (docs/design/MATH.md §3.4).
     pub unit_twist_shear: Vec<V2>,
     /// Young's modulus `E`.
     pub young_modulus: f64,

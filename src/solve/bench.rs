@@ -1,7 +1,7 @@
 //! Timing of the sparse Cholesky on the sparsity of a discrete elastic rod.
 //!
-//! Usable from a future `cshell-batch bench` subcommand ([`bench_der_rod_cholesky`]) and from
-//! the ignored test below, which prints the numbers.
+//! Compiled for tests only: the ignored test below prints the numbers
+//! (`cargo test --release --lib solve::bench -- --ignored --nocapture`).
 
 // Index loops mirror the CSC formulas (col_ptr ranges) more clearly than iterator chains.
 #![allow(clippy::needless_range_loop)]

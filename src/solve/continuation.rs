@@ -1,6 +1,6 @@
-//! Continuation in one pinned control variable (MATH.md §7.7): the deployment drives the
-//! average-angle DOF `ᾱ` from its current value to a target in equal steps, predicting each next
-//! equilibrium to first order from the factorisation of the current one, then correcting with
+//! Continuation in one pinned control variable (docs/design/MATH.md §7.7): the deployment drives
+//! the average-angle DOF `ᾱ` from its current value to a target in equal steps, predicting each
+//! next equilibrium to first order from the factorisation of the current one, then correcting with
 //! Newton. Generic over [`Problem`]: it knows nothing of linkages.
 
 use std::time::Instant;

@@ -1,12 +1,16 @@
 //! Numerical engines that know nothing of rods: sparse symmetric factorisation, Newton.
 //!
-//! * [`sparse`] — symmetric sparse patterns and the sparse Cholesky (the only faer user);
+//! * [`sparse`] — symmetric sparse patterns and the sparse Cholesky (the solvers' only way to
+//!   faer; the torsion FEM of `rod::section` is the one other faer user);
 //! * [`problem`] — the small trait an energy exposes to the solver;
-//! * [`newton`] — the Newton equilibrium solver of MATH.md §7 (Hessian modification with the
-//!   mass metric, negative-curvature steps, bounds with an active set, Armijo line search);
-//! * [`bench`] — timing helpers for the factorisation on DER-rod-like patterns.
+//! * [`newton`] — the Newton equilibrium solver of docs/design/MATH.md §7 (Hessian modification
+//!   with the mass metric, negative-curvature steps, bounds with an active set, Armijo line
+//!   search);
+//! * `bench` (test builds only) — timing of the factorisation on DER-rod-like patterns, run by
+//!   an ignored test.
 
-pub mod bench;
+#[cfg(test)]
+mod bench;
 pub mod continuation;
 pub mod newton;
 pub mod problem;

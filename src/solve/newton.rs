@@ -1,5 +1,5 @@
-//! Newton equilibrium solver (MATH.md §7): Hessian modification with a metric and the τ/β
-//! shift schedule, negative-curvature steps, lower bounds with an active set, Armijo line
+//! Newton equilibrium solver (docs/design/MATH.md §7): Hessian modification with a metric and the
+//! τ/β shift schedule, negative-curvature steps, lower bounds with an active set, Armijo line
 //! search with feasible-step clamping and gradient-descent fallbacks.
 //!
 //! [`NewtonSolver`] owns the symbolic factorisation and every workspace. It is meant to be kept
@@ -61,7 +61,7 @@ pub enum SolveError {
     Sparse(#[from] SparseError),
 }
 
-/// Solver parameters. Defaults are the reference Newton defaults of MATH.md §7.8.
+/// Solver parameters. Defaults are the reference Newton defaults of docs/design/MATH.md §7.8.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NewtonOptions {
     /// Absolute tolerance on `‖g_free‖₂` (energy/length units; pitfall 11).
@@ -103,7 +103,7 @@ pub struct NewtonOptions {
     pub under_constrained_patience: usize,
     /// A Cholesky pivot `≤ min_pivot_rel·max diag` counts as a failed factorisation, so that an
     /// exactly singular Hessian (unpinned rigid motions) always needs a shift (pitfall 22,
-    /// VALIDATION.md §5) instead of "factoring" on round-off.
+    /// docs/design/VALIDATION.md §5) instead of "factoring" on round-off.
     pub min_pivot_rel: f64,
     /// Double a step taken on a shifted (indefinite) factorisation and accepted at full length,
     /// at most 6 times, while the energy keeps decreasing: along negative curvature the
@@ -466,9 +466,10 @@ impl NewtonSolver {
     }
 
     /// First-order sensitivity of the free variables to the fixed variable `column`:
-    /// `out_f = −(H_ff + τ s M_ff)⁻¹ H_{f,column}` (MATH.md §7.7 prediction), with the Hessian
-    /// values and the factorisation of the last assembly (`τ` = [`NewtonSolver::last_shift`],
-    /// 0 at a stable equilibrium). `out` is full-length; non-free entries are set to 0.
+    /// `out_f = −(H_ff + τ s M_ff)⁻¹ H_{f,column}` (docs/design/MATH.md §7.7 prediction), with the
+    /// Hessian values and the factorisation of the last assembly (`τ` =
+    /// [`NewtonSolver::last_shift`], 0 at a stable equilibrium). `out` is full-length; non-free
+    /// entries are set to 0.
     ///
     /// A continuation calls this after a converged solve (or after
     /// [`NewtonSolver::factorize_free_hessian`]) and predicts `x_f += out_f · Δ`.
@@ -619,7 +620,7 @@ impl NewtonSolver {
         Ok(t_sym)
     }
 
-    /// The Newton loop (MATH.md §7.2). Returns the final status.
+    /// The Newton loop (docs/design/MATH.md §7.2). Returns the final status.
     fn run<P: Problem + ?Sized>(
         &mut self,
         problem: &mut P,
@@ -1766,7 +1767,7 @@ mod tests {
 
     /// Unpinned spring chain: translation null space. The springs do relax (all lengths 1),
     /// but every factorisation needs a shift, so the status is UnderConstrained, never
-    /// Converged (VALIDATION.md §5).
+    /// Converged (docs/design/VALIDATION.md §5).
     #[test]
     fn translation_null_space_reports_under_constrained() {
         let n = 30;

@@ -2,8 +2,8 @@
 //!
 //! The solver knows nothing of rods: a problem exposes its variables, energy, gradient, a fixed
 //! Hessian sparsity pattern with values, a metric for the Hessian modification (the lumped mass
-//! matrix for linkages, MATH.md §7.3), optional lower bounds, and two length scales used by the
-//! negative-curvature step (§7.4).
+//! matrix for linkages, docs/design/MATH.md §7.3), optional lower bounds, and two length scales
+//! used by the negative-curvature step (§7.4).
 
 use super::sparse::SymmetricPattern;
 
@@ -12,8 +12,8 @@ use super::sparse::SymmetricPattern;
 /// State model: the problem owns its current variables. [`Problem::set_vars`] moves it to a
 /// (trial) point; all evaluations refer to the last point set. Path-dependent problems (DER
 /// reference frames) keep a *source* state that only [`Problem::begin_iteration`] updates, so
-/// every trial point of one line search is evaluated against the same source (MATH.md §2.10,
-/// §7.5).
+/// every trial point of one line search is evaluated against the same source (docs/design/MATH.md
+/// §2.10, §7.5).
 pub trait Problem {
     /// Number of variables `n` (fixed for the problem's lifetime).
     fn num_vars(&self) -> usize;
@@ -25,8 +25,8 @@ pub trait Problem {
     /// e.g. recomputes closest points of an attraction term.
     fn set_vars(&mut self, x: &[f64]);
 
-    /// Called at the start of every Newton iteration (MATH.md §7.2 step 1): update source
-    /// frames, fold joint rotations (ω → 0), recompute closest points. May change the
+    /// Called at the start of every Newton iteration (docs/design/MATH.md §7.2 step 1): update
+    /// source frames, fold joint rotations (ω → 0), recompute closest points. May change the
     /// *representation* of the current state (the solver re-reads [`Problem::vars`] afterwards)
     /// but must not change the energy.
     fn begin_iteration(&mut self) {}
@@ -65,7 +65,7 @@ pub trait Problem {
     }
 
     /// Characteristic length `L_char` (for linkages the shortest segment rest length): the
-    /// negative-curvature step displaces vertices by `10⁻²·L_char` (MATH.md §7.4).
+    /// negative-curvature step displaces vertices by `10⁻²·L_char` (docs/design/MATH.md §7.4).
     fn characteristic_length(&self) -> f64;
 
     /// Largest vertex displacement induced by the variable step `d` (length `n`).

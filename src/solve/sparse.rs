@@ -1,7 +1,9 @@
 //! Symmetric sparse patterns and the sparse Cholesky wrapper.
 //!
-//! This is the ONLY module of the crate that touches faer: every minor faer release has broken
-//! its sparse API, so it is pinned (=0.24.4) and hidden behind the small types below.
+//! Every minor faer release has broken its sparse API, so faer is pinned (=0.24.4) and the
+//! solvers use it only through the small types below. The one other faer user is the
+//! cross-section torsion FEM (`rod::section::torsion`), a one-off solve per material that
+//! calls faer's sparse Cholesky directly.
 //!
 //! Storage convention: the upper triangle (row ≤ col) in compressed sparse columns, rows sorted
 //! inside every column, and the diagonal always present (it is then the last entry of its
@@ -451,8 +453,8 @@ fn inverse_permutation(order: &[usize], n: usize) -> Result<Vec<usize>, SparseEr
 ///
 /// Numeric refactorisations reuse the factor storage and one scratch buffer, so after
 /// [`SparseCholesky::analyze`] neither `factorize` nor `solve_in_place` allocates on our side.
-/// Single-threaded on purpose (ARCHITECTURE.md: two threads gave no gain on 2 cores; parallelism
-/// belongs to assembly and to independent jobs).
+/// Single-threaded on purpose (docs/design/ARCHITECTURE.md: two threads gave no gain on 2 cores;
+/// parallelism belongs to assembly and to independent jobs).
 pub struct SparseCholesky {
     symbolic: SymbolicCholesky<usize>,
     /// The analysed matrix renumbered in elimination order (`None` for the natural order).

@@ -1,6 +1,6 @@
-//! The deploy stage (MATH.md §7.7, VALIDATION.md §6.1): drive the average opening angle of a
-//! flat linkage to a target by continuation, removing rigid motions by pinning the central
-//! joint or by a weak attraction to the target surface.
+//! The deploy stage (docs/design/MATH.md §7.7, docs/design/VALIDATION.md §6.1): drive the average
+//! opening angle of a flat linkage to a target by continuation, removing rigid motions by pinning
+//! the central joint or by a weak attraction to the target surface.
 
 use nalgebra::Vector3;
 use thiserror::Error;
@@ -9,13 +9,13 @@ use crate::geom::mesh::TriMesh;
 use crate::geom::network::Family;
 use crate::linkage::attraction::{Attraction, AttractionParams};
 use crate::linkage::construct::linkage_from_flat_design;
+use crate::linkage::flat_design::FlatDesign;
 use crate::linkage::model::{EnergyBreakdown, Linkage, LinkageError, SectionData};
 use crate::linkage::problem::{LinkageProblem, SolveMode};
 use crate::rod::der::RodMaterial;
 use crate::rod::material::Material;
 use crate::solve::continuation::{continue_to, ContinuationOptions, Prediction, StepRecord};
 use crate::solve::{NewtonOptions, NewtonSolver, NewtonStatus, Problem, SolveError};
-use crate::stages::layout::FlatDesign;
 
 /// How rigid motions are removed.
 #[derive(Clone, Debug)]
@@ -131,10 +131,11 @@ pub fn deploy(
                 } else {
                     0.0
                 },
-                // μ = 1: the feature set does not matter (VALIDATION.md §6.1, inferred).
+                // μ = 1: the feature set does not matter (docs/design/VALIDATION.md §6.1,
+                // inferred).
                 feature_multiplier: 1.0,
                 // l0 = bbox diagonal of the rod vertices of the state the attraction is
-                // created on (the flat state, MATH.md §6.2).
+                // created on (the flat state, docs/design/MATH.md §6.2).
                 l0: linkage.bbox_diagonal(),
                 prefactor: sec.young_modulus * sec.area * linkage.total_segment_rest_length(),
             };
@@ -256,7 +257,7 @@ pub fn deploy(
 }
 
 /// Newton settings of a flat equilibrium (pinned central joint): gradTol 1e−7, ≤ 500
-/// iterations (the reference's C-shell flat re-solve, MATH.md §7.8).
+/// iterations (the reference's C-shell flat re-solve, docs/design/MATH.md §7.8).
 fn flat_newton_options() -> NewtonOptions {
     NewtonOptions {
         grad_tol: 1e-7,
@@ -288,22 +289,22 @@ pub fn flat_equilibrium(linkage: Linkage) -> Result<(Linkage, usize), DeployErro
     Ok((problem.into_linkage(), report.iterations))
 }
 
-/// Clean mode (MATH.md §1.14): the linkage as assembled becomes its own rest state. Every
-/// rod's rest lengths, curvatures and twists become those of its current configuration, so
+/// Clean mode (docs/design/MATH.md §1.14): the linkage as assembled becomes its own rest state.
+/// Every rod's rest lengths, curvatures and twists become those of its current configuration, so
 /// that configuration is an equilibrium without energy or stress, and the beams to cut are
 /// exactly the shapes they have in it. Built from a spline design, the assembled linkage is
 /// exactly planar (each rod on its layer, the second director the plane normal), so nothing
 /// is left over; an imported state that is not quite planar keeps a residue where the two
 /// corner curvatures of a vertex differ (a rest curvature per vertex cannot match both).
 /// Reference mode instead keeps the design's rest quantities, whose flat state carries
-/// stresses ~1e-3 of the deployed ones (MATH.md §1.14 item 2). Returns the Newton iterations
-/// of the flat solve that confirms the equilibrium.
+/// stresses ~1e-3 of the deployed ones (docs/design/MATH.md §1.14 item 2). Returns the Newton
+/// iterations of the flat solve that confirms the equilibrium.
 pub fn stress_free_flat(mut linkage: Linkage) -> Result<(Linkage, usize), DeployError> {
     linkage.adopt_current_as_rest();
     flat_equilibrium(linkage)
 }
 
-/// Builds the linkage of a spline-based flat design (MATH.md §4.7) with a homogeneous
+/// Builds the linkage of a spline-based flat design (docs/design/MATH.md §4.7) with a homogeneous
 /// material; the rods' deformed state is the rest layout, to be brought to equilibrium by the
 /// flat pre-solve of [`deploy`].
 pub fn linkage_from_design(flat: &FlatDesign, material: &Material) -> Result<Linkage, DeployError> {
@@ -387,7 +388,7 @@ mod tests {
             .as_ref()
             .unwrap()
             .average_actuated_joint_angle;
-        let linkage = Linkage::from_reference(&flat).unwrap();
+        let linkage = flat.to_linkage().unwrap();
         let opts = DeployOptions {
             target_angle: target,
             steps: 30,
@@ -426,9 +427,9 @@ mod tests {
         (result, cmp)
     }
 
-    /// VALIDATION.md §6 / issue 4: dome02's flat state deployed to the stored mean angle is
-    /// within 0.3 % (joints, of the bbox diagonal, after Kabsch) and 0.5 % (elastic energy) of
-    /// the stored deployed state. Measured: 0.0021 % and 1.5e−7.
+    /// docs/design/VALIDATION.md §6 / issue 4: dome02's flat state deployed to the stored mean
+    /// angle is within 0.3 % (joints, of the bbox diagonal, after Kabsch) and 0.5 % (elastic
+    /// energy) of the stored deployed state. Measured: 0.0021 % and 1.5e−7.
     #[test]
     fn dome02_pinned_deployment_matches_the_reference() {
         let (_, (max, _, e_rel)) = deploy_reference_pinned("dome02");
@@ -445,7 +446,7 @@ mod tests {
         assert!(e_rel < 0.005, "energy {e_rel}");
     }
 
-    /// VALIDATION.md §7 (L4): dome02 from its spline design variables → linkage → flat
+    /// docs/design/VALIDATION.md §7 (L4): dome02 from its spline design variables → linkage → flat
     /// equilibrium (stored flat energy 4.663e−7 to 1e−3) → pinned deployment to alphaTar, against
     /// the stored deployed state (§6.3 thresholds: joints ≤ 0.05 %, energy ≤ 1e−4).
     #[test]
@@ -487,8 +488,8 @@ mod tests {
             prediction: Prediction::FirstOrder,
         };
         let result = deploy(linkage, &opts, &mut |_| {}).unwrap();
-        // Our FEM GJ differs from the stored one by 7.7e−6 (VALIDATION.md §2), which moves the
-        // flat energy by a similar relative amount.
+        // Our FEM GJ differs from the stored one by 7.7e−6 (docs/design/VALIDATION.md §2), which
+        // moves the flat energy by a similar relative amount.
         let flat_rel = (result.flat_energy - 4.6632789854500293e-07).abs() / 4.6632789854500293e-07;
         let deployed = read_reference_linkage(&data("dome02/deployed_initial.json.gz")).unwrap();
         let (max, _, e_rel) = compare_with_stored(&result, &deployed);

@@ -1,4 +1,5 @@
-//! Target deviation (MATH.md §11.2): distances of a linkage state to the target surface.
+//! Target deviation (docs/design/MATH.md §11.2): distances of a linkage state to the target
+//! surface.
 //!
 //! Samples are every joint and every centreline vertex except the two vertices at each
 //! jointed segment end (the joint-edge vertices, which sit half an edge from the joint and

@@ -1,47 +1,12 @@
 //! The layout stage: from a planar design (topology + q) to the rest state of every rod
-//! segment (MATH.md §1), or from an imported reference linkage to the same description.
+//! segment (docs/design/MATH.md §1), or from an imported reference linkage to the same description.
 
 use thiserror::Error;
 
 use crate::design::spline_map::{SplineMap, SplineMapOptions};
 use crate::geom::intersect::{design_segments, first_crossing};
 use crate::geom::network::{NetworkError, PlanarDesign};
-
-/// One rod segment of a flat design, in the reference segment order.
-#[derive(Clone, Debug, PartialEq)]
-pub struct DesignSegment {
-    pub start_joint: usize,
-    pub end_joint: usize,
-    /// Rod (maximal chain of continuing segments) the segment belongs to.
-    pub rod: usize,
-    /// Rest length between the two joint centres (MATH.md §1.9).
-    pub rest_length: f64,
-    /// Rest curvature κ̄1 at the segment's interior vertices 1..S−1 (MATH.md §1.8).
-    pub rest_kappa: Vec<f64>,
-    /// The rest polyline (S + 1 points, z = 0).
-    pub rest_polyline: Vec<[f64; 3]>,
-}
-
-/// Everything later stages need from the layout.
-#[derive(Clone, Debug, PartialEq)]
-pub struct FlatDesign {
-    pub num_joints: usize,
-    pub num_rods: usize,
-    /// Joint positions of the flat layout.
-    pub joint_positions: Vec<[f64; 3]>,
-    pub segments: Vec<DesignSegment>,
-    /// The spline design it came from, when there is one (`None` for imported linkages).
-    pub design: Option<PlanarDesign>,
-    pub subdivision: usize,
-    pub mult: Option<usize>,
-}
-
-impl FlatDesign {
-    /// Number of design variables n_q (None when the layout has no spline design).
-    pub fn n_q(&self) -> Option<usize> {
-        self.design.as_ref().map(|d| d.q.len())
-    }
-}
+use crate::linkage::flat_design::{DesignSegment, FlatDesign};
 
 #[derive(Debug, Error)]
 pub enum LayoutError {
@@ -99,8 +64,8 @@ pub fn flat_design_from_planar(
         // Rods cross at every joint inside their joint edges, and consecutive segments share
         // the joint edge, whose ends lie half an edge from the joint. Contacts are therefore
         // allowed within one joint-edge length of a joint (joint edge = shorter incident
-        // segment / (S − 1), MATH.md §1.11; the largest over the joints, since the test takes
-        // one radius); a beam that comes back and crosses another further out is caught.
+        // segment / (S − 1), docs/design/MATH.md §1.11; the largest over the joints, since the test
+        // takes one radius); a beam that comes back and crosses another further out is caught.
         let mut joint_edge = vec![f64::INFINITY; design.network.num_joints];
         for seg in &segments {
             let e = seg.rest_length / (s - 1) as f64;

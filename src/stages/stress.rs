@@ -1,10 +1,11 @@
-//! The stress stage (MATH.md §10): von Mises stresses of every centreline vertex of a linkage
-//! state, with summaries per rod and for the whole structure.
+//! The stress stage (docs/design/MATH.md §10): von Mises stresses of every centreline vertex of a
+//! linkage state, with summaries per rod and for the whole structure.
 //!
-//! Reporting follows MATH.md §10: the two vertices of a joint edge exist in both segments of a
-//! rod that passes through the joint; each is reported once, from the segment in which it is
-//! interior. A segment's end vertex at a joint is therefore dropped when the same rod continues
-//! through that joint in another segment, and kept at free rod ends and where a rod stops.
+//! Reporting follows docs/design/MATH.md §10: the two vertices of a joint edge exist in both
+//! segments of a rod that passes through the joint; each is reported once, from the segment in
+//! which it is interior. A segment's end vertex at a joint is therefore dropped when the same rod
+//! continues through that joint in another segment, and kept at free rod ends and where a rod
+//! stops.
 
 use std::collections::HashMap;
 
@@ -152,8 +153,8 @@ mod tests {
         assert_eq!(d.per_rod.len(), 16);
     }
 
-    /// Clean mode (MATH.md §1.14) on dome02 built from its spline design: the assembled flat
-    /// C-shell has no energy and no stress, and the flat solve takes no Newton step. Issue 5
+    /// Clean mode (docs/design/MATH.md §1.14) on dome02 built from its spline design: the assembled
+    /// flat C-shell has no energy and no stress, and the flat solve takes no Newton step. Issue 5
     /// asks for a flat maximum ≤ 1e-6 of the deployed one.
     #[test]
     fn dome02_is_stress_free_in_clean_mode() {

@@ -1,5 +1,5 @@
-//! Tests of the spline map against the reference test vectors (VALIDATION.md §3), analytic
-//! cases and finite differences.
+//! Tests of the spline map against the reference test vectors (docs/design/VALIDATION.md §3),
+//! analytic cases and finite differences.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -44,10 +44,10 @@ fn max_abs_diff3(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
 }
 
 /// Control points, `curves_with_cp` and the expanded per-curve intermediates of both models.
-/// VALIDATION.md §3 demands exact control points and ≤ 1e-12 absolute on the intermediates.
-/// Control points are bit-identical for dome02; for shell02 two coordinates (of 1248) differ
-/// by 1 ulp, presumably because the reference's chord norm uses a fused/BLAS dot product, so
-/// the assertion allows 1 ulp (relative 2.2e-16) per coordinate.
+/// docs/design/VALIDATION.md §3 demands exact control points and ≤ 1e-12 absolute on the
+/// intermediates. Control points are bit-identical for dome02; for shell02 two coordinates (of
+/// 1248) differ by 1 ulp, presumably because the reference's chord norm uses a fused/BLAS dot
+/// product, so the assertion allows 1 ulp (relative 2.2e-16) per coordinate.
 #[test]
 fn reference_intermediates_match_test_vectors() {
     for model in ["dome02", "shell02"] {
@@ -123,8 +123,8 @@ fn reference_intermediates_match_test_vectors() {
 }
 
 /// All design parameters against the test vectors and against `derived.design_parameters` of
-/// `flat_initial` (VALIDATION.md §3: ≤ 1e-12 absolute). The relative error is measured per
-/// block (curvatures, lengths) against the block's largest magnitude, ≤ 1e-10: a per-entry
+/// `flat_initial` (docs/design/VALIDATION.md §3: ≤ 1e-12 absolute). The relative error is measured
+/// per block (curvatures, lengths) against the block's largest magnitude, ≤ 1e-10: a per-entry
 /// relative error is meaningless for curvatures that cross zero.
 #[test]
 fn design_parameters_match_reference() {
@@ -290,11 +290,11 @@ fn curvature_sign_and_total_turning() {
 }
 
 /// The dual-number path gives bit-identical values to the f64 path (same operations), and the
-/// Jacobian matches central finite differences (step 1e-6, as VALIDATION.md §3) for every
-/// column of both models. Tolerance: per column, ‖J_col − FD_col‖₂ ≤ 1e-6·‖FD_col‖₂ + 1e-9·√rows.
-/// At h = 1e-6 the FD error is round-off dominated (≈ ε·|p|/h, lengths are ~5–40): a step sweep
-/// gave max column-relative errors 6.4e-6 / 7.2e-7 / 6.5e-8 / 6.7e-9 / 1.7e-9 / 1.5e-7 for
-/// h = 1e-8 … 1e-3 on dome02 (shell02: 1.1e-5 … 1.1e-8 at 1e-5, then truncation grows), the
+/// Jacobian matches central finite differences (step 1e-6, as docs/design/VALIDATION.md §3) for
+/// every column of both models. Tolerance: per column, ‖J_col − FD_col‖₂ ≤ 1e-6·‖FD_col‖₂ +
+/// 1e-9·√rows. At h = 1e-6 the FD error is round-off dominated (≈ ε·|p|/h, lengths are ~5–40): a
+/// step sweep gave max column-relative errors 6.4e-6 / 7.2e-7 / 6.5e-8 / 6.7e-9 / 1.7e-9 / 1.5e-7
+/// for h = 1e-8 … 1e-3 on dome02 (shell02: 1.1e-5 … 1.1e-8 at 1e-5, then truncation grows), the
 /// V shape of a correct derivative. The absolute floor covers columns with tiny derivatives.
 #[test]
 fn jacobian_matches_central_differences() {

@@ -1,5 +1,5 @@
 use super::*;
-use crate::import::linkage::read_reference_linkage;
+use crate::import::linkage::{read_reference_linkage, ReferenceLinkage};
 
 pub(crate) fn load(model: &str, state: &str) -> (ReferenceLinkage, Linkage) {
     let p = format!(
@@ -7,7 +7,7 @@ pub(crate) fn load(model: &str, state: &str) -> (ReferenceLinkage, Linkage) {
         env!("CARGO_MANIFEST_DIR")
     );
     let r = read_reference_linkage(std::path::Path::new(&p)).unwrap();
-    let l = Linkage::from_reference(&r).unwrap();
+    let l = r.to_linkage().unwrap();
     (r, l)
 }
 
@@ -27,8 +27,8 @@ impl Lcg {
 }
 
 /// Terminal vertices and angles regenerated from the joints equal the stored deformed state
-/// (VALIDATION.md §4: achieved 1.4e-14 on dome02). Coordinates are O(50), so 1e-12 absolute is
-/// ~2e-14 relative; the DOF vector equals the stored one exactly.
+/// (docs/design/VALIDATION.md §4: achieved 1.4e-14 on dome02). Coordinates are O(50), so 1e-12
+/// absolute is ~2e-14 relative; the DOF vector equals the stored one exactly.
 fn check_terminals(model: &str, state: &str) {
     let (r, l) = load(model, state);
     let mut max_x = 0.0f64;
@@ -68,8 +68,8 @@ fn check_energy(model: &str, state: &str) {
         "{model}/{state}: stretch {:e} bend {:e} twist {:e} barrier {:e} total {:.16e} (ref {:.16e})",
         e.stretch, e.bend, e.twist, e.barrier, e.total(), want.total
     );
-    // VALIDATION.md §4: energies to 1e-10 relative. Parts are compared relative to the total,
-    // because the flat stretching/bending parts are tiny sums of cancelling round-off.
+    // docs/design/VALIDATION.md §4: energies to 1e-10 relative. Parts are compared relative to the
+    // total, because the flat stretching/bending parts are tiny sums of cancelling round-off.
     let tol = 1e-10 * want.total.abs();
     for (name, ours, theirs) in [
         ("stretch", e.stretch, want.stretch),
@@ -163,7 +163,7 @@ fn gradient_matches_finite_differences() {
 
 /// Hessian at the updated source vs central differences of the full gradient (no source
 /// update inside the difference). Same step reasoning; 1e-5 relative to the largest entry of
-/// the compared columns, as in VALIDATION.md §5.
+/// the compared columns, as in docs/design/VALIDATION.md §5.
 #[test]
 fn hessian_matches_finite_differences_of_the_gradient() {
     let (_, mut l) = load("dome02", "deployed_initial");
@@ -201,7 +201,7 @@ fn hessian_matches_finite_differences_of_the_gradient() {
 }
 
 /// Rigid motions leave the energy unchanged and rotate position gradients (10⁻¹² relative,
-/// VALIDATION.md §5; round-off of sums of O(10³) terms stays well below).
+/// docs/design/VALIDATION.md §5; round-off of sums of O(10³) terms stays well below).
 #[test]
 fn rigid_motion_invariance() {
     let (_, mut l) = load("dome02", "deployed_initial");
@@ -269,7 +269,7 @@ fn assembly_is_thread_count_independent() {
 }
 
 /// Lumped mass metric: a uniform translation velocity v gives vᵀMv = (Σ ρ ē A)|v|²
-/// (VALIDATION.md §5), in linkage variables.
+/// (docs/design/VALIDATION.md §5), in linkage variables.
 #[test]
 fn mass_metric_translation() {
     let (_, mut l) = load("dome02", "deployed_initial");

@@ -1,6 +1,6 @@
 //! Test-support oracle: second-order forward-mode AD (hyper-dual numbers) of the *full*
-//! path-dependent stencil energy (MATH.md §2.8): reference directors `P_{ts}^{t}(us)` of the
-//! current tangents, reference twist from the transported director and `atan2`, unwrapped
+//! path-dependent stencil energy (docs/design/MATH.md §2.8): reference directors `P_{ts}^{t}(us)`
+//! of the current tangents, reference twist from the transported director and `atan2`, unwrapped
 //! against the source twist. Independent of the analytic formulas of `energy.rs`/`hessian.rs`.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};

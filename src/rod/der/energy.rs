@@ -1,4 +1,4 @@
-//! Energies and exact gradients of the DER, organised per stencil (MATH.md §2.5–§2.7).
+//! Energies and exact gradients of the DER, organised per stencil (docs/design/MATH.md §2.5–§2.7).
 //!
 //! A bending/twisting stencil at interior vertex `i` is first evaluated in *edge variables*
 //! `(e_a, e_b, θ_a, θ_b)` with `a = i−1`, `b = i` (8 scalars), then mapped to the 11 vertex

@@ -6,17 +6,19 @@ use nalgebra::{Matrix3, Vector3};
 type V3 = Vector3<f64>;
 
 /// Below this value of `1 + a·b` the two tangents are treated as antiparallel, where the minimal
-/// rotation is undefined; the transport then falls back to the identity (MATH.md §2.2, ref).
+/// rotation is undefined; the transport then falls back to the identity (docs/design/MATH.md §2.2,
+/// ref).
 pub const ANTIPARALLEL_EPS: f64 = 1e-14;
 
-/// Rest polylines whose z-extent is below this are "planar" and get `d2 = +ẑ` (MATH.md §2.3).
+/// Rest polylines whose z-extent is below this are "planar" and get `d2 = +ẑ` (docs/design/MATH.md
+/// §2.3).
 pub const PLANAR_Z_EXTENT: f64 = 1e-12;
 
 /// Parallel transport `P_a^b(v)` of `v` from unit tangent `a` to unit tangent `b` (minimal rotation).
 ///
 /// Returns `v` unchanged when `a == b` exactly, so that a state restored bit for bit reproduces
 /// its frames bit for bit, and for (numerically) antiparallel tangents where the rotation is
-/// singular (MATH.md §2.2, pitfall 13).
+/// singular (docs/design/MATH.md §2.2, pitfall 13).
 #[inline]
 pub fn parallel_transport(a: &V3, b: &V3, v: &V3) -> V3 {
     if a == b {
@@ -36,8 +38,8 @@ pub fn curvature_binormal(a: &V3, b: &V3) -> V3 {
     a.cross(b) * (2.0 / (1.0 + a.dot(b)))
 }
 
-/// Reference twist at an interior vertex (MATH.md §2.4): signed angle about `t_b` from the
-/// spatially transported `P_{t_a}^{t_b}(u_a)` to `u_b`, taken as the 2π-representative closest
+/// Reference twist at an interior vertex (docs/design/MATH.md §2.4): signed angle about `t_b` from
+/// the spatially transported `P_{t_a}^{t_b}(u_a)` to `u_b`, taken as the 2π-representative closest
 /// to the source reference twist `source_twist` (so it stays continuous through whole turns).
 #[inline]
 pub fn reference_twist(t_a: &V3, u_a: &V3, t_b: &V3, u_b: &V3, source_twist: f64) -> f64 {
@@ -75,9 +77,9 @@ pub fn skew(v: &V3) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
-/// Rest directors `(u_j, v_j)` of a rest polyline (MATH.md §2.3): `v_0 = ẑ` for a planar polyline,
-/// otherwise `u_0` from the longer of `t^0×x̂`, `t^0×ŷ`; then spatially transported along the rod.
-/// Returns `None` if an edge has zero length or the data are not finite.
+/// Rest directors `(u_j, v_j)` of a rest polyline (docs/design/MATH.md §2.3): `v_0 = ẑ` for a
+/// planar polyline, otherwise `u_0` from the longer of `t^0×x̂`, `t^0×ŷ`; then spatially
+/// transported along the rod. Returns `None` if an edge has zero length or the data are not finite.
 pub fn rest_directors(points: &[V3]) -> Option<(Vec<V3>, Vec<V3>)> {
     let ne = points.len().checked_sub(1)?;
     if ne == 0 {
@@ -141,8 +143,8 @@ mod tests {
         assert_eq!(parallel_transport(&a, &(-a), &v), v);
     }
 
-    /// Planar rest directors are `v = ẑ`, `u = ẑ × t` on every edge (MATH.md §2.3), exactly up
-    /// to round-off of the transport (1e-14).
+    /// Planar rest directors are `v = ẑ`, `u = ẑ × t` on every edge (docs/design/MATH.md §2.3),
+    /// exactly up to round-off of the transport (1e-14).
     #[test]
     fn planar_rest_directors_are_z_up() {
         let pts: Vec<V3> = (0..6)

@@ -1,4 +1,4 @@
-//! Source-frame Hessian of the DER (MATH.md §2.8) and the sinks it is scattered into.
+//! Source-frame Hessian of the DER (docs/design/MATH.md §2.8) and the sinks it is scattered into.
 //!
 //! Per bending/twisting stencil the Hessian is `Σ f''·∇q∇qᵀ + f'·∇²q` over the intermediate
 //! quantities `q` = corner curvatures `κ_k^{(c)}` and twist `m`. The second derivatives used here
@@ -229,7 +229,8 @@ impl ElasticRod {
     }
 
     /// Scatter the full Hessian (both triangles, fixed entry set) into `sink`. Exact only at the
-    /// source frame, i.e. right after [`ElasticRod::update_source_frame`] (MATH.md §2.10 rule 2).
+    /// source frame, i.e. right after [`ElasticRod::update_source_frame`] (docs/design/MATH.md
+    /// §2.10 rule 2).
     pub fn hessian_into<S: HessianSink + ?Sized>(&self, sink: &mut S) {
         for j in 0..self.num_edges() {
             let s = self.stretch_stencil(j, true);

@@ -1,6 +1,6 @@
-//! Discrete elastic rod (DER) with a curved rest state (MATH.md §2): a centreline polyline plus
-//! one material angle per edge, a time-parallel reference frame with a hidden source frame,
-//! stretching / bending (Bergou 2008 per-corner by default, Bergou 2010 optional) / twisting
+//! Discrete elastic rod (DER) with a curved rest state (docs/design/MATH.md §2): a centreline
+//! polyline plus one material angle per edge, a time-parallel reference frame with a hidden source
+//! frame, stretching / bending (Bergou 2008 per-corner by default, Bergou 2010 optional) / twisting
 //! energies with analytic gradient, source-frame Hessian, rest-quantity derivatives and the
 //! lumped mass matrix.
 //!
@@ -11,7 +11,7 @@
 //! stencil can be evaluated independently (in parallel) by a caller such as the linkage.
 
 // The stencil code indexes corners `c`, components `k` and local DOFs exactly as the formulas
-// of MATH.md §2 do; iterator rewrites would obscure that correspondence.
+// of docs/design/MATH.md §2 do; iterator rewrites would obscure that correspondence.
 #![allow(clippy::needless_range_loop)]
 
 mod energy;
@@ -58,7 +58,7 @@ pub enum DerError {
     NonFinite(&'static str),
 }
 
-/// Which discrete bending energy to use (MATH.md §2.6).
+/// Which discrete bending energy to use (docs/design/MATH.md §2.6).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum BendingModel {
     /// Per-corner material curvatures, each weighted by its edge's rest length (reference default).
@@ -85,7 +85,8 @@ pub struct RodMaterial {
 pub enum Stiffness<'a> {
     /// The same material everywhere.
     Homogeneous(RodMaterial),
-    /// One material per edge; vertex values are the rest-length-weighted means (MATH.md §2.6).
+    /// One material per edge; vertex values are the rest-length-weighted means (docs/design/MATH.md
+    /// §2.6).
     PerEdge(&'a [RodMaterial]),
 }
 
@@ -380,7 +381,7 @@ impl ElasticRod {
         (&self.src_t, &self.src_u, &self.src_v, &self.src_twist)
     }
 
-    /// Restore a saved source frame (MATH.md §2.10 rule 4); caches are refreshed.
+    /// Restore a saved source frame (docs/design/MATH.md §2.10 rule 4); caches are refreshed.
     pub fn set_source_frame(
         &mut self,
         tangents: &[V3],
@@ -530,8 +531,8 @@ impl ElasticRod {
     }
 
     /// Copy the current tangents, reference directors, angles and reference twists into the
-    /// source frame (MATH.md §2.3). Value and gradient at the current point are unchanged; the
-    /// Hessian of `hessian_into` is exact only right after this call.
+    /// source frame (docs/design/MATH.md §2.3). Value and gradient at the current point are
+    /// unchanged; the Hessian of `hessian_into` is exact only right after this call.
     pub fn update_source_frame(&mut self) {
         self.src_t.copy_from_slice(&self.tan);
         self.src_u.copy_from_slice(&self.ref_u);

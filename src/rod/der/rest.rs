@@ -1,5 +1,5 @@
-//! Derivatives with respect to the rest quantities used as design parameters (MATH.md §2.7):
-//! the rest lengths `ē_j` and the first rest-curvature components `κ̄1_i`.
+//! Derivatives with respect to the rest quantities used as design parameters (docs/design/MATH.md
+//! §2.7): the rest lengths `ē_j` and the first rest-curvature components `κ̄1_i`.
 //!
 //! Rest-parameter layout `p = [ē_0, …, ē_{ne−1}, κ̄1_1, …, κ̄1_{nv−2}]` (`ne + nv − 2` values).
 //! Stiffnesses are treated as constants (with per-edge materials their vertex means depend on

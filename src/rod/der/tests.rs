@@ -1,5 +1,5 @@
 //! Tests of the DER: finite differences, AD oracle, invariants and analytic cases
-//! (VALIDATION.md §1 V2, V12, §5).
+//! (docs/design/VALIDATION.md §1 V2, V12, §5).
 
 use nalgebra::{Matrix3, Rotation3, Unit, Vector2, Vector3};
 
@@ -298,8 +298,9 @@ fn rest_state_has_zero_energy_and_gradient() {
             ("helix, rotated sections", &helix, vec![0.7; nv - 1]),
         ];
         // With rest angles that differ between the two edges of a curved corner, the two corner
-        // curvatures differ by a rotation, and Bergou 2008's single shared κ̄_i (MATH.md §2.5)
-        // cannot match both; the vertex-averaged Bergou 2010 energy is exactly zero there.
+        // curvatures differ by a rotation, and Bergou 2008's single shared κ̄_i
+        // (docs/design/MATH.md §2.5) cannot match both; the vertex-averaged Bergou 2010 energy is
+        // exactly zero there.
         if model == BendingModel::Bergou2010 {
             cases.push(("twisted helix", &helix, twist.clone()));
         }

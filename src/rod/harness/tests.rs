@@ -1,5 +1,6 @@
-//! Analytic single-rod validation (VALIDATION.md §1) on the Newton solver, plus exactness checks
-//! of the harness's own derivatives. Every test prints what it measured (`--nocapture`).
+//! Analytic single-rod validation (docs/design/VALIDATION.md §1) on the Newton solver, plus
+//! exactness checks of the harness's own derivatives. Every test prints what it measured
+//! (`--nocapture`).
 
 use std::f64::consts::PI;
 
@@ -10,7 +11,7 @@ use crate::rod::der::{RodMaterial, Stiffness};
 
 type V3 = Vector3<f64>;
 
-/// `k_s = 10⁸·B/L²`: stretching effectively rigid (VALIDATION.md §1).
+/// `k_s = 10⁸·B/L²`: stretching effectively rigid (docs/design/VALIDATION.md §1).
 const KS_FACTOR: f64 = 1e8;
 
 fn material(b1: f64, b2: f64, c: f64, ks: f64) -> RodMaterial {
@@ -211,12 +212,12 @@ fn v1_rod(n: usize) -> RodHarness {
     h
 }
 
-/// V1 table (VALIDATION.md): φ, tip and bending energy for m = π/2, π, 2π and N = 20, 50,
-/// against the discrete-exact solution at 1e-10 (the table's printed digits at their own
+/// V1 table (docs/design/VALIDATION.md): φ, tip and bending energy for m = π/2, π, 2π and N = 20,
+/// 50, against the discrete-exact solution at 1e-10 (the table's printed digits at their own
 /// precision). Convention A (vertices 0, 1 and θ₀ fixed, first edge along +x), B = L = 1.
 #[test]
 fn v1_end_moment_discrete_exact() {
-    // (m, N, φ, tip x, tip y, bending energy) — VALIDATION.md §1 V1.
+    // (m, N, φ, tip x, tip y, bending energy) — docs/design/VALIDATION.md §1 V1.
     let table = [
         (
             0.5 * PI,
@@ -303,7 +304,7 @@ fn v1_end_moment_discrete_exact() {
 }
 
 /// V1 at m = 2π: the vertices lie on a circle of radius `R_N = l/(2 sin(φ/2))` with
-/// `R_N/R − 1` = 3.55·10⁻² (N = 20), 5.88·10⁻³ (50) (VALIDATION.md), second order.
+/// `R_N/R − 1` = 3.55·10⁻² (N = 20), 5.88·10⁻³ (50) (docs/design/VALIDATION.md), second order.
 #[test]
 fn v1_ring_radius() {
     for (n, expected) in [(20usize, 3.55e-2), (50, 5.88e-3)] {
@@ -522,7 +523,7 @@ fn tip_quantities(h: &RodHarness) -> [f64; 3] {
     [1.0 - t.x, t.y, edge_angle(h, ne - 1)]
 }
 
-/// V4 elastica values (VALIDATION.md §1): a → ((L − x)/L, y/L, tip angle).
+/// V4 elastica values (docs/design/VALIDATION.md §1): a → ((L − x)/L, y/L, tip angle).
 const ELASTICA: [(f64, [f64; 3]); 4] = [
     (1.0, [0.05643324, 0.30172077, 0.46135195]),
     (2.0, [0.16064172, 0.49345748, 0.78174983]),
@@ -578,9 +579,9 @@ fn v4_acceptance_a1_n50() {
 
 /// V4 convergence table for conventions A and C, N = 10, 20, 40, 80, a = 1, 2, 5, 10.
 ///
-/// Checks (VALIDATION.md §1 V4, §1.0): convention C within 2e-3 relative at N = 20 and 5e-4 at
-/// N = 40 for all three quantities (bounds ×a/2 for a > 2), observed order ≈ 2; convention A at a = 1:
-/// tip-deflection error within 10 % of the predicted −1.32/N, observed order ≈ 1.
+/// Checks (docs/design/VALIDATION.md §1 V4, §1.0): convention C within 2e-3 relative at N = 20 and
+/// 5e-4 at N = 40 for all three quantities (bounds ×a/2 for a > 2), observed order ≈ 2; convention
+/// A at a = 1: tip-deflection error within 10 % of the predicted −1.32/N, observed order ≈ 1.
 #[test]
 fn v4_elastica_convergence() {
     let ns = [10usize, 20, 40, 80];

@@ -7,7 +7,7 @@
 //! inserted, unless they encroach a segment, in which case that segment is split instead. The
 //! result is a Delaunay mesh whose edges contain the polygon edges, graded from fine boundary
 //! detail to the area bound in the interior (the reference uses the mesher "Triangle" with the
-//! same two criteria, MATH.md §3.2).
+//! same two criteria, docs/design/MATH.md §3.2).
 //!
 //! Everything is deterministic: points are inserted in a fixed order and hash maps are only used
 //! for lookups, never iterated.

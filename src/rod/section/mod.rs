@@ -1,4 +1,4 @@
-//! Rod cross-sections (MATH.md §3.1–§3.4): shapes, preprocessing into a centred,
+//! Rod cross-sections (docs/design/MATH.md §3.1–§3.4): shapes, preprocessing into a centred,
 //! principal-aligned polygon, exact area and inertia, a quality triangle mesh, and the
 //! Saint-Venant torsion constant with the unit-twist shear field from a P2 FEM.
 //!
@@ -44,7 +44,7 @@ pub enum SectionError {
     Torsion(#[from] TorsionError),
 }
 
-/// Cross-section shapes (MATH.md §3.1).
+/// Cross-section shapes (docs/design/MATH.md §3.1).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum SectionShape {
@@ -157,7 +157,7 @@ impl SectionShape {
     }
 }
 
-/// Which principal axis becomes `d1` (MATH.md §3.2).
+/// Which principal axis becomes `d1` (docs/design/MATH.md §3.2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum StiffAxis {
     /// Default: the long axis (eigenvector of the smaller inertia eigenvalue) is `d1`.
@@ -253,7 +253,7 @@ fn smaller_eigenvector(a: f64, b: f64, c: f64) -> V2 {
 }
 
 impl SectionAnalysis {
-    /// Runs the whole preprocessing and torsion analysis (MATH.md §3.2–§3.4).
+    /// Runs the whole preprocessing and torsion analysis (docs/design/MATH.md §3.2–§3.4).
     pub fn new(shape: &SectionShape, opts: &SectionOptions) -> Result<Self, SectionError> {
         Self::with_max_area(shape, opts, None)
     }
@@ -323,7 +323,7 @@ impl SectionAnalysis {
     }
 
     /// Boundary vertices of the mesh in (d1, d2) coordinates, in counter-clockwise order — the
-    /// stress sample points of MATH.md §10.
+    /// stress sample points of docs/design/MATH.md §10.
     pub fn boundary_points(&self) -> Vec<V2> {
         self.mesh
             .boundary

@@ -1,4 +1,4 @@
-//! Section tests against VALIDATION.md §2 and analytic formulas.
+//! Section tests against docs/design/VALIDATION.md §2 and analytic formulas.
 
 use super::*;
 use std::f64::consts::PI;
@@ -45,7 +45,8 @@ fn rect(w: f64, t: f64) -> SectionShape {
 
 #[test]
 fn series_formula_matches_validation_table() {
-    // VALIDATION.md §2 quotes the series to 10 digits; 1e-9 relative checks our summation.
+    // docs/design/VALIDATION.md §2 quotes the series to 10 digits; 1e-9 relative checks our
+    // summation.
     for (w, t, j) in [
         (1.0, 0.2, 1.812637582 / 777.78),
         (0.3, 0.2, 0.365419990 / 777.78),
@@ -67,7 +68,8 @@ fn series_formula_matches_validation_table() {
 #[test]
 fn reference_rectangles() {
     let g = E / (2.0 * 1.35);
-    // (w, t, A, B1, B2, stored FEM GJ, stored τ_c) — VALIDATION.md §2 and the reference files.
+    // (w, t, A, B1, B2, stored FEM GJ, stored τ_c) — docs/design/VALIDATION.md §2 and the reference
+    // files.
     let cases = [
         (
             1.0,
@@ -117,7 +119,8 @@ fn reference_rectangles() {
         assert!((p.height - t).abs() < 1e-12 * t);
         let gj = g * s.torsion.j;
         let gj_series = g * rect_series_j(w, t);
-        // VALIDATION.md §2: 5e-5 relative against both the series and the stored FEM value.
+        // docs/design/VALIDATION.md §2: 5e-5 relative against both the series and the stored FEM
+        // value.
         let e_series = (gj - gj_series).abs() / gj_series;
         let e_ref = (gj - gj_ref).abs() / gj_ref;
         eprintln!(
@@ -130,8 +133,8 @@ fn reference_rectangles() {
         );
         assert!(e_series < 5e-5);
         assert!(e_ref < 5e-5);
-        // τ_c: 1% (vertex averaging of a discontinuous P2 gradient, VALIDATION.md §2), against
-        // the stored value and the analytic maximum shear.
+        // τ_c: 1% (vertex averaging of a discontinuous P2 gradient, docs/design/VALIDATION.md §2),
+        // against the stored value and the analytic maximum shear.
         let tc = g * s.torsion.max_vertex_shear;
         assert!(
             (tc - tc_ref).abs() < 0.01 * tc_ref,
@@ -160,8 +163,8 @@ fn ellipse_against_closed_forms() {
     let ixx = area * a * a / 4.0;
     let iyy = area * b * b / 4.0;
     let j = PI * a.powi(3) * b.powi(3) / (a * a + b * b);
-    // VALIDATION.md §2: 1e-4 relative; the 1000-gon is inscribed, so its area is short by
-    // ≈ (2π/1000)²/6 ≈ 7e-6 relative and J by a few times that.
+    // docs/design/VALIDATION.md §2: 1e-4 relative; the 1000-gon is inscribed, so its area is short
+    // by ≈ (2π/1000)²/6 ≈ 7e-6 relative and J by a few times that.
     let rel = |x: f64, y: f64| (x - y).abs() / y;
     eprintln!(
         "ellipse: A {:.3e} Ixx {:.3e} Iyy {:.3e} J {:.9} (exact {j:.9}, rel {:.2e}), nodes {}",

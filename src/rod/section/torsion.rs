@@ -1,4 +1,4 @@
-//! Saint-Venant torsion by quadratic (P2) finite elements (MATH.md §3.4).
+//! Saint-Venant torsion by quadratic (P2) finite elements (docs/design/MATH.md §3.4).
 //!
 //! Warping function ψ: Δψ = 0 in Ω, ∂ψ/∂n = (y, −x)·n on ∂Ω. Weak form, using
 //! `∫_{∂Ω} ((y, −x)·n) φ ds = ∫_Ω (y, −x)·∇φ dA` (the field (y, −x) is divergence free):

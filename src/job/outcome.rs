@@ -1,0 +1,307 @@
+//! Typed outcomes of a job: what failed (invalid input, a stage with its step, solver status
+//! and residual, or file I/O), with the error sources kept, so that the batch summary and
+//! `status.json` can say more than a message.
+
+use std::error::Error as StdError;
+use std::fmt;
+
+use serde::Serialize;
+use thiserror::Error;
+
+use super::error::JobError;
+use crate::export::ExportError;
+use crate::geom::bspline::BSplineError;
+use crate::geom::mesh::MeshError;
+use crate::geom::network::NetworkError;
+use crate::import::ImportError;
+use crate::linkage::model::LinkageError;
+use crate::rod::material::MaterialError;
+use crate::stages::cut::CutError;
+use crate::stages::deploy::DeployError;
+
+/// The stages of a job, in pipeline order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    Layout,
+    Material,
+    Surface,
+    /// Building the linkage from the layout (and its clean rest state).
+    Linkage,
+    /// The flat equilibrium the flat-state outputs are evaluated on.
+    FlatEquilibrium,
+    Deploy,
+    Cut,
+    Stress,
+    Meshes,
+    Plots,
+    Report,
+}
+
+impl Stage {
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Layout => "layout",
+            Stage::Material => "material",
+            Stage::Surface => "surface",
+            Stage::Linkage => "linkage",
+            Stage::FlatEquilibrium => "flat equilibrium",
+            Stage::Deploy => "deploy",
+            Stage::Cut => "cut",
+            Stage::Stress => "stress",
+            Stage::Meshes => "meshes",
+            Stage::Plots => "plots",
+            Stage::Report => "report",
+        }
+    }
+}
+
+/// The error a stage ended with, by the layer it came from.
+#[derive(Debug, Error)]
+pub enum StageError {
+    #[error(transparent)]
+    Import(#[from] ImportError),
+    #[error(transparent)]
+    Network(#[from] NetworkError),
+    #[error(transparent)]
+    Generator(#[from] crate::geom::layout::LayoutError),
+    #[error(transparent)]
+    Layout(#[from] crate::stages::layout::LayoutError),
+    #[error(transparent)]
+    Material(#[from] MaterialError),
+    #[error(transparent)]
+    Surface(#[from] BSplineError),
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    #[error(transparent)]
+    Linkage(#[from] LinkageError),
+    #[error(transparent)]
+    Deploy(#[from] DeployError),
+    #[error(transparent)]
+    Cut(#[from] CutError),
+    #[error(transparent)]
+    Export(#[from] ExportError),
+    /// A condition the pipeline itself checks (e.g. a layout source without a material).
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// Why a job did not produce results.
+#[derive(Debug)]
+pub enum JobFailure {
+    /// The job file does not parse or validate; nothing ran.
+    InvalidInput(JobError),
+    /// A stage failed. `context` names the job file and, where there is one, the key.
+    StageFailed {
+        stage: Stage,
+        context: Option<String>,
+        source: StageError,
+    },
+    /// Reading or writing a file failed.
+    Io {
+        context: String,
+        source: std::io::Error,
+    },
+}
+
+impl From<JobError> for JobFailure {
+    fn from(e: JobError) -> Self {
+        JobFailure::InvalidInput(e)
+    }
+}
+
+impl fmt::Display for JobFailure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            JobFailure::InvalidInput(e) => e.fmt(f),
+            JobFailure::StageFailed {
+                context: Some(c), ..
+            } => f.write_str(c),
+            JobFailure::StageFailed {
+                context: None,
+                source,
+                ..
+            } => source.fmt(f),
+            JobFailure::Io { context, .. } => f.write_str(context),
+        }
+    }
+}
+
+impl StdError for JobFailure {
+    fn source(&self) -> Option<&(dyn StdError + 'static)> {
+        match self {
+            JobFailure::InvalidInput(_) => None,
+            JobFailure::StageFailed {
+                context: Some(_),
+                source,
+                ..
+            } => Some(source),
+            // Without a context the stage error is this error's own text; go on below it.
+            JobFailure::StageFailed {
+                context: None,
+                source,
+                ..
+            } => source.source(),
+            JobFailure::Io { source, .. } => Some(source),
+        }
+    }
+}
+
+/// A Newton solve that ended a stage: where, how and how far from equilibrium.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SolverFailure {
+    /// Continuation step (0 = the flat pre-solve; steps + 1 = the final solve).
+    pub step: usize,
+    pub steps: usize,
+    pub status: String,
+    /// `‖g_free‖₂` when the solver stopped.
+    pub residual: f64,
+}
+
+impl JobFailure {
+    pub fn stage(stage: Stage, context: impl Into<String>, source: impl Into<StageError>) -> Self {
+        JobFailure::StageFailed {
+            stage,
+            context: Some(context.into()),
+            source: source.into(),
+        }
+    }
+
+    /// A stage failure whose source error already names what failed.
+    pub fn stage_bare(stage: Stage, source: impl Into<StageError>) -> Self {
+        JobFailure::StageFailed {
+            stage,
+            context: None,
+            source: source.into(),
+        }
+    }
+
+    pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
+        JobFailure::Io {
+            context: context.into(),
+            source,
+        }
+    }
+
+    /// `"invalid_input"`, `"stage_failed"` or `"io"`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            JobFailure::InvalidInput(_) => "invalid_input",
+            JobFailure::StageFailed { .. } => "stage_failed",
+            JobFailure::Io { .. } => "io",
+        }
+    }
+
+    pub fn failed_stage(&self) -> Option<Stage> {
+        match self {
+            JobFailure::StageFailed { stage, .. } => Some(*stage),
+            _ => None,
+        }
+    }
+
+    /// The Newton solve that failed, when a solver ended the stage.
+    pub fn solver_failure(&self) -> Option<SolverFailure> {
+        match self {
+            JobFailure::StageFailed {
+                source:
+                    StageError::Deploy(DeployError::StepFailed {
+                        step,
+                        steps,
+                        status,
+                        residual,
+                    }),
+                ..
+            } => Some(SolverFailure {
+                step: *step,
+                steps: *steps,
+                status: format!("{status:?}"),
+                residual: *residual,
+            }),
+            _ => None,
+        }
+    }
+
+    /// The whole message on one line: this error and every source below it, joined by `: `.
+    pub fn report(&self) -> String {
+        let mut text = self.to_string();
+        let mut next = self.source();
+        while let Some(e) = next {
+            text.push_str(": ");
+            text.push_str(&e.to_string());
+            next = e.source();
+        }
+        text
+    }
+}
+
+/// Attaches the failing stage (and a context naming the job file and key) to a stage error.
+pub trait InStage<T> {
+    fn in_stage(self, stage: Stage, context: impl FnOnce() -> String) -> Result<T, JobFailure>;
+    fn in_stage_bare(self, stage: Stage) -> Result<T, JobFailure>;
+}
+
+impl<T, E: Into<StageError>> InStage<T> for Result<T, E> {
+    fn in_stage(self, stage: Stage, context: impl FnOnce() -> String) -> Result<T, JobFailure> {
+        self.map_err(|e| JobFailure::stage(stage, context(), e))
+    }
+
+    fn in_stage_bare(self, stage: Stage) -> Result<T, JobFailure> {
+        self.map_err(|e| JobFailure::stage_bare(stage, e))
+    }
+}
+
+/// Attaches a context to a file-system error.
+pub trait IoContext<T> {
+    fn io_context(self, context: impl FnOnce() -> String) -> Result<T, JobFailure>;
+}
+
+impl<T> IoContext<T> for std::io::Result<T> {
+    fn io_context(self, context: impl FnOnce() -> String) -> Result<T, JobFailure> {
+        self.map_err(|e| JobFailure::io(context(), e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::NewtonStatus;
+
+    #[test]
+    fn report_joins_the_context_and_every_source() {
+        let f = JobFailure::stage(
+            Stage::Deploy,
+            "job.toml: key `deploy`",
+            DeployError::StepFailed {
+                step: 3,
+                steps: 30,
+                status: NewtonStatus::IterationLimit,
+                residual: 1.5e-2,
+            },
+        );
+        assert_eq!(
+            f.report(),
+            "job.toml: key `deploy`: deployment failed at step 3 of 30: Newton ended with IterationLimit, free-gradient norm 1.500e-2"
+        );
+        assert_eq!(f.kind(), "stage_failed");
+        assert_eq!(f.failed_stage(), Some(Stage::Deploy));
+        let s = f.solver_failure().unwrap();
+        assert_eq!(
+            (s.step, s.steps, s.status.as_str()),
+            (3, 30, "IterationLimit")
+        );
+        assert_eq!(s.residual, 1.5e-2);
+    }
+
+    #[test]
+    fn a_bare_stage_error_is_not_repeated() {
+        let f = JobFailure::stage_bare(Stage::Layout, StageError::Invalid("no layout".into()));
+        assert_eq!(f.report(), "no layout");
+        let io = JobFailure::io(
+            "cannot write results/x/a.json",
+            std::io::Error::other("disk full"),
+        );
+        assert_eq!(io.report(), "cannot write results/x/a.json: disk full");
+        assert_eq!(io.kind(), "io");
+        assert!(io.solver_failure().is_none());
+    }
+}

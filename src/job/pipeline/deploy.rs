@@ -1,0 +1,167 @@
+//! The deploy stage at the job edge: stage options from `[deploy]`, the continuation with
+//! progress, `deployed.json`, `deployment.csv`, and the deployed state's target deviation.
+
+use std::path::Path;
+
+use crate::export::atomic::write_atomic;
+use crate::export::records::{write_record, DeployedRecord, DEPLOYED_FORMAT};
+use crate::geom::mesh::{ClosestPointTree, TriMesh};
+use crate::job::manifest::{DeploySpec, Job, PredictionMode, RigidMode};
+use crate::job::outcome::{InStage, IoContext, JobFailure, Stage, StageError};
+use crate::job::pipeline::StageObserver;
+use crate::linkage::model::Linkage;
+use crate::solve::continuation::Prediction;
+use crate::stages::deploy::{deploy, DeployOptions, DeployResult, RigidHandling};
+use crate::stages::deviation::{target_deviation, TargetDeviation};
+
+/// The deploy stage's options from the job's `[deploy]` section (reads the target joints).
+fn deploy_options(
+    job: &Job,
+    spec: &DeploySpec,
+    target_mesh: Option<TriMesh>,
+) -> Result<DeployOptions, JobFailure> {
+    let file = job.file.display();
+    let rigid = match spec.rigid {
+        RigidMode::PinCentralJoint => RigidHandling::PinCentralJoint,
+        RigidMode::Attract => {
+            let mesh = target_mesh.ok_or_else(|| {
+                JobFailure::stage_bare(
+                    Stage::Deploy,
+                    StageError::Invalid(format!(
+                        "{file}: key `deploy.rigid`: \"attract\" needs a target surface: add a [surface] section or use a layout file that stores one"
+                    )),
+                )
+            })?;
+            let targets = match &spec.target_joints {
+                Some(path) => {
+                    let t = crate::import::linkage::read_reference_linkage(path)
+                        .in_stage_bare(Stage::Deploy)?;
+                    Some(
+                        t.joints
+                            .iter()
+                            .map(|j| nalgebra::Vector3::new(j.pos[0], j.pos[1], j.pos[2]))
+                            .collect(),
+                    )
+                }
+                None => None,
+            };
+            RigidHandling::Attract {
+                mesh,
+                weight: spec.attraction_weight,
+                targets,
+                joint_weight: spec.joint_weight,
+            }
+        }
+    };
+    Ok(DeployOptions {
+        target_angle: spec.target_angle,
+        steps: spec.steps,
+        rigid,
+        grad_tol: spec.grad_tol,
+        grad_tol_final: spec.grad_tol_final,
+        newton_iters_per_step: spec.newton_iters_per_step,
+        newton_iters_final: spec.newton_iters_final,
+        prediction: match spec.prediction {
+            PredictionMode::FirstOrder => Prediction::FirstOrder,
+            PredictionMode::None => Prediction::None,
+        },
+    })
+}
+
+/// The deploy stage with its outputs (`deployed.json`, `deployment.csv`).
+pub fn run_deploy(
+    job: &Job,
+    spec: &DeploySpec,
+    linkage: Linkage,
+    target_mesh: Option<TriMesh>,
+    dir: &Path,
+    observer: &dyn StageObserver,
+) -> Result<DeployResult, JobFailure> {
+    let opts = deploy_options(job, spec, target_mesh)?;
+    let steps = spec.steps;
+    let result = deploy(linkage, &opts, &mut |r| {
+        let label = if r.step > steps {
+            "deploy: final solve".to_string()
+        } else {
+            format!("deploy: step {}/{steps}", r.step)
+        };
+        observer.stage(&label);
+        tracing::debug!(
+            step = r.step,
+            angle = r.control,
+            energy = r.energy,
+            torque = r.torque,
+            iterations = r.iterations,
+            gradient = r.free_gradient_norm,
+            factorizations = r.factorizations,
+            assembly_ms = r.phase_times_s[0] * 1e3,
+            factor_ms = r.phase_times_s[1] * 1e3,
+            solve_ms = r.phase_times_s[2] * 1e3,
+            line_search_ms = r.phase_times_s[3] * 1e3,
+            norm_estimate_ms = r.phase_times_s[4] * 1e3,
+            wall_ms = r.wall_time_s * 1e3,
+            "continuation step"
+        );
+    })
+    .in_stage(Stage::Deploy, || {
+        format!("{}: key `deploy`", job.file.display())
+    })?;
+    tracing::info!(
+        iterations = result.newton_iterations,
+        wall_time_s = result.wall_time_s,
+        energy = result.elastic_energy.total(),
+        "deployed"
+    );
+    let record = DeployedRecord {
+        format: DEPLOYED_FORMAT,
+        rigid: match spec.rigid {
+            RigidMode::PinCentralJoint => "pin-central-joint",
+            RigidMode::Attract => "attract",
+        },
+        initial_average_angle: result.initial_average_angle,
+        average_angle: result.average_angle,
+        joint_positions: &result.joint_positions,
+        elastic_energy: (&result.elastic_energy).into(),
+        attraction_energy: result.attraction_energy,
+        newton_iterations: result.newton_iterations,
+        flat_presolve_iterations: result.flat_presolve_iterations,
+        flat_energy: result.flat_energy,
+        final_gradient_norm: result.final_gradient_norm,
+        wall_time_s: result.wall_time_s,
+        centerlines: &result.centerlines,
+    };
+    write_record(&dir.join("deployed.json"), &record, job.output.pretty)
+        .in_stage_bare(Stage::Deploy)?;
+    let mut csv = String::from(
+        "step,average_angle,energy,torque,newton_iterations,free_gradient_norm,predicted,halved\n",
+    );
+    for r in &result.steps {
+        csv.push_str(&format!(
+            "{},{:.17e},{:.17e},{:.17e},{},{:.6e},{},{}\n",
+            r.step,
+            r.control,
+            r.energy,
+            r.torque,
+            r.iterations,
+            r.free_gradient_norm,
+            r.predicted,
+            r.halved
+        ));
+    }
+    let path = dir.join("deployment.csv");
+    write_atomic(&path, csv.as_bytes())
+        .io_context(|| format!("cannot write {}", path.display()))?;
+    Ok(result)
+}
+
+/// Distances of the deployed joints and centreline vertices to the target mesh.
+pub fn deployed_deviation(linkage: &Linkage, mesh: &TriMesh) -> Option<TargetDeviation> {
+    let tree = ClosestPointTree::new(mesh.clone());
+    let d = target_deviation(linkage, &tree)?;
+    tracing::info!(
+        mean_percent = d.all_percent.mean,
+        max_percent = d.all_percent.max,
+        "target deviation of the deployed state"
+    );
+    Some(d)
+}

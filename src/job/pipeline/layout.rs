@@ -1,0 +1,181 @@
+//! The layout stage at the job edge: the planar design a job names (a C-shell design file,
+//! inline curves or a generator) through the spline map into the flat design, or a stored
+//! reference linkage.
+
+use crate::design::spline_map::SplineMapOptions;
+use crate::geom::network::{CurveNetwork, NetworkCurve, PlanarDesign};
+use crate::import::linkage::ReferenceLinkage;
+use crate::job::manifest::{Job, LayoutSource};
+use crate::job::outcome::{InStage, JobFailure, Stage, StageError};
+use crate::linkage::flat_design::FlatDesign;
+use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
+
+/// The flat design of a job and, for reference layouts, the stored linkage it came from.
+pub struct LayoutInput {
+    pub flat: FlatDesign,
+    pub reference: Option<ReferenceLinkage>,
+}
+
+/// Builds the planar design of a job whose layout is spline based, with the subdivision and
+/// oversampling factor its design file gives (if any).
+fn planar_design(job: &Job) -> Result<(PlanarDesign, Option<usize>, Option<usize>), JobFailure> {
+    use crate::geom::layout;
+    let icp = |n: usize, k: usize| vec![k; n];
+    Ok(match &job.layout.source {
+        LayoutSource::Reference { path } => {
+            return Err(JobFailure::stage_bare(
+                Stage::Layout,
+                StageError::Invalid(format!(
+                    "{}: a reference linkage carries no spline design",
+                    path.display()
+                )),
+            ))
+        }
+        LayoutSource::CurvesFile { path } => {
+            let file =
+                crate::import::cshell::read_cshell_design(path).in_stage_bare(Stage::Layout)?;
+            (file.design, Some(file.subdivision), Some(file.mult))
+        }
+        LayoutSource::InlineCurves {
+            joints,
+            curves,
+            families,
+            interior_control_points,
+            offsets,
+        } => {
+            let network = CurveNetwork {
+                num_joints: joints.len(),
+                curves: curves
+                    .iter()
+                    .zip(families)
+                    .map(|(c, f)| NetworkCurve {
+                        joints: c.clone(),
+                        family: *f,
+                        interior_control_points: icp(c.len() - 1, *interior_control_points),
+                    })
+                    .collect(),
+            };
+            let mut q: Vec<f64> = joints.iter().flat_map(|p| [p[0], p[1]]).collect();
+            let m = network.num_offsets();
+            match offsets {
+                Some(o) if o.len() != m => {
+                    return Err(JobFailure::stage_bare(
+                        Stage::Layout,
+                        StageError::Invalid(format!(
+                            "{}: key `layout.offsets`: expected {m} offsets (one per interior control point), found {}",
+                            job.file.display(),
+                            o.len()
+                        )),
+                    ))
+                }
+                Some(o) => q.extend_from_slice(o),
+                None => q.extend(std::iter::repeat_n(0.0, m)),
+            }
+            let design = PlanarDesign::new(network, q).in_stage(Stage::Layout, || {
+                format!("{}: key `layout.curves`", job.file.display())
+            })?;
+            (design, None, None)
+        }
+        LayoutSource::Grid {
+            rows,
+            columns,
+            spacing,
+            angle_deg,
+            interior_control_points,
+            mobius,
+        } => {
+            let grid = layout::regular_grid(&layout::RegularGrid {
+                n_u: *rows,
+                n_v: *columns,
+                spacing_u: *spacing,
+                spacing_v: *spacing,
+                angle: angle_deg.to_radians(),
+                interior_control_points: *interior_control_points,
+            })
+            .in_stage_bare(Stage::Layout)?;
+            let design = match mobius {
+                Some(m) => {
+                    let c = |v: [f64; 2]| nalgebra::Complex::new(v[0], v[1]);
+                    let map = layout::MobiusMap::new(c(m.a), c(m.b), c(m.c), c(m.d))
+                        .in_stage_bare(Stage::Layout)?;
+                    layout::mobius_transform(&grid, &map).in_stage_bare(Stage::Layout)?
+                }
+                None => grid,
+            };
+            (design, None, None)
+        }
+        LayoutSource::Rhombus {
+            rows,
+            columns,
+            spacing,
+            interior_control_points,
+        } => (
+            layout::rhombus_grid(&layout::RhombusGrid {
+                n_x: *columns,
+                n_y: *rows,
+                spacing_x: *spacing,
+                spacing_y: *spacing,
+                interior_control_points: *interior_control_points,
+            })
+            .in_stage_bare(Stage::Layout)?,
+            None,
+            None,
+        ),
+        LayoutSource::Radial {
+            spokes,
+            rings,
+            inner_radius,
+            outer_radius,
+            interior_control_points,
+        } => (
+            layout::radial_grid(&layout::RadialGrid {
+                num_spokes: *spokes,
+                num_rings: *rings,
+                inner_radius: *inner_radius,
+                outer_radius: *outer_radius,
+                twist: 0.0,
+                interior_control_points: *interior_control_points,
+            })
+            .in_stage_bare(Stage::Layout)?,
+            None,
+            None,
+        ),
+    })
+}
+
+/// The layout stage with its file inputs: the flat design of the job.
+pub fn build_flat_design(job: &Job) -> Result<FlatDesign, JobFailure> {
+    Ok(build_layout(job)?.flat)
+}
+
+/// The layout stage; for reference layouts also the imported linkage itself.
+pub fn build_layout(job: &Job) -> Result<LayoutInput, JobFailure> {
+    if let LayoutSource::Reference { path } = &job.layout.source {
+        let linkage =
+            crate::import::linkage::read_reference_linkage(path).in_stage_bare(Stage::Layout)?;
+        return Ok(LayoutInput {
+            flat: linkage.to_flat_design(),
+            reference: Some(linkage),
+        });
+    }
+    let (design, file_subdivision, file_mult) = planar_design(job)?;
+    let defaults = SplineMapOptions::default();
+    let options = LayoutOptions {
+        spline: SplineMapOptions {
+            subdivision: job
+                .layout
+                .subdivision
+                .or(file_subdivision)
+                .unwrap_or(defaults.subdivision),
+            mult: job.layout.mult.or(file_mult).unwrap_or(defaults.mult),
+        },
+        check_intersections: job.layout.check_intersections,
+    };
+    let flat = flat_design_from_planar(design, &options).in_stage(Stage::Layout, || {
+        format!("{}: key `layout`", job.file.display())
+    })?;
+    Ok(LayoutInput {
+        flat,
+        reference: None,
+    })
+}

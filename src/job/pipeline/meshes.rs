@@ -1,0 +1,64 @@
+//! Mesh outputs: `beams_<state>.{ply,obj}`, `centerlines_<state>.obj` and
+//! `target_surface.ply`.
+
+use std::path::Path;
+
+use crate::export::mesh::{
+    beam_mesh, write_obj, write_obj_polylines, write_ply, PlyEncoding, PropertyMesh,
+};
+use crate::geom::mesh::TriMesh;
+use crate::job::manifest::{Job, StressState};
+use crate::job::outcome::{InStage, JobFailure, Stage, StageError};
+use crate::linkage::model::Linkage;
+use crate::rod::material::Material;
+use crate::stages::stress::LinkageStress;
+
+/// Writes `beams_<state>.{ply,obj}` and `centerlines_<state>.obj` for every state, and
+/// `target_surface.ply` when there is a target surface.
+pub fn write_meshes(
+    job: &Job,
+    material: &Material,
+    rods: &[usize],
+    states: &[(StressState, Linkage)],
+    stresses: &[LinkageStress],
+    target: Option<&TriMesh>,
+    dir: &Path,
+) -> Result<(), JobFailure> {
+    let encoding = if job.output.ply_ascii {
+        PlyEncoding::Ascii
+    } else {
+        PlyEncoding::BinaryLittleEndian
+    };
+    for ((state, linkage), st) in states.iter().zip(stresses) {
+        let name = state.name();
+        let mesh =
+            beam_mesh(linkage, &material.boundary_points, rods, Some(st)).ok_or_else(|| {
+                JobFailure::stage_bare(
+                    Stage::Meshes,
+                    StageError::Invalid(format!(
+                        "{}: cannot sweep the {name} beams",
+                        job.file.display()
+                    )),
+                )
+            })?;
+        write_ply(&dir.join(format!("beams_{name}.ply")), &mesh, encoding)
+            .in_stage_bare(Stage::Meshes)?;
+        write_obj(&dir.join(format!("beams_{name}.obj")), &mesh).in_stage_bare(Stage::Meshes)?;
+        let lines: Vec<Vec<[f64; 3]>> = linkage
+            .segments()
+            .iter()
+            .map(|s| s.rod.positions().iter().map(|p| [p.x, p.y, p.z]).collect())
+            .collect();
+        write_obj_polylines(&dir.join(format!("centerlines_{name}.obj")), &lines)
+            .in_stage_bare(Stage::Meshes)?;
+    }
+    if let Some(t) = target {
+        let mesh = PropertyMesh {
+            vertices: t.vertices().iter().map(|v| [v.x, v.y, v.z]).collect(),
+            faces: t.faces().to_vec(),
+            ..PropertyMesh::default()
+        };
+        write_ply(&dir.join("target_surface.ply"), &mesh, encoding).in_stage_bare(Stage::Meshes)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,309 @@
+//! The pipeline of one job: [`execute`] orders the stage calls — layout, material, surface,
+//! flat state, deploy, cut, stress, meshes, plots, tables and report — and gathers what they
+//! produce into a [`JobResults`] record, from which `metrics.json` is written last. Each stage
+//! has its own file here; the stages themselves (in `stages/`) do no I/O.
+
+mod cut;
+mod deploy;
+mod flat;
+mod layout;
+mod material;
+mod meshes;
+mod report;
+mod stress;
+mod surface;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+pub use self::layout::{build_flat_design, build_layout, LayoutInput};
+use crate::export::atomic::write_json_atomic;
+use crate::export::metrics::{
+    CutMetrics, DeviationMetrics, Machine, Metrics, StageMetrics, StressMetrics, SurfaceMetrics,
+    METRICS_FORMAT,
+};
+use crate::geom::mesh::TriMesh;
+use crate::import::linkage::ReferenceLinkage;
+use crate::job::manifest::{Job, StressState};
+use crate::job::outcome::{IoContext, JobFailure};
+use crate::linkage::flat_design::FlatDesign;
+use crate::linkage::model::Linkage;
+use crate::rod::material::Material;
+use crate::stages::deviation::TargetDeviation;
+
+/// Receives the name of each stage as it starts (the CLI shows it on the job's progress bar).
+pub trait StageObserver: Sync {
+    fn stage(&self, stage: &str);
+}
+
+/// An observer that ignores everything (tests, library use).
+pub struct Quiet;
+
+impl StageObserver for Quiet {
+    fn stage(&self, _stage: &str) {}
+}
+
+/// Wall time of every finished stage, for `metrics.json`.
+#[derive(Default)]
+struct StageClock {
+    stages: BTreeMap<String, StageMetrics>,
+}
+
+impl StageClock {
+    /// Runs `stage`, recording its wall time under `name` when it succeeds.
+    fn time<T>(
+        &mut self,
+        name: &str,
+        stage: impl FnOnce() -> Result<T, JobFailure>,
+    ) -> Result<T, JobFailure> {
+        let started = Instant::now();
+        let value = stage()?;
+        self.stages.insert(
+            name.to_string(),
+            StageMetrics {
+                wall_time_s: started.elapsed().as_secs_f64(),
+            },
+        );
+        Ok(value)
+    }
+}
+
+/// What the stages of one job produced, for `metrics.json`, the plots and the report.
+#[derive(Default)]
+pub struct JobResults {
+    pub target_surface: Option<SurfaceMetrics>,
+    /// "Sim. Time": the deployment continuation's wall time.
+    pub sim_time_s: Option<f64>,
+    pub target_deviation: Option<TargetDeviation>,
+    pub von_mises: Option<BTreeMap<String, StressMetrics>>,
+    pub cut: Option<CutMetrics>,
+    /// (angle°, energy, torque) at the end of each continuation step.
+    pub deployment_series: Option<Vec<(f64, f64, f64)>>,
+    /// The von Mises values of the last evaluated state.
+    pub stress_values: Option<(StressState, Vec<f64>)>,
+}
+
+/// Whether any stage after the layout needs the linkage itself.
+fn needs_linkage(job: &Job) -> bool {
+    job.deploy.is_some() || job.stress.is_some() || job.output.meshes || job.output.cut_sheets
+}
+
+/// Runs every stage of `job`, writing into `dir` (a staging folder; the caller commits it).
+/// `metrics.json` is written last and marks the folder complete.
+pub fn execute(
+    job: &Job,
+    dir: &Path,
+    job_hash: &str,
+    observer: &dyn StageObserver,
+) -> Result<Metrics, JobFailure> {
+    let started = Instant::now();
+    let mut clock = StageClock::default();
+    let mut results = JobResults::default();
+
+    let job_text = std::fs::read(&job.file)
+        .io_context(|| format!("cannot read job file {}", job.file.display()))?;
+    let copy = dir.join("job.toml");
+    crate::export::atomic::write_atomic(&copy, &job_text)
+        .io_context(|| format!("cannot write {}", copy.display()))?;
+
+    observer.stage("layout");
+    let LayoutInput { flat, reference } = clock.time("layout", || build_layout(job))?;
+    tracing::info!(
+        joints = flat.num_joints,
+        rods = flat.num_rods,
+        segments = flat.segments.len(),
+        "layout ready"
+    );
+
+    observer.stage("material");
+    let stored = reference.as_ref().map(|r| &r.homogeneous_material);
+    let material = clock.time("material", || material::build_material(job, stored))?;
+
+    let mut surface_mesh = None;
+    if let Some(spec) = &job.surface {
+        observer.stage("surface");
+        let (mesh, metrics) = clock.time("surface", || surface::run_surface(job, spec, dir))?;
+        results.target_surface = Some(metrics);
+        surface_mesh = Some(mesh);
+    }
+
+    if job.output.flat_json {
+        observer.stage("write flat.json");
+        flat::write_flat_json(job, &flat, &material, dir)?;
+    }
+
+    if needs_linkage(job) {
+        let inputs = MechanicsInputs {
+            flat: &flat,
+            reference: reference.as_ref(),
+            material: &material,
+            surface: surface_mesh,
+        };
+        mechanics(job, inputs, dir, observer, &mut clock, &mut results)?;
+    }
+
+    let mut plots = Vec::new();
+    if job.output.plots {
+        plots = clock.time("plots", || {
+            report::write_plots(
+                job,
+                dir,
+                results.deployment_series.as_deref(),
+                results.target_deviation.as_ref(),
+                results.stress_values.as_ref(),
+            )
+        })?;
+    }
+    let metrics = job_metrics(job, job_hash, &flat, results, clock, started);
+    report::write_tables(&metrics, dir)?;
+    if job.output.report {
+        report::write_report(job, &metrics, &plots, dir)?;
+    }
+    let path = dir.join("metrics.json");
+    write_json_atomic(&path, &metrics, true)
+        .io_context(|| format!("cannot write {}", path.display()))?;
+    Ok(metrics)
+}
+
+/// What the stages that act on the linkage start from.
+struct MechanicsInputs<'a> {
+    flat: &'a FlatDesign,
+    reference: Option<&'a ReferenceLinkage>,
+    material: &'a Material,
+    /// The job's tessellated `[surface]`, if any.
+    surface: Option<TriMesh>,
+}
+
+/// The stages that act on the linkage: flat equilibrium, deploy (with the target deviation),
+/// cut sheets, stresses and meshes.
+fn mechanics(
+    job: &Job,
+    inputs: MechanicsInputs<'_>,
+    dir: &Path,
+    observer: &dyn StageObserver,
+    clock: &mut StageClock,
+    results: &mut JobResults,
+) -> Result<(), JobFailure> {
+    let MechanicsInputs {
+        flat,
+        reference,
+        material,
+        surface,
+    } = inputs;
+    let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
+    let linkage = flat::build_linkage(job, flat, reference, material)?;
+    let target_mesh = flat::target_mesh(job, surface, reference)?;
+    // Rod (curve) id of every segment, for per-rod summaries, meshes and cut pieces.
+    let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
+
+    let mut states: Vec<(StressState, Linkage)> = Vec::new();
+    if wants(StressState::Flat) || job.output.meshes || job.output.cut_sheets {
+        states.push((StressState::Flat, flat::relaxed_flat_state(job, &linkage)?));
+    }
+    if let Some(spec) = &job.deploy {
+        observer.stage("deploy");
+        let result = clock.time("deploy", || {
+            deploy::run_deploy(job, spec, linkage, target_mesh.clone(), dir, observer)
+        })?;
+        results.sim_time_s = Some(result.wall_time_s);
+        results.deployment_series = Some(
+            result
+                .steps
+                .iter()
+                .map(|r| (r.control.to_degrees(), r.energy, r.torque))
+                .collect(),
+        );
+        if let Some(mesh) = &target_mesh {
+            results.target_deviation = clock.time("target deviation", || {
+                Ok(deploy::deployed_deviation(&result.linkage, mesh))
+            })?;
+        }
+        states.push((StressState::Deployed, result.linkage));
+    }
+    if job.output.cut_sheets {
+        if let Some((_, linkage)) = states.iter().find(|(s, _)| *s == StressState::Flat) {
+            observer.stage("cut sheets");
+            results.cut = Some(clock.time("cut", || {
+                cut::write_cut_sheets(job, material, &rods, linkage, dir)
+            })?);
+        }
+    }
+    if states.is_empty() || (job.stress.is_none() && !job.output.meshes) {
+        return Ok(());
+    }
+    observer.stage("stress");
+    let stresses = clock.time("stress", || {
+        let stresses = stress::state_stresses(job, material, &rods, &states)?;
+        if let (Some((state, _)), Some(st)) = (states.last(), stresses.last()) {
+            let values = st
+                .segments
+                .iter()
+                .flat_map(|seg| seg.reported.iter().map(|&v| seg.vertices[v].von_mises))
+                .collect();
+            results.stress_values = Some((*state, values));
+        }
+        if job.stress.is_some() {
+            results.von_mises = Some(stress::write_stress(job, &states, &stresses, dir, &wants)?);
+        }
+        Ok(stresses)
+    })?;
+    if job.output.meshes {
+        observer.stage("meshes");
+        clock.time("meshes", || {
+            meshes::write_meshes(
+                job,
+                material,
+                &rods,
+                &states,
+                &stresses,
+                target_mesh.as_ref(),
+                dir,
+            )
+        })?;
+    }
+    Ok(())
+}
+
+/// `metrics.json` of a finished job.
+fn job_metrics(
+    job: &Job,
+    job_hash: &str,
+    flat: &FlatDesign,
+    results: JobResults,
+    clock: StageClock,
+    started: Instant,
+) -> Metrics {
+    Metrics {
+        format: METRICS_FORMAT.to_string(),
+        job: job.name.clone(),
+        job_hash: job_hash.to_string(),
+        complete: true,
+        tool_version: env!("CARGO_PKG_VERSION").to_string(),
+        units: job.units.name().to_string(),
+        num_joints: flat.num_joints,
+        num_rods: flat.num_rods,
+        num_segments: flat.segments.len(),
+        n_q: flat.n_q(),
+        target_surface: results.target_surface,
+        sim_time_s: results.sim_time_s,
+        opt_time_s: None,
+        target_fit_percent: None,
+        final_energy_percent: None,
+        final_objective_percent: None,
+        target_deviation: results.target_deviation.as_ref().map(|d| DeviationMetrics {
+            state: "deployed".to_string(),
+            target_bbox_diagonal: d.target_bbox_diagonal,
+            joint_samples: d.joint_distances.len(),
+            centerline_samples: d.centerline_distances.len(),
+            absolute: d.all,
+            percent: d.all_percent,
+            joints_only: d.joints,
+        }),
+        von_mises: results.von_mises,
+        cut: results.cut,
+        stages: clock.stages,
+        wall_time_s: started.elapsed().as_secs_f64(),
+        machine: Machine::current(),
+    }
+}
