@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use crate::geom::network::Family;
-use crate::job::manifest::MaterialSpec;
+use crate::rod::material::MaterialSpec;
 use crate::stages::layout::FlatDesign;
 
 pub const DESIGN_FORMAT: &str = "cshell-batch-design/1";

@@ -78,6 +78,17 @@ pub struct StoredMaterial {
     pub boundary_points: Vec<[f64; 2]>,
 }
 
+/// A material as a job states it (`[material]` in the job manifest): elastic moduli,
+/// cross-section shape and stiff axis; [`Material`] derives the stiffnesses from it.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct MaterialSpec {
+    /// Young's modulus in MPa.
+    pub young_modulus: f64,
+    pub poisson_ratio: f64,
+    pub cross_section: SectionShape,
+    pub stiff_axis: StiffAxis,
+}
+
 /// A homogeneous rod material with its cross-section (MATH.md §3.5).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Material {

@@ -1,0 +1,192 @@
+//! The `[deploy]` section: the continuation to the target opening angle and its solver
+//! settings.
+
+use std::path::PathBuf;
+
+use serde::Deserialize;
+
+use super::check::{count, finite, forbid, positive, required, Ctx};
+use crate::job::error::JobError;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawDeploy {
+    pub target_angle: Option<f64>,
+    pub steps: Option<i64>,
+    pub rigid: Option<String>,
+    pub attraction_weight: Option<f64>,
+    pub target_joints: Option<String>,
+    pub joint_weight: Option<f64>,
+    pub grad_tol: Option<f64>,
+    pub grad_tol_final: Option<f64>,
+    pub newton_iters_per_step: Option<i64>,
+    pub newton_iters_final: Option<i64>,
+    pub prediction: Option<String>,
+    pub z_perturbation: Option<f64>,
+}
+
+/// How rigid motions are removed during deployment (MATH.md §7.1, §7.6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RigidMode {
+    /// Fix position and rotation of the joint nearest the centroid of the flat joints.
+    PinCentralJoint,
+    /// Weak attraction to the target surface (and optional target joints); only ᾱ is fixed.
+    Attract,
+}
+
+/// Start of each continuation step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PredictionMode {
+    FirstOrder,
+    None,
+}
+
+/// The `[deploy]` section (MATH.md §7.7–§7.8).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeploySpec {
+    /// Absolute average opening angle to reach (radians).
+    pub target_angle: f64,
+    pub steps: usize,
+    pub rigid: RigidMode,
+    /// Attraction weight `w_a` (with `rigid = "attract"`).
+    pub attraction_weight: f64,
+    /// Linkage JSON whose joint positions are the attraction targets `x_t`.
+    pub target_joints: Option<PathBuf>,
+    /// `ω_J`: share of the attraction on target joints (0.5 with target joints, else 0).
+    pub joint_weight: f64,
+    pub grad_tol: f64,
+    pub grad_tol_final: f64,
+    pub newton_iters_per_step: usize,
+    pub newton_iters_final: usize,
+    pub prediction: PredictionMode,
+    /// Amplitude of a seeded random z perturbation of the joints before each step.
+    pub z_perturbation: f64,
+}
+
+pub(super) fn validate_deploy(
+    ctx: &Ctx,
+    d: &RawDeploy,
+    inputs: &mut Vec<PathBuf>,
+) -> Result<DeploySpec, JobError> {
+    let target_angle = finite(
+        ctx,
+        "deploy.target_angle",
+        required(
+            ctx,
+            "deploy.target_angle",
+            d.target_angle,
+            "the average opening angle to reach, in radians",
+        )?,
+    )?;
+    if !(target_angle > 0.0 && target_angle < std::f64::consts::PI) {
+        return Err(ctx.err(
+            "deploy.target_angle",
+            format!("expected an angle in (0, π) radians, found {target_angle}"),
+        ));
+    }
+    let steps = count(ctx, "deploy.steps", d.steps.unwrap_or(30), 1, 100_000)?;
+    let rigid = match d.rigid.as_deref() {
+        None | Some("pin-central-joint") => RigidMode::PinCentralJoint,
+        Some("attract") => RigidMode::Attract,
+        Some(other) => {
+            return Err(ctx.err(
+                "deploy.rigid",
+                format!("expected \"pin-central-joint\" or \"attract\", found \"{other}\""),
+            ))
+        }
+    };
+    let attract = rigid == RigidMode::Attract;
+    for (key, present) in [
+        ("deploy.attraction_weight", d.attraction_weight.is_some()),
+        ("deploy.target_joints", d.target_joints.is_some()),
+        ("deploy.joint_weight", d.joint_weight.is_some()),
+    ] {
+        forbid(ctx, key, present && !attract, "unless rigid = \"attract\"")?;
+    }
+    let attraction_weight = positive(
+        ctx,
+        "deploy.attraction_weight",
+        d.attraction_weight.unwrap_or(1e-5),
+    )?;
+    let target_joints = d
+        .target_joints
+        .as_deref()
+        .map(|p| ctx.resolve_path("deploy.target_joints", p))
+        .transpose()?;
+    if let Some(p) = &target_joints {
+        inputs.push(p.clone());
+    }
+    let joint_weight = finite(
+        ctx,
+        "deploy.joint_weight",
+        d.joint_weight
+            .unwrap_or(if target_joints.is_some() { 0.5 } else { 0.0 }),
+    )?;
+    if !(0.0..=1.0).contains(&joint_weight) {
+        return Err(ctx.err(
+            "deploy.joint_weight",
+            format!("expected a weight in [0, 1], found {joint_weight}"),
+        ));
+    }
+    if joint_weight > 0.0 && target_joints.is_none() {
+        return Err(ctx.err(
+            "deploy.joint_weight",
+            "a joint weight needs `target_joints` (the positions to attract the joints to)",
+        ));
+    }
+    let grad_tol = positive(ctx, "deploy.grad_tol", d.grad_tol.unwrap_or(1e-5))?;
+    let grad_tol_final = positive(
+        ctx,
+        "deploy.grad_tol_final",
+        d.grad_tol_final.unwrap_or(grad_tol),
+    )?;
+    let newton_iters_per_step = count(
+        ctx,
+        "deploy.newton_iters_per_step",
+        d.newton_iters_per_step.unwrap_or(500),
+        1,
+        1_000_000,
+    )?;
+    let newton_iters_final = count(
+        ctx,
+        "deploy.newton_iters_final",
+        d.newton_iters_final.unwrap_or(1000),
+        0,
+        1_000_000,
+    )?;
+    let prediction = match d.prediction.as_deref() {
+        None | Some("first_order") => PredictionMode::FirstOrder,
+        Some("none") => PredictionMode::None,
+        Some(other) => {
+            return Err(ctx.err(
+                "deploy.prediction",
+                format!("expected \"first_order\" or \"none\", found \"{other}\""),
+            ))
+        }
+    };
+    let z_perturbation = finite(
+        ctx,
+        "deploy.z_perturbation",
+        d.z_perturbation.unwrap_or(0.0),
+    )?;
+    if z_perturbation < 0.0 {
+        return Err(ctx.err(
+            "deploy.z_perturbation",
+            format!("expected a number ≥ 0, found {z_perturbation}"),
+        ));
+    }
+    Ok(DeploySpec {
+        target_angle,
+        steps,
+        rigid,
+        attraction_weight,
+        target_joints,
+        joint_weight,
+        grad_tol,
+        grad_tol_final,
+        newton_iters_per_step,
+        newton_iters_final,
+        prediction,
+        z_perturbation,
+    })
+}

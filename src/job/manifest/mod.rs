@@ -1,0 +1,272 @@
+//! The TOML job manifest: raw serde structures (every key documented in docs/jobs.md), parsing
+//! with precise locations, and validation into the typed [`Job`].
+//!
+//! Raw structures use flat optional fields plus `deny_unknown_fields` rather than serde-tagged
+//! enums: tagged enums buffer their content and lose the source spans, and we want every error
+//! to name its line and column.
+//!
+//! Each section has its own file with its raw structure, its typed spec and its validator;
+//! `check` holds the shared location and value checks. `validate` only fixes the order in
+//! which the sections are checked, which decides the error a job with several problems reports.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use self::check::Ctx;
+use self::cut::validate_cut;
+use self::deploy::validate_deploy;
+use self::layout::validate_layout;
+use self::material::{check_material_use, validate_material};
+use self::output::validate_output;
+use self::reserved::refuse_reserved;
+use self::stress::validate_stress;
+use self::surface::validate_surface;
+use super::error::{line_col, JobError};
+
+mod check;
+mod cut;
+mod deploy;
+mod layout;
+mod material;
+mod output;
+mod reserved;
+mod stress;
+mod surface;
+
+pub use self::cut::{CutSpec, RawCut};
+pub use self::deploy::{DeploySpec, PredictionMode, RawDeploy, RigidMode};
+pub use self::layout::{LayoutSource, LayoutSpec, MobiusSpec, RawLayout, RawMobius};
+pub use self::material::{RawCrossSection, RawMaterial};
+pub use self::output::{OutputSpec, RawOutput};
+pub use self::reserved::{RawFlatten, RawOptimise};
+pub use self::stress::{RawStress, StressSpec, StressState};
+pub use self::surface::{RawSurface, SurfaceNet, SurfaceSpec};
+/// Defined in the rod layer (the exporters use it too); re-exported for the job's users.
+pub use crate::rod::material::MaterialSpec;
+
+// ---------------------------------------------------------------------------------------------
+// Raw file structure
+// ---------------------------------------------------------------------------------------------
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawJob {
+    pub name: Option<String>,
+    pub description: Option<String>,
+    pub units: Option<String>,
+    pub seed: Option<i64>,
+    pub material: Option<RawMaterial>,
+    pub layout: Option<RawLayout>,
+    pub surface: Option<RawSurface>,
+    pub flatten: Option<RawFlatten>,
+    pub deploy: Option<RawDeploy>,
+    pub optimise: Option<RawOptimise>,
+    pub stress: Option<RawStress>,
+    pub cut: Option<RawCut>,
+    pub output: Option<RawOutput>,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Typed, validated job
+// ---------------------------------------------------------------------------------------------
+
+/// Length unit declared by the job; the numbers in the job and its inputs are in this unit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LengthUnit {
+    Mm,
+    Cm,
+    M,
+}
+
+impl LengthUnit {
+    /// Millimetres per unit (fabrication exports are in mm).
+    pub fn to_mm(self) -> f64 {
+        match self {
+            LengthUnit::Mm => 1.0,
+            LengthUnit::Cm => 10.0,
+            LengthUnit::M => 1000.0,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            LengthUnit::Mm => "mm",
+            LengthUnit::Cm => "cm",
+            LengthUnit::M => "m",
+        }
+    }
+}
+
+/// A validated job, ready for the pipeline.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Job {
+    pub file: PathBuf,
+    pub name: String,
+    pub description: Option<String>,
+    pub units: LengthUnit,
+    pub material: Option<MaterialSpec>,
+    pub layout: LayoutSpec,
+    pub surface: Option<SurfaceSpec>,
+    pub deploy: Option<DeploySpec>,
+    pub stress: Option<StressSpec>,
+    pub cut: CutSpec,
+    pub output: OutputSpec,
+    /// Files the job reads (their contents enter the job hash).
+    pub inputs: Vec<PathBuf>,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Parsing
+// ---------------------------------------------------------------------------------------------
+
+/// Reads, parses and validates one job file.
+pub fn load_job(file: &Path) -> Result<Job, JobError> {
+    let text = std::fs::read_to_string(file)
+        .map_err(|e| JobError::new(file, format!("cannot read job file: {e}")))?;
+    parse_job(file, &text)
+}
+
+/// Parses and validates a job from its text; `file` names it in errors and anchors relative paths.
+pub fn parse_job(file: &Path, text: &str) -> Result<Job, JobError> {
+    let ctx = Ctx { file, text };
+    let raw: RawJob = toml::from_str(text).map_err(|e| {
+        let mut err = JobError::new(file, e.message().to_string());
+        if let Some(span) = e.span() {
+            err.location = Some(line_col(text, span.start));
+            // serde's type errors do not say which key they are about: find it from the span.
+            if !e.message().contains("unknown field") {
+                err.key = ctx.key_at(span.start);
+            }
+        }
+        err
+    })?;
+    validate(&ctx, raw).map_err(|mut e| {
+        if e.location.is_none() {
+            if let Some(key) = &e.key {
+                e.location = ctx.locate(key);
+            }
+        }
+        e
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Validation
+// ---------------------------------------------------------------------------------------------
+
+/// Validates the sections in a fixed order (the first failing check is the error reported).
+fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
+    let stem = ctx
+        .file
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("job")
+        .to_string();
+    let name = raw.name.clone().unwrap_or(stem);
+    validate_name(ctx, &name)?;
+    let units = validate_units(ctx, raw.units.as_deref())?;
+    validate_seed(ctx, raw.seed)?;
+
+    let material = raw
+        .material
+        .as_ref()
+        .map(|m| validate_material(ctx, m))
+        .transpose()?;
+
+    let raw_layout = raw.layout.as_ref().ok_or_else(|| {
+        ctx.err(
+            "layout",
+            "missing [layout] section; expected source = \"reference\" | \"curves\" | \"grid\" | \"rhombus\" | \"radial\"",
+        )
+    })?;
+    let mut inputs = vec![ctx.file.to_path_buf()];
+    let layout = validate_layout(ctx, raw_layout, &mut inputs)?;
+
+    let deploy = raw
+        .deploy
+        .as_ref()
+        .map(|d| validate_deploy(ctx, d, &mut inputs))
+        .transpose()?;
+
+    check_material_use(ctx, material.as_ref(), &layout)?;
+
+    let surface = raw
+        .surface
+        .as_ref()
+        .map(|s| validate_surface(ctx, s, &mut inputs))
+        .transpose()?;
+
+    refuse_reserved(ctx, &raw)?;
+
+    let stress = raw
+        .stress
+        .as_ref()
+        .map(|st| validate_stress(ctx, st, deploy.is_some()))
+        .transpose()?;
+
+    let output = validate_output(ctx, raw.output.as_ref(), raw.cut.is_some())?;
+
+    let cut = raw
+        .cut
+        .as_ref()
+        .map(|c| validate_cut(ctx, c))
+        .transpose()?
+        .unwrap_or_default();
+
+    Ok(Job {
+        file: ctx.file.to_path_buf(),
+        name,
+        description: raw.description,
+        units,
+        material,
+        layout,
+        surface,
+        deploy,
+        stress,
+        cut,
+        output,
+        inputs,
+    })
+}
+
+fn validate_units(ctx: &Ctx, units: Option<&str>) -> Result<LengthUnit, JobError> {
+    Ok(match units {
+        None | Some("cm") => LengthUnit::Cm,
+        Some("mm") => LengthUnit::Mm,
+        Some("m") => LengthUnit::M,
+        Some(other) => {
+            return Err(ctx.err(
+                "units",
+                format!("expected \"mm\", \"cm\" or \"m\", found \"{other}\""),
+            ))
+        }
+    })
+}
+
+fn validate_seed(ctx: &Ctx, seed: Option<i64>) -> Result<(), JobError> {
+    if let Some(seed) = seed {
+        if seed < 0 {
+            return Err(ctx.err("seed", format!("expected an integer ≥ 0, found {seed}")));
+        }
+    }
+    Ok(())
+}
+
+fn validate_name(ctx: &Ctx, name: &str) -> Result<(), JobError> {
+    let ok = !name.is_empty()
+        && name.len() <= 128
+        && !name.starts_with('.')
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if ok {
+        Ok(())
+    } else {
+        Err(ctx.err(
+            "name",
+            format!("`{name}` is not a usable results-folder name; use letters, digits, '-', '_' and '.' (not leading)"),
+        ))
+    }
+}

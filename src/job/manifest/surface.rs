@@ -1,0 +1,166 @@
+//! The `[surface]` section: the B-spline/NURBS target surface, its control net from a file or
+//! inline.
+
+use std::path::PathBuf;
+
+use serde::Deserialize;
+
+use super::check::{count, finite, forbid, positive, required, Ctx, MAX_COUNT};
+use crate::job::error::JobError;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSurface {
+    pub path: Option<String>,
+    pub control_points: Option<Vec<[f64; 3]>>,
+    pub size_u: Option<i64>,
+    pub size_v: Option<i64>,
+    pub degree_u: Option<i64>,
+    pub degree_v: Option<i64>,
+    pub knots_u: Option<Vec<f64>>,
+    pub knots_v: Option<Vec<f64>>,
+    pub weights: Option<Vec<f64>>,
+    pub preprocess: Option<String>,
+    pub tessellation: Option<i64>,
+}
+
+/// Where a target surface's control net comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SurfaceNet {
+    /// A `cshells-surface-control-points-json/1` file (its net size is in the file).
+    File(PathBuf),
+    /// Inline control points, u-major (`index = iu·size_v + iv`).
+    Inline {
+        points: Vec<[f64; 3]>,
+        size_u: usize,
+        size_v: usize,
+    },
+}
+
+/// A B-spline/NURBS target surface (MATH.md §9.2).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SurfaceSpec {
+    pub net: SurfaceNet,
+    pub degree_u: usize,
+    pub degree_v: usize,
+    /// Explicit knot vectors; `None` = clamped uniform.
+    pub knots_u: Option<Vec<f64>>,
+    pub knots_v: Option<Vec<f64>>,
+    /// NURBS weights (one per control point); `None` = polynomial B-spline.
+    pub weights: Option<Vec<f64>>,
+    /// Apply the saddle example's normalisation (recentre in xy, min z = 0, scale 2.5).
+    pub preprocess_saddle: bool,
+    /// Samples per parameter direction of the tessellated target mesh.
+    pub tessellation: usize,
+}
+
+pub(super) fn validate_surface(
+    ctx: &Ctx,
+    s: &RawSurface,
+    inputs: &mut Vec<PathBuf>,
+) -> Result<SurfaceSpec, JobError> {
+    let net = match (&s.path, &s.control_points) {
+        (Some(_), Some(_)) => {
+            return Err(ctx.err(
+                "surface.control_points",
+                "give either `path` or inline `control_points`, not both",
+            ))
+        }
+        (None, None) => {
+            return Err(ctx.err(
+                "surface",
+                "missing control net; expected `path` (a control-point JSON file) or `control_points` with `size_u` and `size_v`",
+            ))
+        }
+        (Some(p), None) => {
+            forbid(ctx, "surface.size_u", s.size_u.is_some(), "with a `path` (the file gives the net size)")?;
+            forbid(ctx, "surface.size_v", s.size_v.is_some(), "with a `path` (the file gives the net size)")?;
+            let path = ctx.resolve_path("surface.path", p)?;
+            inputs.push(path.clone());
+            SurfaceNet::File(path)
+        }
+        (None, Some(points)) => {
+            let size_u = count(
+                ctx,
+                "surface.size_u",
+                required(ctx, "surface.size_u", s.size_u, "the number of control points in u")?,
+                2,
+                MAX_COUNT,
+            )?;
+            let size_v = count(
+                ctx,
+                "surface.size_v",
+                required(ctx, "surface.size_v", s.size_v, "the number of control points in v")?,
+                2,
+                MAX_COUNT,
+            )?;
+            if points.len() != size_u * size_v {
+                return Err(ctx.err(
+                    "surface.control_points",
+                    format!(
+                        "expected size_u × size_v = {} points, found {}",
+                        size_u * size_v,
+                        points.len()
+                    ),
+                ));
+            }
+            for (i, p) in points.iter().enumerate() {
+                for c in p {
+                    finite(ctx, &format!("surface.control_points[{i}]"), *c)?;
+                }
+            }
+            SurfaceNet::Inline {
+                points: points.clone(),
+                size_u,
+                size_v,
+            }
+        }
+    };
+    let degree_u = count(ctx, "surface.degree_u", s.degree_u.unwrap_or(3), 1, 7)?;
+    let degree_v = count(ctx, "surface.degree_v", s.degree_v.unwrap_or(3), 1, 7)?;
+    for (key, knots) in [
+        ("surface.knots_u", &s.knots_u),
+        ("surface.knots_v", &s.knots_v),
+    ] {
+        if let Some(k) = knots {
+            for (i, v) in k.iter().enumerate() {
+                finite(ctx, &format!("{key}[{i}]"), *v)?;
+            }
+            if k.windows(2).any(|w| w[1] < w[0]) {
+                return Err(ctx.err(key, "knots must be non-decreasing"));
+            }
+        }
+    }
+    if let Some(w) = &s.weights {
+        for (i, v) in w.iter().enumerate() {
+            positive(ctx, &format!("surface.weights[{i}]"), *v)?;
+        }
+    }
+    let preprocess_saddle = match s.preprocess.as_deref() {
+        None | Some("none") => false,
+        Some("saddle") => true,
+        Some(other) => {
+            return Err(ctx.err(
+                "surface.preprocess",
+                format!("expected \"none\" or \"saddle\", found \"{other}\""),
+            ))
+        }
+    };
+    let tessellation = count(
+        ctx,
+        "surface.tessellation",
+        s.tessellation.unwrap_or(20),
+        2,
+        10_000,
+    )?;
+    Ok(SurfaceSpec {
+        net,
+        degree_u,
+        degree_v,
+        knots_u: s.knots_u.clone(),
+        knots_v: s.knots_v.clone(),
+        weights: s.weights.clone(),
+        preprocess_saddle,
+        tessellation,
+    })
+}
