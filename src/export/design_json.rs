@@ -4,8 +4,8 @@
 use serde::Serialize;
 
 use crate::geom::network::Family;
-use crate::job::manifest::MaterialSpec;
 use crate::linkage::flat_design::FlatDesign;
+use crate::rod::material::MaterialSpec;
 
 pub const DESIGN_FORMAT: &str = "cshell-batch-design/1";
 
