@@ -1106,7 +1106,95 @@ fn output_switches_and_flat_only_jobs() {
             "log.txt",
             "metrics.csv",
             "metrics.json",
-            "metrics.md"
+            "metrics.md",
+            "status.json"
         ]
     );
+}
+
+/// Every job's outcome is typed in `status.json`: inside the results of a finished job, and
+/// beside the error log of a failed one, naming the stage, the step, the solver status and
+/// the residual when a Newton solve ended it; a job file that does not validate is
+/// `invalid_input`. A later successful run removes the failure record.
+#[test]
+fn job_outcomes_are_written_as_typed_status_records() {
+    let tmp = tempfile::tempdir().unwrap();
+    let curves = data("dome02/cshell_initial.json.gz");
+    let deploy_job = |iters: usize| {
+        format!(
+            "name = \"d\"\n{MATERIAL}\n[layout]\nsource = \"curves\"\npath = \"{curves}\"\n\
+             [deploy]\ntarget_angle = 1.3603544683194604\nsteps = 1\nnewton_iters_per_step = {iters}\n\
+             [output]\nmeshes = false\nplots = false\nreport = false\n"
+        )
+    };
+    let job = tmp.path().join("d.toml");
+    let bad = tmp.path().join("bad.toml");
+    std::fs::write(&job, deploy_job(1)).unwrap();
+    std::fs::write(
+        &bad,
+        format!("name = \"bad\"\n{}", MATERIAL.replace("0.35", "0.9")),
+    )
+    .unwrap();
+    let out = tmp.path().join("r");
+    let args = |f: &Path| {
+        vec![
+            "run".to_string(),
+            f.to_str().unwrap().to_string(),
+            "--out".to_string(),
+            out.to_str().unwrap().to_string(),
+        ]
+    };
+    let o = run(
+        &args(&job).iter().map(String::as_str).collect::<Vec<_>>(),
+        tmp.path(),
+    );
+    assert!(
+        !o.status.success(),
+        "one Newton iteration cannot open dome02 in one step"
+    );
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+    };
+    let status = read(&out.join("d.status.json"));
+    assert_eq!(status["format"], "cshell-batch-status/1");
+    assert_eq!(status["status"], "failed");
+    let failure = &status["failure"];
+    assert_eq!(failure["kind"], "stage_failed");
+    assert_eq!(failure["stage"], "deploy");
+    assert_eq!(failure["steps"], 1);
+    assert_eq!(failure["solver_status"], "IterationLimit");
+    assert!(failure["residual"].as_f64().unwrap() > 0.0);
+    assert!(failure["step"].as_u64().unwrap() >= 1);
+    let message = failure["message"].as_str().unwrap();
+    assert!(
+        stderr(&o).contains(message),
+        "the record holds the printed error line: {message}"
+    );
+    assert!(out.join("d.error.log").is_file());
+    assert!(!out.join("d").exists());
+
+    let o = run(
+        &args(&bad).iter().map(String::as_str).collect::<Vec<_>>(),
+        tmp.path(),
+    );
+    assert!(!o.status.success());
+    let status = read(&out.join("bad.status.json"));
+    assert_eq!(status["failure"]["kind"], "invalid_input");
+    assert!(status["failure"]["stage"].is_null());
+    assert!(status["failure"]["message"]
+        .as_str()
+        .unwrap()
+        .contains("poisson_ratio"));
+
+    std::fs::write(&job, deploy_job(500)).unwrap();
+    let o = run(
+        &args(&job).iter().map(String::as_str).collect::<Vec<_>>(),
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let status = read(&out.join("d/status.json"));
+    assert_eq!(status["status"], "done");
+    assert!(status["failure"].is_null());
+    assert!(!out.join("d.status.json").exists());
+    assert!(!out.join("d.error.log").exists());
 }

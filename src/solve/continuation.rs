@@ -26,6 +26,20 @@ pub struct ContinuationOptions {
     pub prediction: Prediction,
 }
 
+impl ContinuationOptions {
+    /// Checks the step count and both Newton option sets; [`continue_to`] calls it first.
+    pub fn validate(&self) -> Result<(), SolveError> {
+        if self.steps == 0 {
+            return Err(SolveError::InvalidOption {
+                name: "steps",
+                reason: "must be >= 1",
+            });
+        }
+        self.step_newton.validate()?;
+        self.final_newton.validate()
+    }
+}
+
 /// What happened in one step (or the final solve).
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepRecord {
@@ -135,12 +149,13 @@ pub fn continue_to<P: Problem + ?Sized>(
     opts: &ContinuationOptions,
     observer: &mut dyn FnMut(&StepRecord),
 ) -> Result<ContinuationReport, SolveError> {
+    opts.validate()?;
     let started = Instant::now();
     let n = problem.num_vars();
     if control >= n {
         return Err(SolveError::FixedIndexOutOfRange { index: control, n });
     }
-    let steps = opts.steps.max(1);
+    let steps = opts.steps;
     let start = problem.vars()[control];
     let delta = (target - start) / steps as f64;
     let mut report = ContinuationReport {

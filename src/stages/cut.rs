@@ -16,6 +16,7 @@ use crate::geom::outline::{
     OutlineOptions, P2,
 };
 use crate::linkage::Linkage;
+use crate::stages::options::{positive, OptionError};
 
 /// Cutting parameters, lengths in millimetres.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -33,6 +34,62 @@ pub struct CutOptions {
     /// Text height of the engraved labels.
     pub label_height: f64,
     pub nesting: Nesting,
+}
+
+impl CutOptions {
+    /// Default sheet (width, height), mm.
+    pub const DEFAULT_SHEET: [f64; 2] = [600.0, 400.0];
+    pub const DEFAULT_MARGIN: f64 = 5.0;
+    pub const DEFAULT_SPACING: f64 = 3.0;
+    pub const DEFAULT_JOINT_WIDENING: f64 = 1.6;
+    pub const DEFAULT_HOLE_DIAMETER: f64 = 3.0;
+
+    /// Checks every option against its range; [`cut_layout`] calls it first.
+    pub fn validate(&self) -> Result<(), OptionError> {
+        positive("mm_per_unit", self.mm_per_unit)?;
+        positive("beam_width", self.beam_width)?;
+        check_joint_widening(self.joint_widening)?;
+        positive("hole_diameter", self.hole_diameter)?;
+        positive("sheet", self.sheet[0])?;
+        positive("sheet", self.sheet[1])?;
+        check_margin(self.margin, self.sheet)?;
+        // Outlines one spacing apart must not share a cut line, so the spacing is positive.
+        positive("spacing", self.spacing)?;
+        positive("label_height", self.label_height)?;
+        Ok(())
+    }
+}
+
+/// The free border: a number ≥ 0 that leaves room on the sheet.
+pub fn check_margin(margin: f64, sheet: [f64; 2]) -> Result<f64, OptionError> {
+    if !(margin.is_finite() && margin >= 0.0) {
+        return Err(OptionError::new(
+            "margin",
+            format!("expected a number ≥ 0 (mm), found {margin}"),
+        ));
+    }
+    if 2.0 * margin >= sheet[0].min(sheet[1]) {
+        return Err(OptionError::new(
+            "margin",
+            format!(
+                "{margin} mm leaves no room on a {} × {} mm sheet",
+                sheet[0], sheet[1]
+            ),
+        ));
+    }
+    Ok(margin)
+}
+
+/// The width multiplier around joints is a factor ≥ 1.
+pub fn check_joint_widening(v: f64) -> Result<f64, OptionError> {
+    if v.is_finite() && v >= 1.0 {
+        Ok(v)
+    } else {
+        Err(OptionError::new(
+            "joint_widening",
+            format!("expected a factor ≥ 1, found {v}"),
+        ))
+    }
 }
 
 /// How pieces are arranged on the sheets (docs/jobs.md, `[cut] nesting`).
@@ -129,6 +186,8 @@ pub struct CutLayout {
 
 #[derive(Debug, thiserror::Error)]
 pub enum CutError {
+    #[error(transparent)]
+    InvalidOption(#[from] OptionError),
     #[error("beam {rod}: {source}")]
     Outline { rod: usize, source: OutlineError },
     #[error(
@@ -322,6 +381,7 @@ pub fn cut_layout(
     rod_of_segment: &[usize],
     options: &CutOptions,
 ) -> Result<CutLayout, CutError> {
+    options.validate()?;
     let mm = options.mm_per_unit;
     let to_svg = |p: P2| [mm * p[0], -mm * p[1]];
     let outline = OutlineOptions::for_width(options.beam_width, options.joint_widening);

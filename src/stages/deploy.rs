@@ -16,6 +16,7 @@ use crate::rod::der::RodMaterial;
 use crate::rod::material::Material;
 use crate::solve::continuation::{continue_to, ContinuationOptions, Prediction, StepRecord};
 use crate::solve::{NewtonOptions, NewtonSolver, NewtonStatus, Problem, SolveError};
+use crate::stages::options::{count_in, positive, OptionError};
 
 /// How rigid motions are removed.
 #[derive(Clone, Debug)]
@@ -43,6 +44,82 @@ pub struct DeployOptions {
     pub newton_iters_per_step: usize,
     pub newton_iters_final: usize,
     pub prediction: Prediction,
+}
+
+impl DeployOptions {
+    /// Opening steps (docs/design/MATH.md §7.8) and their range.
+    pub const DEFAULT_STEPS: usize = 30;
+    pub const MAX_STEPS: usize = 100_000;
+    /// Gradient tolerance of every solve (the reference's effective value, MATH.md §7.7).
+    pub const DEFAULT_GRAD_TOL: f64 = 1e-5;
+    pub const DEFAULT_NEWTON_ITERS_PER_STEP: usize = 500;
+    pub const DEFAULT_NEWTON_ITERS_FINAL: usize = 1000;
+    pub const MAX_NEWTON_ITERS: usize = 1_000_000;
+    /// Attraction weight `w_a` of the authors' deployments (MATH.md §6.2).
+    pub const DEFAULT_ATTRACTION_WEIGHT: f64 = 1e-5;
+    /// `ω_J` when target joints are given (MATH.md §6.2); 0 without them.
+    pub const DEFAULT_JOINT_WEIGHT: f64 = 0.5;
+
+    /// Checks every option against its range; [`deploy`] calls it first.
+    pub fn validate(&self) -> Result<(), OptionError> {
+        check_target_angle(self.target_angle)?;
+        count_in("steps", self.steps, 1, Self::MAX_STEPS)?;
+        positive("grad_tol", self.grad_tol)?;
+        positive("grad_tol_final", self.grad_tol_final)?;
+        count_in(
+            "newton_iters_per_step",
+            self.newton_iters_per_step,
+            1,
+            Self::MAX_NEWTON_ITERS,
+        )?;
+        count_in(
+            "newton_iters_final",
+            self.newton_iters_final,
+            0,
+            Self::MAX_NEWTON_ITERS,
+        )?;
+        if let RigidHandling::Attract {
+            weight,
+            targets,
+            joint_weight,
+            ..
+        } = &self.rigid
+        {
+            positive("attraction_weight", *weight)?;
+            check_joint_weight(*joint_weight)?;
+            if *joint_weight > 0.0 && targets.is_none() {
+                return Err(OptionError::new(
+                    "joint_weight",
+                    "a joint weight needs target joints (the positions to attract the joints to)",
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The target mean opening angle must lie in (0, π).
+pub fn check_target_angle(v: f64) -> Result<f64, OptionError> {
+    if v > 0.0 && v < std::f64::consts::PI {
+        Ok(v)
+    } else {
+        Err(OptionError::new(
+            "target_angle",
+            format!("expected an angle in (0, π) radians, found {v}"),
+        ))
+    }
+}
+
+/// `ω_J`, the share of the attraction on target joints, lies in [0, 1].
+pub fn check_joint_weight(v: f64) -> Result<f64, OptionError> {
+    if (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(OptionError::new(
+            "joint_weight",
+            format!("expected a weight in [0, 1], found {v}"),
+        ))
+    }
 }
 
 /// The deployed state and the path that led there.
@@ -80,6 +157,8 @@ pub enum DeployError {
     Linkage(#[from] LinkageError),
     #[error("solver: {0}")]
     Solve(#[from] SolveError),
+    #[error(transparent)]
+    InvalidOption(#[from] OptionError),
     #[error("the target mesh or target joints do not fit the linkage ({0})")]
     Attraction(String),
     #[error(
@@ -103,6 +182,7 @@ pub fn deploy(
     opts: &DeployOptions,
     observer: &mut dyn FnMut(&StepRecord),
 ) -> Result<DeployResult, DeployError> {
+    opts.validate()?;
     let (attraction, mode) = match &opts.rigid {
         RigidHandling::PinCentralJoint => (None, SolveMode::Pinned),
         RigidHandling::Attract {

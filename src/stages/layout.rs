@@ -7,9 +7,12 @@ use crate::design::spline_map::{SplineMap, SplineMapOptions};
 use crate::geom::intersect::{design_segments, first_crossing};
 use crate::geom::network::{NetworkError, PlanarDesign};
 use crate::linkage::flat_design::{DesignSegment, FlatDesign};
+use crate::stages::options::{count_in, OptionError};
 
 #[derive(Debug, Error)]
 pub enum LayoutError {
+    #[error(transparent)]
+    InvalidOption(#[from] OptionError),
     #[error("invalid layout: {0}")]
     Network(#[from] NetworkError),
     #[error("spline map failed: {0}")]
@@ -34,11 +37,32 @@ pub struct LayoutOptions {
     pub check_intersections: bool,
 }
 
+impl LayoutOptions {
+    /// DER edges per segment `S` (docs/design/MATH.md §0; 10 by default, [`SplineMapOptions`]).
+    pub const MIN_SUBDIVISION: usize = 3;
+    pub const MAX_SUBDIVISION: usize = 1000;
+    /// Oversampling factor `μ` of the constant-speed reparametrisation (MATH.md §1.5).
+    pub const MAX_MULT: usize = 1000;
+
+    /// Checks every option against its range; [`flat_design_from_planar`] calls it first.
+    pub fn validate(&self) -> Result<(), OptionError> {
+        count_in(
+            "subdivision",
+            self.spline.subdivision,
+            Self::MIN_SUBDIVISION,
+            Self::MAX_SUBDIVISION,
+        )?;
+        count_in("mult", self.spline.mult, 1, Self::MAX_MULT)?;
+        Ok(())
+    }
+}
+
 /// Evaluates the spline map of a planar design and checks that the layout is embeddable.
 pub fn flat_design_from_planar(
     design: PlanarDesign,
     options: &LayoutOptions,
 ) -> Result<FlatDesign, LayoutError> {
+    options.validate()?;
     let map = SplineMap::for_design(&design, options.spline)
         .and_then(|m| m.evaluate(&design.q))
         .map_err(|e| LayoutError::Spline(e.to_string()))?;

@@ -5,4 +5,5 @@ pub mod cut;
 pub mod deploy;
 pub mod deviation;
 pub mod layout;
+pub mod options;
 pub mod stress;

@@ -4,6 +4,8 @@ use serde::Deserialize;
 
 use super::check::{positive, Ctx};
 use crate::job::error::JobError;
+use crate::stages::cut::{check_joint_widening, check_margin, CutOptions};
+use crate::stages::options::OptionError;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -38,11 +40,11 @@ pub struct CutSpec {
 impl Default for CutSpec {
     fn default() -> Self {
         CutSpec {
-            sheet: [600.0, 400.0],
-            margin: 5.0,
-            spacing: 3.0,
-            joint_widening: 1.6,
-            hole_diameter: 3.0,
+            sheet: CutOptions::DEFAULT_SHEET,
+            margin: CutOptions::DEFAULT_MARGIN,
+            spacing: CutOptions::DEFAULT_SPACING,
+            joint_widening: CutOptions::DEFAULT_JOINT_WIDENING,
+            hole_diameter: CutOptions::DEFAULT_HOLE_DIAMETER,
             label_height: None,
             skyline: true,
         }
@@ -64,32 +66,12 @@ pub(super) fn validate_cut(ctx: &Ctx, raw: &RawCut) -> Result<CutSpec, JobError>
             ))
         }
     };
-    let non_negative = |key: &str, v: Option<f64>, default: f64| -> Result<f64, JobError> {
-        match v {
-            None => Ok(default),
-            Some(v) if v.is_finite() && v >= 0.0 => Ok(v),
-            Some(v) => Err(ctx.err(key, format!("expected a number ≥ 0 (mm), found {v}"))),
-        }
-    };
-    let margin = non_negative("cut.margin", raw.margin, d.margin)?;
-    if 2.0 * margin >= sheet[0].min(sheet[1]) {
-        return Err(ctx.err(
-            "cut.margin",
-            format!(
-                "{margin} mm leaves no room on a {} × {} mm sheet",
-                sheet[0], sheet[1]
-            ),
-        ));
-    }
+    // The ranges are the cut stage's own (CutOptions).
+    let option = |e: OptionError| ctx.err(&format!("cut.{}", e.option), e.reason);
+    let margin = check_margin(raw.margin.unwrap_or(d.margin), sheet).map_err(option)?;
     let joint_widening = match raw.joint_widening {
         None => d.joint_widening,
-        Some(v) if v.is_finite() && v >= 1.0 => v,
-        Some(v) => {
-            return Err(ctx.err(
-                "cut.joint_widening",
-                format!("expected a factor ≥ 1, found {v}"),
-            ))
-        }
+        Some(v) => check_joint_widening(v).map_err(option)?,
     };
     let skyline = match raw.nesting.as_deref() {
         None | Some("skyline") => true,
@@ -104,7 +86,6 @@ pub(super) fn validate_cut(ctx: &Ctx, raw: &RawCut) -> Result<CutSpec, JobError>
     Ok(CutSpec {
         sheet,
         margin,
-        // Outlines one spacing apart must not share a cut line, so the spacing is positive.
         spacing: raw
             .spacing
             .map(|v| positive(ctx, "cut.spacing", v))

@@ -7,6 +7,8 @@ use serde::Deserialize;
 
 use super::check::{count, finite, forbid, positive, required, Ctx};
 use crate::job::error::JobError;
+use crate::stages::deploy::{check_joint_weight, check_target_angle, DeployOptions};
+use crate::stages::options::OptionError;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -78,13 +80,16 @@ pub(super) fn validate_deploy(
             "the average opening angle to reach, in radians",
         )?,
     )?;
-    if !(target_angle > 0.0 && target_angle < std::f64::consts::PI) {
-        return Err(ctx.err(
-            "deploy.target_angle",
-            format!("expected an angle in (0, π) radians, found {target_angle}"),
-        ));
-    }
-    let steps = count(ctx, "deploy.steps", d.steps.unwrap_or(30), 1, 100_000)?;
+    // The ranges and defaults are the deploy stage's own (DeployOptions).
+    let option = |e: OptionError| ctx.err(&format!("deploy.{}", e.option), e.reason);
+    check_target_angle(target_angle).map_err(option)?;
+    let steps = count(
+        ctx,
+        "deploy.steps",
+        d.steps.unwrap_or(DeployOptions::DEFAULT_STEPS as i64),
+        1,
+        DeployOptions::MAX_STEPS as i64,
+    )?;
     let rigid = match d.rigid.as_deref() {
         None | Some("pin-central-joint") => RigidMode::PinCentralJoint,
         Some("attract") => RigidMode::Attract,
@@ -106,7 +111,8 @@ pub(super) fn validate_deploy(
     let attraction_weight = positive(
         ctx,
         "deploy.attraction_weight",
-        d.attraction_weight.unwrap_or(1e-5),
+        d.attraction_weight
+            .unwrap_or(DeployOptions::DEFAULT_ATTRACTION_WEIGHT),
     )?;
     let target_joints = d
         .target_joints
@@ -119,22 +125,24 @@ pub(super) fn validate_deploy(
     let joint_weight = finite(
         ctx,
         "deploy.joint_weight",
-        d.joint_weight
-            .unwrap_or(if target_joints.is_some() { 0.5 } else { 0.0 }),
+        d.joint_weight.unwrap_or(if target_joints.is_some() {
+            DeployOptions::DEFAULT_JOINT_WEIGHT
+        } else {
+            0.0
+        }),
     )?;
-    if !(0.0..=1.0).contains(&joint_weight) {
-        return Err(ctx.err(
-            "deploy.joint_weight",
-            format!("expected a weight in [0, 1], found {joint_weight}"),
-        ));
-    }
+    check_joint_weight(joint_weight).map_err(option)?;
     if joint_weight > 0.0 && target_joints.is_none() {
         return Err(ctx.err(
             "deploy.joint_weight",
             "a joint weight needs `target_joints` (the positions to attract the joints to)",
         ));
     }
-    let grad_tol = positive(ctx, "deploy.grad_tol", d.grad_tol.unwrap_or(1e-5))?;
+    let grad_tol = positive(
+        ctx,
+        "deploy.grad_tol",
+        d.grad_tol.unwrap_or(DeployOptions::DEFAULT_GRAD_TOL),
+    )?;
     let grad_tol_final = positive(
         ctx,
         "deploy.grad_tol_final",
@@ -143,16 +151,18 @@ pub(super) fn validate_deploy(
     let newton_iters_per_step = count(
         ctx,
         "deploy.newton_iters_per_step",
-        d.newton_iters_per_step.unwrap_or(500),
+        d.newton_iters_per_step
+            .unwrap_or(DeployOptions::DEFAULT_NEWTON_ITERS_PER_STEP as i64),
         1,
-        1_000_000,
+        DeployOptions::MAX_NEWTON_ITERS as i64,
     )?;
     let newton_iters_final = count(
         ctx,
         "deploy.newton_iters_final",
-        d.newton_iters_final.unwrap_or(1000),
+        d.newton_iters_final
+            .unwrap_or(DeployOptions::DEFAULT_NEWTON_ITERS_FINAL as i64),
         0,
-        1_000_000,
+        DeployOptions::MAX_NEWTON_ITERS as i64,
     )?;
     let prediction = match d.prediction.as_deref() {
         None | Some("first_order") => PredictionMode::FirstOrder,

@@ -10,6 +10,7 @@ use serde::Deserialize;
 use super::check::{count, finite, forbid, positive, required, Ctx, MAX_COUNT};
 use crate::geom::network::Family;
 use crate::job::error::JobError;
+use crate::stages::layout::LayoutOptions;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -123,11 +124,19 @@ pub(super) fn validate_layout(
     )?;
     let subdivision = l
         .subdivision
-        .map(|v| count(ctx, "layout.subdivision", v, 3, 1000))
+        .map(|v| {
+            count(
+                ctx,
+                "layout.subdivision",
+                v,
+                LayoutOptions::MIN_SUBDIVISION as i64,
+                LayoutOptions::MAX_SUBDIVISION as i64,
+            )
+        })
         .transpose()?;
     let mult = l
         .mult
-        .map(|v| count(ctx, "layout.mult", v, 1, 1000))
+        .map(|v| count(ctx, "layout.mult", v, 1, LayoutOptions::MAX_MULT as i64))
         .transpose()?;
     if source == "reference" {
         forbid(

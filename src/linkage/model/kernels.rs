@@ -1,0 +1,274 @@
+//! The per-segment kernels of the linkage evaluation: set a rod's state from the joints, its
+//! terminal derivatives, its energy, gradient and local Hessian, and the pull-back of the rod
+//! Hessian to the segment's linkage variables.
+
+use super::*;
+
+/// Sets one rod's state from the DOF vector and its joints.
+pub(super) fn set_segment_state(
+    seg: &mut Segment,
+    w: &mut SegmentWork,
+    d: &crate::linkage::dofs::SegmentDofs,
+    joints: &[JointState],
+    x: &[f64],
+) -> Result<(), DerError> {
+    let nv = seg.rod.num_vertices();
+    for v in d.free_vertices() {
+        let o = d.vertex_dof(v, 0);
+        w.positions[v] = V3::new(x[o], x[o + 1], x[o + 2]);
+    }
+    for e in d.free_edges() {
+        w.thetas[e] = x[d.edge_dof(e)];
+    }
+    for (k, end) in seg.ends.iter().enumerate() {
+        let Some(end) = end else { continue };
+        let j = &joints[end.joint];
+        let (tail, tip) = terminal_positions(j, end);
+        let (tv, te) = terminal_indices(nv, k);
+        w.positions[tv] = tail;
+        w.positions[tv + 1] = tip;
+        // Tangent exactly as the rod computes it, so the transported frame is bit-identical.
+        let e = tip - tail;
+        let t = e / e.norm();
+        let (st, su, sv, _) = seg.rod.source_frame();
+        w.thetas[te] = terminal_theta(
+            &t,
+            &j.normal(),
+            end.sigma,
+            (&st[te], &su[te], &sv[te]),
+            seg.rod.source_thetas()[te],
+        );
+    }
+    seg.rod.set_state(&w.positions, &w.thetas)
+}
+
+/// Terminal derivatives of both ends at the current state.
+pub(super) fn compute_terminal(seg: &Segment, w: &mut SegmentWork, duals: &[JointDuals]) {
+    let nv = seg.rod.num_vertices();
+    let (st, su, sv, _) = seg.rod.source_frame();
+    for (k, end) in seg.ends.iter().enumerate() {
+        w.terminal[k] = end.map(|end| {
+            let (_, te) = terminal_indices(nv, k);
+            terminal_derivatives(&duals[end.joint], &end, (&st[te], &su[te], &sv[te]))
+        });
+    }
+}
+
+/// One segment: energy parts, local gradient `Jᵀ g` and optionally local Hessian.
+pub(super) fn evaluate_segment(seg: &Segment, w: &mut SegmentWork, m: &SegmentMap, hessian: bool) {
+    let rod = &seg.rod;
+    let nr = rod.num_dofs();
+    if rod.has_invalid_rest_lengths() {
+        // ē ≤ 0 makes the energy +∞ (§2.6); derivatives are meaningless then.
+        w.energy = EnergyBreakdown {
+            stretch: f64::INFINITY,
+            ..EnergyBreakdown::default()
+        };
+        w.rod_grad.fill(0.0);
+        w.local_vals.fill(0.0);
+    } else if hessian {
+        with_scratch(nr, m.num_local(), |rod_hess, local| {
+            w.energy = rod_stencils(rod, &mut w.rod_grad, Some(rod_hess));
+            pull_back_hessian(rod_hess, local, &w.terminal, Some(&w.rod_grad), m, nr);
+            gather_local(local, m, &mut w.local_vals);
+        });
+    } else {
+        w.energy = rod_stencils(rod, &mut w.rod_grad, None);
+    }
+    w.local_grad.fill(0.0);
+    for (r, role) in m.rod_dofs.iter().enumerate() {
+        let g = w.rod_grad[r];
+        match *role {
+            RodDof::Free(a) => w.local_grad[a] += g,
+            RodDof::Terminal(e, row) => {
+                if let (Some(base), Some(td)) = (m.end_base[e], &w.terminal[e]) {
+                    for c in 0..JOINT_COLS {
+                        w.local_grad[base + c] += td.jac[row][c] * g;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// One pass over a rod's stencils: energy split, gradient (overwritten) and, if requested, the
+/// dense source-frame Hessian (accumulated into `hess`, row-major `nr × nr`). The entry set is
+/// the one `ElasticRod::hessian_into` emits, which fixed the structural pattern.
+pub(super) fn rod_stencils(
+    rod: &ElasticRod,
+    grad: &mut [f64],
+    mut hess: Option<&mut [f64]>,
+) -> EnergyBreakdown {
+    let nr = rod.num_dofs();
+    let with_h = hess.is_some();
+    grad.fill(0.0);
+    let mut e = EnergyBreakdown::default();
+    for j in 0..rod.num_edges() {
+        let st = rod.stretch_stencil(j, with_h);
+        e.stretch += st.energy;
+        for (q, &d) in st.dofs.iter().enumerate() {
+            grad[d] += st.gradient[q];
+        }
+        if let Some(h) = hess.as_deref_mut() {
+            for (c, &dc) in st.dofs.iter().enumerate() {
+                for (r, &dr) in st.dofs.iter().enumerate() {
+                    h[dr * nr + dc] += st.hessian[(r, c)];
+                }
+            }
+        }
+    }
+    for i in 1..rod.num_vertices() - 1 {
+        let bt = rod.bend_twist_stencil(i, with_h);
+        e.bend += bt.bend_energy;
+        e.twist += bt.twist_energy;
+        for (q, &d) in bt.dofs.iter().enumerate() {
+            grad[d] += bt.gradient[q];
+        }
+        if let Some(h) = hess.as_deref_mut() {
+            for (c, &dc) in bt.dofs.iter().enumerate() {
+                for (r, &dr) in bt.dofs.iter().enumerate() {
+                    h[dr * nr + dc] += bt.hessian[(r, c)];
+                }
+            }
+        }
+    }
+    e
+}
+
+thread_local! {
+    /// Dense rod and local Hessian buffers, one pair per thread: small enough to stay in cache
+    /// while a segment is processed, and allocated only once per thread.
+    static SCRATCH: std::cell::RefCell<(Vec<f64>, Vec<f64>)> =
+        const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+}
+
+/// Runs `f` with zeroed dense buffers of sizes `nr²` (rod) and `nl²` (local).
+pub(super) fn with_scratch(nr: usize, nl: usize, f: impl FnOnce(&mut [f64], &mut [f64])) {
+    SCRATCH.with(|s| {
+        let mut guard = s.borrow_mut();
+        let (rod, local) = &mut *guard;
+        rod.clear();
+        rod.resize(nr * nr, 0.0);
+        local.clear();
+        local.resize(nl * nl, 0.0);
+        f(rod, local);
+    });
+}
+
+/// Copies the structural entries of a dense local Hessian into the compact buffer.
+pub(super) fn gather_local(local: &[f64], m: &SegmentMap, out: &mut [f64]) {
+    let nl = m.num_local();
+    for (o, &(a, b)) in out.iter_mut().zip(&m.entries) {
+        *o = local[a as usize * nl + b as usize];
+    }
+}
+
+/// `H_loc = Jᵀ H_rod J (+ Σ_r g_r ∂²v_r if `rod_grad` is given)` from `rod_hess` (dense,
+/// row-major) into `lh` (dense, zeroed by the caller), following the segment's
+/// [`PullBackPlan`]: free–free entries map by the identity, a free row coupled to an end goes
+/// through that end's 7 × 9 terminal Jacobian (written to both triangles), and each end's
+/// terminal block becomes `J_eᵀ H_ee J_e`.
+pub(super) fn pull_back_hessian(
+    rod_hess: &[f64],
+    lh: &mut [f64],
+    terminal: &[Option<TerminalDerivatives>; 2],
+    rod_grad: Option<&[f64]>,
+    m: &SegmentMap,
+    nr: usize,
+) {
+    let nl = m.num_local();
+    let plan = &m.plan;
+    for &(r, l) in &plan.free_free {
+        lh[l as usize] += rod_hess[r as usize];
+    }
+    let ends: [Option<(usize, &[usize; 7], &TerminalDerivatives)>; 2] =
+        std::array::from_fn(|e| match (&plan.ends[e], &terminal[e]) {
+            (Some((base, rows)), Some(td)) => Some((*base, rows, td)),
+            _ => None,
+        });
+    for (e, end) in ends.iter().enumerate() {
+        let Some((base, rows, td)) = end else {
+            continue;
+        };
+        for &(i, a) in &plan.free_terminal[e] {
+            let hrow = &rod_hess[i * nr..(i + 1) * nr];
+            let mut v = [0.0f64; JOINT_COLS];
+            for (t, &r) in rows.iter().enumerate() {
+                let h = hrow[r];
+                if h != 0.0 {
+                    for c in 0..JOINT_COLS {
+                        v[c] += h * td.jac[t][c];
+                    }
+                }
+            }
+            let row = &mut lh[a * nl + base..a * nl + base + JOINT_COLS];
+            for c in 0..JOINT_COLS {
+                row[c] += v[c];
+            }
+            for c in 0..JOINT_COLS {
+                lh[(base + c) * nl + a] += v[c];
+            }
+        }
+    }
+    // Terminal–terminal blocks J_eᵀ H_ef J_f.
+    let block = |e: usize, f: usize, lh: &mut [f64]| {
+        let (Some((be, re, te)), Some((bf, rf, tf))) = (ends[e], ends[f]) else {
+            return;
+        };
+        // hj[t][d] = Σ_u H[T_e t][T_f u] J_f[u][d]
+        let mut hj = [[0.0f64; JOINT_COLS]; 7];
+        for (t, &rt) in re.iter().enumerate() {
+            let hrow = &rod_hess[rt * nr..(rt + 1) * nr];
+            for (u, &ru) in rf.iter().enumerate() {
+                let h = hrow[ru];
+                if h != 0.0 {
+                    for d in 0..JOINT_COLS {
+                        hj[t][d] += h * tf.jac[u][d];
+                    }
+                }
+            }
+        }
+        for c in 0..JOINT_COLS {
+            let mut out = [0.0f64; JOINT_COLS];
+            for t in 0..7 {
+                let j = te.jac[t][c];
+                if j != 0.0 {
+                    for d in 0..JOINT_COLS {
+                        out[d] += j * hj[t][d];
+                    }
+                }
+            }
+            let row = &mut lh[(be + c) * nl + bf..(be + c) * nl + bf + JOINT_COLS];
+            for d in 0..JOINT_COLS {
+                row[d] += out[d];
+            }
+            if e != f {
+                for d in 0..JOINT_COLS {
+                    lh[(bf + d) * nl + be + c] += out[d];
+                }
+            }
+        }
+    };
+    block(0, 0, lh);
+    block(1, 1, lh);
+    if plan.ends_coupled {
+        block(0, 1, lh);
+    }
+    if let Some(rod_grad) = rod_grad {
+        for (r, role) in m.rod_dofs.iter().enumerate() {
+            let RodDof::Terminal(e, row) = *role else {
+                continue;
+            };
+            let (Some(base), Some(td)) = (m.end_base[e], &terminal[e]) else {
+                continue;
+            };
+            let g = rod_grad[r];
+            let hq = &td.hess[row];
+            for k in 0..6 {
+                for l in 0..6 {
+                    lh[(base + 3 + k) * nl + base + 3 + l] += g * hq[k][l];
+                }
+            }
+        }
+    }
+}
