@@ -29,6 +29,7 @@ use crate::rod::der::{DerError, ElasticRod, HessianSink};
 use crate::solve::{SparseError, SymmetricPattern};
 
 mod kernels;
+mod rest;
 
 use kernels::*;
 
