@@ -1,4 +1,5 @@
-//! Numerical engines that know nothing of rods: sparse symmetric factorisation, Newton.
+//! Numerical engines that know nothing of rods: sparse symmetric factorisation, Newton, the
+//! outer optimiser.
 //!
 //! * [`sparse`] — symmetric sparse patterns and the sparse Cholesky (the solvers' only way to
 //!   faer; the torsion FEM of `rod::section` is the one other faer user);
@@ -6,6 +7,9 @@
 //! * [`newton`] — the Newton equilibrium solver of docs/design/MATH.md §7 (Hessian modification
 //!   with the mass metric, negative-curvature steps, bounds with an active set, Armijo line
 //!   search);
+//! * [`optimize`] — the outer optimiser of design optimisation (MATH.md §8.9): bound-constrained
+//!   L-BFGS inside an augmented-Lagrangian loop for inequality constraints, over the
+//!   [`OptProblem`] trait, with resumable state;
 //! * `bench` (test builds only) — timing of the factorisation on DER-rod-like patterns, run by
 //!   an ignored test.
 
@@ -13,11 +17,13 @@
 mod bench;
 pub mod continuation;
 pub mod newton;
+pub mod optimize;
 pub mod problem;
 pub mod sparse;
 
 pub use newton::{
     IterationInfo, NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, SolveError,
 };
+pub use optimize::{OptProblem, Optimizer, OptimizerOptions, OptimizerStatus};
 pub use problem::Problem;
 pub use sparse::{SparseCholesky, SparseError, SubPattern, SymmetricPattern};
