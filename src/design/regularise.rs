@@ -307,15 +307,8 @@ mod tests {
     use crate::geom::layout::{regular_grid, RegularGrid};
 
     fn noise(n: usize, seed: u64) -> Vec<f64> {
-        let mut s = seed;
-        (0..n)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-            })
-            .collect()
+        let mut rng = crate::linkage::model::tests::Lcg::new(seed);
+        (0..n).map(|_| rng.next()).collect()
     }
 
     /// A 4 × 5 grid with 2 interior control points per segment, perturbed joints and offsets.

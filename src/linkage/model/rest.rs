@@ -110,29 +110,7 @@ impl Linkage {
     /// `∂E/∂p` at the current state (`out` overwritten).
     pub fn rest_gradient(&self, map: &RestLengthMap, out: &mut [f64]) -> Result<(), LinkageError> {
         check_len("rest gradient", self.num_rest_params(), out.len())?;
-        let (offsets, lengths_at) = self.rest_offsets();
-        // Per-segment rod derivatives in parallel, summed in segment order (deterministic).
-        let per_segment: Vec<Result<Vec<f64>, LinkageError>> = self
-            .segments
-            .par_iter()
-            .enumerate()
-            .map(|(si, seg)| {
-                let mut d = vec![0.0; seg.rod.num_rest_params()];
-                seg.rod
-                    .rest_gradient_into(&mut d)
-                    .map_err(|source| LinkageError::Rod {
-                        segment: si,
-                        source,
-                    })?;
-                Ok(d)
-            })
-            .collect();
-        out.fill(0.0);
-        for (si, d) in per_segment.into_iter().enumerate() {
-            let rod = &self.segments[si].rod;
-            Self::scatter_rest(map, si, rod, &d?, offsets[si], lengths_at, out);
-        }
-        Ok(())
+        self.sum_rest_derivatives(map, out, |_, rod, d| rod.rest_gradient_into(d))
     }
 
     /// The rod-variable direction `J w` of segment `si` for a direction `w` of the linkage
@@ -179,18 +157,31 @@ impl Linkage {
     ) -> Result<(), LinkageError> {
         check_len("direction", self.layout.num_dofs, w.len())?;
         check_len("mixed product", self.num_rest_params(), out.len())?;
+        self.sum_rest_derivatives(map, out, |si, rod, d| {
+            rod.mixed_vjp(&self.rod_direction(si, w), d)
+        })
+    }
+
+    /// Evaluates `derive` (one rod's derivative with respect to its rest parameters) for every
+    /// segment in parallel and sums them into `out` in segment order (deterministic for any
+    /// number of threads).
+    fn sum_rest_derivatives(
+        &self,
+        map: &RestLengthMap,
+        out: &mut [f64],
+        derive: impl Fn(usize, &ElasticRod, &mut [f64]) -> Result<(), DerError> + Sync,
+    ) -> Result<(), LinkageError> {
         let (offsets, lengths_at) = self.rest_offsets();
-        let per_segment: Vec<Result<Vec<f64>, LinkageError>> = (0..self.segments.len())
-            .into_par_iter()
-            .map(|si| {
-                let rod = &self.segments[si].rod;
-                let dv = self.rod_direction(si, w);
-                let mut d = vec![0.0; rod.num_rest_params()];
-                rod.mixed_vjp(&dv, &mut d)
-                    .map_err(|source| LinkageError::Rod {
-                        segment: si,
-                        source,
-                    })?;
+        let per_segment: Vec<Result<Vec<f64>, LinkageError>> = self
+            .segments
+            .par_iter()
+            .enumerate()
+            .map(|(si, seg)| {
+                let mut d = vec![0.0; seg.rod.num_rest_params()];
+                derive(si, &seg.rod, &mut d).map_err(|source| LinkageError::Rod {
+                    segment: si,
+                    source,
+                })?;
                 Ok(d)
             })
             .collect();
@@ -205,22 +196,12 @@ impl Linkage {
 
 #[cfg(test)]
 mod tests {
-    use super::super::tests::load;
+    use super::super::tests::{load, Lcg};
     use super::*;
 
-    /// A deterministic pseudo-random sequence in [−1, 1].
     fn noise(n: usize, seed: u64) -> Vec<f64> {
-        let mut s = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (0..n)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-            })
-            .collect()
+        let mut rng = Lcg::new(seed);
+        (0..n).map(|_| rng.next()).collect()
     }
 
     /// The deployed dome02 state at its updated source frame, with its rest-length map.
