@@ -24,3 +24,5 @@ pub mod linkage;
 pub mod rod;
 pub mod solve;
 pub mod stages;
+#[cfg(test)]
+mod testing;

@@ -305,11 +305,7 @@ pub fn soft_min(angles: &[f64], s: f64) -> Option<(f64, Vec<f64>)> {
 mod tests {
     use super::*;
     use crate::geom::layout::{regular_grid, RegularGrid};
-
-    fn noise(n: usize, seed: u64) -> Vec<f64> {
-        let mut rng = crate::linkage::model::tests::Lcg::new(seed);
-        (0..n).map(|_| rng.next()).collect()
-    }
+    use crate::testing::Lcg;
 
     /// A 4 × 5 grid with 2 interior control points per segment, perturbed joints and offsets.
     fn grid_design() -> (CurveNetwork, Vec<f64>) {
@@ -323,7 +319,7 @@ mod tests {
         })
         .unwrap();
         let mut q = d.q.clone();
-        for (v, r) in q.iter_mut().zip(noise(d.q.len(), 3)) {
+        for (v, r) in q.iter_mut().zip(Lcg::new(3).vec(d.q.len())) {
             *v += 0.7 * r;
         }
         (d.network, q)
@@ -354,7 +350,7 @@ mod tests {
         let mut anchors = lap.control_points(&q).unwrap();
         for (a, r) in anchors
             .iter_mut()
-            .zip(noise(2 * lap.num_control_points(), 5).chunks(2))
+            .zip(Lcg::new(5).vec(2 * lap.num_control_points()).chunks(2))
         {
             a[0] += r[0];
             a[1] += r[1];
@@ -410,7 +406,7 @@ mod tests {
             .map(|c| c.num_segments().saturating_sub(1))
             .sum();
         assert_eq!(smooth.num_pairs(), segments * (s - 2) + continuing);
-        let p = noise(segments * (s - 1) + segments, 9);
+        let p = Lcg::new(9).vec(segments * (s - 1) + segments);
         let mut g = vec![0.0; p.len()];
         let v = smooth.value_and_gradient(&p, &mut g).unwrap();
         // R_κ is quadratic: the central difference is exact up to round-off.

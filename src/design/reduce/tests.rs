@@ -2,27 +2,7 @@ use super::*;
 use crate::geom::layout::{radial_grid, regular_grid, RadialGrid, RegularGrid};
 use crate::geom::network::{CurveNetwork, Family, NetworkCurve};
 
-/// splitmix64, for seeded test vectors.
-struct Rng(u64);
-
-impl Rng {
-    fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Uniform in [−1, 1).
-    fn sym(&mut self) -> f64 {
-        2.0 * self.next_f64() - 1.0
-    }
-
-    fn vec(&mut self, n: usize, scale: f64) -> Vec<f64> {
-        (0..n).map(|_| scale * self.sym()).collect()
-    }
-}
+use crate::testing::SplitMix64 as Rng;
 
 fn radial(n: usize, rings: usize, cp: usize) -> PlanarDesign {
     radial_grid(&RadialGrid {

@@ -196,13 +196,9 @@ impl Linkage {
 
 #[cfg(test)]
 mod tests {
-    use super::super::tests::{load, Lcg};
+    use super::super::tests::load;
     use super::*;
-
-    fn noise(n: usize, seed: u64) -> Vec<f64> {
-        let mut rng = Lcg::new(seed);
-        (0..n).map(|_| rng.next()).collect()
-    }
+    use crate::testing::Lcg;
 
     /// The deployed dome02 state at its updated source frame, with its rest-length map.
     fn deployed_dome() -> (Linkage, RestLengthMap) {
@@ -273,8 +269,8 @@ mod tests {
         let (mut l, map) = deployed_dome();
         let n = l.num_dofs();
         let p0 = l.rest_params();
-        let w = noise(n, 7);
-        let mut dp = noise(p0.len(), 11);
+        let w = Lcg::new(7).vec(n);
+        let mut dp = Lcg::new(11).vec(p0.len());
         // Comparable relative perturbations: curvatures ~0.05, lengths ~8.
         for (d, p) in dp.iter_mut().zip(&p0) {
             *d *= p.abs().max(1e-2);

@@ -11,20 +11,7 @@ pub(crate) fn load(model: &str, state: &str) -> (ReferenceLinkage, Linkage) {
     (r, l)
 }
 
-/// Deterministic pseudo-random numbers in [−1, 1] (no external crates).
-pub(crate) struct Lcg(u64);
-impl Lcg {
-    pub(crate) fn new(seed: u64) -> Self {
-        Lcg(seed.wrapping_mul(6364136223846793005).wrapping_add(1))
-    }
-    pub(crate) fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-    }
-}
+pub(crate) use crate::testing::Lcg;
 
 /// Terminal vertices and angles regenerated from the joints equal the stored deformed state
 /// (docs/design/VALIDATION.md §4: achieved 1.4e-14 on dome02). Coordinates are O(50), so 1e-12
