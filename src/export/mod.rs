@@ -31,6 +31,11 @@ pub enum ExportError {
 }
 
 impl ExportError {
+    /// Maps a serialisation error of the record destined for `path`.
+    pub fn serialise(path: &std::path::Path) -> impl FnOnce(serde_json::Error) -> ExportError + '_ {
+        move |e| ExportError::Invalid(format!("{}: {e}", path.display()))
+    }
+
     /// Maps a file-system error of writing `path`.
     pub fn write(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> ExportError + '_ {
         move |source| ExportError::Write {

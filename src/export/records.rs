@@ -23,8 +23,7 @@ pub fn write_record<T: Serialize>(
     record: &T,
     pretty: bool,
 ) -> Result<(), ExportError> {
-    let value = serde_json::to_value(record)
-        .map_err(|e| ExportError::Invalid(format!("{}: {e}", path.display())))?;
+    let value = serde_json::to_value(record).map_err(ExportError::serialise(path))?;
     write_json_atomic(path, &value, pretty).map_err(ExportError::write(path))
 }
 

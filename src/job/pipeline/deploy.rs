@@ -3,12 +3,11 @@
 
 use std::path::Path;
 
-use crate::export::atomic::write_atomic;
 use crate::export::records::{write_record, DeployedRecord, DEPLOYED_FORMAT};
 use crate::geom::mesh::{ClosestPointTree, TriMesh};
 use crate::job::manifest::{DeploySpec, Job, PredictionMode, RigidMode};
-use crate::job::outcome::{InStage, IoContext, JobFailure, Stage, StageError};
-use crate::job::pipeline::StageObserver;
+use crate::job::outcome::{InStage, JobFailure, Stage, StageError};
+use crate::job::pipeline::{write_file, StageObserver};
 use crate::linkage::model::Linkage;
 use crate::solve::continuation::Prediction;
 use crate::stages::deploy::{deploy, DeployOptions, DeployResult, RigidHandling};
@@ -148,9 +147,7 @@ pub fn run_deploy(
             r.halved
         ));
     }
-    let path = dir.join("deployment.csv");
-    write_atomic(&path, csv.as_bytes())
-        .io_context(|| format!("cannot write {}", path.display()))?;
+    write_file(dir, "deployment.csv", csv.as_bytes())?;
     Ok(result)
 }
 

@@ -24,7 +24,6 @@ pub fn write_flat_json(
     dir: &Path,
 ) -> Result<(), JobFailure> {
     let path = dir.join("flat.json");
-    let invalid = |e: serde_json::Error| ExportError::Invalid(format!("{}: {e}", path.display()));
     let mut value = design_json(
         &job.name,
         job.units.name(),
@@ -44,7 +43,7 @@ pub fn write_flat_json(
             })),
         },
     )
-    .map_err(invalid)
+    .map_err(ExportError::serialise(&path))
     .in_stage_bare(Stage::Layout)?;
     // In clean mode the simulated rest state is the assembled flat linkage, not the design's
     // rest quantities this file holds; the field says which one applies.

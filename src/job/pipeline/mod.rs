@@ -84,6 +84,14 @@ pub struct JobResults {
     pub stress_values: Option<(StressState, Vec<f64>)>,
 }
 
+/// Writes `bytes` as `file` into the results folder `dir` (atomically); a failure names the
+/// file.
+fn write_file(dir: &Path, file: &str, bytes: &[u8]) -> Result<(), JobFailure> {
+    let path = dir.join(file);
+    crate::export::atomic::write_atomic(&path, bytes)
+        .io_context(|| format!("cannot write {}", path.display()))
+}
+
 /// Whether any stage after the layout needs the linkage itself.
 fn needs_linkage(job: &Job) -> bool {
     job.deploy.is_some() || job.stress.is_some() || job.output.meshes || job.output.cut_sheets
@@ -103,9 +111,7 @@ pub fn execute(
 
     let job_text = std::fs::read(&job.file)
         .io_context(|| format!("cannot read job file {}", job.file.display()))?;
-    let copy = dir.join("job.toml");
-    crate::export::atomic::write_atomic(&copy, &job_text)
-        .io_context(|| format!("cannot write {}", copy.display()))?;
+    write_file(dir, "job.toml", &job_text)?;
 
     observer.stage("layout");
     let LayoutInput { flat, reference } = clock.time("layout", || build_layout(job))?;

@@ -2,18 +2,12 @@
 
 use std::path::Path;
 
-use crate::export::atomic::write_atomic;
 use crate::export::metrics::Metrics;
 use crate::export::plot::{deployment_plot, histogram_plot};
 use crate::job::manifest::{Job, StressState};
 use crate::job::outcome::{InStage, IoContext, JobFailure, Stage};
+use crate::job::pipeline::write_file;
 use crate::stages::deviation::TargetDeviation;
-
-/// Writes `bytes` into the results folder; a failure names the file.
-fn write_file(dir: &Path, file: &str, bytes: &[u8]) -> Result<(), JobFailure> {
-    let path = dir.join(file);
-    write_atomic(&path, bytes).io_context(|| format!("cannot write {}", path.display()))
-}
 
 /// Writes the plots the job's results allow; returns `(file, caption)` of each.
 pub fn write_plots(
