@@ -2,6 +2,7 @@
 //! `q = S·r + b`; the regularisers and the flat-angle constraint of the design objective; later
 //! the objective and its adjoint gradient.
 
+pub mod optimise;
 pub mod reduce;
 pub mod regularise;
 pub mod spline_map;

@@ -111,6 +111,52 @@ impl LinkageProblem {
         }
     }
 
+    /// The attraction term, if any.
+    pub fn attraction(&self) -> Option<&Attraction> {
+        self.attraction.as_ref()
+    }
+
+    /// Moves to a stored state of the same linkage (variables, rest state and source frames,
+    /// e.g. the last accepted equilibrium of a design optimisation, MATH.md §8.8). Fails if
+    /// `state` has a different DOF count.
+    pub fn restore(&mut self, state: &Linkage) -> Result<(), LinkageError> {
+        if state.num_dofs() != self.linkage.num_dofs() {
+            return Err(LinkageError::Invalid(format!(
+                "cannot restore a state with {} DOFs into a linkage with {}",
+                state.num_dofs(),
+                self.linkage.num_dofs()
+            )));
+        }
+        self.linkage.clone_from(state);
+        self.avg.to_average(self.linkage.dofs(), &mut self.x_avg);
+        self.invalid = false;
+        self.hessian_current = false;
+        self.refresh_attraction();
+        Ok(())
+    }
+
+    /// Sets the rest parameters `p` (docs/design/MATH.md §1.10) through the frozen rest-length
+    /// map; the deformed state stays.
+    pub fn set_rest_params(
+        &mut self,
+        map: &crate::linkage::construct::RestLengthMap,
+        p: &[f64],
+    ) -> Result<(), LinkageError> {
+        self.hessian_current = false;
+        self.linkage.set_rest_params(map, p)
+    }
+
+    /// Maps a direction of the average-angle variables to joint-angle variables
+    /// (`x_ja = A·x_avg`, linear, §5.1).
+    pub fn to_joint_angle_direction(&mut self, d_avg: &[f64], out: &mut [f64]) {
+        self.avg.to_joint_angle(d_avg, out);
+    }
+
+    /// Pulls a joint-angle gradient back to average-angle variables in place (`Aᵀ g`, §5.2).
+    pub fn pull_back_gradient(&mut self, g: &mut [f64]) {
+        self.avg.pull_back_gradient(g);
+    }
+
     fn refresh_attraction(&mut self) {
         if let Some(a) = &mut self.attraction {
             for (p, j) in self.positions.iter_mut().zip(self.linkage.joints()) {

@@ -1,0 +1,24 @@
+//! Design optimisation (docs/design/MATH.md §8): the objective `J` of the reference form, the
+//! flat soft-minimum angle constraint, their adjoint gradients with respect to the (reduced)
+//! spline design and the target angle, and equilibrium tracking — as an [`OptProblem`] for the
+//! outer optimiser of `solve::optimize`. No I/O.
+//!
+//! * [`settings`] — weights, the target term, the inner attraction, constraint and re-solve
+//!   settings with their defaults and validation;
+//! * [`problem`] — [`DesignProblem`]: set-up (normalisations `E0`, `l0`, `rk0`), evaluation,
+//!   adjoint gradients, the accept hook (warm starts, `R_ip` anchors, history);
+//! * `tracking` — one equilibrium followed from accepted iterate to accepted iterate, with the
+//!   first-order prediction.
+//!
+//! [`OptProblem`]: crate::solve::optimize::OptProblem
+
+pub mod problem;
+pub mod settings;
+mod tracking;
+
+#[cfg(test)]
+mod tests;
+
+pub use problem::{AcceptedIterate, DesignError, DesignProblem, Normalisation, ObjectiveTerms};
+pub use settings::{DesignSettings, ObjectiveWeights, SettingsError, TargetTerm};
+pub use tracking::SolveInfo;

@@ -1,0 +1,694 @@
+//! The design optimisation problem (docs/design/MATH.md §8): variables `[r ; ᾱ_t]` with
+//! `q = S·r + b`, objective `J` of the reference form (§8.2), the flat soft-minimum angle
+//! constraint (§8.5), adjoint gradients (§8.6) chained through `p(q)` and `S` (§8.7), and
+//! equilibrium tracking (§8.8). It implements [`OptProblem`], so any outer method of
+//! `solve::optimize` drives it.
+
+use std::sync::{Arc, Mutex};
+
+use nalgebra::Vector3;
+use thiserror::Error;
+
+use super::settings::{DesignSettings, SettingsError};
+use super::tracking::{SolveInfo, TrackedEquilibrium};
+use crate::design::reduce::{ReduceError, SymmetryReducer};
+use crate::design::regularise::{
+    soft_min, ControlPointLaplacian, RegulariserError, RestCurvatureSmoothing,
+};
+use crate::design::spline_map::{SplineMap, SplineMapError, SplineMapOptions};
+use crate::geom::network::PlanarDesign;
+use crate::linkage::attraction::{Attraction, AttractionParams};
+use crate::linkage::construct::RestLengthMap;
+use crate::linkage::model::{Linkage, LinkageError};
+use crate::linkage::problem::{LinkageProblem, SolveMode};
+use crate::solve::optimize::{EvalFailure, OptProblem};
+use crate::solve::{NewtonOptions, Problem, SolveError};
+
+type V3 = Vector3<f64>;
+
+/// Why the design problem could not be set up.
+#[derive(Debug, Error)]
+pub enum DesignError {
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+    #[error("spline map: {0}")]
+    Spline(#[from] SplineMapError),
+    #[error("symmetry: {0}")]
+    Symmetry(#[from] ReduceError),
+    #[error("regulariser: {0}")]
+    Regulariser(#[from] RegulariserError),
+    #[error("linkage: {0}")]
+    Linkage(#[from] LinkageError),
+    #[error("solver: {0}")]
+    Solve(#[from] SolveError),
+    #[error("{0}")]
+    Invalid(String),
+    #[error(
+        "the {state} equilibrium of the initial design could not be re-solved for the optimiser ({detail})"
+    )]
+    Setup { state: &'static str, detail: String },
+}
+
+/// The values of every term of `J` at one design (MATH.md §8.2), and the state it led to.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ObjectiveTerms {
+    /// `J`.
+    pub objective: f64,
+    /// `(1−γ)/E0 · E_total(x_3D)`.
+    pub energy_term: f64,
+    /// `T(x_3D)`.
+    pub target_term: f64,
+    /// `(w_ip/l0²)·R_ip`.
+    pub laplacian_term: f64,
+    /// `(w_κ/rk0²)·R_κ`.
+    pub curvature_term: f64,
+    /// `γ/E0 · E(x_2D)`.
+    pub flat_energy_term: f64,
+    /// `(w_rl/rl0)·Σ L_s`.
+    pub rest_length_term: f64,
+    /// Elastic energy of the deployed state (DER + barrier, attraction excluded).
+    pub deployed_energy: f64,
+    /// The same with the optimiser's weak attraction (`E_total`).
+    pub deployed_total_energy: f64,
+    /// Flat soft-minimum joint angle (when the flat state is tracked).
+    pub flat_soft_min_angle: Option<f64>,
+    /// Target average angle ᾱ_t.
+    pub average_angle: f64,
+    /// Newton iterations of the deployed and the flat re-solve of this evaluation.
+    pub deployed_newton_iterations: usize,
+    pub flat_newton_iterations: usize,
+    /// Whether the deployed re-solve kept the first-order prediction.
+    pub predicted: bool,
+}
+
+/// Normalisations fixed when the optimiser is set up (MATH.md §8.2).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Normalisation {
+    /// `E0 = E_total(x_3D)` of the initial design.
+    pub e0: f64,
+    /// `l0` = bounding-box diagonal of the deployed rod vertices.
+    pub l0: f64,
+    /// `rk0` = mean |κ̄1| (1 if below 1e−10).
+    pub rk0: f64,
+    /// `rl0` = Σ L_s of the initial design (our simplification of the reference's total edge
+    /// length with shared joint edges counted once; it only scales `w_rl`).
+    pub rl0: f64,
+}
+
+/// The last evaluation, kept so that the accept hook's re-evaluation at the same point only
+/// recomputes `R_ip` with its refreshed anchors.
+struct Evaluation {
+    x: Vec<f64>,
+    q: Vec<f64>,
+    /// `J` without the `R_ip` term and its `q`-gradient.
+    value: f64,
+    grad_q: Vec<f64>,
+    grad_angle: f64,
+    /// `α_min − ε` and its `q`-gradient.
+    constraint: Option<(f64, Vec<f64>)>,
+    terms: ObjectiveTerms,
+}
+
+/// One accepted iterate as the optimisation's observers see it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AcceptedIterate {
+    /// Number of accepted iterates before this one (0 = the set-up point).
+    pub index: usize,
+    pub terms: ObjectiveTerms,
+}
+
+/// The design optimisation problem.
+pub struct DesignProblem {
+    settings: DesignSettings,
+    spline: SplineMap,
+    reducer: SymmetryReducer,
+    map: RestLengthMap,
+    laplacian: ControlPointLaplacian,
+    smoothing: RestCurvatureSmoothing,
+    anchors: Vec<[f64; 2]>,
+    target: Attraction,
+    deployed: TrackedEquilibrium,
+    control: usize,
+    /// ᾱ_t when it is not a design variable.
+    fixed_angle: f64,
+    flat: Option<TrackedEquilibrium>,
+    norm: Normalisation,
+    design: PlanarDesign,
+    start: Vec<f64>,
+    last: Option<Evaluation>,
+    accepted_terms: ObjectiveTerms,
+    accepted_x: Vec<f64>,
+    accepted_count: usize,
+    history: Arc<Mutex<Vec<AcceptedIterate>>>,
+}
+
+fn newton(grad_tol: f64, niter: usize) -> NewtonOptions {
+    NewtonOptions {
+        grad_tol,
+        niter,
+        // A re-solve starts next to an equilibrium, so a singular reduced Hessian is a genuine
+        // mechanism only if it persists; the cap bounds it.
+        under_constrained_patience: niter,
+        ..NewtonOptions::default()
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+impl DesignProblem {
+    /// Sets up the optimisation of `design` (evaluated with `spline_options`) from its flat
+    /// equilibrium `flat` and its deployed state `deployed` at the mean angle `target_angle`,
+    /// both linkages built from the design (segment order = the network's, rest state `p(q)`).
+    ///
+    /// The design is first projected onto the symmetry (`q₀ = S·r₀ + b`); both states are then
+    /// re-solved with its rest state `p(q₀)` and, for the deployed one, the optimiser's own weak
+    /// attraction (l0 = the deployed bounding-box diagonal, MATH.md §6.2), which fixes `E0`.
+    pub fn new(
+        design: &PlanarDesign,
+        spline_options: SplineMapOptions,
+        flat: Linkage,
+        deployed: Linkage,
+        target_angle: f64,
+        settings: DesignSettings,
+    ) -> Result<Self, DesignError> {
+        let nj = design.network.num_joints;
+        settings.validate(nj)?;
+        if deployed.joints().len() != nj || flat.joints().len() != nj {
+            return Err(DesignError::Invalid(format!(
+                "the linkages have {} and {} joints, the design {nj}",
+                flat.joints().len(),
+                deployed.joints().len()
+            )));
+        }
+        let spline = SplineMap::for_design(design, spline_options)?;
+        if spline.num_params() != deployed.num_rest_params() {
+            return Err(DesignError::Invalid(format!(
+                "the design has {} rest parameters, the linkage {} (was it built from this design?)",
+                spline.num_params(),
+                deployed.num_rest_params()
+            )));
+        }
+        let reducer = SymmetryReducer::new(design, &settings.symmetry)?;
+        let r0 = reducer.reduce(&design.q)?;
+        let q0 = reducer.expand(&r0)?;
+        let p0 = spline.p(&q0)?;
+        let map = flat.rest_length_map().ok_or_else(|| {
+            DesignError::Invalid("the flat linkage has no rest-length map".into())
+        })?;
+
+        // The optimiser's weak attraction on the deployed state.
+        let sec = *deployed.section();
+        let attraction = Attraction::new(
+            settings.target.mesh.clone(),
+            settings.target.joints.clone(),
+            &vec![false; nj],
+            AttractionParams {
+                weight: settings.attraction_weight,
+                joint_weight: settings.attraction_joint_weight,
+                feature_multiplier: 1.0,
+                l0: deployed.bbox_diagonal(),
+                prefactor: sec.young_modulus * sec.area * deployed.total_segment_rest_length(),
+            },
+        )
+        .ok_or_else(|| DesignError::Invalid("empty linkage or zero bounding box".into()))?;
+        let l0 = deployed.bbox_diagonal();
+
+        let mut deployed_problem = LinkageProblem::new(deployed, &[], Some(attraction))?;
+        let control = deployed_problem.average_angle_system().average_angle_dof();
+        let fixed = deployed_problem.fixed_vars(SolveMode::Attracted);
+        deployed_problem.set_rest_params(&map, &p0)?;
+        let mut x = deployed_problem.vars().to_vec();
+        x[control] = target_angle;
+        deployed_problem.set_vars(&x);
+        let setup = |mut problem: LinkageProblem,
+                     fixed: &[usize],
+                     grad_tol: f64,
+                     state: &'static str|
+         -> Result<LinkageProblem, DesignError> {
+            let report = crate::solve::NewtonSolver::new()
+                .solve(
+                    &mut problem,
+                    fixed,
+                    &newton(grad_tol, settings.setup_newton_iterations),
+                )
+                .map_err(|e| DesignError::Setup {
+                    state,
+                    detail: e.to_string(),
+                })?;
+            if !report.converged() {
+                return Err(DesignError::Setup {
+                    state,
+                    detail: format!(
+                        "Newton ended with {:?} after {} iterations, free-gradient norm {:.3e}",
+                        report.status, report.iterations, report.free_gradient_norm
+                    ),
+                });
+            }
+            problem.begin_iteration();
+            Ok(problem)
+        };
+        let mut deployed_problem = setup(deployed_problem, &fixed, settings.grad_tol, "deployed")?;
+        let e0 = deployed_problem.energy();
+        if !(e0.is_finite() && e0 > 0.0) {
+            return Err(DesignError::Invalid(format!(
+                "the deployed energy of the initial design is {e0}; the objective is normalised by it"
+            )));
+        }
+        let flat = if settings.needs_flat_state() {
+            let mut problem = LinkageProblem::new(flat, &[], None)?;
+            problem.set_rest_params(&map, &p0)?;
+            let fixed = problem.fixed_vars(SolveMode::Flat);
+            let problem = setup(problem, &fixed, settings.flat_grad_tol, "flat")?;
+            Some(TrackedEquilibrium::new(
+                problem,
+                fixed,
+                None,
+                newton(settings.flat_grad_tol, settings.newton_iterations),
+            ))
+        } else {
+            None
+        };
+        let deployed = TrackedEquilibrium::new(
+            deployed_problem,
+            fixed,
+            Some(control),
+            newton(settings.grad_tol, settings.newton_iterations),
+        );
+
+        let s = spline_options.subdivision;
+        let num_kappa = spline.num_segments() * (s - 1);
+        let mean_kappa =
+            p0[..num_kappa].iter().map(|k| k.abs()).sum::<f64>() / num_kappa.max(1) as f64;
+        let norm = Normalisation {
+            e0,
+            l0,
+            rk0: if mean_kappa < 1e-10 { 1.0 } else { mean_kappa },
+            rl0: p0[num_kappa..].iter().sum(),
+        };
+        let target = Attraction::new(
+            settings.target.mesh.clone(),
+            settings.target.joints.clone(),
+            &settings.target.features,
+            AttractionParams {
+                weight: settings.weights.target,
+                joint_weight: settings.target.joint_weight,
+                feature_multiplier: settings.target.feature_multiplier,
+                l0,
+                prefactor: 1.0,
+            },
+        )
+        .ok_or_else(|| DesignError::Invalid("target term: empty linkage".into()))?;
+        let laplacian = ControlPointLaplacian::new(&design.network);
+        let anchors = laplacian.control_points(&q0)?;
+        let smoothing = RestCurvatureSmoothing::new(&design.network, s);
+        let mut start = r0;
+        if settings.optimise_angle {
+            start.push(target_angle.clamp(settings.angle_bounds[0], settings.angle_bounds[1]));
+        }
+        let mut design = design.clone();
+        design.q = q0;
+        Ok(DesignProblem {
+            settings,
+            spline,
+            reducer,
+            map,
+            laplacian,
+            smoothing,
+            anchors,
+            target,
+            deployed,
+            control,
+            fixed_angle: target_angle,
+            flat,
+            norm,
+            design,
+            accepted_x: start.clone(),
+            start,
+            last: None,
+            accepted_terms: ObjectiveTerms::default(),
+            accepted_count: 0,
+            history: Arc::new(Mutex::new(Vec::new())),
+        })
+    }
+
+    /// The starting point `[r₀ ; ᾱ_t]`.
+    pub fn start(&self) -> &[f64] {
+        &self.start
+    }
+
+    /// Number of design variables after the reduction (`n_q` of Table 1, ᾱ_t excluded).
+    pub fn num_design_vars(&self) -> usize {
+        self.reducer.n_r()
+    }
+
+    /// The normalisations fixed at set-up.
+    pub fn normalisation(&self) -> Normalisation {
+        self.norm
+    }
+
+    /// The history of accepted iterates (shared, so an observer of the outer optimiser can read
+    /// it while the optimiser holds the problem).
+    pub fn history(&self) -> Arc<Mutex<Vec<AcceptedIterate>>> {
+        Arc::clone(&self.history)
+    }
+
+    /// The terms at the last accepted iterate.
+    pub fn accepted_terms(&self) -> &ObjectiveTerms {
+        &self.accepted_terms
+    }
+
+    /// The design `q = S·r + b` of a variable vector, and its target angle.
+    pub fn design_of(&self, x: &[f64]) -> Result<(PlanarDesign, f64), DesignError> {
+        let (q, angle) = self
+            .split(x)
+            .map_err(|e| DesignError::Invalid(e.to_string()))?;
+        let mut design = self.design.clone();
+        design.q = q;
+        Ok((design, angle))
+    }
+
+    /// The accepted deployed and flat equilibria (the flat one only if it is tracked).
+    pub fn accepted_states(&self) -> (&Linkage, Option<&Linkage>) {
+        (
+            self.deployed.accepted(),
+            self.flat.as_ref().map(|f| f.accepted()),
+        )
+    }
+
+    /// Restores accepted equilibria and the point they belong to (resuming a checkpoint): the
+    /// warm starts and the `R_ip` anchors become those of `x`.
+    pub fn restore_accepted(
+        &mut self,
+        x: &[f64],
+        deployed: Linkage,
+        flat: Option<Linkage>,
+        accepted_count: usize,
+    ) -> Result<(), DesignError> {
+        let (q, _) = self
+            .split(x)
+            .map_err(|e| DesignError::Invalid(e.to_string()))?;
+        self.deployed.set_accepted(deployed);
+        match (&mut self.flat, flat) {
+            (Some(t), Some(f)) => t.set_accepted(f),
+            (None, None) => {}
+            _ => {
+                return Err(DesignError::Invalid(
+                    "the checkpoint's flat state does not match the settings".into(),
+                ))
+            }
+        }
+        self.anchors = self.laplacian.control_points(&q)?;
+        self.accepted_x = x.to_vec();
+        self.accepted_count = accepted_count;
+        self.last = None;
+        Ok(())
+    }
+
+    fn split(&self, x: &[f64]) -> Result<(Vec<f64>, f64), EvalFailure> {
+        let nr = self.reducer.n_r();
+        let q = self
+            .reducer
+            .expand(&x[..nr])
+            .map_err(|_| EvalFailure::OutOfDomain)?;
+        let angle = if self.settings.optimise_angle {
+            x[nr]
+        } else {
+            self.fixed_angle
+        };
+        Ok((q, angle))
+    }
+
+    /// Solves both equilibria at `x` and computes `J` (without `R_ip`), its gradient and the
+    /// constraint (MATH.md §8.6).
+    fn evaluate_equilibria(&mut self, x: &[f64]) -> Result<Evaluation, EvalFailure> {
+        let (q, angle) = self.split(x)?;
+        let (p, jac) = self
+            .spline
+            .p_and_jacobian(&q)
+            .map_err(|_| EvalFailure::OutOfDomain)?;
+        let w = self.settings.weights;
+        let norm = self.norm;
+        let mut terms = ObjectiveTerms {
+            average_angle: angle,
+            ..ObjectiveTerms::default()
+        };
+        let np = p.len();
+        let mut grad_p = vec![0.0; np];
+
+        // Deployed state: value, ∂J/∂x (target term only: ∇E_total = 0 at equilibrium).
+        let SolveInfo {
+            iterations,
+            predicted,
+        } = self.deployed.solve(&self.map, &p, Some(angle))?;
+        terms.deployed_newton_iterations = iterations;
+        terms.predicted = predicted;
+        let problem = &mut self.deployed.problem;
+        let e_total = problem.energy();
+        let n = problem.num_vars();
+        let mut g_avg = vec![0.0; n];
+        problem.gradient(&mut g_avg);
+        let linkage = problem.linkage();
+        terms.deployed_energy = linkage.energy_breakdown().total();
+        terms.deployed_total_energy = e_total;
+        let positions: Vec<V3> = linkage.joint_positions();
+        self.target.update(&positions);
+        terms.target_term = self.target.energy(&positions);
+        let mut rhs = vec![0.0; n];
+        for (j, &o) in linkage.layout().joint_offset.iter().enumerate() {
+            let g = self.target.gradient(j, &positions[j]);
+            rhs[o..o + 3].copy_from_slice(g.as_slice());
+        }
+        let energy_scale = (1.0 - w.flat_energy) / norm.e0;
+        terms.energy_term = energy_scale * e_total;
+
+        // dJ/dᾱ_t = ∂J/∂ᾱ + ∂J/∂x_f · dx_f/dᾱ with dx_f/dᾱ = −H_ff⁻¹ H_{f,ᾱ}.
+        let mut sensitivity = vec![0.0; n];
+        self.deployed
+            .solver
+            .first_order_sensitivity(self.control, &mut sensitivity)
+            .map_err(|_| EvalFailure::InnerSolveFailed)?;
+        let grad_angle = energy_scale * g_avg[self.control] + dot(&rhs, &sensitivity);
+
+        // Adjoint: H_ff w = ∂J/∂x_f; dJ/dp = ∂J/∂p − (∂²E/∂p∂x_f)ᵀ w.
+        let mut adjoint = rhs;
+        self.deployed
+            .solver
+            .solve_with_last_factor(&mut adjoint)
+            .map_err(|_| EvalFailure::InnerSolveFailed)?;
+        let problem = &mut self.deployed.problem;
+        let mut adjoint_ja = vec![0.0; n];
+        problem.to_joint_angle_direction(&adjoint, &mut adjoint_ja);
+        let linkage = problem.linkage();
+        let mut mixed = vec![0.0; np];
+        linkage
+            .rest_mixed_vjp(&self.map, &adjoint_ja, &mut mixed)
+            .map_err(|_| EvalFailure::NonFinite)?;
+        linkage
+            .rest_gradient(&self.map, &mut grad_p)
+            .map_err(|_| EvalFailure::NonFinite)?;
+        for (g, m) in grad_p.iter_mut().zip(&mixed) {
+            *g = energy_scale * *g - m;
+        }
+
+        // R_κ on p; w_rl on the segment lengths.
+        let mut g_kappa = vec![0.0; np];
+        let r_kappa = self
+            .smoothing
+            .value_and_gradient(&p, &mut g_kappa)
+            .map_err(|_| EvalFailure::NonFinite)?;
+        let kappa_scale = w.curvature / (norm.rk0 * norm.rk0);
+        terms.curvature_term = kappa_scale * r_kappa;
+        for (g, k) in grad_p.iter_mut().zip(&g_kappa) {
+            *g += kappa_scale * k;
+        }
+        let num_kappa = np - self.spline.num_segments();
+        if w.rest_length > 0.0 {
+            let scale = w.rest_length / norm.rl0;
+            terms.rest_length_term = scale * p[num_kappa..].iter().sum::<f64>();
+            grad_p[num_kappa..].iter_mut().for_each(|g| *g += scale);
+        }
+
+        // Flat state: γ term (envelope theorem) and the soft-minimum angle constraint.
+        let mut constraint_p = None;
+        if let Some(flat) = &mut self.flat {
+            let info = flat.solve(&self.map, &p, None)?;
+            terms.flat_newton_iterations = info.iterations;
+            let problem = &mut flat.problem;
+            let linkage = problem.linkage();
+            if w.flat_energy > 0.0 {
+                let scale = w.flat_energy / norm.e0;
+                terms.flat_energy_term = scale * linkage.energy_breakdown().total();
+                let mut g_flat = vec![0.0; np];
+                linkage
+                    .rest_gradient(&self.map, &mut g_flat)
+                    .map_err(|_| EvalFailure::NonFinite)?;
+                for (g, f) in grad_p.iter_mut().zip(&g_flat) {
+                    *g += scale * f;
+                }
+            }
+            if let Some(eps) = self.settings.min_flat_angle {
+                let angles: Vec<f64> = linkage.joints().iter().map(|j| j.alpha).collect();
+                let (value, weights) = soft_min(&angles, self.settings.soft_min_smoothing)
+                    .ok_or(EvalFailure::NonFinite)?;
+                terms.flat_soft_min_angle = Some(value);
+                let n = problem.num_vars();
+                let mut rhs = vec![0.0; n];
+                for (j, wj) in weights.iter().enumerate() {
+                    rhs[linkage.layout().alpha_dof(j)] = *wj;
+                }
+                problem.pull_back_gradient(&mut rhs);
+                flat.solver
+                    .solve_with_last_factor(&mut rhs)
+                    .map_err(|_| EvalFailure::InnerSolveFailed)?;
+                let problem = &mut flat.problem;
+                let mut sigma_ja = vec![0.0; n];
+                problem.to_joint_angle_direction(&rhs, &mut sigma_ja);
+                let mut d = vec![0.0; np];
+                problem
+                    .linkage()
+                    .rest_mixed_vjp(&self.map, &sigma_ja, &mut d)
+                    .map_err(|_| EvalFailure::NonFinite)?;
+                d.iter_mut().for_each(|v| *v = -*v);
+                constraint_p = Some((value - eps, d));
+            }
+        }
+
+        let grad_q = jac.transpose_mul_vec(&grad_p);
+        let constraint = constraint_p.map(|(c, d)| (c, jac.transpose_mul_vec(&d)));
+        let value = terms.energy_term
+            + terms.target_term
+            + terms.curvature_term
+            + terms.flat_energy_term
+            + terms.rest_length_term;
+        Ok(Evaluation {
+            x: x.to_vec(),
+            q,
+            value,
+            grad_q,
+            grad_angle,
+            constraint,
+            terms,
+        })
+    }
+
+    /// `J` and its gradient from the last evaluation plus `R_ip` with the current anchors.
+    fn finish(&mut self, grad: &mut [f64]) -> Result<f64, EvalFailure> {
+        let eval = self.last.as_mut().ok_or(EvalFailure::OutOfDomain)?;
+        let mut g_ip = vec![0.0; eval.q.len()];
+        let r_ip = self
+            .laplacian
+            .value_and_gradient(&eval.q, &self.anchors, &mut g_ip)
+            .map_err(|_| EvalFailure::OutOfDomain)?;
+        let scale = self.settings.weights.laplacian / (self.norm.l0 * self.norm.l0);
+        let grad_q: Vec<f64> = eval
+            .grad_q
+            .iter()
+            .zip(&g_ip)
+            .map(|(g, l)| g + scale * l)
+            .collect();
+        let grad_r = self
+            .reducer
+            .pull_back(&grad_q)
+            .map_err(|_| EvalFailure::OutOfDomain)?;
+        let nr = grad_r.len();
+        grad[..nr].copy_from_slice(&grad_r);
+        if self.settings.optimise_angle {
+            grad[nr] = eval.grad_angle;
+        }
+        eval.terms.laplacian_term = scale * r_ip;
+        eval.terms.objective = eval.value + eval.terms.laplacian_term;
+        Ok(eval.terms.objective)
+    }
+
+    /// The terms of the last successful evaluation.
+    pub fn last_terms(&self) -> Option<&ObjectiveTerms> {
+        self.last.as_ref().map(|e| &e.terms)
+    }
+}
+
+impl OptProblem for DesignProblem {
+    fn num_vars(&self) -> usize {
+        self.start.len()
+    }
+
+    fn bounds(&self, lower: &mut [f64], upper: &mut [f64]) {
+        if self.settings.optimise_angle {
+            let i = self.reducer.n_r();
+            lower[i] = self.settings.angle_bounds[0];
+            upper[i] = self.settings.angle_bounds[1];
+        }
+    }
+
+    fn evaluate(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, EvalFailure> {
+        let cached = self.last.as_ref().is_some_and(|e| e.x == x);
+        if !cached {
+            self.last = None;
+            let eval = self.evaluate_equilibria(x)?;
+            self.last = Some(eval);
+        }
+        let value = self.finish(grad)?;
+        // The starting point is accepted by construction (the optimiser calls the hook only
+        // after steps): commit it so that the history starts there and the first re-solve
+        // already has a prediction.
+        if self.accepted_count == 0 && x == self.accepted_x.as_slice() {
+            self.accept(x);
+        }
+        Ok(value)
+    }
+
+    fn num_constraints(&self) -> usize {
+        usize::from(self.settings.min_flat_angle.is_some())
+    }
+
+    fn constraints(
+        &mut self,
+        x: &[f64],
+        values: &mut [f64],
+        jacobian: &mut [f64],
+    ) -> Result<(), EvalFailure> {
+        let eval = match &self.last {
+            Some(e) if e.x == x => e,
+            _ => {
+                let mut g = vec![0.0; x.len()];
+                self.evaluate(x, &mut g)?;
+                self.last.as_ref().ok_or(EvalFailure::OutOfDomain)?
+            }
+        };
+        if let Some((c, grad_q)) = &eval.constraint {
+            values[0] = *c;
+            let grad_r = self
+                .reducer
+                .pull_back(grad_q)
+                .map_err(|_| EvalFailure::OutOfDomain)?;
+            jacobian[..grad_r.len()].copy_from_slice(&grad_r);
+        }
+        Ok(())
+    }
+
+    fn accept(&mut self, x: &[f64]) -> bool {
+        let Some(eval) = self.last.as_ref().filter(|e| e.x == x) else {
+            return false;
+        };
+        let Ok(anchors) = self.laplacian.control_points(&eval.q) else {
+            return false;
+        };
+        let terms = eval.terms.clone();
+        self.deployed.accept();
+        if let Some(f) = &mut self.flat {
+            f.accept();
+        }
+        self.anchors = anchors;
+        self.accepted_terms = terms.clone();
+        self.accepted_x = x.to_vec();
+        if let Ok(mut h) = self.history.lock() {
+            h.push(AcceptedIterate {
+                index: self.accepted_count,
+                terms,
+            });
+        }
+        self.accepted_count += 1;
+        true
+    }
+}

@@ -1,0 +1,232 @@
+//! The design problem on dome02 (docs/design/VALIDATION.md): set-up normalisation against the
+//! stored `initE0`, and the adjoint gradients of `J` and of the flat soft-minimum angle against
+//! central finite differences.
+
+use std::time::Instant;
+
+use nalgebra::Vector3;
+
+use super::*;
+use crate::geom::mesh::TriMesh;
+use crate::solve::optimize::OptProblem;
+
+fn data(rel: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(rel)
+}
+
+/// dome02 from its design variables: the flat equilibrium and the pinned deployment to its
+/// target angle (as the default job does, in reference rest mode), and the optimisation set up
+/// on them with the stored target mesh and joints.
+pub(crate) fn dome02_problem(tune: impl FnOnce(&mut DesignSettings)) -> DesignProblem {
+    use crate::design::spline_map::SplineMapOptions;
+    use crate::rod::material::Material;
+    use crate::solve::continuation::Prediction;
+    use crate::stages::deploy::{deploy, flat_equilibrium, linkage_from_design, DeployOptions};
+    use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
+    let file =
+        crate::import::cshell::read_cshell_design(&data("dome02/cshell_initial.json.gz")).unwrap();
+    let spline = SplineMapOptions {
+        subdivision: file.subdivision,
+        mult: file.mult,
+    };
+    let flat = flat_design_from_planar(
+        file.design.clone(),
+        &LayoutOptions {
+            spline,
+            check_intersections: true,
+        },
+    )
+    .unwrap();
+    let material = Material::new(
+        2100.0,
+        0.35,
+        &crate::rod::section::SectionShape::Rectangle {
+            width: 1.0,
+            thickness: 0.2,
+        },
+    )
+    .unwrap();
+    let (flat_linkage, _) =
+        flat_equilibrium(linkage_from_design(&flat, &material).unwrap()).unwrap();
+    let opts = DeployOptions {
+        target_angle: file.alpha_target,
+        steps: 30,
+        rigid: crate::stages::deploy::RigidHandling::PinCentralJoint,
+        grad_tol: 1e-5,
+        grad_tol_final: 1e-5,
+        newton_iters_per_step: 500,
+        newton_iters_final: 1000,
+        prediction: Prediction::FirstOrder,
+    };
+    let deployed = deploy(flat_linkage.clone(), &opts, &mut |_| {}).unwrap();
+    let mesh = file.target_mesh.as_ref().unwrap();
+    let target = TargetTerm {
+        mesh: TriMesh::from_arrays(&mesh.vertices, &mesh.faces).unwrap(),
+        joints: mesh
+            .target_joints
+            .iter()
+            .map(|p| Vector3::new(p[0], p[1], p[2]))
+            .collect(),
+        joint_weight: 0.1,
+        feature_multiplier: 1.0,
+        features: vec![false; file.design.network.num_joints],
+    };
+    let mut settings = DesignSettings::new(
+        ObjectiveWeights {
+            target: 1e4,
+            laplacian: 1e3,
+            curvature: 9e-3,
+            flat_energy: 0.0,
+            rest_length: 0.0,
+        },
+        target,
+    );
+    tune(&mut settings);
+    DesignProblem::new(
+        &file.design,
+        spline,
+        flat_linkage,
+        deployed.linkage,
+        file.alpha_target,
+        settings,
+    )
+    .unwrap()
+}
+
+/// `E0` of the set-up against the authors' stored `initE0` for dome02 (0.7250370069, MATH.md
+/// §6.2). Our state is our own deployment re-solved with the weak attraction, with our FEM
+/// torsion constant (7.7e−6 from the stored one): agreement to 1e−3 shows the attraction set-up
+/// (l0, prefactor, ω_J, targets) is the authors'.
+#[test]
+fn dome02_setup_energy_matches_the_stored_init_e0() {
+    let problem = dome02_problem(|_| {});
+    let e0 = problem.normalisation().e0;
+    let rel = (e0 - 0.7250370069).abs() / 0.7250370069;
+    println!(
+        "dome02 E0 {e0:.10} (stored 0.7250370069, rel {rel:.2e}); l0 {:.4}, rk0 {:.6}",
+        problem.normalisation().l0,
+        problem.normalisation().rk0
+    );
+    assert!(rel < 1e-3, "E0 {e0}");
+    // MATH.md §8.2: rk0 = 0.0553466 for dome02.
+    assert!((problem.normalisation().rk0 - 0.0553466).abs() < 1e-6);
+}
+
+/// Central differences of `f` along coordinate `i` of `x`.
+fn central_difference(
+    problem: &mut DesignProblem,
+    x: &[f64],
+    i: usize,
+    h: f64,
+    f: &mut dyn FnMut(&mut DesignProblem, &[f64]) -> f64,
+) -> f64 {
+    let mut xp = x.to_vec();
+    xp[i] += h;
+    let fp = f(problem, &xp);
+    xp[i] -= 2.0 * h;
+    let fm = f(problem, &xp);
+    (fp - fm) / (2.0 * h)
+}
+
+fn objective(problem: &mut DesignProblem, x: &[f64]) -> f64 {
+    let mut g = vec![0.0; x.len()];
+    problem.evaluate(x, &mut g).unwrap()
+}
+
+fn constraint(problem: &mut DesignProblem, x: &[f64]) -> f64 {
+    let mut g = vec![0.0; x.len()];
+    problem.evaluate(x, &mut g).unwrap();
+    let (mut c, mut jac) = (vec![0.0; 1], vec![0.0; x.len()]);
+    problem.constraints(x, &mut c, &mut jac).unwrap();
+    c[0]
+}
+
+/// The components checked: every one with `all`, else a spread sample of joints, offsets and
+/// ᾱ_t.
+fn components(n: usize, n_joint_vars: usize, all: bool) -> Vec<usize> {
+    if all {
+        return (0..n).collect();
+    }
+    let mut idx: Vec<usize> = (0..n_joint_vars).step_by(9).collect();
+    idx.extend((n_joint_vars..n - 1).step_by(11));
+    idx.push(n - 1);
+    idx
+}
+
+/// The adjoint gradient of `J` and of the soft-minimum constraint against central differences
+/// (MATH.md §8.6–§8.7). Tight re-solves (free-gradient norm 2e−10, just above the round-off floor of ~7e−11) make the equilibrium error
+/// negligible against the differencing error (h = 1e−5 cm in q, 1e−6 rad in ᾱ_t; the
+/// truncation error is ~h²·f''' ≈ 1e−10 relative). Error measure: |g − fd| / max(|fd|, 1e−3‖fd‖∞),
+/// required ≤ 1e−5 (the acceptance).
+fn check_gradients(all: bool) {
+    let mut problem = dome02_problem(|s| {
+        s.grad_tol = 2e-10;
+        s.flat_grad_tol = 2e-10;
+        s.newton_iterations = 100;
+        s.min_flat_angle = Some(0.0);
+    });
+    let x0 = problem.start().to_vec();
+    let n = x0.len();
+    let mut g = vec![0.0; n];
+    let started = Instant::now();
+    let j0 = problem.evaluate(&x0, &mut g).unwrap();
+    let (mut c, mut jac) = (vec![0.0; 1], vec![0.0; n]);
+    problem.constraints(&x0, &mut c, &mut jac).unwrap();
+    let terms = problem.last_terms().unwrap().clone();
+    println!(
+        "dome02 J {j0:.6} (E {:.6}, T {:.6}, R_ip {:.3e}, R_κ {:.6}), soft-min flat angle {:.6}, evaluation {:.2?}",
+        terms.energy_term,
+        terms.target_term,
+        terms.laplacian_term,
+        terms.curvature_term,
+        terms.flat_soft_min_angle.unwrap(),
+        started.elapsed()
+    );
+    // MATH.md §8.5: α_min(s = 0.01) = 0.357323 on the stored flat state.
+    assert!((terms.flat_soft_min_angle.unwrap() - 0.357323).abs() < 1e-3);
+    let n_joint_vars = 2 * 56;
+    let idx = components(n, n_joint_vars, all);
+    let g_scale = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let c_scale = jac.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let (mut worst_j, mut worst_c) = (0.0f64, 0.0f64);
+    let started = Instant::now();
+    for &i in &idx {
+        let h = if i == n - 1 { 1e-6 } else { 1e-5 };
+        let fd = central_difference(&mut problem, &x0, i, h, &mut objective);
+        let err = (g[i] - fd).abs() / fd.abs().max(1e-3 * g_scale);
+        worst_j = worst_j.max(err);
+        assert!(
+            err <= 1e-5,
+            "dJ/dx[{i}]: adjoint {} vs fd {fd} (rel {err:.2e})",
+            g[i]
+        );
+        let fd = central_difference(&mut problem, &x0, i, h, &mut constraint);
+        let err = (jac[i] - fd).abs() / fd.abs().max(1e-3 * c_scale);
+        worst_c = worst_c.max(err);
+        assert!(
+            err <= 1e-5,
+            "dα_min/dx[{i}]: adjoint {} vs fd {fd} (rel {err:.2e})",
+            jac[i]
+        );
+    }
+    println!(
+        "dome02 adjoint vs central differences over {} components: J {worst_j:.2e}, α_min {worst_c:.2e} ({:.2?})",
+        idx.len(),
+        started.elapsed()
+    );
+}
+
+#[test]
+fn dome02_adjoint_gradients_match_finite_differences() {
+    check_gradients(false);
+}
+
+/// Every component of q and ᾱ_t (the acceptance); ~3 minutes in a debug build, so run
+/// by `scripts/check-design-gradient.sh` rather than by every `cargo test`.
+#[test]
+#[ignore]
+fn dome02_adjoint_gradients_match_finite_differences_in_every_component() {
+    check_gradients(true);
+}

@@ -1,0 +1,181 @@
+//! Equilibrium tracking inside the design optimisation (docs/design/MATH.md §8.8): every trial
+//! design re-solves its equilibrium from the last *accepted* one, with the new rest state and
+//! (for the deployed state) the new target angle, after a first-order prediction.
+//!
+//! The prediction `Δx_f = −H_ff⁻¹ g_f(x_acc; p_new, ᾱ_new)` uses the factorisation kept from the
+//! accepted equilibrium. Because `g_f(x_acc; p_acc, ᾱ_acc) = 0` there, this is to first order
+//! exactly the predictor `−H_ff⁻¹((∂²E/∂x_f∂p)Δp + H_{f,ᾱ}Δᾱ)` of §8.8, and it costs one gradient
+//! pass and one back-solve instead of a mixed product per direction. It is kept only if it
+//! lowers the energy.
+
+use crate::linkage::construct::RestLengthMap;
+use crate::linkage::model::Linkage;
+use crate::linkage::problem::LinkageProblem;
+use crate::solve::optimize::EvalFailure;
+use crate::solve::{NewtonOptions, NewtonSolver, Problem};
+
+/// What one re-solve did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SolveInfo {
+    /// Newton iterations of the re-solve.
+    pub iterations: usize,
+    /// Whether the first-order prediction was kept.
+    pub predicted: bool,
+}
+
+/// One equilibrium (the deployed or the flat state) followed through the optimisation.
+pub(super) struct TrackedEquilibrium {
+    pub(super) problem: LinkageProblem,
+    fixed: Vec<usize>,
+    /// The pinned average-angle variable (deployed state only).
+    control: Option<usize>,
+    options: NewtonOptions,
+    /// Factorisation of the last successful re-solve (the adjoint solves use it).
+    pub(super) solver: NewtonSolver,
+    /// Factorisation at the accepted equilibrium (the prediction uses it).
+    predictor: NewtonSolver,
+    predictor_ready: bool,
+    /// Whether `solver` holds the factorisation of `candidate`.
+    solver_holds_candidate: bool,
+    accepted: Linkage,
+    candidate: Option<Linkage>,
+    gradient: Vec<f64>,
+    point: Vec<f64>,
+}
+
+impl TrackedEquilibrium {
+    /// Tracks the equilibrium `problem` is in, with `fixed` variables (the pinned average angle
+    /// `control` among them for the deployed state) and the Newton settings of every re-solve.
+    pub(super) fn new(
+        problem: LinkageProblem,
+        fixed: Vec<usize>,
+        control: Option<usize>,
+        options: NewtonOptions,
+    ) -> Self {
+        let n = problem.num_vars();
+        TrackedEquilibrium {
+            accepted: problem.linkage().clone(),
+            problem,
+            fixed,
+            control,
+            options,
+            solver: NewtonSolver::new(),
+            predictor: NewtonSolver::new(),
+            predictor_ready: false,
+            solver_holds_candidate: false,
+            candidate: None,
+            gradient: vec![0.0; n],
+            point: vec![0.0; n],
+        }
+    }
+
+    /// The last accepted equilibrium.
+    pub(super) fn accepted(&self) -> &Linkage {
+        &self.accepted
+    }
+
+    /// Replaces the accepted equilibrium (resuming from a checkpoint); the prediction restarts
+    /// with the next accepted iterate.
+    pub(super) fn set_accepted(&mut self, state: Linkage) {
+        self.accepted = state;
+        self.candidate = None;
+        self.predictor_ready = false;
+        self.solver_holds_candidate = false;
+    }
+
+    /// Re-solves the equilibrium for the rest parameters `p` and (deployed state) the target
+    /// angle, warm-started from the accepted equilibrium, and factorises the free Hessian there
+    /// for the adjoint solves. A solve that does not converge within its cap, raises the energy
+    /// above the warm start, or ends at an unstable equilibrium (the free Hessian needs a
+    /// shift) is a failed evaluation, never a silent value.
+    pub(super) fn solve(
+        &mut self,
+        map: &RestLengthMap,
+        p: &[f64],
+        target_angle: Option<f64>,
+    ) -> Result<SolveInfo, EvalFailure> {
+        self.solver_holds_candidate = false;
+        self.candidate = None;
+        self.problem
+            .restore(&self.accepted)
+            .map_err(|_| EvalFailure::OutOfDomain)?;
+        self.problem
+            .set_rest_params(map, p)
+            .map_err(|_| EvalFailure::OutOfDomain)?;
+        self.point.copy_from_slice(self.problem.vars());
+        if let (Some(c), Some(a)) = (self.control, target_angle) {
+            self.point[c] = a;
+            self.problem.set_vars(&self.point);
+        }
+        let mut start_energy = self.problem.energy();
+        if !start_energy.is_finite() {
+            return Err(EvalFailure::OutOfDomain);
+        }
+        let mut info = SolveInfo::default();
+        if self.predictor_ready {
+            self.gradient.fill(0.0);
+            self.problem.gradient(&mut self.gradient);
+            if self.gradient.iter().all(|g| g.is_finite())
+                && self
+                    .predictor
+                    .solve_with_last_factor(&mut self.gradient)
+                    .is_ok()
+            {
+                let base = self.point.clone();
+                for (x, d) in self.point.iter_mut().zip(&self.gradient) {
+                    *x -= d;
+                }
+                self.problem.set_vars(&self.point);
+                let e = self.problem.energy();
+                if e < start_energy {
+                    start_energy = e;
+                    info.predicted = true;
+                } else {
+                    self.point.copy_from_slice(&base);
+                    self.problem.set_vars(&self.point);
+                }
+            }
+        }
+        let report = self
+            .solver
+            .solve(&mut self.problem, &self.fixed, &self.options)
+            .map_err(|_| EvalFailure::InnerSolveFailed)?;
+        info.iterations = report.iterations;
+        if !report.converged() {
+            return Err(EvalFailure::InnerSolveFailed);
+        }
+        // Newton's line search accepts rises of up to 1e−10·|E| per iteration in its round-off
+        // regime (solve::newton); anything beyond a hundred of those is a real rise.
+        let tolerance = 1e-8 * start_energy.abs().max(f64::MIN_POSITIVE);
+        if report.energy > start_energy + tolerance {
+            return Err(EvalFailure::EnergyIncreased);
+        }
+        // The adjoint quantities (Hessian, mixed rest derivatives) are exact at the updated
+        // source frame (MATH.md §2.10).
+        self.problem.begin_iteration();
+        let shift = self
+            .solver
+            .factorize_free_hessian(&mut self.problem, &self.fixed, &self.options)
+            .map_err(|_| EvalFailure::InnerSolveFailed)?;
+        if shift > 0.0 {
+            return Err(EvalFailure::InnerSolveFailed);
+        }
+        self.candidate = Some(self.problem.linkage().clone());
+        self.solver_holds_candidate = true;
+        Ok(info)
+    }
+
+    /// Makes the last successful re-solve the accepted equilibrium.
+    pub(super) fn accept(&mut self) {
+        if let Some(c) = self.candidate.take() {
+            self.accepted = c;
+            if self.solver_holds_candidate {
+                std::mem::swap(&mut self.solver, &mut self.predictor);
+                self.predictor_ready = true;
+            } else {
+                self.predictor_ready = false;
+            }
+            self.solver_holds_candidate = false;
+        }
+    }
+}
