@@ -30,6 +30,9 @@ use crate::solve::{SparseError, SymmetricPattern};
 
 mod kernels;
 mod rest;
+mod snapshot;
+
+pub use snapshot::LinkageSnapshot;
 
 use kernels::*;
 

@@ -5,5 +5,6 @@ pub mod cut;
 pub mod deploy;
 pub mod deviation;
 pub mod layout;
+pub mod optimise;
 pub mod options;
 pub mod stress;

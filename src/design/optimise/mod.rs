@@ -17,8 +17,11 @@ pub mod settings;
 mod tracking;
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
 
-pub use problem::{AcceptedIterate, DesignError, DesignProblem, Normalisation, ObjectiveTerms};
+pub use problem::{
+    AcceptMetric, AcceptedIterate, DesignCheckpoint, DesignError, DesignProblem, Normalisation,
+    ObjectiveTerms,
+};
 pub use settings::{DesignSettings, ObjectiveWeights, SettingsError, TargetTerm};
 pub use tracking::SolveInfo;

@@ -19,7 +19,7 @@ use crate::design::spline_map::{SplineMap, SplineMapError, SplineMapOptions};
 use crate::geom::network::PlanarDesign;
 use crate::linkage::attraction::{Attraction, AttractionParams};
 use crate::linkage::construct::RestLengthMap;
-use crate::linkage::model::{Linkage, LinkageError};
+use crate::linkage::model::{Linkage, LinkageError, LinkageSnapshot};
 use crate::linkage::problem::{LinkageProblem, SolveMode};
 use crate::solve::optimize::{EvalFailure, OptProblem};
 use crate::solve::{NewtonOptions, Problem, SolveError};
@@ -109,13 +109,30 @@ struct Evaluation {
     terms: ObjectiveTerms,
 }
 
+/// A resumable snapshot of the problem (see [`DesignProblem::checkpoint`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DesignCheckpoint {
+    pub x: Vec<f64>,
+    pub accepted_count: usize,
+    pub deployed: LinkageSnapshot,
+    pub flat: Option<LinkageSnapshot>,
+    pub history: Vec<AcceptedIterate>,
+    pub accepted_terms: ObjectiveTerms,
+}
+
 /// One accepted iterate as the optimisation's observers see it.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AcceptedIterate {
     /// Number of accepted iterates before this one (0 = the set-up point).
     pub index: usize,
     pub terms: ObjectiveTerms,
+    /// The accept metric (see [`DesignProblem::set_accept_metric`]) of the deployed state.
+    pub metric: Option<f64>,
 }
+
+/// A quantity of the accepted deployed state the caller wants per iterate (e.g. the largest
+/// distance to the target surface, which needs every centreline vertex).
+pub type AcceptMetric = Box<dyn FnMut(&Linkage) -> f64 + Send>;
 
 /// The design optimisation problem.
 pub struct DesignProblem {
@@ -140,6 +157,7 @@ pub struct DesignProblem {
     accepted_x: Vec<f64>,
     accepted_count: usize,
     history: Arc<Mutex<Vec<AcceptedIterate>>>,
+    accept_metric: Option<AcceptMetric>,
 }
 
 fn newton(grad_tol: f64, niter: usize) -> NewtonOptions {
@@ -330,7 +348,13 @@ impl DesignProblem {
             accepted_terms: ObjectiveTerms::default(),
             accepted_count: 0,
             history: Arc::new(Mutex::new(Vec::new())),
+            accept_metric: None,
         })
+    }
+
+    /// Sets the metric evaluated on the deployed state of every accepted iterate.
+    pub fn set_accept_metric(&mut self, metric: AcceptMetric) {
+        self.accept_metric = Some(metric);
     }
 
     /// The starting point `[r₀ ; ᾱ_t]`.
@@ -377,21 +401,37 @@ impl DesignProblem {
         )
     }
 
-    /// Restores accepted equilibria and the point they belong to (resuming a checkpoint): the
-    /// warm starts and the `R_ip` anchors become those of `x`.
-    pub fn restore_accepted(
-        &mut self,
-        x: &[f64],
-        deployed: Linkage,
-        flat: Option<Linkage>,
-        accepted_count: usize,
-    ) -> Result<(), DesignError> {
+    /// Everything a resumed run needs besides the outer optimiser's own state: the accepted
+    /// point, its equilibria and the history so far.
+    pub fn checkpoint(&self) -> DesignCheckpoint {
+        DesignCheckpoint {
+            x: self.accepted_x.clone(),
+            accepted_count: self.accepted_count,
+            deployed: self.deployed.accepted().snapshot(),
+            flat: self.flat.as_ref().map(|f| f.accepted().snapshot()),
+            history: self.history.lock().map(|h| h.clone()).unwrap_or_default(),
+            accepted_terms: self.accepted_terms.clone(),
+        }
+    }
+
+    /// Restores a checkpoint of this problem (same design, settings and starting states): the
+    /// warm starts, the prediction's factorisation, the `R_ip` anchors and the history become
+    /// those of the checkpoint's accepted point.
+    pub fn restore(&mut self, checkpoint: &DesignCheckpoint) -> Result<(), DesignError> {
+        if checkpoint.x.len() != self.start.len() {
+            return Err(DesignError::Invalid(format!(
+                "the checkpoint has {} variables, the problem {}",
+                checkpoint.x.len(),
+                self.start.len()
+            )));
+        }
         let (q, _) = self
-            .split(x)
+            .split(&checkpoint.x)
             .map_err(|e| DesignError::Invalid(e.to_string()))?;
-        self.deployed.set_accepted(deployed);
-        match (&mut self.flat, flat) {
-            (Some(t), Some(f)) => t.set_accepted(f),
+        self.deployed
+            .restore_accepted(&self.map, &checkpoint.deployed)?;
+        match (&mut self.flat, &checkpoint.flat) {
+            (Some(t), Some(f)) => t.restore_accepted(&self.map, f)?,
             (None, None) => {}
             _ => {
                 return Err(DesignError::Invalid(
@@ -400,8 +440,12 @@ impl DesignProblem {
             }
         }
         self.anchors = self.laplacian.control_points(&q)?;
-        self.accepted_x = x.to_vec();
-        self.accepted_count = accepted_count;
+        self.accepted_x = checkpoint.x.clone();
+        self.accepted_count = checkpoint.accepted_count;
+        self.accepted_terms = checkpoint.accepted_terms.clone();
+        if let Ok(mut h) = self.history.lock() {
+            *h = checkpoint.history.clone();
+        }
         self.last = None;
         Ok(())
     }
@@ -679,6 +723,10 @@ impl OptProblem for DesignProblem {
         if let Some(f) = &mut self.flat {
             f.accept();
         }
+        let metric = self
+            .accept_metric
+            .as_mut()
+            .map(|m| m(self.deployed.accepted()));
         self.anchors = anchors;
         self.accepted_terms = terms.clone();
         self.accepted_x = x.to_vec();
@@ -686,6 +734,7 @@ impl OptProblem for DesignProblem {
             h.push(AcceptedIterate {
                 index: self.accepted_count,
                 terms,
+                metric,
             });
         }
         self.accepted_count += 1;

@@ -17,9 +17,18 @@ fn data(rel: &str) -> std::path::PathBuf {
 }
 
 /// dome02 from its design variables: the flat equilibrium and the pinned deployment to its
-/// target angle (as the default job does, in reference rest mode), and the optimisation set up
-/// on them with the stored target mesh and joints.
-pub(crate) fn dome02_problem(tune: impl FnOnce(&mut DesignSettings)) -> DesignProblem {
+/// target angle (as the default job does, in reference rest mode), and the default settings with
+/// the stored target mesh and joints and the torus weights.
+pub(crate) struct Dome02 {
+    pub design: crate::geom::network::PlanarDesign,
+    pub spline: crate::design::spline_map::SplineMapOptions,
+    pub flat: crate::linkage::model::Linkage,
+    pub deployed: crate::linkage::model::Linkage,
+    pub target_angle: f64,
+    pub settings: DesignSettings,
+}
+
+pub(crate) fn dome02_inputs() -> Dome02 {
     use crate::design::spline_map::SplineMapOptions;
     use crate::rod::material::Material;
     use crate::solve::continuation::Prediction;
@@ -73,24 +82,26 @@ pub(crate) fn dome02_problem(tune: impl FnOnce(&mut DesignSettings)) -> DesignPr
         feature_multiplier: 1.0,
         features: vec![false; file.design.network.num_joints],
     };
-    let mut settings = DesignSettings::new(
-        ObjectiveWeights {
-            target: 1e4,
-            laplacian: 1e3,
-            curvature: 9e-3,
-            flat_energy: 0.0,
-            rest_length: 0.0,
-        },
-        target,
-    );
-    tune(&mut settings);
-    DesignProblem::new(
-        &file.design,
+    Dome02 {
+        design: file.design,
         spline,
-        flat_linkage,
-        deployed.linkage,
-        file.alpha_target,
-        settings,
+        flat: flat_linkage,
+        deployed: deployed.linkage,
+        target_angle: file.alpha_target,
+        settings: DesignSettings::new(ObjectiveWeights::TORUS, target),
+    }
+}
+
+pub(crate) fn dome02_problem(tune: impl FnOnce(&mut DesignSettings)) -> DesignProblem {
+    let mut d = dome02_inputs();
+    tune(&mut d.settings);
+    DesignProblem::new(
+        &d.design,
+        d.spline,
+        d.flat,
+        d.deployed,
+        d.target_angle,
+        d.settings,
     )
     .unwrap()
 }

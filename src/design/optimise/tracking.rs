@@ -9,7 +9,7 @@
 //! lowers the energy.
 
 use crate::linkage::construct::RestLengthMap;
-use crate::linkage::model::Linkage;
+use crate::linkage::model::{Linkage, LinkageError, LinkageSnapshot};
 use crate::linkage::problem::LinkageProblem;
 use crate::solve::optimize::EvalFailure;
 use crate::solve::{NewtonOptions, NewtonSolver, Problem};
@@ -74,13 +74,23 @@ impl TrackedEquilibrium {
         &self.accepted
     }
 
-    /// Replaces the accepted equilibrium (resuming from a checkpoint); the prediction restarts
-    /// with the next accepted iterate.
-    pub(super) fn set_accepted(&mut self, state: Linkage) {
-        self.accepted = state;
+    /// Replaces the accepted equilibrium by a snapshot (resuming from a checkpoint) and
+    /// factorises the free Hessian there, as the uninterrupted run had it for its prediction.
+    pub(super) fn restore_accepted(
+        &mut self,
+        map: &RestLengthMap,
+        snapshot: &LinkageSnapshot,
+    ) -> Result<(), LinkageError> {
+        self.accepted.restore_snapshot(map, snapshot)?;
         self.candidate = None;
-        self.predictor_ready = false;
         self.solver_holds_candidate = false;
+        self.problem.restore(&self.accepted)?;
+        self.predictor_ready = matches!(
+            self.predictor
+                .factorize_free_hessian(&mut self.problem, &self.fixed, &self.options),
+            Ok(shift) if shift == 0.0
+        );
+        Ok(())
     }
 
     /// Re-solves the equilibrium for the rest parameters `p` and (deployed state) the target

@@ -1,0 +1,466 @@
+//! The optimise stage (docs/design/MATH.md §8): the adjoint design optimisation of a spline
+//! design from its flat and deployed equilibria, driven by the outer optimiser of
+//! `solve::optimize`, with per-iteration records, checkpoints and the Table-1 ratios
+//! (§11.2). No I/O: checkpoints go to the caller's callback, progress to its observer.
+//!
+//! The outer optimiser runs in chunks of at most `checkpoint_every` iterations: between chunks the
+//! stage has the problem back and hands a checkpoint (outer state + accepted equilibria) to the
+//! caller; the next chunk resumes from the optimiser's state, which repeats the uninterrupted run
+//! (the optimiser neither re-evaluates nor calls the accept hook on resuming).
+
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::design::optimise::{
+    DesignCheckpoint, DesignError, DesignProblem, DesignSettings, Normalisation, ObjectiveTerms,
+};
+use crate::design::spline_map::SplineMapOptions;
+use crate::geom::mesh::ClosestPointTree;
+use crate::geom::network::PlanarDesign;
+use crate::linkage::model::Linkage;
+use crate::solve::optimize::{
+    Control, IterationRecord, OptimizeError, Optimizer, OptimizerOptions, OptimizerState,
+    OptimizerStatus, Start,
+};
+use crate::stages::deviation::target_deviation;
+
+/// Format tag of [`OptimiseCheckpoint`].
+pub const CHECKPOINT_FORMAT: &str = "cshell-batch-optimise-checkpoint/1";
+
+/// Options of the stage.
+#[derive(Clone, Debug)]
+pub struct OptimiseOptions {
+    pub settings: DesignSettings,
+    pub optimizer: OptimizerOptions,
+    /// Outer iterations between checkpoints (≥ 1).
+    pub checkpoint_every: usize,
+}
+
+/// The design to optimise and its equilibria (both built from the design, rest state `p(q)`).
+pub struct OptimiseInput<'a> {
+    pub design: &'a PlanarDesign,
+    pub spline: SplineMapOptions,
+    pub flat: Linkage,
+    pub deployed: Linkage,
+    pub target_angle: f64,
+}
+
+/// One outer iteration, as `optimisation.csv` records it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IterationRow {
+    /// 0 = the initial design.
+    pub iteration: usize,
+    pub terms: ObjectiveTerms,
+    /// Largest distance of the deployed samples to the target surface, and its ratio to the
+    /// initial one (Tgt. Fit., %).
+    pub max_deviation: f64,
+    pub target_fit_percent: f64,
+    pub projected_gradient_norm: f64,
+    pub step_norm: f64,
+    pub max_violation: f64,
+    pub evaluations: usize,
+    pub failed_evaluations: usize,
+    /// Wall time since the start of the optimisation (s), resumed runs included.
+    pub wall_time_s: f64,
+}
+
+/// Everything a killed optimisation needs to resume.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OptimiseCheckpoint {
+    pub format: String,
+    pub optimizer: OptimizerState,
+    pub design: DesignCheckpoint,
+    pub rows: Vec<IterationRow>,
+    pub elapsed_s: f64,
+}
+
+/// Result of the stage.
+#[derive(Clone, Debug)]
+pub struct OptimiseResult {
+    pub status: OptimizerStatus,
+    /// Design variables after the symmetric reduction (`n_q` of Table 1, ᾱ_t excluded).
+    pub num_design_vars: usize,
+    pub normalisation: Normalisation,
+    pub rows: Vec<IterationRow>,
+    /// The optimised design and target angle.
+    pub design: PlanarDesign,
+    pub target_angle: f64,
+    /// The optimiser's deployed equilibrium of the optimised design (with its weak attraction).
+    pub deployed: Linkage,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub failed_evaluations: usize,
+    /// Opt. Time: the whole optimisation (set-up re-solves and resumed runs included).
+    pub wall_time_s: f64,
+    /// Whether the run resumed from a checkpoint.
+    pub resumed: bool,
+}
+
+impl OptimiseResult {
+    /// The first and the last row.
+    pub fn initial(&self) -> &IterationRow {
+        &self.rows[0]
+    }
+
+    pub fn last(&self) -> &IterationRow {
+        self.rows.last().unwrap_or(&self.rows[0])
+    }
+
+    /// Tgt. Fit. (%): max deviation optimised / initial (MATH.md §11.2).
+    pub fn target_fit_percent(&self) -> f64 {
+        self.last().target_fit_percent
+    }
+
+    /// Final En. (%): deployed elastic energy optimised / initial (attraction excluded).
+    pub fn final_energy_percent(&self) -> f64 {
+        100.0 * self.last().terms.deployed_energy / self.initial().terms.deployed_energy
+    }
+
+    /// Final Obj. (%): J optimised / initial.
+    pub fn final_objective_percent(&self) -> f64 {
+        100.0 * self.last().terms.objective / self.initial().terms.objective
+    }
+}
+
+#[derive(Debug, Error)]
+pub enum OptimiseStageError {
+    #[error(transparent)]
+    Setup(#[from] DesignError),
+    #[error("outer optimiser: {0}")]
+    Optimizer(#[from] OptimizeError),
+    #[error("the initial design could not be evaluated: {0}")]
+    InitialEvaluation(String),
+    #[error("checkpoint_every must be at least 1")]
+    CheckpointEvery,
+    #[error("the checkpoint does not belong to this optimisation: {0}")]
+    Checkpoint(String),
+}
+
+/// Runs the design optimisation. `resume` continues from a checkpoint of the same job;
+/// `checkpoint` receives one after every chunk of iterations; `progress` sees every row.
+pub fn optimise(
+    input: OptimiseInput<'_>,
+    options: &OptimiseOptions,
+    resume: Option<OptimiseCheckpoint>,
+    checkpoint: &mut dyn FnMut(&OptimiseCheckpoint),
+    progress: &mut dyn FnMut(&IterationRow),
+) -> Result<OptimiseResult, OptimiseStageError> {
+    if options.checkpoint_every == 0 {
+        return Err(OptimiseStageError::CheckpointEvery);
+    }
+    options.optimizer.validate()?;
+    let started = Instant::now();
+    let tree = ClosestPointTree::new(options.settings.target.mesh.clone());
+    let mut problem = DesignProblem::new(
+        input.design,
+        input.spline,
+        input.flat,
+        input.deployed,
+        input.target_angle,
+        options.settings.clone(),
+    )?;
+    let metric_tree = tree.clone();
+    problem.set_accept_metric(Box::new(move |linkage: &Linkage| {
+        target_deviation(linkage, &metric_tree).map_or(f64::NAN, |d| d.all.max)
+    }));
+    let history = problem.history();
+    let optimizer = Optimizer::new(options.optimizer.clone())?;
+
+    let (mut start, mut rows, elapsed_before, resumed) = match resume {
+        Some(c) => {
+            if c.format != CHECKPOINT_FORMAT {
+                return Err(OptimiseStageError::Checkpoint(format!(
+                    "format {:?}, expected {CHECKPOINT_FORMAT:?}",
+                    c.format
+                )));
+            }
+            problem.restore(&c.design)?;
+            (
+                Start::State(Box::new(c.optimizer)),
+                c.rows,
+                c.elapsed_s,
+                true,
+            )
+        }
+        None => (Start::Point(&[]), Vec::new(), 0.0, false),
+    };
+    let x0 = problem.start().to_vec();
+    if !resumed {
+        start = Start::Point(&x0);
+    }
+    let mut iterations_total;
+    loop {
+        let mut chunk = 0usize;
+        let rows_ref = &mut rows;
+        let mut observer = |record: &IterationRecord, state: &OptimizerState| -> Control {
+            let entry = history.lock().ok().and_then(|h| h.last().cloned());
+            if let Some(entry) = entry {
+                if rows_ref.is_empty() {
+                    // The initial design (accepted when it was first evaluated).
+                    if let Some(first) = history.lock().ok().and_then(|h| h.first().cloned()) {
+                        let max0 = first.metric.unwrap_or(f64::NAN);
+                        rows_ref.push(IterationRow {
+                            iteration: 0,
+                            terms: first.terms,
+                            max_deviation: max0,
+                            target_fit_percent: 100.0,
+                            projected_gradient_norm: state.initial_projected_gradient,
+                            step_norm: 0.0,
+                            max_violation: 0.0,
+                            evaluations: 1,
+                            failed_evaluations: 0,
+                            wall_time_s: elapsed_before,
+                        });
+                    }
+                }
+                let max0 = rows_ref.first().map_or(f64::NAN, |r| r.max_deviation);
+                let max = entry.metric.unwrap_or(f64::NAN);
+                let row = IterationRow {
+                    iteration: record.iteration,
+                    terms: entry.terms,
+                    max_deviation: max,
+                    target_fit_percent: 100.0 * max / max0,
+                    projected_gradient_norm: record.projected_gradient_norm,
+                    step_norm: record.step_norm,
+                    max_violation: record.max_violation,
+                    evaluations: record.evaluations,
+                    failed_evaluations: record.failed_evaluations,
+                    wall_time_s: elapsed_before + started.elapsed().as_secs_f64(),
+                };
+                progress(&row);
+                rows_ref.push(row);
+            }
+            chunk += 1;
+            if chunk >= options.checkpoint_every {
+                Control::Stop
+            } else {
+                Control::Continue
+            }
+        };
+        let report = optimizer.run(&mut problem, start, &mut observer)?;
+        let Some(state) = report.state else {
+            let why = match report.status {
+                OptimizerStatus::InitialEvaluationFailed(e) => e.to_string(),
+                s => format!("{s:?}"),
+            };
+            return Err(OptimiseStageError::InitialEvaluation(why));
+        };
+        if rows.is_empty() {
+            // Stopped before the first iteration (converged at the start).
+            if let Some(first) = history.lock().ok().and_then(|h| h.first().cloned()) {
+                rows.push(IterationRow {
+                    iteration: 0,
+                    terms: first.terms,
+                    max_deviation: first.metric.unwrap_or(f64::NAN),
+                    target_fit_percent: 100.0,
+                    projected_gradient_norm: state.initial_projected_gradient,
+                    step_norm: 0.0,
+                    max_violation: 0.0,
+                    evaluations: state.evaluations,
+                    failed_evaluations: state.failed_evaluations,
+                    wall_time_s: elapsed_before + started.elapsed().as_secs_f64(),
+                });
+            }
+        }
+        iterations_total = state.iterations;
+        if report.status == OptimizerStatus::Interrupted {
+            checkpoint(&OptimiseCheckpoint {
+                format: CHECKPOINT_FORMAT.into(),
+                optimizer: state.clone(),
+                design: problem.checkpoint(),
+                rows: rows.clone(),
+                elapsed_s: elapsed_before + started.elapsed().as_secs_f64(),
+            });
+            start = Start::State(Box::new(state));
+            continue;
+        }
+        let (design, target_angle) = problem.design_of(&state.x)?;
+        let deployed = problem.accepted_states().0.clone();
+        return Ok(OptimiseResult {
+            status: report.status,
+            num_design_vars: problem.num_design_vars(),
+            normalisation: problem.normalisation(),
+            rows,
+            design,
+            target_angle,
+            deployed,
+            iterations: iterations_total,
+            evaluations: state.evaluations,
+            failed_evaluations: state.failed_evaluations,
+            wall_time_s: elapsed_before + started.elapsed().as_secs_f64(),
+            resumed,
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::design::optimise::tests::dome02_inputs;
+
+    fn run(
+        weights: Option<crate::design::optimise::ObjectiveWeights>,
+        pgtol_relative: f64,
+        max_iterations: usize,
+        checkpoint_every: usize,
+        epsilon: Option<f64>,
+        resume: Option<OptimiseCheckpoint>,
+        checkpoints: &mut Vec<OptimiseCheckpoint>,
+    ) -> OptimiseResult {
+        let mut d = dome02_inputs();
+        d.settings.min_flat_angle = epsilon;
+        if let Some(w) = weights {
+            d.settings.weights = w;
+        }
+        let options = OptimiseOptions {
+            settings: d.settings,
+            optimizer: OptimizerOptions {
+                max_iterations,
+                pgtol_relative,
+                ..OptimizerOptions::default()
+            },
+            checkpoint_every,
+        };
+        let input = OptimiseInput {
+            design: &d.design,
+            spline: d.spline,
+            flat: d.flat,
+            deployed: d.deployed,
+            target_angle: d.target_angle,
+        };
+        optimise(
+            input,
+            &options,
+            resume,
+            &mut |c| checkpoints.push(c.clone()),
+            &mut |r| {
+                if r.iteration % 25 != 0 {
+                    return;
+                }
+                println!(
+                    "it {:4} J {:.6} E {:.5} T {:.5} ip {:.5} κ {:.5} fit {:.2}% ᾱ {:.5} αmin {:?} pg {:.2e} newton {} t {:.1}s",
+                    r.iteration,
+                    r.terms.objective,
+                    r.terms.energy_term,
+                    r.terms.target_term,
+                    r.terms.laplacian_term,
+                    r.terms.curvature_term,
+                    r.target_fit_percent,
+                    r.terms.average_angle,
+                    r.terms.flat_soft_min_angle,
+                    r.projected_gradient_norm,
+                    r.terms.deployed_newton_iterations,
+                    r.wall_time_s
+                )
+            },
+        )
+        .unwrap()
+    }
+
+    /// The default job's weights (the authors' tower examples' w_T and w_κ, MATH.md §8.10).
+    fn default_job_weights() -> crate::design::optimise::ObjectiveWeights {
+        crate::design::optimise::ObjectiveWeights {
+            target: 1e6,
+            laplacian: 1e3,
+            curvature: 1e-2,
+            flat_energy: 0.0,
+            rest_length: 0.0,
+        }
+    }
+
+    /// dome02 with the default job's weights and a flat-angle bound ε = 0.3 rad (the initial
+    /// soft minimum is 0.357): J at least halves (measured 48.5 %, with the energy at 77.7 % and
+    /// the largest target deviation at 49.9 % of the initial), and the bound holds at the end.
+    #[test]
+    fn dome02_optimisation_halves_the_objective_and_keeps_the_flat_angle_bound() {
+        let mut checkpoints = Vec::new();
+        let result = run(
+            Some(default_job_weights()),
+            1e-3,
+            400,
+            1000,
+            Some(0.3),
+            None,
+            &mut checkpoints,
+        );
+        println!(
+            "status {:?}, {} iterations, {} evaluations ({} failed), {:.1} s; Final Obj {:.1}%, Final En {:.1}%, Tgt Fit {:.1}%",
+            result.status,
+            result.iterations,
+            result.evaluations,
+            result.failed_evaluations,
+            result.wall_time_s,
+            result.final_objective_percent(),
+            result.final_energy_percent(),
+            result.target_fit_percent()
+        );
+        assert!(result.status.is_converged(), "{:?}", result.status);
+        assert!(result.final_objective_percent() <= 50.0);
+        assert!(result.target_fit_percent() < 60.0);
+        let alpha_min = result.last().terms.flat_soft_min_angle.unwrap();
+        assert!(alpha_min >= 0.3 - 1e-6, "soft-min flat angle {alpha_min}");
+        assert!(checkpoints.is_empty());
+    }
+
+    /// A run cut into checkpointed chunks, and a run resumed from a checkpoint that went through
+    /// JSON (as a killed job's rerun reads it), repeat the uninterrupted run bit for bit.
+    #[test]
+    fn checkpointed_and_resumed_runs_repeat_the_uninterrupted_run() {
+        let w = Some(default_job_weights());
+        let mut none = Vec::new();
+        let full = run(w, 1e-3, 12, 1000, Some(0.3), None, &mut none);
+        let mut checkpoints = Vec::new();
+        let chunked = run(w, 1e-3, 12, 5, Some(0.3), None, &mut checkpoints);
+        assert_eq!(
+            checkpoints.len(),
+            2,
+            "checkpoints after iterations 5 and 10"
+        );
+        let text = serde_json::to_string(&checkpoints[0]).unwrap();
+        let restored: OptimiseCheckpoint = serde_json::from_str(&text).unwrap();
+        assert_eq!(restored, checkpoints[0]);
+        let mut later = Vec::new();
+        let resumed = run(w, 1e-3, 12, 5, Some(0.3), Some(restored), &mut later);
+        assert!(resumed.resumed);
+        for r in [&chunked, &resumed] {
+            assert_eq!(r.rows.len(), full.rows.len());
+            for (a, b) in r.rows.iter().zip(&full.rows) {
+                assert_eq!(a.iteration, b.iteration);
+                assert_eq!(a.terms.objective.to_bits(), b.terms.objective.to_bits());
+                assert_eq!(a.max_deviation.to_bits(), b.max_deviation.to_bits());
+            }
+            assert_eq!(r.design.q, full.design.q);
+            assert_eq!(r.target_angle.to_bits(), full.target_angle.to_bits());
+            assert_eq!(r.status, full.status);
+        }
+    }
+    #[test]
+    #[ignore]
+    fn dome02_weight_study() {
+        use crate::design::optimise::ObjectiveWeights;
+        for (t, ip, k) in [
+            (1e5, 1e2, 9e-3),
+            (1e5, 1e3, 9e-3),
+            (1e6, 1e3, 1e-2),
+            (3e4, 1e2, 1e-3),
+        ] {
+            let w = ObjectiveWeights {
+                target: t,
+                laplacian: ip,
+                curvature: k,
+                flat_energy: 0.0,
+                rest_length: 0.0,
+            };
+            let mut c = Vec::new();
+            let r = run(Some(w), 1e-3, 400, 1000, Some(0.3), None, &mut c);
+            println!(
+                "STUDY w_T {t:e} w_ip {ip:e} w_k {k:e}: {:?} its {} evals {} ({} failed) {:.1}s Obj {:.1}% En {:.1}% Fit {:.1}% αmin {:?} ᾱ {:.4}",
+                r.status, r.iterations, r.evaluations, r.failed_evaluations, r.wall_time_s,
+                r.final_objective_percent(), r.final_energy_percent(), r.target_fit_percent(),
+                r.last().terms.flat_soft_min_angle, r.target_angle
+            );
+        }
+    }
+}
