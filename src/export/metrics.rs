@@ -58,6 +58,12 @@ pub struct Metrics {
     pub von_mises: Option<BTreeMap<String, StressMetrics>>,
     /// The laser-cut sheets, when written.
     pub cut: Option<CutMetrics>,
+    /// The design optimisation (jobs with `[optimise]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub optimisation: Option<OptimisationMetrics>,
+    /// The fit of spline design variables to a stored linkage (`design = "fit"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub design_fit: Option<FitMetrics>,
     pub stages: BTreeMap<String, StageMetrics>,
     pub wall_time_s: f64,
     /// Where the timings were taken.
@@ -79,6 +85,60 @@ pub struct DeviationMetrics {
     pub percent: DeviationStats,
     /// Over the joints only, in length units.
     pub joints_only: DeviationStats,
+}
+
+/// What the design optimisation did (docs/design/MATH.md §8, §11.2).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct OptimisationMetrics {
+    /// The outer optimiser's stop reason.
+    pub status: String,
+    pub converged: bool,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub failed_evaluations: usize,
+    /// Design variables after the symmetric reduction (ᾱ_t excluded), and before.
+    pub n_q: usize,
+    pub n_q_full: usize,
+    pub symmetry: String,
+    pub optimise_angle: bool,
+    pub initial_objective: f64,
+    pub final_objective: f64,
+    /// Deployed elastic energy (attraction excluded).
+    pub initial_energy: f64,
+    pub final_energy: f64,
+    /// Largest distance of the deployed samples to the target surface.
+    pub initial_max_deviation: f64,
+    pub final_max_deviation: f64,
+    pub initial_target_angle: f64,
+    pub final_target_angle: f64,
+    pub final_flat_soft_min_angle: Option<f64>,
+    /// `E0` and `l0` of the objective.
+    pub e0: f64,
+    pub l0: f64,
+    /// Mean Newton iterations and milliseconds per evaluation (both equilibria).
+    pub newton_iterations_per_evaluation: f64,
+    pub ms_per_evaluation: f64,
+    /// Whether the run resumed from a checkpoint of a killed run.
+    pub resumed: bool,
+    /// Largest joint distance between the optimiser's deployed state and the re-deployment of
+    /// the optimised design with the job's `[deploy]` settings, in % of the bounding box.
+    pub redeployment_difference_percent: f64,
+}
+
+/// Residual of fitting spline design variables to a stored linkage.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct FitMetrics {
+    pub interior_control_points: usize,
+    pub n_q: usize,
+    pub iterations: usize,
+    pub converged: bool,
+    pub kappa_max_abs: f64,
+    pub kappa_rms: f64,
+    pub length_max_abs: f64,
+    pub length_rms: f64,
+    /// The deployed state of the fitted design against the stored deployed state (when the job
+    /// names one), max joint distance in % of its bounding box.
+    pub deployed_difference_percent: Option<f64>,
 }
 
 /// The machine and thread count of a run.

@@ -1,5 +1,5 @@
-//! SVG plots with plotters: energy and actuation torque along the deployment, histograms of
-//! target deviation and von Mises stress. Each returns the SVG text; the caller writes it.
+//! SVG plots with plotters: energy and actuation torque along the deployment, the design
+//! optimisation's convergence, histograms of target deviation and von Mises stress. Each returns the SVG text; the caller writes it.
 
 use super::ExportError;
 
@@ -39,13 +39,51 @@ pub fn deployment_plot(
     torque: &[f64],
     energy_unit: &str,
 ) -> Result<String> {
-    if !(angle_deg.len() == energy.len()
-        && angle_deg.len() == torque.len()
-        && !angle_deg.is_empty())
-    {
-        return Err(ExportError::Plot(
-            "deployment series of different lengths or empty".into(),
-        ));
+    two_panel_plot(
+        title,
+        angle_deg,
+        "mean opening angle (°)",
+        [
+            (energy, format!("energy ({energy_unit})"), BLUE),
+            (torque, format!("torque dE/dα ({energy_unit}/rad)"), RED),
+        ],
+    )
+}
+
+/// The design optimisation's convergence: the objective J (top) and the target fit, the largest
+/// distance to the target in % of the initial one (bottom), per outer iteration.
+pub fn convergence_plot(
+    title: &str,
+    iteration: &[f64],
+    objective: &[f64],
+    target_fit_percent: &[f64],
+) -> Result<String> {
+    two_panel_plot(
+        title,
+        iteration,
+        "outer iteration",
+        [
+            (objective, "objective J".to_string(), BLUE),
+            (
+                target_fit_percent,
+                "Tgt. Fit. (% of initial)".to_string(),
+                RED,
+            ),
+        ],
+    )
+}
+
+/// Two series over the same x values, one panel each, lines with point markers.
+fn two_panel_plot(
+    title: &str,
+    x_values: &[f64],
+    x_label: &str,
+    panels: [(&[f64], String, RGBColor); 2],
+) -> Result<String> {
+    if x_values.is_empty() || panels.iter().any(|(v, _, _)| v.len() != x_values.len()) {
+        return Err(ExportError::Plot(format!(
+            "{title}: series of different lengths or empty"
+        )));
     }
     let mut svg = String::new();
     {
@@ -53,16 +91,8 @@ pub fn deployment_plot(
         root.fill(&WHITE).map_err(plot_err)?;
         let root = root.titled(title, ("sans-serif", 20)).map_err(plot_err)?;
         let (top, bottom) = root.split_vertically(SIZE.1 - 40);
-        let x = padded_range(angle_deg.iter().copied());
-        for (area, values, label, colour) in [
-            (&top, energy, format!("energy ({energy_unit})"), BLUE),
-            (
-                &bottom,
-                torque,
-                format!("torque dE/dα ({energy_unit}/rad)"),
-                RED,
-            ),
-        ] {
+        let x = padded_range(x_values.iter().copied());
+        for (area, (values, label, colour)) in [&top, &bottom].into_iter().zip(panels) {
             let y = padded_range(values.iter().copied());
             let mut chart = ChartBuilder::on(area)
                 .margin(12)
@@ -72,14 +102,15 @@ pub fn deployment_plot(
                 .map_err(plot_err)?;
             chart
                 .configure_mesh()
-                .x_desc("mean opening angle (°)")
+                .x_desc(x_label)
                 .y_desc(label)
                 .draw()
                 .map_err(plot_err)?;
-            let points: Vec<(f64, f64)> = angle_deg
+            let points: Vec<(f64, f64)> = x_values
                 .iter()
                 .copied()
                 .zip(values.iter().copied())
+                .filter(|(_, v)| v.is_finite())
                 .collect();
             chart
                 .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))

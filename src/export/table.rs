@@ -356,6 +356,8 @@ mod tests {
                 .into()
             }),
             cut: None,
+            optimisation: None,
+            design_fit: None,
             stages: Default::default(),
             wall_time_s: 1.0,
             machine: Machine::default(),

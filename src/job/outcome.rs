@@ -31,6 +31,8 @@ pub enum Stage {
     /// The flat equilibrium the flat-state outputs are evaluated on.
     FlatEquilibrium,
     Deploy,
+    /// The design optimisation (and the optimised design's flat state and deployment).
+    Optimise,
     Cut,
     Stress,
     Meshes,
@@ -47,6 +49,7 @@ impl Stage {
             Stage::Linkage => "linkage",
             Stage::FlatEquilibrium => "flat equilibrium",
             Stage::Deploy => "deploy",
+            Stage::Optimise => "optimise",
             Stage::Cut => "cut",
             Stage::Stress => "stress",
             Stage::Meshes => "meshes",
@@ -77,6 +80,8 @@ pub enum StageError {
     Linkage(#[from] LinkageError),
     #[error(transparent)]
     Deploy(#[from] DeployError),
+    #[error(transparent)]
+    Optimise(#[from] crate::stages::optimise::OptimiseStageError),
     #[error(transparent)]
     Cut(#[from] CutError),
     #[error(transparent)]

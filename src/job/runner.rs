@@ -292,7 +292,8 @@ fn run_job(
             name: &job.name,
             observer,
         };
-        let r = execute(job, staged.path(), &hash, &stages).and_then(|m| {
+        let checkpoint = crate::job::pipeline::checkpoint_path(&opts.out_dir, &job.name);
+        let r = execute(job, staged.path(), &hash, Some(&checkpoint), &stages).and_then(|m| {
             let record = status_record(&job.name, &job.file, None, started.elapsed().as_secs_f64());
             write_record(&staged.path().join("status.json"), &record, true)
                 .in_stage_bare(Stage::Report)?;
@@ -312,6 +313,11 @@ fn run_job(
                 .io_context(|| format!("cannot move results into {}", target.display()))?;
             let _ = std::fs::remove_file(&error_log);
             let _ = std::fs::remove_file(&failure_status);
+            // A finished optimisation needs no checkpoint any more.
+            let _ = std::fs::remove_file(crate::job::pipeline::checkpoint_path(
+                &opts.out_dir,
+                &job.name,
+            ));
             Ok(Some(metrics))
         }
         Err(e) => {

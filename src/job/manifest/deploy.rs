@@ -68,6 +68,7 @@ pub struct DeploySpec {
 pub(super) fn validate_deploy(
     ctx: &Ctx,
     d: &RawDeploy,
+    has_optimise: bool,
     inputs: &mut Vec<PathBuf>,
 ) -> Result<DeploySpec, JobError> {
     let target_angle = finite(
@@ -132,7 +133,8 @@ pub(super) fn validate_deploy(
         }),
     )?;
     check_joint_weight(joint_weight).map_err(option)?;
-    if joint_weight > 0.0 && target_joints.is_none() {
+    // With [optimise], the deployment's joint term uses the optimisation's target joints.
+    if joint_weight > 0.0 && target_joints.is_none() && !has_optimise {
         return Err(ctx.err(
             "deploy.joint_weight",
             "a joint weight needs `target_joints` (the positions to attract the joints to)",

@@ -38,6 +38,8 @@ pub struct RawLayout {
     // checks
     pub check_intersections: Option<bool>,
     pub rest_state: Option<String>,
+    /// With `source = "reference"`: `"fit"` fits spline design variables to the stored linkage.
+    pub design: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -53,7 +55,11 @@ pub struct RawMobius {
 #[derive(Clone, Debug, PartialEq)]
 pub enum LayoutSource {
     /// A linkage state exported from the authors' code (flat or deployed JSON).
-    Reference { path: PathBuf },
+    Reference {
+        path: PathBuf,
+        /// With `design = "fit"`: interior control points per segment of the fitted design.
+        fit: Option<usize>,
+    },
     /// A C-shell design file (`cshells-cshell-params-json/1`).
     CurvesFile { path: PathBuf },
     /// Curves written inline in the job.
@@ -158,6 +164,7 @@ pub(super) fn validate_layout(
     let src = match source {
         "reference" => LayoutSource::Reference {
             path: layout_path(ctx, l, inputs)?,
+            fit: reference_fit(ctx, l)?,
         },
         "curves" if !inline => LayoutSource::CurvesFile {
             path: layout_path(ctx, l, inputs)?,
@@ -208,9 +215,11 @@ fn check_layout_keys(ctx: &Ctx, l: &RawLayout, source: &str, inline: bool) -> Re
         ("inner_radius", l.inner_radius.is_some()),
         ("outer_radius", l.outer_radius.is_some()),
         ("mobius", l.mobius.is_some()),
+        ("design", l.design.is_some()),
     ];
     let allowed: &[&str] = match source {
-        "reference" => &["path"],
+        "reference" if l.design.is_some() => &["path", "design", "interior_control_points"],
+        "reference" => &["path", "design"],
         "curves" if inline => &[
             "joints",
             "curves",
@@ -254,6 +263,19 @@ fn check_layout_keys(ctx: &Ctx, l: &RawLayout, source: &str, inline: bool) -> Re
         }
     }
     Ok(())
+}
+
+/// `design = "fit"` of a reference layout: the interior control points per segment of the
+/// fitted spline design (default 2, as the authors' dome models).
+fn reference_fit(ctx: &Ctx, l: &RawLayout) -> Result<Option<usize>, JobError> {
+    match l.design.as_deref() {
+        None => Ok(None),
+        Some("fit") => Ok(Some(interior_control_points(ctx, l, 2)?)),
+        Some(other) => Err(ctx.err(
+            "layout.design",
+            format!("expected \"fit\" (fit spline design variables to the stored linkage), found \"{other}\""),
+        )),
+    }
 }
 
 /// `layout.interior_control_points`, or `default` when the job leaves it out.

@@ -18,6 +18,7 @@ use self::cut::validate_cut;
 use self::deploy::validate_deploy;
 use self::layout::validate_layout;
 use self::material::{check_material_use, validate_material};
+use self::optimise::validate_optimise;
 use self::output::validate_output;
 use self::reserved::refuse_reserved;
 use self::stress::validate_stress;
@@ -29,6 +30,7 @@ mod cut;
 mod deploy;
 mod layout;
 mod material;
+mod optimise;
 mod output;
 mod reserved;
 mod stress;
@@ -38,8 +40,9 @@ pub use self::cut::{CutSpec, RawCut};
 pub use self::deploy::{DeploySpec, PredictionMode, RawDeploy, RigidMode};
 pub use self::layout::{LayoutSource, LayoutSpec, MobiusSpec, RawLayout, RawMobius};
 pub use self::material::{RawCrossSection, RawMaterial};
+pub use self::optimise::{FeatureJoints, OptimiseSpec, RawOptimise, SymmetrySpec};
 pub use self::output::{OutputSpec, RawOutput};
-pub use self::reserved::{RawFlatten, RawOptimise};
+pub use self::reserved::RawFlatten;
 pub use self::stress::{RawStress, StressSpec, StressState};
 pub use self::surface::{RawSurface, SurfaceNet, SurfaceSpec};
 /// Defined in the rod layer (the exporters use it too); re-exported for the job's users.
@@ -110,6 +113,7 @@ pub struct Job {
     pub layout: LayoutSpec,
     pub surface: Option<SurfaceSpec>,
     pub deploy: Option<DeploySpec>,
+    pub optimise: Option<OptimiseSpec>,
     pub stress: Option<StressSpec>,
     pub cut: CutSpec,
     pub output: OutputSpec,
@@ -187,7 +191,7 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
     let deploy = raw
         .deploy
         .as_ref()
-        .map(|d| validate_deploy(ctx, d, &mut inputs))
+        .map(|d| validate_deploy(ctx, d, raw.optimise.is_some(), &mut inputs))
         .transpose()?;
 
     check_material_use(ctx, material.as_ref(), &layout)?;
@@ -199,6 +203,15 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         .transpose()?;
 
     refuse_reserved(ctx, &raw)?;
+
+    let optimise = raw
+        .optimise
+        .as_ref()
+        .map(|o| validate_optimise(ctx, o, deploy.is_some(), &mut inputs))
+        .transpose()?;
+    if optimise.is_some() {
+        check_optimisable_layout(ctx, &layout)?;
+    }
 
     let stress = raw
         .stress
@@ -224,11 +237,30 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         layout,
         surface,
         deploy,
+        optimise,
         stress,
         cut,
         output,
         inputs,
     })
+}
+
+/// The design optimisation differentiates the spline design's rest state `p(q)`: it needs
+/// design variables and the reference rest mode.
+fn check_optimisable_layout(ctx: &Ctx, layout: &LayoutSpec) -> Result<(), JobError> {
+    if let LayoutSource::Reference { fit: None, .. } = &layout.source {
+        return Err(ctx.err(
+            "layout.source",
+            "the design optimisation needs spline design variables; a stored linkage has none: add design = \"fit\" to [layout] to fit them",
+        ));
+    }
+    if layout.clean_rest_state {
+        return Err(ctx.err(
+            "layout.rest_state",
+            "the design optimisation differentiates the design's rest state p(q); use rest_state = \"reference\" with [optimise]",
+        ));
+    }
+    Ok(())
 }
 
 fn validate_units(ctx: &Ctx, units: Option<&str>) -> Result<LengthUnit, JobError> {

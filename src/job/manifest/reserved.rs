@@ -1,5 +1,5 @@
-//! The reserved `[flatten]` and `[optimise]` sections: their keys are parsed (and documented
-//! in docs/jobs.md), but this version cannot run the stages yet.
+//! The reserved `[flatten]` section: its keys are parsed (and documented in docs/jobs.md), but
+//! this version cannot run the stage yet.
 
 use serde::Deserialize;
 
@@ -23,27 +23,9 @@ pub struct RawFlatten {
     pub max_iterations: Option<i64>,
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RawOptimise {
-    pub w_t: Option<f64>,
-    pub w_ip: Option<f64>,
-    pub w_kappa: Option<f64>,
-    pub w_rl: Option<f64>,
-    pub gamma: Option<f64>,
-    pub epsilon: Option<f64>,
-    pub joint_weight: Option<f64>,
-    pub feature_multiplier: Option<f64>,
-    pub max_iterations: Option<i64>,
-    pub ftol: Option<f64>,
-}
-
 /// Stages that this version cannot run yet are refused loudly rather than skipped.
 pub(super) fn refuse_reserved(ctx: &Ctx, raw: &RawJob) -> Result<(), JobError> {
-    for (present, stage) in [
-        (raw.flatten.is_some(), "flatten"),
-        (raw.optimise.is_some(), "optimise"),
-    ] {
+    for (present, stage) in [(raw.flatten.is_some(), "flatten")] {
         if present {
             return Err(ctx.err(
                 stage,

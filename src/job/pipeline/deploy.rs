@@ -13,11 +13,24 @@ use crate::solve::continuation::Prediction;
 use crate::stages::deploy::{deploy, DeployOptions, DeployResult, RigidHandling};
 use crate::stages::deviation::{target_deviation, TargetDeviation};
 
+/// What a deployment run of a job changes from its `[deploy]` section: the file-name prefix of
+/// its outputs and, for the design optimisation, the target joints and the target angle.
+#[derive(Clone, Debug, Default)]
+pub struct DeployRun<'a> {
+    /// Prefix of `deployed.json` and `deployment.csv` (e.g. `initial_`).
+    pub prefix: &'a str,
+    /// Target joints instead of `[deploy] target_joints`.
+    pub target_joints: Option<Vec<nalgebra::Vector3<f64>>>,
+    /// Target angle instead of `[deploy] target_angle`.
+    pub target_angle: Option<f64>,
+}
+
 /// The deploy stage's options from the job's `[deploy]` section (reads the target joints).
 fn deploy_options(
     job: &Job,
     spec: &DeploySpec,
     target_mesh: Option<TriMesh>,
+    run: &DeployRun<'_>,
 ) -> Result<DeployOptions, JobFailure> {
     let file = job.file.display();
     let rigid = match spec.rigid {
@@ -31,8 +44,9 @@ fn deploy_options(
                     )),
                 )
             })?;
-            let targets = match &spec.target_joints {
-                Some(path) => {
+            let targets = match (&run.target_joints, &spec.target_joints) {
+                (Some(t), _) => Some(t.clone()),
+                (None, Some(path)) => {
                     let t = crate::import::linkage::read_reference_linkage(path)
                         .in_stage_bare(Stage::Deploy)?;
                     Some(
@@ -42,7 +56,7 @@ fn deploy_options(
                             .collect(),
                     )
                 }
-                None => None,
+                (None, None) => None,
             };
             RigidHandling::Attract {
                 mesh,
@@ -53,7 +67,7 @@ fn deploy_options(
         }
     };
     Ok(DeployOptions {
-        target_angle: spec.target_angle,
+        target_angle: run.target_angle.unwrap_or(spec.target_angle),
         steps: spec.steps,
         rigid,
         grad_tol: spec.grad_tol,
@@ -73,16 +87,18 @@ pub fn run_deploy(
     spec: &DeploySpec,
     linkage: Linkage,
     target_mesh: Option<TriMesh>,
+    run: &DeployRun<'_>,
     dir: &Path,
     observer: &dyn StageObserver,
 ) -> Result<DeployResult, JobFailure> {
-    let opts = deploy_options(job, spec, target_mesh)?;
+    let opts = deploy_options(job, spec, target_mesh, run)?;
+    let prefix = run.prefix;
     let steps = spec.steps;
     let result = deploy(linkage, &opts, &mut |r| {
         let label = if r.step > steps {
-            "deploy: final solve".to_string()
+            format!("{prefix}deploy: final solve")
         } else {
-            format!("deploy: step {}/{steps}", r.step)
+            format!("{prefix}deploy: step {}/{steps}", r.step)
         };
         observer.stage(&label);
         tracing::debug!(
@@ -129,8 +145,12 @@ pub fn run_deploy(
         wall_time_s: result.wall_time_s,
         centerlines: &result.centerlines,
     };
-    write_record(&dir.join("deployed.json"), &record, job.output.pretty)
-        .in_stage_bare(Stage::Deploy)?;
+    write_record(
+        &dir.join(format!("{prefix}deployed.json")),
+        &record,
+        job.output.pretty,
+    )
+    .in_stage_bare(Stage::Deploy)?;
     let mut csv = String::from(
         "step,average_angle,energy,torque,newton_iterations,free_gradient_norm,predicted,halved\n",
     );
@@ -147,7 +167,7 @@ pub fn run_deploy(
             r.halved
         ));
     }
-    write_file(dir, "deployment.csv", csv.as_bytes())?;
+    write_file(dir, &format!("{prefix}deployment.csv"), csv.as_bytes())?;
     Ok(result)
 }
 

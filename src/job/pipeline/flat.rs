@@ -16,14 +16,16 @@ use crate::linkage::model::Linkage;
 use crate::rod::material::Material;
 use crate::stages::deploy::{flat_equilibrium, linkage_from_design, stress_free_flat};
 
-/// Writes `flat.json`: the flat design with the job's material and its derived stiffnesses.
+/// Writes `file` (`flat.json`): the flat design with the job's material and its derived
+/// stiffnesses.
 pub fn write_flat_json(
     job: &Job,
     flat: &FlatDesign,
     material: &Material,
     dir: &Path,
+    file: &str,
 ) -> Result<(), JobFailure> {
-    let path = dir.join("flat.json");
+    let path = dir.join(file);
     let mut value = design_json(
         &job.name,
         job.units.name(),

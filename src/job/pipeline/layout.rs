@@ -22,7 +22,7 @@ fn planar_design(job: &Job) -> Result<(PlanarDesign, Option<usize>, Option<usize
     use crate::geom::layout;
     let icp = |n: usize, k: usize| vec![k; n];
     Ok(match &job.layout.source {
-        LayoutSource::Reference { path } => {
+        LayoutSource::Reference { path, .. } => {
             return Err(JobFailure::stage_bare(
                 Stage::Layout,
                 StageError::Invalid(format!(
@@ -150,7 +150,7 @@ pub fn build_flat_design(job: &Job) -> Result<FlatDesign, JobFailure> {
 
 /// The layout stage; for reference layouts also the imported linkage itself.
 pub fn build_layout(job: &Job) -> Result<LayoutInput, JobFailure> {
-    if let LayoutSource::Reference { path } = &job.layout.source {
+    if let LayoutSource::Reference { path, .. } = &job.layout.source {
         let linkage =
             crate::import::linkage::read_reference_linkage(path).in_stage_bare(Stage::Layout)?;
         return Ok(LayoutInput {

@@ -9,6 +9,7 @@ mod flat;
 mod layout;
 mod material;
 mod meshes;
+mod optimise;
 mod report;
 mod stress;
 mod surface;
@@ -18,10 +19,11 @@ use std::path::Path;
 use std::time::Instant;
 
 pub use self::layout::{build_flat_design, build_layout, LayoutInput};
+pub use self::optimise::checkpoint_path;
 use crate::export::atomic::write_json_atomic;
 use crate::export::metrics::{
-    CutMetrics, DeviationMetrics, Machine, Metrics, StageMetrics, StressMetrics, SurfaceMetrics,
-    METRICS_FORMAT,
+    CutMetrics, DeviationMetrics, FitMetrics, Machine, Metrics, OptimisationMetrics, StageMetrics,
+    StressMetrics, SurfaceMetrics, METRICS_FORMAT,
 };
 use crate::geom::mesh::TriMesh;
 use crate::import::linkage::ReferenceLinkage;
@@ -82,6 +84,13 @@ pub struct JobResults {
     pub deployment_series: Option<Vec<(f64, f64, f64)>>,
     /// The von Mises values of the last evaluated state.
     pub stress_values: Option<(StressState, Vec<f64>)>,
+    /// The design optimisation: its summary, Opt. Time and the Table-1 ratios.
+    pub optimisation: Option<OptimisationMetrics>,
+    pub opt_time_s: Option<f64>,
+    pub ratios: Option<[f64; 3]>,
+    /// (iteration, J, Tgt. Fit. %) of every outer iteration, for the convergence plot.
+    pub optimisation_series: Option<Vec<(f64, f64, f64)>>,
+    pub design_fit: Option<FitMetrics>,
 }
 
 /// Writes `bytes` as `file` into the results folder `dir` (atomically); a failure names the
@@ -99,10 +108,14 @@ fn needs_linkage(job: &Job) -> bool {
 
 /// Runs every stage of `job`, writing into `dir` (a staging folder; the caller commits it).
 /// `metrics.json` is written last and marks the folder complete.
+///
+/// `checkpoint` is where a design optimisation keeps its last accepted iterate (outside `dir`,
+/// so that a killed job's rerun resumes from it).
 pub fn execute(
     job: &Job,
     dir: &Path,
     job_hash: &str,
+    checkpoint: Option<&Path>,
     observer: &dyn StageObserver,
 ) -> Result<Metrics, JobFailure> {
     let started = Instant::now();
@@ -135,8 +148,14 @@ pub fn execute(
     }
 
     if job.output.flat_json {
-        observer.stage("write flat.json");
-        flat::write_flat_json(job, &flat, &material, dir)?;
+        // With [optimise], flat.json is the optimised design's (written by the chain).
+        let file = if job.optimise.is_some() {
+            "initial_flat.json"
+        } else {
+            "flat.json"
+        };
+        observer.stage(&format!("write {file}"));
+        flat::write_flat_json(job, &flat, &material, dir, file)?;
     }
 
     if needs_linkage(job) {
@@ -145,6 +164,8 @@ pub fn execute(
             reference: reference.as_ref(),
             material: &material,
             surface: surface_mesh,
+            checkpoint,
+            job_hash,
         };
         mechanics(job, inputs, dir, observer, &mut clock, &mut results)?;
     }
@@ -158,6 +179,7 @@ pub fn execute(
                 results.deployment_series.as_deref(),
                 results.target_deviation.as_ref(),
                 results.stress_values.as_ref(),
+                results.optimisation_series.as_deref(),
             )
         })?;
     }
@@ -179,6 +201,8 @@ struct MechanicsInputs<'a> {
     material: &'a Material,
     /// The job's tessellated `[surface]`, if any.
     surface: Option<TriMesh>,
+    checkpoint: Option<&'a Path>,
+    job_hash: &'a str,
 }
 
 /// The stages that act on the linkage: flat equilibrium, deploy (with the target deviation),
@@ -196,6 +220,8 @@ fn mechanics(
         reference,
         material,
         surface,
+        checkpoint,
+        job_hash,
     } = inputs;
     let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
     let linkage = flat::build_linkage(job, flat, reference, material)?;
@@ -204,28 +230,78 @@ fn mechanics(
     let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
 
     let mut states: Vec<(StressState, Linkage)> = Vec::new();
-    if wants(StressState::Flat) || job.output.meshes || job.output.cut_sheets {
-        states.push((StressState::Flat, flat::relaxed_flat_state(job, &linkage)?));
-    }
-    if let Some(spec) = &job.deploy {
-        observer.stage("deploy");
-        let result = clock.time("deploy", || {
-            deploy::run_deploy(job, spec, linkage, target_mesh.clone(), dir, observer)
+    if let (Some(spec), Some(deploy_spec)) = (&job.optimise, &job.deploy) {
+        observer.stage("optimise");
+        let chain = clock.time("optimise", || {
+            optimise::run_optimise_chain(
+                job,
+                optimise::ChainInputs {
+                    spec,
+                    deploy: deploy_spec,
+                    flat,
+                    linkage,
+                    material,
+                    target_mesh: target_mesh.clone(),
+                    checkpoint,
+                    job_hash,
+                },
+                dir,
+                observer,
+            )
         })?;
-        results.sim_time_s = Some(result.wall_time_s);
-        results.deployment_series = Some(
-            result
-                .steps
+        if job.output.flat_json {
+            flat::write_flat_json(job, &chain.flat, material, dir, "flat.json")?;
+        }
+        results.sim_time_s = Some(chain.initial.wall_time_s);
+        results.deployment_series = Some(series(&chain.deployed));
+        results.opt_time_s = Some(chain.result.wall_time_s);
+        results.ratios = Some([
+            chain.result.target_fit_percent(),
+            chain.result.final_energy_percent(),
+            chain.result.final_objective_percent(),
+        ]);
+        results.optimisation_series = Some(
+            chain
+                .result
+                .rows
                 .iter()
-                .map(|r| (r.control.to_degrees(), r.energy, r.torque))
+                .map(|r| (r.iteration as f64, r.terms.objective, r.target_fit_percent))
                 .collect(),
         );
+        results.optimisation = Some(chain.metrics);
         if let Some(mesh) = &target_mesh {
             results.target_deviation = clock.time("target deviation", || {
-                Ok(deploy::deployed_deviation(&result.linkage, mesh))
+                Ok(deploy::deployed_deviation(&chain.deployed.linkage, mesh))
             })?;
         }
-        states.push((StressState::Deployed, result.linkage));
+        states.push((StressState::Flat, chain.flat_state));
+        states.push((StressState::Deployed, chain.deployed.linkage));
+    } else {
+        if wants(StressState::Flat) || job.output.meshes || job.output.cut_sheets {
+            states.push((StressState::Flat, flat::relaxed_flat_state(job, &linkage)?));
+        }
+        if let Some(spec) = &job.deploy {
+            observer.stage("deploy");
+            let result = clock.time("deploy", || {
+                deploy::run_deploy(
+                    job,
+                    spec,
+                    linkage,
+                    target_mesh.clone(),
+                    &deploy::DeployRun::default(),
+                    dir,
+                    observer,
+                )
+            })?;
+            results.sim_time_s = Some(result.wall_time_s);
+            results.deployment_series = Some(series(&result));
+            if let Some(mesh) = &target_mesh {
+                results.target_deviation = clock.time("target deviation", || {
+                    Ok(deploy::deployed_deviation(&result.linkage, mesh))
+                })?;
+            }
+            states.push((StressState::Deployed, result.linkage));
+        }
     }
     if job.output.cut_sheets {
         if let Some((_, linkage)) = states.iter().find(|(s, _)| *s == StressState::Flat) {
@@ -271,6 +347,15 @@ fn mechanics(
     Ok(())
 }
 
+/// (angle°, energy, torque) at the end of each continuation step.
+fn series(result: &crate::stages::deploy::DeployResult) -> Vec<(f64, f64, f64)> {
+    result
+        .steps
+        .iter()
+        .map(|r| (r.control.to_degrees(), r.energy, r.torque))
+        .collect()
+}
+
 /// `metrics.json` of a finished job.
 fn job_metrics(
     job: &Job,
@@ -290,13 +375,14 @@ fn job_metrics(
         num_joints: flat.num_joints,
         num_rods: flat.num_rods,
         num_segments: flat.segments.len(),
-        n_q: flat.n_q(),
+        // After the symmetric reduction when the design is optimised (Table 1's n_q).
+        n_q: results.optimisation.as_ref().map(|o| o.n_q).or(flat.n_q()),
         target_surface: results.target_surface,
         sim_time_s: results.sim_time_s,
-        opt_time_s: None,
-        target_fit_percent: None,
-        final_energy_percent: None,
-        final_objective_percent: None,
+        opt_time_s: results.opt_time_s,
+        target_fit_percent: results.ratios.map(|r| r[0]),
+        final_energy_percent: results.ratios.map(|r| r[1]),
+        final_objective_percent: results.ratios.map(|r| r[2]),
         target_deviation: results.target_deviation.as_ref().map(|d| DeviationMetrics {
             state: "deployed".to_string(),
             target_bbox_diagonal: d.target_bbox_diagonal,
@@ -308,6 +394,8 @@ fn job_metrics(
         }),
         von_mises: results.von_mises,
         cut: results.cut,
+        optimisation: results.optimisation,
+        design_fit: results.design_fit,
         stages: clock.stages,
         wall_time_s: started.elapsed().as_secs_f64(),
         machine: Machine::current(),

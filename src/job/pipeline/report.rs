@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use crate::export::metrics::Metrics;
-use crate::export::plot::{deployment_plot, histogram_plot};
+use crate::export::plot::{convergence_plot, deployment_plot, histogram_plot};
 use crate::job::manifest::{Job, StressState};
 use crate::job::outcome::{InStage, IoContext, JobFailure, Stage};
 use crate::job::pipeline::write_file;
@@ -16,6 +16,7 @@ pub fn write_plots(
     deployment: Option<&[(f64, f64, f64)]>,
     deviation: Option<&TargetDeviation>,
     stress: Option<&(StressState, Vec<f64>)>,
+    optimisation: Option<&[(f64, f64, f64)]>,
 ) -> Result<Vec<(String, String)>, JobFailure> {
     let units = job.units.name();
     let mut plots = Vec::new();
@@ -39,6 +40,18 @@ pub fn write_plots(
         let svg = deployment_plot(&title, &angle, &energy, &torque, &energy_unit)
             .in_stage_bare(Stage::Plots)?;
         write("plot_deployment.svg", caption, svg)?;
+    }
+    if let Some(series) = optimisation.filter(|s| !s.is_empty()) {
+        let (iteration, (objective, fit)): (Vec<f64>, (Vec<f64>, Vec<f64>)) =
+            series.iter().map(|&(i, j, f)| (i, (j, f))).unzip();
+        let caption = format!(
+            "{}: design optimisation, objective J and Tgt. Fit. (largest distance to the target in % of the initial design's) per outer iteration",
+            job.name
+        );
+        let title = format!("{}: design optimisation", job.name);
+        let svg =
+            convergence_plot(&title, &iteration, &objective, &fit).in_stage_bare(Stage::Plots)?;
+        write("plot_optimisation.svg", caption, svg)?;
     }
     if let Some(d) = deviation {
         let percent: Vec<f64> = d

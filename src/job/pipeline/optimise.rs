@@ -1,0 +1,505 @@
+//! The optimise stage at the job edge (docs/design/MATH.md §8): the initial design's deployment
+//! (`initial_deployed.json`), the optimisation with its progress, checkpoint and
+//! `optimisation.csv`, the optimised design as a curves file, and the optimised design's flat
+//! state and deployment — the states the stress, mesh and cut outputs then describe.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+
+use crate::design::optimise::{DesignSettings, ObjectiveWeights, TargetTerm};
+use crate::design::reduce::Symmetry;
+use crate::design::spline_map::SplineMapOptions;
+use crate::export::atomic::write_json_atomic;
+use crate::export::cshell::{write_cshell_design, CShellExtras};
+use crate::export::metrics::OptimisationMetrics;
+use crate::geom::mesh::{ClosestPointTree, TriMesh};
+use crate::job::manifest::{DeploySpec, FeatureJoints, Job, OptimiseSpec, RigidMode, SymmetrySpec};
+use crate::job::outcome::{InStage, JobFailure, Stage, StageError};
+use crate::job::pipeline::deploy::{run_deploy, DeployRun};
+use crate::job::pipeline::{flat, write_file, StageObserver};
+use crate::linkage::flat_design::FlatDesign;
+use crate::linkage::model::Linkage;
+use crate::rod::material::Material;
+use crate::solve::optimize::OptimizerOptions;
+use crate::stages::deploy::{flat_equilibrium, linkage_from_design, DeployResult};
+use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
+use crate::stages::optimise::{
+    optimise, OptimiseCheckpoint, OptimiseInput, OptimiseOptions, OptimiseResult,
+};
+
+/// A checkpoint on disk: the job hash it belongs to and the stage's checkpoint.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct CheckpointFile {
+    job_hash: String,
+    checkpoint: OptimiseCheckpoint,
+}
+
+/// What the optimise chain hands back to the pipeline.
+pub struct OptimisedDesign {
+    pub flat: FlatDesign,
+    /// Flat equilibrium and deployment of the optimised design.
+    pub flat_state: Linkage,
+    pub deployed: DeployResult,
+    /// The initial design's deployment (Sim. Time of Table 1 is its continuation).
+    pub initial: DeployResult,
+    pub metrics: OptimisationMetrics,
+    pub result: OptimiseResult,
+}
+
+/// Everything the chain needs from the pipeline.
+pub struct ChainInputs<'a> {
+    pub spec: &'a OptimiseSpec,
+    pub deploy: &'a DeploySpec,
+    pub flat: &'a FlatDesign,
+    pub linkage: Linkage,
+    pub material: &'a Material,
+    pub target_mesh: Option<TriMesh>,
+    pub checkpoint: Option<&'a Path>,
+    pub job_hash: &'a str,
+}
+
+fn invalid(job: &Job, key: &str, message: impl std::fmt::Display) -> JobFailure {
+    JobFailure::stage_bare(
+        Stage::Optimise,
+        StageError::Invalid(format!("{}: key `{key}`: {message}", job.file.display())),
+    )
+}
+
+/// The target joints of the optimisation: the named file's joints, or the closest points on the
+/// target surface of the initial deployed joints.
+fn target_joints(
+    job: &Job,
+    spec: &OptimiseSpec,
+    mesh: &TriMesh,
+    num_joints: usize,
+    initial: Option<&Linkage>,
+) -> Result<Option<Vec<Vector3<f64>>>, JobFailure> {
+    if let Some(path) = &spec.target_joints {
+        let r =
+            crate::import::linkage::read_reference_linkage(path).in_stage_bare(Stage::Optimise)?;
+        if r.joints.len() != num_joints {
+            return Err(invalid(
+                job,
+                "optimise.target_joints",
+                format!(
+                    "{} joints in the file, the layout has {num_joints}",
+                    r.joints.len()
+                ),
+            ));
+        }
+        return Ok(Some(
+            r.joints
+                .iter()
+                .map(|j| Vector3::new(j.pos[0], j.pos[1], j.pos[2]))
+                .collect(),
+        ));
+    }
+    Ok(initial.map(|l| {
+        let tree = ClosestPointTree::new(mesh.clone());
+        tree.closest_points(&l.joint_positions())
+            .iter()
+            .map(|c| c.point)
+            .collect()
+    }))
+}
+
+fn feature_flags(
+    job: &Job,
+    spec: &OptimiseSpec,
+    flat: &FlatDesign,
+) -> Result<Vec<bool>, JobFailure> {
+    let n = flat.num_joints;
+    Ok(match &spec.feature_joints {
+        FeatureJoints::None => vec![false; n],
+        FeatureJoints::Boundary => {
+            let mut valence = vec![0usize; n];
+            for s in &flat.segments {
+                valence[s.start_joint] += 1;
+                valence[s.end_joint] += 1;
+            }
+            valence.iter().map(|&v| v <= 3).collect()
+        }
+        FeatureJoints::List(list) => {
+            let mut flags = vec![false; n];
+            for (i, &j) in list.iter().enumerate() {
+                if j >= n {
+                    return Err(invalid(
+                        job,
+                        &format!("optimise.feature_joints[{i}]"),
+                        format!("joint {j} does not exist (the layout has {n} joints)"),
+                    ));
+                }
+                flags[j] = true;
+            }
+            flags
+        }
+    })
+}
+
+fn read_checkpoint(path: Option<&Path>, job_hash: &str) -> Option<OptimiseCheckpoint> {
+    let path = path?;
+    let text = std::fs::read(path).ok()?;
+    match serde_json::from_slice::<CheckpointFile>(&text) {
+        Ok(c) if c.job_hash == job_hash => {
+            tracing::info!(
+                file = %path.display(),
+                iteration = c.checkpoint.optimizer.iterations,
+                "resuming the optimisation from its checkpoint"
+            );
+            Some(c.checkpoint)
+        }
+        Ok(_) => {
+            tracing::info!(file = %path.display(), "ignoring the checkpoint of another version of the job");
+            None
+        }
+        Err(e) => {
+            tracing::warn!(file = %path.display(), "ignoring an unreadable checkpoint: {e}");
+            None
+        }
+    }
+}
+
+/// The whole chain: initial deployment → optimisation → optimised design's flat state and
+/// deployment.
+pub fn run_optimise_chain(
+    job: &Job,
+    inputs: ChainInputs<'_>,
+    dir: &Path,
+    observer: &dyn StageObserver,
+) -> Result<OptimisedDesign, JobFailure> {
+    let ChainInputs {
+        spec,
+        deploy,
+        flat,
+        linkage,
+        material,
+        target_mesh,
+        checkpoint,
+        job_hash,
+    } = inputs;
+    let design = flat.design.as_ref().ok_or_else(|| {
+        invalid(
+            job,
+            "layout",
+            "the design optimisation needs spline design variables",
+        )
+    })?;
+    let mesh = target_mesh.clone().ok_or_else(|| {
+        invalid(
+            job,
+            "optimise",
+            "the design optimisation needs a target surface: add a [surface] section or use a layout file that stores one",
+        )
+    })?;
+    let spline = SplineMapOptions {
+        subdivision: flat.subdivision,
+        mult: flat.mult.unwrap_or(SplineMapOptions::default().mult),
+    };
+
+    // The initial design's deployment. Without a target-joint file the joint term of the
+    // attraction waits for the optimisation's targets (the closest points of this state), which
+    // coincide with the surface term here, so the state is the same.
+    let file_targets = target_joints(job, spec, &mesh, flat.num_joints, None)?;
+    observer.stage("initial deploy");
+    let initial = run_deploy(
+        job,
+        deploy,
+        linkage,
+        target_mesh.clone(),
+        &DeployRun {
+            prefix: "initial_",
+            target_joints: file_targets.clone(),
+            target_angle: None,
+        },
+        dir,
+        observer,
+    )?;
+    let joints = match file_targets {
+        Some(t) => t,
+        None => target_joints(job, spec, &mesh, flat.num_joints, Some(&initial.linkage))?
+            .unwrap_or_default(),
+    };
+    let flat_state = flat::relaxed_flat_state(job, &initial_flat(job, flat, material)?)?;
+
+    let mut settings = DesignSettings::new(
+        ObjectiveWeights {
+            target: spec.w_t,
+            laplacian: spec.w_ip,
+            curvature: spec.w_kappa,
+            flat_energy: spec.gamma,
+            rest_length: spec.w_rl,
+        },
+        TargetTerm {
+            mesh: mesh.clone(),
+            joints: joints.clone(),
+            joint_weight: spec.target_joint_weight,
+            feature_multiplier: spec.feature_multiplier,
+            features: feature_flags(job, spec, flat)?,
+        },
+    );
+    if deploy.rigid == RigidMode::Attract {
+        settings.attraction_weight = deploy.attraction_weight;
+        settings.attraction_joint_weight = deploy.joint_weight;
+    }
+    settings.min_flat_angle = spec.epsilon;
+    settings.optimise_angle = spec.optimise_angle;
+    settings.symmetry = match spec.symmetry {
+        SymmetrySpec::None => Symmetry::None,
+        SymmetrySpec::Radial(order) => Symmetry::Radial {
+            order,
+            centre: None,
+        },
+        SymmetrySpec::Mirror => Symmetry::Mirror {
+            centre: None,
+            direction: None,
+        },
+    };
+    settings.grad_tol = deploy.grad_tol;
+    settings.newton_iterations = spec.newton_iterations;
+    let options = OptimiseOptions {
+        settings,
+        optimizer: OptimizerOptions {
+            max_iterations: spec.max_iterations,
+            ftol: spec.ftol,
+            ftol_iters: spec.ftol_iters,
+            pgtol_relative: spec.pgtol,
+            ..OptimizerOptions::default()
+        },
+        checkpoint_every: spec.checkpoint_every,
+    };
+
+    observer.stage("optimise: set-up");
+    let resume = read_checkpoint(checkpoint, job_hash);
+    let mut save = |c: &OptimiseCheckpoint| {
+        if let Some(path) = checkpoint {
+            let file = CheckpointFile {
+                job_hash: job_hash.to_string(),
+                checkpoint: c.clone(),
+            };
+            if let Err(e) = write_json_atomic(path, &file, false) {
+                tracing::warn!(file = %path.display(), "cannot write the optimisation checkpoint: {e}");
+            }
+        }
+    };
+    let mut progress = |r: &crate::stages::optimise::IterationRow| {
+        observer.stage(&format!(
+            "optimise: it {} J {:.5} Tgt. Fit. {:.1}%",
+            r.iteration, r.terms.objective, r.target_fit_percent
+        ));
+        tracing::debug!(
+            iteration = r.iteration,
+            objective = r.terms.objective,
+            target_fit_percent = r.target_fit_percent,
+            energy = r.terms.deployed_energy,
+            newton = r.terms.deployed_newton_iterations,
+            "outer iteration"
+        );
+    };
+    let input = OptimiseInput {
+        design,
+        spline,
+        flat: flat_state,
+        deployed: initial.linkage.clone(),
+        target_angle: deploy.target_angle,
+    };
+    let result = optimise(input, &options, resume, &mut save, &mut progress)
+        .in_stage(Stage::Optimise, || {
+            format!("{}: key `optimise`", job.file.display())
+        })?;
+    tracing::info!(
+        status = ?result.status,
+        iterations = result.iterations,
+        evaluations = result.evaluations,
+        failed = result.failed_evaluations,
+        wall_time_s = result.wall_time_s,
+        final_objective_percent = result.final_objective_percent(),
+        target_fit_percent = result.target_fit_percent(),
+        final_energy_percent = result.final_energy_percent(),
+        "design optimised"
+    );
+    write_file(
+        dir,
+        "optimisation.csv",
+        optimisation_csv(&result).as_bytes(),
+    )?;
+    let joints_arr: Vec<[f64; 3]> = joints.iter().map(|p| [p.x, p.y, p.z]).collect();
+    let path = dir.join("optimised_design.json");
+    write_cshell_design(
+        &path,
+        &result.design,
+        &CShellExtras {
+            alpha_target: result.target_angle,
+            subdivision: spline.subdivision,
+            mult: spline.mult,
+            init_e0: None,
+            target: Some((&mesh, &joints_arr)),
+        },
+    )
+    .in_stage_bare(Stage::Optimise)?;
+
+    // The optimised design as it will be fabricated: its flat layout (refused if it overlaps
+    // itself), flat equilibrium and deployment with the job's settings.
+    let optimised_flat = flat_design_from_planar(
+        result.design.clone(),
+        &LayoutOptions {
+            spline,
+            check_intersections: job.layout.check_intersections,
+        },
+    )
+    .in_stage(Stage::Optimise, || {
+        format!(
+            "{}: the optimised design's flat layout is not fabricable",
+            job.file.display()
+        )
+    })?;
+    let optimised_linkage = linkage_from_design(&optimised_flat, material)
+        .in_stage(Stage::Optimise, || {
+            format!("{}: key `optimise`", job.file.display())
+        })?;
+    let (flat_state, _) =
+        flat_equilibrium(optimised_linkage.clone()).in_stage(Stage::FlatEquilibrium, || {
+            format!(
+                "{}: the optimised design's flat equilibrium did not converge",
+                job.file.display()
+            )
+        })?;
+    observer.stage("deploy optimised design");
+    let deployed = run_deploy(
+        job,
+        deploy,
+        optimised_linkage,
+        target_mesh,
+        &DeployRun {
+            prefix: "",
+            target_joints: Some(joints),
+            target_angle: Some(result.target_angle),
+        },
+        dir,
+        observer,
+    )?;
+    let difference = max_joint_difference_percent(&deployed.linkage, &result.deployed);
+    if difference > 1.0 {
+        tracing::warn!(
+            difference_percent = difference,
+            "the re-deployment of the optimised design differs from the optimiser's state by more than 1 % of the bounding box"
+        );
+    }
+    let metrics = optimisation_metrics(spec, design.q.len(), &result, difference);
+    Ok(OptimisedDesign {
+        flat: optimised_flat,
+        flat_state,
+        deployed,
+        initial,
+        metrics,
+        result,
+    })
+}
+
+/// The initial design's linkage, as the layout built it (the chain consumed the one the
+/// pipeline passed for the deployment).
+fn initial_flat(job: &Job, flat: &FlatDesign, material: &Material) -> Result<Linkage, JobFailure> {
+    linkage_from_design(flat, material).in_stage(Stage::Linkage, || {
+        format!(
+            "{}: key `layout`: cannot build the linkage",
+            job.file.display()
+        )
+    })
+}
+
+/// Largest joint distance between two states of the same linkage, in % of the first one's
+/// bounding-box diagonal.
+fn max_joint_difference_percent(a: &Linkage, b: &Linkage) -> f64 {
+    let max = a
+        .joint_positions()
+        .iter()
+        .zip(b.joint_positions())
+        .map(|(p, q)| (p - q).norm())
+        .fold(0.0f64, f64::max);
+    100.0 * max / a.bbox_diagonal()
+}
+
+fn optimisation_metrics(
+    spec: &OptimiseSpec,
+    n_q_full: usize,
+    r: &OptimiseResult,
+    redeployment_difference_percent: f64,
+) -> OptimisationMetrics {
+    let (first, last) = (r.initial(), r.last());
+    let newton: usize = r
+        .rows
+        .iter()
+        .map(|row| row.terms.deployed_newton_iterations + row.terms.flat_newton_iterations)
+        .sum();
+    OptimisationMetrics {
+        status: format!("{:?}", r.status),
+        converged: r.status.is_converged(),
+        iterations: r.iterations,
+        evaluations: r.evaluations,
+        failed_evaluations: r.failed_evaluations,
+        n_q: r.num_design_vars,
+        n_q_full,
+        symmetry: match spec.symmetry {
+            SymmetrySpec::None => "none".into(),
+            SymmetrySpec::Radial(n) => format!("radial:{n}"),
+            SymmetrySpec::Mirror => "mirror".into(),
+        },
+        optimise_angle: spec.optimise_angle,
+        initial_objective: first.terms.objective,
+        final_objective: last.terms.objective,
+        initial_energy: first.terms.deployed_energy,
+        final_energy: last.terms.deployed_energy,
+        initial_max_deviation: first.max_deviation,
+        final_max_deviation: last.max_deviation,
+        initial_target_angle: first.terms.average_angle,
+        final_target_angle: r.target_angle,
+        final_flat_soft_min_angle: last.terms.flat_soft_min_angle,
+        e0: r.normalisation.e0,
+        l0: r.normalisation.l0,
+        newton_iterations_per_evaluation: newton as f64 / r.rows.len().max(1) as f64,
+        ms_per_evaluation: 1e3 * r.wall_time_s / r.evaluations.max(1) as f64,
+        resumed: r.resumed,
+        redeployment_difference_percent,
+    }
+}
+
+/// `optimisation.csv`: one row per outer iteration (0 = the initial design).
+fn optimisation_csv(r: &OptimiseResult) -> String {
+    let mut csv = String::from(
+        "iteration,objective,energy_term,target_term,laplacian_term,curvature_term,flat_energy_term,rest_length_term,target_fit_percent,max_deviation,deployed_energy,flat_soft_min_angle,average_angle,projected_gradient_norm,step_norm,max_violation,deployed_newton_iterations,flat_newton_iterations,evaluations,failed_evaluations,wall_time_s\n",
+    );
+    for row in &r.rows {
+        let t = &row.terms;
+        csv.push_str(&format!(
+            "{},{:.12e},{:.12e},{:.12e},{:.12e},{:.12e},{:.12e},{:.12e},{:.6},{:.12e},{:.12e},{},{:.12e},{:.6e},{:.6e},{:.6e},{},{},{},{},{:.3}\n",
+            row.iteration,
+            t.objective,
+            t.energy_term,
+            t.target_term,
+            t.laplacian_term,
+            t.curvature_term,
+            t.flat_energy_term,
+            t.rest_length_term,
+            row.target_fit_percent,
+            row.max_deviation,
+            t.deployed_energy,
+            t.flat_soft_min_angle.map_or(String::new(), |a| format!("{a:.12e}")),
+            t.average_angle,
+            row.projected_gradient_norm,
+            row.step_norm,
+            row.max_violation,
+            t.deployed_newton_iterations,
+            t.flat_newton_iterations,
+            row.evaluations,
+            row.failed_evaluations,
+            row.wall_time_s
+        ));
+    }
+    csv
+}
+
+/// The checkpoint file of a job: beside its results folder, outside the staging folder, so a
+/// killed job's rerun finds it.
+pub fn checkpoint_path(out_dir: &Path, job_name: &str) -> PathBuf {
+    out_dir.join(format!("{job_name}.optimise-checkpoint.json"))
+}
