@@ -8,6 +8,7 @@ use nalgebra::{Vector2, Vector3};
 use serde::Deserialize;
 
 use super::{read_json, ImportError};
+use crate::geom::network::Family;
 use crate::linkage::joint::JointState;
 use crate::linkage::model::{Linkage, LinkageError, SectionData, Segment};
 use crate::linkage::terminal::SegmentEnd;
@@ -201,11 +202,31 @@ impl ReferenceLinkage {
         crate::geom::network::label_components(self.segments.len(), links)
     }
 
+    /// The family label of every segment as the state records it: a segment listed in a joint's
+    /// `segments_A` is family A, one in `segments_B` family B (`None` for a segment no joint
+    /// names, which `read_reference_linkage` rules out).
+    pub fn segment_families(&self) -> Vec<Option<Family>> {
+        let mut family = vec![None; self.segments.len()];
+        for j in &self.joints {
+            for (segs, f) in [(j.segments_a, Family::A), (j.segments_b, Family::B)] {
+                for s in segs.into_iter().flatten() {
+                    if let Some(slot) = family.get_mut(s) {
+                        *slot = Some(f);
+                    }
+                }
+            }
+        }
+        family
+    }
+
     /// The layout-stage description of this state: rest lengths, rest curvatures (κ̄1 at the
-    /// interior vertices) and rest polylines of every segment, and the joint positions.
+    /// interior vertices), rest polylines and family labels of every segment, and the joint
+    /// positions (those of the stored state, i.e. of the flat *equilibrium*, which may differ
+    /// from the rest layout the rest quantities were made from).
     pub fn to_flat_design(&self) -> crate::linkage::flat_design::FlatDesign {
         use crate::linkage::flat_design::{DesignSegment, FlatDesign};
         let rods = self.rod_of_segment();
+        let families = self.segment_families();
         let segments = self
             .segments
             .iter()
@@ -216,6 +237,7 @@ impl ReferenceLinkage {
                     start_joint: seg.start_joint.unwrap_or(usize::MAX),
                     end_joint: seg.end_joint.unwrap_or(usize::MAX),
                     rod: rods[s],
+                    family: families[s],
                     rest_length: self.per_segment_rest_length[s],
                     rest_kappa: seg.rod.rest_kappas[1..nv - 1]
                         .iter()

@@ -75,6 +75,7 @@ pub fn flat_design_from_planar(
             start_joint: seg.start_joint,
             end_joint: seg.end_joint,
             rod: rods[i],
+            family: Some(design.network.curves[seg.curve].family),
             rest_length: map.rest.segment_rest_length[i],
             rest_kappa: map.rest.rest_kappa[i * (s - 1)..(i + 1) * (s - 1)].to_vec(),
             rest_polyline: map.segment_rest_polylines[i].clone(),
