@@ -114,7 +114,14 @@ fn default_job_runs_and_writes_complete_results() {
         "job.toml",
         "flat.json",
         "deployed.json",
-        "deployment.csv",
+        "initial_flat.json",
+        "initial_deployed.json",
+        "initial_deployment.csv",
+        "redeployed.json",
+        "redeployment.csv",
+        "optimisation.csv",
+        "optimised_design.json",
+        "plot_optimisation.svg",
         "stress.json",
         "beams_flat.ply",
         "beams_flat.obj",
@@ -148,17 +155,66 @@ fn default_job_runs_and_writes_complete_results() {
     }
     let metrics: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();
-    // The default job is in clean mode: its flat C-shell is exactly stress-free (issue 5:
-    // flat max ≤ 1e-6 of the deployed max; measured at round-off level).
+    // The default job optimises its design, so it keeps the design's rest state (reference
+    // mode): the flat C-shell carries only the small stresses of the reference rest lengths
+    // (measured 2.1e-3 of the deployed maximum for the optimised design; clean mode's exactly
+    // stress-free flat state is tested in stages::stress).
     let flat_max = metrics["von_mises"]["flat"]["max"].as_f64().unwrap();
     let deployed_max = metrics["von_mises"]["deployed"]["max"].as_f64().unwrap();
     assert!(
-        deployed_max > 1.0 && flat_max <= 1e-6 * deployed_max,
+        deployed_max > 1.0 && flat_max <= 5e-3 * deployed_max,
         "{flat_max} vs {deployed_max}"
     );
+    // The design optimisation (issue 11): J at least halves, the flat-angle bound (0.3 rad)
+    // holds, the Table-1 columns are filled, the re-deployment from flat lands on the
+    // optimiser's state.
+    let obj = metrics["final_objective_percent"].as_f64().unwrap();
+    assert!(obj <= 50.0, "Final Obj. {obj} %");
+    assert!(metrics["target_fit_percent"].as_f64().unwrap() < 60.0);
+    assert!(metrics["final_energy_percent"].as_f64().unwrap() < 100.0);
+    assert!(metrics["opt_time_s"].as_f64().unwrap() > 0.0);
+    let opt = &metrics["optimisation"];
+    assert_eq!(opt["converged"], true, "{opt}");
+    assert!(opt["final_flat_soft_min_angle"].as_f64().unwrap() >= 0.3 - 1e-6);
+    assert!(opt["redeployment_difference_percent"].as_f64().unwrap() < 1.0);
+    let csv = std::fs::read_to_string(dir.join("optimisation.csv")).unwrap();
+    let rows = csv.lines().count() - 1;
+    assert_eq!(rows, opt["iterations"].as_u64().unwrap() as usize + 1);
+    // The optimised design is a curves file that a later job loads.
+    let later = tmp.path().join("later.toml");
+    std::fs::write(
+        &later,
+        format!(
+            "name = \"later\"\n[material]\nyoung_modulus = 2100.0\npoisson_ratio = 0.35\ncross_section = {{ shape = \"rectangle\", width = 1.0, thickness = 0.2 }}\n[layout]\nsource = \"curves\"\npath = \"{}\"\n",
+            dir.join("optimised_design.json").display()
+        ),
+    )
+    .unwrap();
+    let later_out = tmp.path().join("later-results");
+    let o_later = run(
+        &[
+            "run",
+            later.to_str().unwrap(),
+            "--out",
+            later_out.to_str().unwrap(),
+        ],
+        Path::new(ROOT),
+    );
+    assert!(o_later.status.success(), "stderr: {}", stderr(&o_later));
+    let later_flat: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(later_out.join("later").join("flat.json")).unwrap())
+            .unwrap();
+    let optimised_flat: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("flat.json")).unwrap()).unwrap();
+    assert_eq!(later_flat["q"], optimised_flat["q"]);
     check_cut_sheets(&dir, &metrics);
     // The plots are SVG; the report shows them and links only to files that exist.
-    for plot in ["plot_deployment", "plot_target_deviation", "plot_von_mises"] {
+    for plot in [
+        "plot_deployment",
+        "plot_optimisation",
+        "plot_target_deviation",
+        "plot_von_mises",
+    ] {
         let text = std::fs::read_to_string(dir.join(format!("{plot}.svg"))).unwrap();
         roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{plot}: {e}"));
     }
@@ -191,9 +247,9 @@ fn default_job_runs_and_writes_complete_results() {
     assert_eq!(metrics["num_segments"], 96);
     assert_eq!(metrics["n_q"], 304);
     assert_eq!(metrics["complete"], true);
-    // Nothing but the results folder is left behind (no staging folders).
+    // Nothing but the results folder is left behind (no staging folders, no checkpoint).
     let entries: Vec<_> = std::fs::read_dir(&out).unwrap().collect();
-    assert_eq!(entries.len(), 1);
+    assert_eq!(entries.len(), 1, "{entries:?}");
     assert!(stdout(&o).contains("dome02"));
 
     // A second run skips the job: the results are complete and nothing changed.
@@ -254,8 +310,19 @@ fn default_job_runs_and_writes_complete_results() {
     }
     let row: Vec<&str> = lines[2].split('|').map(str::trim).collect();
     assert_eq!(&row[1..5], ["dome02", "56", "16", "304"]);
-    // No optimisation ran: its four columns are n/a, the others computed.
-    assert_eq!(&row[6..10], ["n/a"; 4]);
+    // The default job optimises: Opt. Time, Tgt. Fit., Final En. and Final Obj. are filled.
+    assert!(
+        row[6].ends_with(" s") || row[6].contains(':'),
+        "Opt. Time {}",
+        row[6]
+    );
+    for (column, value) in ["Tgt. Fit.", "Final En.", "Final Obj."]
+        .iter()
+        .zip(&row[7..10])
+    {
+        let v: f64 = value.parse().unwrap_or_else(|_| panic!("{column} {value}"));
+        assert!(v > 0.0 && v < 100.0, "{column} {v}");
+    }
     assert!(
         row[5].ends_with(" s") || row[5].contains(':'),
         "Sim. Time {}",
@@ -795,8 +862,63 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
         ),
         (
             "stage_not_available",
-            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[optimise]\nw_t = 1e4\n"),
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[flatten]\nrows = 7\n"),
+            "flatten",
+        ),
+        (
+            "optimise_without_deploy",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[optimise]\nw_T = 1e4\n"),
             "optimise",
+        ),
+        (
+            "optimise_unknown_key",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[deploy]\ntarget_angle = 1.2\n[optimise]\nw_t = 1e4\n"),
+            "optimise",
+        ),
+        (
+            "optimise_negative_weight",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[deploy]\ntarget_angle = 1.2\n[optimise]\nw_ip = -1.0\n"),
+            "optimise.w_ip",
+        ),
+        (
+            "optimise_bad_symmetry",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[deploy]\ntarget_angle = 1.2\n[optimise]\nsymmetry = \"radial:1\"\n"),
+            "optimise.symmetry",
+        ),
+        (
+            "optimise_bad_features",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[deploy]\ntarget_angle = 1.2\n[optimise]\nfeature_joints = [0, -3]\n"),
+            "optimise.feature_joints[1]",
+        ),
+        (
+            "optimise_bad_epsilon",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[deploy]\ntarget_angle = 1.2\n[optimise]\nepsilon = 4.0\n"),
+            "optimise.epsilon",
+        ),
+        (
+            "optimise_bad_pgtol",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[deploy]\ntarget_angle = 1.2\n[optimise]\npgtol = 1.5\n"),
+            "optimise.pgtol",
+        ),
+        (
+            "optimise_clean_rest_state",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}rest_state = \"clean\"\n[deploy]\ntarget_angle = 1.2\n[optimise]\nw_T = 1e4\n"),
+            "layout.rest_state",
+        ),
+        (
+            "optimise_reference_without_fit",
+            format!("name = \"x\"\n[layout]\nsource = \"reference\"\npath = \"{}\"\n[deploy]\ntarget_angle = 1.2\n[optimise]\nw_T = 1e4\n", data("dome02/flat_initial.json.gz")),
+            "layout.source",
+        ),
+        (
+            "layout_bad_design",
+            format!("name = \"x\"\n[layout]\nsource = \"reference\"\npath = \"{}\"\ndesign = \"guess\"\n", data("dome02/flat_initial.json.gz")),
+            "layout.design",
+        ),
+        (
+            "layout_fit_control_points_without_fit",
+            format!("name = \"x\"\n[layout]\nsource = \"reference\"\npath = \"{}\"\ninterior_control_points = 2\n", data("dome02/flat_initial.json.gz")),
+            "layout.interior_control_points",
         ),
         (
             "stress_unknown_state",
@@ -1197,4 +1319,108 @@ fn job_outcomes_are_written_as_typed_status_records() {
     assert!(status["failure"].is_null());
     assert!(!out.join("d.status.json").exists());
     assert!(!out.join("d.error.log").exists());
+}
+
+/// Issue 11: a design optimisation killed (SIGKILL) after a checkpoint resumes when its job is
+/// run again and reaches the uninterrupted run's result: the same rows in optimisation.csv
+/// (wall times aside) and the same optimised design.
+#[test]
+fn a_killed_optimisation_resumes_from_its_checkpoint() {
+    let tmp = tempfile::tempdir().unwrap();
+    let job = tmp.path().join("resume.toml");
+    std::fs::write(
+        &job,
+        format!(
+            "name = \"resume\"\n[material]\nyoung_modulus = 2100.0\npoisson_ratio = 0.35\ncross_section = {{ shape = \"rectangle\", width = 1.0, thickness = 0.2 }}\n[layout]\nsource = \"curves\"\npath = \"{}\"\n[deploy]\ntarget_angle = 1.3603544683194604\nrigid = \"attract\"\nattraction_weight = 1e-4\njoint_weight = 0.1\n[optimise]\nw_T = 1e6\nw_ip = 1e3\nw_kappa = 1e-2\nepsilon = 0.3\nmax_iterations = 40\ncheckpoint_every = 5\n[output]\nmeshes = false\nplots = false\nreport = false\n",
+            data("dome02/cshell_initial.json.gz")
+        ),
+    )
+    .unwrap();
+    let whole = tmp.path().join("whole");
+    let o = run(
+        &[
+            "run",
+            job.to_str().unwrap(),
+            "--out",
+            whole.to_str().unwrap(),
+        ],
+        Path::new(ROOT),
+    );
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+
+    let killed = tmp.path().join("killed");
+    let mut child = Command::new(bin())
+        .args([
+            "run",
+            job.to_str().unwrap(),
+            "--out",
+            killed.to_str().unwrap(),
+        ])
+        .current_dir(ROOT)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let checkpoint = killed.join("resume.optimise-checkpoint.json");
+    let started = std::time::Instant::now();
+    let mut seen = false;
+    while started.elapsed() < std::time::Duration::from_secs(300) {
+        if let Ok(text) = std::fs::read(&checkpoint) {
+            let v: serde_json::Value = serde_json::from_slice(&text).unwrap();
+            if v["checkpoint"]["optimizer"]["iterations"].as_u64().unwrap() >= 10 {
+                seen = true;
+                break;
+            }
+        }
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the job ended before a checkpoint"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    assert!(seen, "no checkpoint after 10 iterations");
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    assert!(
+        !killed.join("resume").exists(),
+        "a killed job leaves no results"
+    );
+
+    let o = run(
+        &[
+            "run",
+            job.to_str().unwrap(),
+            "--out",
+            killed.to_str().unwrap(),
+        ],
+        Path::new(ROOT),
+    );
+    assert!(o.status.success(), "stderr: {}", stderr(&o));
+    assert!(
+        !checkpoint.exists(),
+        "the finished job removes its checkpoint"
+    );
+    let metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(killed.join("resume").join("metrics.json")).unwrap())
+            .unwrap();
+    assert_eq!(metrics["optimisation"]["resumed"], true);
+    let without_time = |dir: &Path| -> Vec<String> {
+        std::fs::read_to_string(dir.join("optimisation.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect()
+    };
+    assert_eq!(
+        without_time(&killed.join("resume")),
+        without_time(&whole.join("resume"))
+    );
+    let design = |dir: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(dir.join("optimised_design.json")).unwrap()).unwrap()
+    };
+    assert_eq!(
+        design(&killed.join("resume")),
+        design(&whole.join("resume"))
+    );
 }

@@ -118,6 +118,9 @@ pub struct OptimisationMetrics {
     /// Mean Newton iterations and milliseconds per evaluation (both equilibria).
     pub newton_iterations_per_evaluation: f64,
     pub ms_per_evaluation: f64,
+    /// Seconds per evaluation phase: spline map, deployed re-solve, deployed adjoint, flat
+    /// state, regularisers and chain rule (this run).
+    pub phase_s: BTreeMap<String, f64>,
     /// Whether the run resumed from a checkpoint of a killed run.
     pub resumed: bool,
     /// Largest joint distance between the optimiser's deployed state and the re-deployment of

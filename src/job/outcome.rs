@@ -81,6 +81,8 @@ pub enum StageError {
     #[error(transparent)]
     Deploy(#[from] DeployError),
     #[error(transparent)]
+    DesignFit(#[from] crate::design::fit::FitError),
+    #[error(transparent)]
     Optimise(#[from] crate::stages::optimise::OptimiseStageError),
     #[error(transparent)]
     Cut(#[from] CutError),

@@ -87,10 +87,14 @@ pub fn flat_design_from_planar(
             .map(|seg| seg.rest_polyline.iter().map(|p| [p[0], p[1]]).collect())
             .collect();
         // Rods cross at every joint inside their joint edges, and consecutive segments share
-        // the joint edge, whose ends lie half an edge from the joint. Contacts are therefore
-        // allowed within one joint-edge length of a joint (joint edge = shorter incident
-        // segment / (S − 1), docs/design/MATH.md §1.11; the largest over the joints, since the test
-        // takes one radius); a beam that comes back and crosses another further out is caught.
+        // the joint edge, whose ends lie half an edge from the joint. The test measures from a
+        // segment's polyline end, which is the far end of the joint edge: the near end of a
+        // shared joint edge lies exactly one joint-edge length from it, so that contact sits on
+        // the boundary of a one-edge radius and round-off decides it (it did for the fitted
+        // torus). Contacts are therefore allowed within 1.5 joint-edge lengths of a polyline
+        // end (joint edge = shorter incident segment / (S − 1), docs/design/MATH.md §1.11; the
+        // largest over the joints, since the test takes one radius); a beam that comes back
+        // and crosses another further out is caught.
         let mut joint_edge = vec![f64::INFINITY; design.network.num_joints];
         for seg in &segments {
             let e = seg.rest_length / (s - 1) as f64;
@@ -98,11 +102,12 @@ pub fn flat_design_from_planar(
                 joint_edge[j] = joint_edge[j].min(e);
             }
         }
-        let joint_radius = joint_edge
-            .iter()
-            .copied()
-            .filter(|e| e.is_finite())
-            .fold(0.0, f64::max);
+        let joint_radius = 1.5
+            * joint_edge
+                .iter()
+                .copied()
+                .filter(|e| e.is_finite())
+                .fold(0.0, f64::max);
         let polys =
             design_segments(&design, &polylines).map_err(|e| LayoutError::Spline(e.to_string()))?;
         let hit =

@@ -96,6 +96,8 @@ pub struct OptimiseResult {
     pub wall_time_s: f64,
     /// Whether the run resumed from a checkpoint.
     pub resumed: bool,
+    /// Wall time per evaluation phase (this run).
+    pub phase_times: crate::design::optimise::PhaseTimes,
 }
 
 impl OptimiseResult {
@@ -291,6 +293,7 @@ pub fn optimise(
             failed_evaluations: state.failed_evaluations,
             wall_time_s: elapsed_before + started.elapsed().as_secs_f64(),
             resumed,
+            phase_times: problem.phase_times(),
         });
     }
 }

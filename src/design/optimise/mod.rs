@@ -21,7 +21,7 @@ pub(crate) mod tests;
 
 pub use problem::{
     AcceptMetric, AcceptedIterate, DesignCheckpoint, DesignError, DesignProblem, Normalisation,
-    ObjectiveTerms,
+    ObjectiveTerms, PhaseTimes,
 };
 pub use settings::{DesignSettings, ObjectiveWeights, SettingsError, TargetTerm};
 pub use tracking::SolveInfo;

@@ -79,6 +79,23 @@ pub struct ObjectiveTerms {
     pub flat_newton_iterations: usize,
     /// Whether the deployed re-solve kept the first-order prediction.
     pub predicted: bool,
+    /// Free-gradient norm of the deployed equilibrium.
+    pub deployed_gradient_norm: f64,
+}
+
+/// Wall time spent in each phase of the evaluations so far (seconds).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PhaseTimes {
+    /// `p(q)` and its Jacobian.
+    pub spline_map: f64,
+    /// Deployed re-solve (restore, prediction, Newton, factorisation for the adjoint).
+    pub deployed_solve: f64,
+    /// Target term, sensitivity and adjoint back-solves, rest gradient and mixed product.
+    pub deployed_adjoint: f64,
+    /// Flat re-solve and its constraint adjoint.
+    pub flat: f64,
+    /// Regularisers and the chain rule to q and r.
+    pub regularisers: f64,
 }
 
 /// Normalisations fixed when the optimiser is set up (MATH.md §8.2).
@@ -158,6 +175,7 @@ pub struct DesignProblem {
     accepted_count: usize,
     history: Arc<Mutex<Vec<AcceptedIterate>>>,
     accept_metric: Option<AcceptMetric>,
+    times: PhaseTimes,
 }
 
 fn newton(grad_tol: f64, niter: usize) -> NewtonOptions {
@@ -349,6 +367,7 @@ impl DesignProblem {
             accepted_count: 0,
             history: Arc::new(Mutex::new(Vec::new())),
             accept_metric: None,
+            times: PhaseTimes::default(),
         })
     }
 
@@ -365,6 +384,11 @@ impl DesignProblem {
     /// Number of design variables after the reduction (`n_q` of Table 1, ᾱ_t excluded).
     pub fn num_design_vars(&self) -> usize {
         self.reducer.n_r()
+    }
+
+    /// Wall time per evaluation phase so far (this run; a resumed run starts from zero).
+    pub fn phase_times(&self) -> PhaseTimes {
+        self.times
     }
 
     /// The normalisations fixed at set-up.
@@ -468,10 +492,17 @@ impl DesignProblem {
     /// constraint (MATH.md §8.6).
     fn evaluate_equilibria(&mut self, x: &[f64]) -> Result<Evaluation, EvalFailure> {
         let (q, angle) = self.split(x)?;
+        let mut clock = std::time::Instant::now();
+        let mut lap = |slot: &mut f64| {
+            let now = std::time::Instant::now();
+            *slot += (now - clock).as_secs_f64();
+            clock = now;
+        };
         let (p, jac) = self
             .spline
             .p_and_jacobian(&q)
             .map_err(|_| EvalFailure::OutOfDomain)?;
+        lap(&mut self.times.spline_map);
         let w = self.settings.weights;
         let norm = self.norm;
         let mut terms = ObjectiveTerms {
@@ -485,9 +516,12 @@ impl DesignProblem {
         let SolveInfo {
             iterations,
             predicted,
+            gradient_norm,
         } = self.deployed.solve(&self.map, &p, Some(angle))?;
+        lap(&mut self.times.deployed_solve);
         terms.deployed_newton_iterations = iterations;
         terms.predicted = predicted;
+        terms.deployed_gradient_norm = gradient_norm;
         let problem = &mut self.deployed.problem;
         let e_total = problem.energy();
         let n = problem.num_vars();
@@ -535,6 +569,7 @@ impl DesignProblem {
         for (g, m) in grad_p.iter_mut().zip(&mixed) {
             *g = energy_scale * *g - m;
         }
+        lap(&mut self.times.deployed_adjoint);
 
         // R_κ on p; w_rl on the segment lengths.
         let mut g_kappa = vec![0.0; np];
@@ -554,6 +589,7 @@ impl DesignProblem {
             grad_p[num_kappa..].iter_mut().for_each(|g| *g += scale);
         }
 
+        lap(&mut self.times.regularisers);
         // Flat state: γ term (envelope theorem) and the soft-minimum angle constraint.
         let mut constraint_p = None;
         if let Some(flat) = &mut self.flat {
@@ -599,8 +635,10 @@ impl DesignProblem {
             }
         }
 
+        lap(&mut self.times.flat);
         let grad_q = jac.transpose_mul_vec(&grad_p);
         let constraint = constraint_p.map(|(c, d)| (c, jac.transpose_mul_vec(&d)));
+        lap(&mut self.times.regularisers);
         let value = terms.energy_term
             + terms.target_term
             + terms.curvature_term

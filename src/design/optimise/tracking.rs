@@ -21,6 +21,8 @@ pub struct SolveInfo {
     pub iterations: usize,
     /// Whether the first-order prediction was kept.
     pub predicted: bool,
+    /// Free-gradient norm at the end of the re-solve.
+    pub gradient_norm: f64,
 }
 
 /// One equilibrium (the deployed or the flat state) followed through the optimisation.
@@ -35,10 +37,13 @@ pub(super) struct TrackedEquilibrium {
     /// Factorisation at the accepted equilibrium (the prediction uses it).
     predictor: NewtonSolver,
     predictor_ready: bool,
-    /// Whether `solver` holds the factorisation of `candidate`.
+    /// Whether `solver` holds the factorisation of the candidate.
     solver_holds_candidate: bool,
     accepted: Linkage,
-    candidate: Option<Linkage>,
+    /// Whether `problem` holds the last successful re-solve (the candidate for acceptance).
+    problem_holds_candidate: bool,
+    /// Whether `problem` is in the accepted state (then a re-solve need not restore it).
+    problem_is_accepted: bool,
     gradient: Vec<f64>,
     point: Vec<f64>,
 }
@@ -63,7 +68,8 @@ impl TrackedEquilibrium {
             predictor: NewtonSolver::new(),
             predictor_ready: false,
             solver_holds_candidate: false,
-            candidate: None,
+            problem_holds_candidate: false,
+            problem_is_accepted: true,
             gradient: vec![0.0; n],
             point: vec![0.0; n],
         }
@@ -82,9 +88,10 @@ impl TrackedEquilibrium {
         snapshot: &LinkageSnapshot,
     ) -> Result<(), LinkageError> {
         self.accepted.restore_snapshot(map, snapshot)?;
-        self.candidate = None;
+        self.problem_holds_candidate = false;
         self.solver_holds_candidate = false;
         self.problem.restore(&self.accepted)?;
+        self.problem_is_accepted = true;
         self.predictor_ready = matches!(
             self.predictor
                 .factorize_free_hessian(&mut self.problem, &self.fixed, &self.options),
@@ -105,10 +112,15 @@ impl TrackedEquilibrium {
         target_angle: Option<f64>,
     ) -> Result<SolveInfo, EvalFailure> {
         self.solver_holds_candidate = false;
-        self.candidate = None;
-        self.problem
-            .restore(&self.accepted)
-            .map_err(|_| EvalFailure::OutOfDomain)?;
+        self.problem_holds_candidate = false;
+        // Most re-solves follow an accepted one, whose state the problem still holds: restoring
+        // would copy the whole linkage for nothing.
+        if !self.problem_is_accepted {
+            self.problem
+                .restore(&self.accepted)
+                .map_err(|_| EvalFailure::OutOfDomain)?;
+        }
+        self.problem_is_accepted = false;
         self.problem
             .set_rest_params(map, p)
             .map_err(|_| EvalFailure::OutOfDomain)?;
@@ -151,6 +163,7 @@ impl TrackedEquilibrium {
             .solve(&mut self.problem, &self.fixed, &self.options)
             .map_err(|_| EvalFailure::InnerSolveFailed)?;
         info.iterations = report.iterations;
+        info.gradient_norm = report.free_gradient_norm;
         if !report.converged() {
             return Err(EvalFailure::InnerSolveFailed);
         }
@@ -161,8 +174,9 @@ impl TrackedEquilibrium {
             return Err(EvalFailure::EnergyIncreased);
         }
         // The adjoint quantities (Hessian, mixed rest derivatives) are exact at the updated
-        // source frame (MATH.md §2.10).
-        self.problem.begin_iteration();
+        // source frame (MATH.md §2.10). A converged solve ends at the start of an iteration,
+        // after its source-frame update and the energy-gradient-Hessian pass at this state, so
+        // the factorisation reuses that Hessian instead of assembling it again.
         let shift = self
             .solver
             .factorize_free_hessian(&mut self.problem, &self.fixed, &self.options)
@@ -170,15 +184,18 @@ impl TrackedEquilibrium {
         if shift > 0.0 {
             return Err(EvalFailure::InnerSolveFailed);
         }
-        self.candidate = Some(self.problem.linkage().clone());
+        self.problem_holds_candidate = true;
         self.solver_holds_candidate = true;
         Ok(info)
     }
 
-    /// Makes the last successful re-solve the accepted equilibrium.
+    /// Makes the last successful re-solve the accepted equilibrium. The caller accepts only
+    /// the point it evaluated last, and only after a successful evaluation.
     pub(super) fn accept(&mut self) {
-        if let Some(c) = self.candidate.take() {
-            self.accepted = c;
+        if self.problem_holds_candidate {
+            self.accepted.clone_from(self.problem.linkage());
+            self.problem_is_accepted = true;
+            self.problem_holds_candidate = false;
             if self.solver_holds_candidate {
                 std::mem::swap(&mut self.solver, &mut self.predictor);
                 self.predictor_ready = true;

@@ -94,8 +94,9 @@ impl OptimiseSpec {
     pub const DEFAULT_MAX_ITERATIONS: i64 = 5000;
     pub const DEFAULT_FTOL: f64 = 1e-5;
     pub const DEFAULT_FTOL_ITERS: i64 = 3;
-    /// 1e−3 of the initial projected gradient (MATH.md §8.9 suggests 1e−2; on dome02 that stops
-    /// at J = 57.7 % while the objective still falls, 1e−3 lets the ftol rule end the run).
+    /// 1e−3 of the initial projected gradient (MATH.md §8.9 suggests 1e−2). Measured: with 1e−2
+    /// the torus stops after 141 iterations at Tgt. Fit. 21.6 % and dome02 at J = 57.7 %, both
+    /// while J still falls; 1e−3 gives 12.7 % (559 iterations) and 48.5 %.
     pub const DEFAULT_PGTOL: f64 = 1e-3;
     pub const DEFAULT_CHECKPOINT_EVERY: i64 = 10;
 }

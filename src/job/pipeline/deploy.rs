@@ -23,6 +23,8 @@ pub struct DeployRun<'a> {
     pub target_joints: Option<Vec<nalgebra::Vector3<f64>>>,
     /// Target angle instead of `[deploy] target_angle`.
     pub target_angle: Option<f64>,
+    /// `ω_J` instead of `[deploy] joint_weight` (0 while the optimisation's targets are unknown).
+    pub joint_weight: Option<f64>,
 }
 
 /// The deploy stage's options from the job's `[deploy]` section (reads the target joints).
@@ -62,7 +64,7 @@ fn deploy_options(
                 mesh,
                 weight: spec.attraction_weight,
                 targets,
-                joint_weight: spec.joint_weight,
+                joint_weight: run.joint_weight.unwrap_or(spec.joint_weight),
             }
         }
     };
@@ -169,6 +171,44 @@ pub fn run_deploy(
     }
     write_file(dir, &format!("{prefix}deployment.csv"), csv.as_bytes())?;
     Ok(result)
+}
+
+/// Writes `deployed.json` for a deployed state that no continuation of this job produced (the
+/// design optimisation's tracked equilibrium of the optimised design).
+pub fn write_deployed_state(
+    job: &Job,
+    state: &crate::job::pipeline::optimise::TrackedState<'_>,
+    dir: &Path,
+) -> Result<(), JobFailure> {
+    let linkage = state.linkage;
+    let joint_positions: Vec<[f64; 3]> = linkage
+        .joint_positions()
+        .iter()
+        .map(|p| [p.x, p.y, p.z])
+        .collect();
+    let centerlines: Vec<Vec<[f64; 3]>> = linkage
+        .segments()
+        .iter()
+        .map(|s| s.rod.positions().iter().map(|p| [p.x, p.y, p.z]).collect())
+        .collect();
+    let energy = linkage.energy_breakdown();
+    let record = DeployedRecord {
+        format: DEPLOYED_FORMAT,
+        rigid: "attract",
+        initial_average_angle: state.flat_average_angle,
+        average_angle: state.average_angle,
+        joint_positions: &joint_positions,
+        elastic_energy: (&energy).into(),
+        attraction_energy: state.total_energy - energy.total(),
+        newton_iterations: state.newton_iterations,
+        flat_presolve_iterations: 0,
+        flat_energy: state.flat_energy,
+        final_gradient_norm: state.gradient_norm,
+        wall_time_s: state.wall_time_s,
+        centerlines: &centerlines,
+    };
+    write_record(&dir.join("deployed.json"), &record, job.output.pretty)
+        .in_stage_bare(Stage::Optimise)
 }
 
 /// Distances of the deployed joints and centreline vertices to the target mesh.

@@ -2,7 +2,9 @@
 //! inline curves or a generator) through the spline map into the flat design, or a stored
 //! reference linkage.
 
+use crate::design::fit::{fit_design, FitOptions};
 use crate::design::spline_map::SplineMapOptions;
+use crate::export::metrics::FitMetrics;
 use crate::geom::network::{CurveNetwork, NetworkCurve, PlanarDesign};
 use crate::import::linkage::ReferenceLinkage;
 use crate::job::manifest::{Job, LayoutSource};
@@ -14,6 +16,9 @@ use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
 pub struct LayoutInput {
     pub flat: FlatDesign,
     pub reference: Option<ReferenceLinkage>,
+    /// With `design = "fit"`: the residual of the spline design fitted to the stored linkage
+    /// (the linkage is then built from `flat`, not from the stored state).
+    pub fit: Option<FitMetrics>,
 }
 
 /// Builds the planar design of a job whose layout is spline based, with the subdivision and
@@ -150,12 +155,22 @@ pub fn build_flat_design(job: &Job) -> Result<FlatDesign, JobFailure> {
 
 /// The layout stage; for reference layouts also the imported linkage itself.
 pub fn build_layout(job: &Job) -> Result<LayoutInput, JobFailure> {
-    if let LayoutSource::Reference { path, .. } = &job.layout.source {
+    if let LayoutSource::Reference { path, fit } = &job.layout.source {
         let linkage =
             crate::import::linkage::read_reference_linkage(path).in_stage_bare(Stage::Layout)?;
+        let stored = linkage.to_flat_design();
+        let Some(interior_control_points) = *fit else {
+            return Ok(LayoutInput {
+                flat: stored,
+                reference: Some(linkage),
+                fit: None,
+            });
+        };
+        let (flat, metrics) = fitted_design(job, &stored, interior_control_points)?;
         return Ok(LayoutInput {
-            flat: linkage.to_flat_design(),
+            flat,
             reference: Some(linkage),
+            fit: Some(metrics),
         });
     }
     let (design, file_subdivision, file_mult) = planar_design(job)?;
@@ -177,5 +192,58 @@ pub fn build_layout(job: &Job) -> Result<LayoutInput, JobFailure> {
     Ok(LayoutInput {
         flat,
         reference: None,
+        fit: None,
     })
+}
+
+/// `design = "fit"`: spline design variables fitted to a stored flat linkage (docs/design/MATH.md
+/// §8.11), evaluated into the flat design the later stages build their linkage from.
+fn fitted_design(
+    job: &Job,
+    stored: &FlatDesign,
+    interior_control_points: usize,
+) -> Result<(FlatDesign, FitMetrics), JobFailure> {
+    let context = || format!("{}: key `layout.design`", job.file.display());
+    let options = FitOptions {
+        interior_control_points,
+        spline: SplineMapOptions {
+            subdivision: stored.subdivision,
+            ..SplineMapOptions::default()
+        },
+        ..FitOptions::default()
+    };
+    let fit = fit_design(stored, &options).in_stage(Stage::Layout, context)?;
+    tracing::info!(
+        n_q = fit.design.q.len(),
+        iterations = fit.iterations,
+        converged = fit.converged,
+        kappa_max = fit.kappa_max_abs,
+        kappa_rms = fit.kappa_rms,
+        length_max = fit.length_max_abs,
+        length_rms = fit.length_rms,
+        "spline design fitted to the stored linkage"
+    );
+    if !fit.converged {
+        tracing::warn!(stop = ?fit.stop, "the design fit did not converge; its residual is in metrics.json");
+    }
+    let metrics = FitMetrics {
+        interior_control_points,
+        n_q: fit.design.q.len(),
+        iterations: fit.iterations,
+        converged: fit.converged,
+        kappa_max_abs: fit.kappa_max_abs,
+        kappa_rms: fit.kappa_rms,
+        length_max_abs: fit.length_max_abs,
+        length_rms: fit.length_rms,
+        deployed_difference_percent: None,
+    };
+    let flat = flat_design_from_planar(
+        fit.design,
+        &LayoutOptions {
+            spline: options.spline,
+            check_intersections: job.layout.check_intersections,
+        },
+    )
+    .in_stage(Stage::Layout, context)?;
+    Ok((flat, metrics))
 }

@@ -9,7 +9,7 @@ mod flat;
 mod layout;
 mod material;
 mod meshes;
-mod optimise;
+pub(crate) mod optimise;
 mod report;
 mod stress;
 mod surface;
@@ -127,7 +127,14 @@ pub fn execute(
     write_file(dir, "job.toml", &job_text)?;
 
     observer.stage("layout");
-    let LayoutInput { flat, reference } = clock.time("layout", || build_layout(job))?;
+    let LayoutInput {
+        flat,
+        reference,
+        fit,
+    } = clock.time("layout", || build_layout(job))?;
+    // A fitted design builds its own linkage; the stored one still gives material and surface.
+    let fitted = fit.is_some();
+    results.design_fit = fit;
     tracing::info!(
         joints = flat.num_joints,
         rods = flat.num_rods,
@@ -162,6 +169,7 @@ pub fn execute(
         let inputs = MechanicsInputs {
             flat: &flat,
             reference: reference.as_ref(),
+            fitted,
             material: &material,
             surface: surface_mesh,
             checkpoint,
@@ -198,6 +206,8 @@ pub fn execute(
 struct MechanicsInputs<'a> {
     flat: &'a FlatDesign,
     reference: Option<&'a ReferenceLinkage>,
+    /// The layout is a spline design fitted to `reference`.
+    fitted: bool,
     material: &'a Material,
     /// The job's tessellated `[surface]`, if any.
     surface: Option<TriMesh>,
@@ -218,13 +228,15 @@ fn mechanics(
     let MechanicsInputs {
         flat,
         reference,
+        fitted,
         material,
         surface,
         checkpoint,
         job_hash,
     } = inputs;
     let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
-    let linkage = flat::build_linkage(job, flat, reference, material)?;
+    let stored = if fitted { None } else { reference };
+    let linkage = flat::build_linkage(job, flat, stored, material)?;
     let target_mesh = flat::target_mesh(job, surface, reference)?;
     // Rod (curve) id of every segment, for per-rod summaries, meshes and cut pieces.
     let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
@@ -253,7 +265,7 @@ fn mechanics(
             flat::write_flat_json(job, &chain.flat, material, dir, "flat.json")?;
         }
         results.sim_time_s = Some(chain.initial.wall_time_s);
-        results.deployment_series = Some(series(&chain.deployed));
+        results.deployment_series = Some(series(&chain.redeployed));
         results.opt_time_s = Some(chain.result.wall_time_s);
         results.ratios = Some([
             chain.result.target_fit_percent(),
@@ -271,11 +283,11 @@ fn mechanics(
         results.optimisation = Some(chain.metrics);
         if let Some(mesh) = &target_mesh {
             results.target_deviation = clock.time("target deviation", || {
-                Ok(deploy::deployed_deviation(&chain.deployed.linkage, mesh))
+                Ok(deploy::deployed_deviation(&chain.result.deployed, mesh))
             })?;
         }
         states.push((StressState::Flat, chain.flat_state));
-        states.push((StressState::Deployed, chain.deployed.linkage));
+        states.push((StressState::Deployed, chain.result.deployed));
     } else {
         if wants(StressState::Flat) || job.output.meshes || job.output.cut_sheets {
             states.push((StressState::Flat, flat::relaxed_flat_state(job, &linkage)?));

@@ -35,12 +35,30 @@ struct CheckpointFile {
     checkpoint: OptimiseCheckpoint,
 }
 
+/// The optimiser's deployed equilibrium of the optimised design, as `deployed.json` records it.
+pub struct TrackedState<'a> {
+    pub linkage: &'a Linkage,
+    pub average_angle: f64,
+    /// Mean opening angle of the optimised design's flat equilibrium.
+    pub flat_average_angle: f64,
+    pub flat_energy: f64,
+    /// With the optimiser's weak attraction.
+    pub total_energy: f64,
+    pub gradient_norm: f64,
+    /// Newton iterations of all the optimisation's deployed re-solves.
+    pub newton_iterations: usize,
+    /// The optimisation's wall time.
+    pub wall_time_s: f64,
+}
+
 /// What the optimise chain hands back to the pipeline.
 pub struct OptimisedDesign {
     pub flat: FlatDesign,
-    /// Flat equilibrium and deployment of the optimised design.
+    /// Flat equilibrium of the optimised design.
     pub flat_state: Linkage,
-    pub deployed: DeployResult,
+    /// The re-deployment of the optimised design from its flat state with the job's settings
+    /// (a check: the optimiser's tracked state is what the outputs describe).
+    pub redeployed: DeployResult,
     /// The initial design's deployment (Sim. Time of Table 1 is its continuation).
     pub initial: DeployResult,
     pub metrics: OptimisationMetrics,
@@ -211,6 +229,7 @@ pub fn run_optimise_chain(
             prefix: "initial_",
             target_joints: file_targets.clone(),
             target_angle: None,
+            joint_weight: file_targets.is_none().then_some(0.0),
         },
         dir,
         observer,
@@ -364,32 +383,60 @@ pub fn run_optimise_chain(
                 job.file.display()
             )
         })?;
-    observer.stage("deploy optimised design");
-    let deployed = run_deploy(
+    // The optimiser's equilibrium of the optimised design is the state the outputs describe:
+    // it is the one the objective, Tgt. Fit. and Final En. were measured on, reached by tracking
+    // the initial deployed state through the design changes. The deployment of the optimised
+    // design from its flat state is run as a check and recorded (`redeployed.json`): a
+    // continuation from flat may take another branch of the buckling problem.
+    let last = result.last();
+    let newton_iterations = result
+        .rows
+        .iter()
+        .map(|r| r.terms.deployed_newton_iterations)
+        .sum();
+    observer.stage("re-deploy optimised design");
+    let redeployed = run_deploy(
         job,
         deploy,
         optimised_linkage,
         target_mesh,
         &DeployRun {
-            prefix: "",
+            prefix: "re",
             target_joints: Some(joints),
             target_angle: Some(result.target_angle),
+            joint_weight: None,
         },
         dir,
         observer,
     )?;
-    let difference = max_joint_difference_percent(&deployed.linkage, &result.deployed);
+    let difference = max_joint_difference_percent(&result.deployed, &redeployed.linkage);
     if difference > 1.0 {
         tracing::warn!(
             difference_percent = difference,
-            "the re-deployment of the optimised design differs from the optimiser's state by more than 1 % of the bounding box"
+            optimised_energy = last.terms.deployed_energy,
+            redeployed_energy = redeployed.elastic_energy.total(),
+            "the optimised design deployed from its flat state reaches another equilibrium than the optimiser's (joints differ by more than 1 % of the bounding box); the outputs describe the optimiser's, redeployed.json the other"
         );
     }
+    super::deploy::write_deployed_state(
+        job,
+        &TrackedState {
+            linkage: &result.deployed,
+            average_angle: result.target_angle,
+            flat_average_angle: redeployed.initial_average_angle,
+            flat_energy: flat_state.energy_breakdown().total(),
+            total_energy: last.terms.deployed_total_energy,
+            gradient_norm: last.terms.deployed_gradient_norm,
+            newton_iterations,
+            wall_time_s: result.wall_time_s,
+        },
+        dir,
+    )?;
     let metrics = optimisation_metrics(spec, design.q.len(), &result, difference);
     Ok(OptimisedDesign {
         flat: optimised_flat,
         flat_state,
-        deployed,
+        redeployed,
         initial,
         metrics,
         result,
@@ -458,6 +505,16 @@ fn optimisation_metrics(
         l0: r.normalisation.l0,
         newton_iterations_per_evaluation: newton as f64 / r.rows.len().max(1) as f64,
         ms_per_evaluation: 1e3 * r.wall_time_s / r.evaluations.max(1) as f64,
+        phase_s: [
+            ("spline_map", r.phase_times.spline_map),
+            ("deployed_solve", r.phase_times.deployed_solve),
+            ("deployed_adjoint", r.phase_times.deployed_adjoint),
+            ("flat", r.phase_times.flat),
+            ("regularisers", r.phase_times.regularisers),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect(),
         resumed: r.resumed,
         redeployment_difference_percent,
     }
