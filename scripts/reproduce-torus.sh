@@ -38,9 +38,18 @@ lo = [min(p[k] for p in pts) for k in range(3)]
 hi = [max(p[k] for p in pts) for k in range(3)]
 diag = math.dist(lo, hi)
 dev = [math.dist(a, b) for a, b in zip(ours, pts)]
+# Without target joints the initial deployment's attraction only pulls to the surface, which is
+# rotationally symmetric about the torus axis: compare also in cylindrical (r, z) about the axis
+# through the stored joints' centroid, which that rotation leaves unchanged.
+cx = sum(p[0] for p in pts) / len(pts)
+cy = sum(p[1] for p in pts) / len(pts)
+rz = lambda p: (math.hypot(p[0] - cx, p[1] - cy), p[2])
+dev_rz = [math.dist(rz(a), rz(b)) for a, b in zip(ours, pts)]
+e_ours = json.load(open(f"{d}/initial_deployed.json"))["elastic_energy"]["total"]
 print(f"initial deployed state of the fitted design vs the authors' stored one: joints max {100 * max(dev) / diag:.3f} %, "
       f"RMS {100 * math.sqrt(sum(x * x for x in dev) / len(dev)) / diag:.3f} % of the bounding-box diagonal; "
-      f"energy {json.load(open(f'{d}/initial_deployed.json'))['elastic_energy']['total']:.4f} (stored {stored['derived']['elastic_energy']['total']:.4f})")
+      f"in (r, z) about the axis max {100 * max(dev_rz) / diag:.3f} %, RMS {100 * math.sqrt(sum(x * x for x in dev_rz) / len(dev_rz)) / diag:.3f} %; "
+      f"energy {e_ours:.4f} (stored {stored['derived']['elastic_energy']['total']:.4f})")
 def stored_percent(path):
     t = json.load(gzip.open(path))["derived"]["target_deviation"]
     return {k: 100 * t["report"][k] / t["target_bbox_diagonal"] for k in ("mean", "max")}
