@@ -115,7 +115,7 @@ pub struct OptimisationMetrics {
     /// `E0` and `l0` of the objective.
     pub e0: f64,
     pub l0: f64,
-    /// Mean Newton iterations and milliseconds per evaluation (both equilibria).
+    /// Newton iterations (both equilibria, every re-solve) and milliseconds per evaluation.
     pub newton_iterations_per_evaluation: f64,
     pub ms_per_evaluation: f64,
     /// Seconds per evaluation phase: spline map, deployed re-solve, deployed adjoint, flat
@@ -139,9 +139,6 @@ pub struct FitMetrics {
     pub kappa_rms: f64,
     pub length_max_abs: f64,
     pub length_rms: f64,
-    /// The deployed state of the fitted design against the stored deployed state (when the job
-    /// names one), max joint distance in % of its bounding box.
-    pub deployed_difference_percent: Option<f64>,
 }
 
 /// The machine and thread count of a run.

@@ -111,11 +111,6 @@ impl LinkageProblem {
         }
     }
 
-    /// The attraction term, if any.
-    pub fn attraction(&self) -> Option<&Attraction> {
-        self.attraction.as_ref()
-    }
-
     /// Moves to a stored state of the same linkage (variables, rest state and source frames,
     /// e.g. the last accepted equilibrium of a design optimisation, MATH.md §8.8). Fails if
     /// `state` has a different DOF count.

@@ -14,7 +14,8 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::design::optimise::{
-    DesignCheckpoint, DesignError, DesignProblem, DesignSettings, Normalisation, ObjectiveTerms,
+    AcceptedIterate, DesignCheckpoint, DesignError, DesignProblem, DesignSettings, Normalisation,
+    ObjectiveTerms,
 };
 use crate::design::spline_map::SplineMapOptions;
 use crate::geom::mesh::ClosestPointTree;
@@ -98,16 +99,20 @@ pub struct OptimiseResult {
     pub resumed: bool,
     /// Wall time per evaluation phase (this run).
     pub phase_times: crate::design::optimise::PhaseTimes,
+    /// Newton iterations of every equilibrium re-solve (deployed and flat, failed evaluations
+    /// included).
+    pub newton_iterations: usize,
 }
 
 impl OptimiseResult {
-    /// The first and the last row.
+    /// The first row (the stage always writes the initial design's row).
     pub fn initial(&self) -> &IterationRow {
         &self.rows[0]
     }
 
+    /// The last row.
     pub fn last(&self) -> &IterationRow {
-        self.rows.last().unwrap_or(&self.rows[0])
+        &self.rows[self.rows.len() - 1]
     }
 
     /// Tgt. Fit. (%): max deviation optimised / initial (MATH.md §11.2).
@@ -138,6 +143,32 @@ pub enum OptimiseStageError {
     CheckpointEvery,
     #[error("the checkpoint does not belong to this optimisation: {0}")]
     Checkpoint(String),
+}
+
+/// Row 0 of `optimisation.csv`: the initial design as the optimiser accepted it at its first
+/// evaluation.
+fn initial_row(
+    first: &AcceptedIterate,
+    epsilon: Option<f64>,
+    state: &OptimizerState,
+    wall_time_s: f64,
+) -> IterationRow {
+    IterationRow {
+        iteration: 0,
+        max_deviation: first.metric.unwrap_or(f64::NAN),
+        target_fit_percent: 100.0,
+        projected_gradient_norm: state.initial_projected_gradient,
+        step_norm: 0.0,
+        max_violation: first
+            .terms
+            .flat_soft_min_angle
+            .zip(epsilon)
+            .map_or(0.0, |(angle, bound)| (bound - angle).max(0.0)),
+        evaluations: 1,
+        failed_evaluations: 0,
+        wall_time_s,
+        terms: first.terms.clone(),
+    }
 }
 
 /// Runs the design optimisation. `resume` continues from a checkpoint of the same job;
@@ -192,31 +223,26 @@ pub fn optimise(
     if !resumed {
         start = Start::Point(&x0);
     }
+    let epsilon = options.settings.min_flat_angle;
     let mut iterations_total;
     loop {
         let mut chunk = 0usize;
         let rows_ref = &mut rows;
         let mut observer = |record: &IterationRecord, state: &OptimizerState| -> Control {
-            let entry = history.lock().ok().and_then(|h| h.last().cloned());
-            if let Some(entry) = entry {
-                if rows_ref.is_empty() {
-                    // The initial design (accepted when it was first evaluated).
-                    if let Some(first) = history.lock().ok().and_then(|h| h.first().cloned()) {
-                        let max0 = first.metric.unwrap_or(f64::NAN);
-                        rows_ref.push(IterationRow {
-                            iteration: 0,
-                            terms: first.terms,
-                            max_deviation: max0,
-                            target_fit_percent: 100.0,
-                            projected_gradient_norm: state.initial_projected_gradient,
-                            step_norm: 0.0,
-                            max_violation: 0.0,
-                            evaluations: 1,
-                            failed_evaluations: 0,
-                            wall_time_s: elapsed_before,
-                        });
-                    }
+            if rows_ref.is_empty() {
+                // The initial design (accepted when it was first evaluated).
+                if let Some(first) = history.lock().ok().and_then(|h| h.first().cloned()) {
+                    rows_ref.push(initial_row(&first, epsilon, state, elapsed_before));
                 }
+            }
+            // One row per accepted iterate: an iteration whose line search failed moved
+            // nowhere, and one whose accept hook refused adds no history entry.
+            let entry = history
+                .lock()
+                .ok()
+                .and_then(|h| h.last().cloned())
+                .filter(|e| record.accepted && e.index == rows_ref.len());
+            if let Some(entry) = entry {
                 let max0 = rows_ref.first().map_or(f64::NAN, |r| r.max_deviation);
                 let max = entry.metric.unwrap_or(f64::NAN);
                 let row = IterationRow {
@@ -252,18 +278,8 @@ pub fn optimise(
         if rows.is_empty() {
             // Stopped before the first iteration (converged at the start).
             if let Some(first) = history.lock().ok().and_then(|h| h.first().cloned()) {
-                rows.push(IterationRow {
-                    iteration: 0,
-                    terms: first.terms,
-                    max_deviation: first.metric.unwrap_or(f64::NAN),
-                    target_fit_percent: 100.0,
-                    projected_gradient_norm: state.initial_projected_gradient,
-                    step_norm: 0.0,
-                    max_violation: 0.0,
-                    evaluations: state.evaluations,
-                    failed_evaluations: state.failed_evaluations,
-                    wall_time_s: elapsed_before + started.elapsed().as_secs_f64(),
-                });
+                let wall = elapsed_before + started.elapsed().as_secs_f64();
+                rows.push(initial_row(&first, epsilon, &state, wall));
             }
         }
         iterations_total = state.iterations;
@@ -294,6 +310,7 @@ pub fn optimise(
             wall_time_s: elapsed_before + started.elapsed().as_secs_f64(),
             resumed,
             phase_times: problem.phase_times(),
+            newton_iterations: problem.newton_iterations(),
         });
     }
 }

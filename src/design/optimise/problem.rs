@@ -135,6 +135,9 @@ pub struct DesignCheckpoint {
     pub flat: Option<LinkageSnapshot>,
     pub history: Vec<AcceptedIterate>,
     pub accepted_terms: ObjectiveTerms,
+    /// Newton iterations of all re-solves up to the checkpoint.
+    #[serde(default)]
+    pub newton_iterations: usize,
 }
 
 /// One accepted iterate as the optimisation's observers see it.
@@ -176,6 +179,8 @@ pub struct DesignProblem {
     history: Arc<Mutex<Vec<AcceptedIterate>>>,
     accept_metric: Option<AcceptMetric>,
     times: PhaseTimes,
+    /// Newton iterations counted by the run a checkpoint came from.
+    newton_before_resume: usize,
 }
 
 fn newton(grad_tol: f64, niter: usize) -> NewtonOptions {
@@ -251,6 +256,12 @@ impl DesignProblem {
         .ok_or_else(|| DesignError::Invalid("empty linkage or zero bounding box".into()))?;
         let l0 = deployed.bbox_diagonal();
 
+        // The start must lie inside the angle bounds, and E0 belongs to the start.
+        let target_angle = if settings.optimise_angle {
+            target_angle.clamp(settings.angle_bounds[0], settings.angle_bounds[1])
+        } else {
+            target_angle
+        };
         let mut deployed_problem = LinkageProblem::new(deployed, &[], Some(attraction))?;
         let control = deployed_problem.average_angle_system().average_angle_dof();
         let fixed = deployed_problem.fixed_vars(SolveMode::Attracted);
@@ -302,6 +313,7 @@ impl DesignProblem {
                 fixed,
                 None,
                 newton(settings.flat_grad_tol, settings.newton_iterations),
+                settings.prediction,
             ))
         } else {
             None
@@ -311,6 +323,7 @@ impl DesignProblem {
             fixed,
             Some(control),
             newton(settings.grad_tol, settings.newton_iterations),
+            settings.prediction,
         );
 
         let s = spline_options.subdivision;
@@ -341,7 +354,7 @@ impl DesignProblem {
         let smoothing = RestCurvatureSmoothing::new(&design.network, s);
         let mut start = r0;
         if settings.optimise_angle {
-            start.push(target_angle.clamp(settings.angle_bounds[0], settings.angle_bounds[1]));
+            start.push(target_angle);
         }
         let mut design = design.clone();
         design.q = q0;
@@ -368,6 +381,7 @@ impl DesignProblem {
             history: Arc::new(Mutex::new(Vec::new())),
             accept_metric: None,
             times: PhaseTimes::default(),
+            newton_before_resume: 0,
         })
     }
 
@@ -402,9 +416,12 @@ impl DesignProblem {
         Arc::clone(&self.history)
     }
 
-    /// The terms at the last accepted iterate.
-    pub fn accepted_terms(&self) -> &ObjectiveTerms {
-        &self.accepted_terms
+    /// Newton iterations of every re-solve so far (deployed and flat, failed evaluations
+    /// included; a resumed run continues the count of its checkpoint).
+    pub fn newton_iterations(&self) -> usize {
+        self.newton_before_resume
+            + self.deployed.total_iterations()
+            + self.flat.as_ref().map_or(0, |f| f.total_iterations())
     }
 
     /// The design `q = S·r + b` of a variable vector, and its target angle.
@@ -435,6 +452,7 @@ impl DesignProblem {
             flat: self.flat.as_ref().map(|f| f.accepted().snapshot()),
             history: self.history.lock().map(|h| h.clone()).unwrap_or_default(),
             accepted_terms: self.accepted_terms.clone(),
+            newton_iterations: self.newton_iterations(),
         }
     }
 
@@ -467,6 +485,10 @@ impl DesignProblem {
         self.accepted_x = checkpoint.x.clone();
         self.accepted_count = checkpoint.accepted_count;
         self.accepted_terms = checkpoint.accepted_terms.clone();
+        self.newton_before_resume = checkpoint
+            .newton_iterations
+            .saturating_sub(self.deployed.total_iterations())
+            .saturating_sub(self.flat.as_ref().map_or(0, |f| f.total_iterations()));
         if let Ok(mut h) = self.history.lock() {
             *h = checkpoint.history.clone();
         }
@@ -756,7 +778,18 @@ impl OptProblem for DesignProblem {
         let Ok(anchors) = self.laplacian.control_points(&eval.q) else {
             return false;
         };
-        let terms = eval.terms.clone();
+        // The terms as the optimiser carries them on: R_ip with the refreshed anchors.
+        let mut terms = eval.terms.clone();
+        let mut scratch = vec![0.0; eval.q.len()];
+        let Ok(r_ip) = self
+            .laplacian
+            .value_and_gradient(&eval.q, &anchors, &mut scratch)
+        else {
+            return false;
+        };
+        let scale = self.settings.weights.laplacian / (self.norm.l0 * self.norm.l0);
+        terms.objective += scale * r_ip - terms.laplacian_term;
+        terms.laplacian_term = scale * r_ip;
         self.deployed.accept();
         if let Some(f) = &mut self.flat {
             f.accept();

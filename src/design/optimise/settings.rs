@@ -6,7 +6,6 @@ use nalgebra::Vector3;
 
 use crate::design::reduce::Symmetry;
 use crate::geom::mesh::TriMesh;
-use crate::linkage::problem::SolveMode;
 
 /// Why settings were refused: the option's name and what was expected.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -134,12 +133,6 @@ impl DesignSettings {
     /// Whether the flat equilibrium must be tracked (constraint or `γ > 0`).
     pub fn needs_flat_state(&self) -> bool {
         self.min_flat_angle.is_some() || self.weights.flat_energy > 0.0
-    }
-
-    /// The solve mode of the deployed state inside the optimiser (always attracted: only the
-    /// average angle is pinned, MATH.md §8.1).
-    pub fn deployed_mode(&self) -> SolveMode {
-        SolveMode::Attracted
     }
 
     /// Checks every value against its range.

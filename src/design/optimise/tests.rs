@@ -125,33 +125,23 @@ fn dome02_setup_energy_matches_the_stored_init_e0() {
     assert!((problem.normalisation().rk0 - 0.0553466).abs() < 1e-6);
 }
 
-/// Central differences of `f` along coordinate `i` of `x`.
-fn central_difference(
-    problem: &mut DesignProblem,
-    x: &[f64],
-    i: usize,
-    h: f64,
-    f: &mut dyn FnMut(&mut DesignProblem, &[f64]) -> f64,
-) -> f64 {
-    let mut xp = x.to_vec();
-    xp[i] += h;
-    let fp = f(problem, &xp);
-    xp[i] -= 2.0 * h;
-    let fm = f(problem, &xp);
-    (fp - fm) / (2.0 * h)
-}
-
-fn objective(problem: &mut DesignProblem, x: &[f64]) -> f64 {
+/// `J` and the soft-minimum constraint at `x` from one evaluation.
+fn objective_and_constraint(problem: &mut DesignProblem, x: &[f64]) -> (f64, f64) {
     let mut g = vec![0.0; x.len()];
-    problem.evaluate(x, &mut g).unwrap()
-}
-
-fn constraint(problem: &mut DesignProblem, x: &[f64]) -> f64 {
-    let mut g = vec![0.0; x.len()];
-    problem.evaluate(x, &mut g).unwrap();
+    let j = problem.evaluate(x, &mut g).unwrap();
     let (mut c, mut jac) = (vec![0.0; 1], vec![0.0; x.len()]);
     problem.constraints(x, &mut c, &mut jac).unwrap();
-    c[0]
+    (j, c[0])
+}
+
+/// Central differences of `J` and of the constraint along coordinate `i` of `x`.
+fn central_differences(problem: &mut DesignProblem, x: &[f64], i: usize, h: f64) -> (f64, f64) {
+    let mut xp = x.to_vec();
+    xp[i] += h;
+    let (jp, cp) = objective_and_constraint(problem, &xp);
+    xp[i] -= 2.0 * h;
+    let (jm, cm) = objective_and_constraint(problem, &xp);
+    ((jp - jm) / (2.0 * h), (cp - cm) / (2.0 * h))
 }
 
 /// The components checked: every one with `all`, else a spread sample of joints, offsets and
@@ -205,20 +195,19 @@ fn check_gradients(all: bool) {
     let started = Instant::now();
     for &i in &idx {
         let h = if i == n - 1 { 1e-6 } else { 1e-5 };
-        let fd = central_difference(&mut problem, &x0, i, h, &mut objective);
-        let err = (g[i] - fd).abs() / fd.abs().max(1e-3 * g_scale);
+        let (fd_j, fd_c) = central_differences(&mut problem, &x0, i, h);
+        let err = (g[i] - fd_j).abs() / fd_j.abs().max(1e-3 * g_scale);
         worst_j = worst_j.max(err);
         assert!(
             err <= 1e-5,
-            "dJ/dx[{i}]: adjoint {} vs fd {fd} (rel {err:.2e})",
+            "dJ/dx[{i}]: adjoint {} vs fd {fd_j} (rel {err:.2e})",
             g[i]
         );
-        let fd = central_difference(&mut problem, &x0, i, h, &mut constraint);
-        let err = (jac[i] - fd).abs() / fd.abs().max(1e-3 * c_scale);
+        let err = (jac[i] - fd_c).abs() / fd_c.abs().max(1e-3 * c_scale);
         worst_c = worst_c.max(err);
         assert!(
             err <= 1e-5,
-            "dα_min/dx[{i}]: adjoint {} vs fd {fd} (rel {err:.2e})",
+            "dα_min/dx[{i}]: adjoint {} vs fd {fd_c} (rel {err:.2e})",
             jac[i]
         );
     }
@@ -229,15 +218,16 @@ fn check_gradients(all: bool) {
     );
 }
 
+/// Every component of q (304) and ᾱ_t (the acceptance).
 #[test]
-fn dome02_adjoint_gradients_match_finite_differences() {
-    check_gradients(false);
-}
-
-/// Every component of q and ᾱ_t (the acceptance); ~3 minutes in a debug build, so run
-/// by `scripts/check-design-gradient.sh` rather than by every `cargo test`.
-#[test]
-#[ignore]
 fn dome02_adjoint_gradients_match_finite_differences_in_every_component() {
     check_gradients(true);
+}
+
+/// A spread sample of 32 components, for quick runs while working on the objective
+/// (`cargo test --lib design::optimise -- --ignored`).
+#[test]
+#[ignore]
+fn dome02_adjoint_gradients_match_finite_differences() {
+    check_gradients(false);
 }

@@ -46,6 +46,10 @@ pub(super) struct TrackedEquilibrium {
     problem_is_accepted: bool,
     gradient: Vec<f64>,
     point: Vec<f64>,
+    /// Whether re-solves start from the first-order prediction.
+    prediction: bool,
+    /// Newton iterations of every re-solve, failed ones included.
+    total_iterations: usize,
 }
 
 impl TrackedEquilibrium {
@@ -56,6 +60,7 @@ impl TrackedEquilibrium {
         fixed: Vec<usize>,
         control: Option<usize>,
         options: NewtonOptions,
+        prediction: bool,
     ) -> Self {
         let n = problem.num_vars();
         TrackedEquilibrium {
@@ -72,6 +77,8 @@ impl TrackedEquilibrium {
             problem_is_accepted: true,
             gradient: vec![0.0; n],
             point: vec![0.0; n],
+            prediction,
+            total_iterations: 0,
         }
     }
 
@@ -92,12 +99,20 @@ impl TrackedEquilibrium {
         self.solver_holds_candidate = false;
         self.problem.restore(&self.accepted)?;
         self.problem_is_accepted = true;
-        self.predictor_ready = matches!(
-            self.predictor
-                .factorize_free_hessian(&mut self.problem, &self.fixed, &self.options),
-            Ok(shift) if shift == 0.0
-        );
-        Ok(())
+        // The uninterrupted run had this factorisation for its next prediction; without it the
+        // resumed run would differ.
+        match self
+            .predictor
+            .factorize_free_hessian(&mut self.problem, &self.fixed, &self.options)
+        {
+            Ok(0.0) => {
+                self.predictor_ready = true;
+                Ok(())
+            }
+            _ => Err(LinkageError::Invalid(
+                "the checkpoint's accepted equilibrium is not stable (its free Hessian cannot be factorised unshifted)".into(),
+            )),
+        }
     }
 
     /// Re-solves the equilibrium for the rest parameters `p` and (deployed state) the target
@@ -134,7 +149,7 @@ impl TrackedEquilibrium {
             return Err(EvalFailure::OutOfDomain);
         }
         let mut info = SolveInfo::default();
-        if self.predictor_ready {
+        if self.prediction && self.predictor_ready {
             self.gradient.fill(0.0);
             self.problem.gradient(&mut self.gradient);
             if self.gradient.iter().all(|g| g.is_finite())
@@ -162,6 +177,7 @@ impl TrackedEquilibrium {
             .solver
             .solve(&mut self.problem, &self.fixed, &self.options)
             .map_err(|_| EvalFailure::InnerSolveFailed)?;
+        self.total_iterations += report.iterations;
         info.iterations = report.iterations;
         info.gradient_norm = report.free_gradient_norm;
         if !report.converged() {
@@ -187,6 +203,11 @@ impl TrackedEquilibrium {
         self.problem_holds_candidate = true;
         self.solver_holds_candidate = true;
         Ok(info)
+    }
+
+    /// Newton iterations of every re-solve so far.
+    pub(super) fn total_iterations(&self) -> usize {
+        self.total_iterations
     }
 
     /// Makes the last successful re-solve the accepted equilibrium. The caller accepts only

@@ -277,7 +277,8 @@ pub(super) fn validate_optimise(
         1,
         1_000_000,
     )?;
-    // The outer optimiser's own checks (e.g. ftol below 1), under the job's key names.
+    // The outer optimiser's own checks; the values above are already in range, so this only
+    // guards against a future option the manifest does not check itself.
     let options = OptimizerOptions {
         max_iterations,
         ftol,

@@ -235,7 +235,6 @@ fn fitted_design(
         kappa_rms: fit.kappa_rms,
         length_max_abs: fit.length_max_abs,
         length_rms: fit.length_rms,
-        deployed_difference_percent: None,
     };
     let flat = flat_design_from_planar(
         fit.design,

@@ -26,6 +26,7 @@ use crate::stages::deploy::{flat_equilibrium, linkage_from_design, DeployResult}
 use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
 use crate::stages::optimise::{
     optimise, OptimiseCheckpoint, OptimiseInput, OptimiseOptions, OptimiseResult,
+    OptimiseStageError,
 };
 
 /// A checkpoint on disk: the job hash it belongs to and the stage's checkpoint.
@@ -322,10 +323,14 @@ pub fn run_optimise_chain(
         deployed: initial.linkage.clone(),
         target_angle: deploy.target_angle,
     };
-    let result = optimise(input, &options, resume, &mut save, &mut progress)
-        .in_stage(Stage::Optimise, || {
-            format!("{}: key `optimise`", job.file.display())
-        })?;
+    let result = optimise(input, &options, resume, &mut save, &mut progress).map_err(|e| {
+        let key = error_key(&e);
+        JobFailure::StageFailed {
+            stage: Stage::Optimise,
+            context: Some(format!("{}: key `{key}`", job.file.display())),
+            source: e.into(),
+        }
+    })?;
     tracing::info!(
         status = ?result.status,
         iterations = result.iterations,
@@ -389,11 +394,7 @@ pub fn run_optimise_chain(
     // design from its flat state is run as a check and recorded (`redeployed.json`): a
     // continuation from flat may take another branch of the buckling problem.
     let last = result.last();
-    let newton_iterations = result
-        .rows
-        .iter()
-        .map(|r| r.terms.deployed_newton_iterations)
-        .sum();
+    let newton_iterations = result.newton_iterations;
     observer.stage("re-deploy optimised design");
     let redeployed = run_deploy(
         job,
@@ -443,6 +444,21 @@ pub fn run_optimise_chain(
     })
 }
 
+/// The job key an optimisation failure is about.
+fn error_key(e: &OptimiseStageError) -> String {
+    use crate::design::optimise::DesignError;
+    match e {
+        OptimiseStageError::Setup(DesignError::Symmetry(_)) => "optimise.symmetry".into(),
+        OptimiseStageError::Setup(DesignError::Settings(s)) => match s.name {
+            "attraction_weight" | "joint_weight" => format!("deploy.{}", s.name),
+            "target surface" => "layout.path".into(),
+            name => format!("optimise.{name}"),
+        },
+        OptimiseStageError::Setup(DesignError::Setup { .. }) => "deploy".into(),
+        _ => "optimise".into(),
+    }
+}
+
 /// The initial design's linkage, as the layout built it (the chain consumed the one the
 /// pipeline passed for the deployment).
 fn initial_flat(job: &Job, flat: &FlatDesign, material: &Material) -> Result<Linkage, JobFailure> {
@@ -473,11 +489,6 @@ fn optimisation_metrics(
     redeployment_difference_percent: f64,
 ) -> OptimisationMetrics {
     let (first, last) = (r.initial(), r.last());
-    let newton: usize = r
-        .rows
-        .iter()
-        .map(|row| row.terms.deployed_newton_iterations + row.terms.flat_newton_iterations)
-        .sum();
     OptimisationMetrics {
         status: format!("{:?}", r.status),
         converged: r.status.is_converged(),
@@ -503,7 +514,7 @@ fn optimisation_metrics(
         final_flat_soft_min_angle: last.terms.flat_soft_min_angle,
         e0: r.normalisation.e0,
         l0: r.normalisation.l0,
-        newton_iterations_per_evaluation: newton as f64 / r.rows.len().max(1) as f64,
+        newton_iterations_per_evaluation: r.newton_iterations as f64 / r.evaluations.max(1) as f64,
         ms_per_evaluation: 1e3 * r.wall_time_s / r.evaluations.max(1) as f64,
         phase_s: [
             ("spline_map", r.phase_times.spline_map),
