@@ -27,6 +27,19 @@ pub struct DeployRun<'a> {
     pub joint_weight: Option<f64>,
 }
 
+/// The joint positions of a stored linkage (a target-joint file).
+pub fn read_joint_positions(
+    path: &Path,
+    stage: Stage,
+) -> Result<Vec<nalgebra::Vector3<f64>>, JobFailure> {
+    let linkage = crate::import::linkage::read_reference_linkage(path).in_stage_bare(stage)?;
+    Ok(linkage
+        .joints
+        .iter()
+        .map(|j| nalgebra::Vector3::new(j.pos[0], j.pos[1], j.pos[2]))
+        .collect())
+}
+
 /// The deploy stage's options from the job's `[deploy]` section (reads the target joints).
 fn deploy_options(
     job: &Job,
@@ -48,16 +61,7 @@ fn deploy_options(
             })?;
             let targets = match (&run.target_joints, &spec.target_joints) {
                 (Some(t), _) => Some(t.clone()),
-                (None, Some(path)) => {
-                    let t = crate::import::linkage::read_reference_linkage(path)
-                        .in_stage_bare(Stage::Deploy)?;
-                    Some(
-                        t.joints
-                            .iter()
-                            .map(|j| nalgebra::Vector3::new(j.pos[0], j.pos[1], j.pos[2]))
-                            .collect(),
-                    )
-                }
+                (None, Some(path)) => Some(read_joint_positions(path, Stage::Deploy)?),
                 (None, None) => None,
             };
             RigidHandling::Attract {

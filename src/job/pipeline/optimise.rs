@@ -95,24 +95,18 @@ fn target_joints(
     initial: Option<&Linkage>,
 ) -> Result<Option<Vec<Vector3<f64>>>, JobFailure> {
     if let Some(path) = &spec.target_joints {
-        let r =
-            crate::import::linkage::read_reference_linkage(path).in_stage_bare(Stage::Optimise)?;
-        if r.joints.len() != num_joints {
+        let joints = super::deploy::read_joint_positions(path, Stage::Optimise)?;
+        if joints.len() != num_joints {
             return Err(invalid(
                 job,
                 "optimise.target_joints",
                 format!(
                     "{} joints in the file, the layout has {num_joints}",
-                    r.joints.len()
+                    joints.len()
                 ),
             ));
         }
-        return Ok(Some(
-            r.joints
-                .iter()
-                .map(|j| Vector3::new(j.pos[0], j.pos[1], j.pos[2]))
-                .collect(),
-        ));
+        return Ok(Some(joints));
     }
     Ok(initial.map(|l| {
         let tree = ClosestPointTree::new(mesh.clone());
