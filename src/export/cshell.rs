@@ -3,46 +3,10 @@
 
 use std::path::Path;
 
-use serde::Serialize;
-
 use super::ExportError;
 use crate::geom::mesh::TriMesh;
 use crate::geom::network::PlanarDesign;
-
-/// The format tag the reader (`import::cshell`) expects.
-pub const CSHELL_FORMAT: &str = "cshells-cshell-params-json/1";
-
-#[derive(Serialize)]
-struct MeshOut {
-    #[serde(rename = "V")]
-    v: Vec<[f64; 3]>,
-    #[serde(rename = "F")]
-    f: Vec<[usize; 3]>,
-    #[serde(rename = "targetJP")]
-    target_jp: Vec<f64>,
-}
-
-#[derive(Serialize)]
-struct CShellOut<'a> {
-    format: &'static str,
-    #[serde(rename = "fullCurvesDoF")]
-    full_curves_dof: &'a [f64],
-    #[serde(rename = "nJ")]
-    num_joints: usize,
-    curves: Vec<&'a [usize]>,
-    #[serde(rename = "curvesFamily")]
-    curves_family: Vec<usize>,
-    #[serde(rename = "nCPperRodEdge")]
-    ncp_per_rod_edge: Vec<&'a [usize]>,
-    #[serde(rename = "alphaTar")]
-    alpha_tar: f64,
-    mult: usize,
-    subdivision: usize,
-    #[serde(rename = "initE0", skip_serializing_if = "Option::is_none")]
-    init_e0: Option<f64>,
-    #[serde(rename = "targetMesh", skip_serializing_if = "Option::is_none")]
-    target_mesh: Option<MeshOut>,
-}
+use crate::import::cshell::{RawCShell, RawMesh, CSHELL_FORMAT};
 
 /// What the design file holds besides the design.
 pub struct CShellExtras<'a> {
@@ -69,37 +33,27 @@ pub fn write_cshell_design(
             )));
         }
     }
-    let out = CShellOut {
-        format: CSHELL_FORMAT,
-        full_curves_dof: &design.q,
+    let curves = &design.network.curves;
+    let out = RawCShell {
+        format: CSHELL_FORMAT.to_string(),
+        full_curves_dof: design.q.clone(),
         num_joints: design.network.num_joints,
-        curves: design
-            .network
-            .curves
+        curves: curves.iter().map(|c| c.joints.clone()).collect(),
+        curves_family: curves.iter().map(|c| c.family.index()).collect(),
+        ncp_per_rod_edge: curves
             .iter()
-            .map(|c| c.joints.as_slice())
-            .collect(),
-        curves_family: design
-            .network
-            .curves
-            .iter()
-            .map(|c| c.family.index())
-            .collect(),
-        ncp_per_rod_edge: design
-            .network
-            .curves
-            .iter()
-            .map(|c| c.interior_control_points.as_slice())
+            .map(|c| c.interior_control_points.clone())
             .collect(),
         alpha_tar: extras.alpha_target,
         mult: extras.mult,
         subdivision: extras.subdivision,
         init_e0: extras.init_e0,
-        target_mesh: extras.target.map(|(mesh, joints)| MeshOut {
+        target_mesh: extras.target.map(|(mesh, joints)| RawMesh {
             v: mesh.vertices().iter().map(|v| [v.x, v.y, v.z]).collect(),
             f: mesh.faces().to_vec(),
             target_jp: joints.iter().flatten().copied().collect(),
         }),
+        attraction_mesh: None,
     };
     let bytes = serde_json::to_vec(&out).map_err(ExportError::serialise(path))?;
     super::atomic::write_atomic(path, &bytes).map_err(ExportError::write(path))

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::{read_json, ImportError};
 use crate::design::spline_map::SplineMapOptions;
@@ -53,38 +53,49 @@ impl CShellDesignFile {
     }
 }
 
-#[derive(Deserialize)]
-struct RawMesh {
+/// The file's mesh record as stored (the writer in `export::cshell` uses the same struct, so the
+/// format's field names live in one place).
+#[derive(Deserialize, Serialize)]
+pub(crate) struct RawMesh {
     #[serde(rename = "V")]
-    v: Vec<[f64; 3]>,
+    pub(crate) v: Vec<[f64; 3]>,
     #[serde(rename = "F")]
-    f: Vec<[usize; 3]>,
+    pub(crate) f: Vec<[usize; 3]>,
     #[serde(rename = "targetJP")]
-    target_jp: Vec<f64>,
+    pub(crate) target_jp: Vec<f64>,
 }
 
-#[derive(Deserialize)]
-struct RawCShell {
-    format: String,
+/// The file as stored, read here and written by `export::cshell`.
+#[derive(Deserialize, Serialize)]
+pub(crate) struct RawCShell {
+    pub(crate) format: String,
     #[serde(rename = "fullCurvesDoF")]
-    full_curves_dof: Vec<f64>,
+    pub(crate) full_curves_dof: Vec<f64>,
     #[serde(rename = "nJ")]
-    num_joints: usize,
-    curves: Vec<Vec<usize>>,
+    pub(crate) num_joints: usize,
+    pub(crate) curves: Vec<Vec<usize>>,
     #[serde(rename = "curvesFamily")]
-    curves_family: Vec<usize>,
+    pub(crate) curves_family: Vec<usize>,
     #[serde(rename = "nCPperRodEdge")]
-    ncp_per_rod_edge: Vec<Vec<usize>>,
+    pub(crate) ncp_per_rod_edge: Vec<Vec<usize>>,
     #[serde(rename = "alphaTar")]
-    alpha_tar: f64,
-    mult: usize,
-    subdivision: usize,
-    #[serde(rename = "initE0", default)]
-    init_e0: Option<f64>,
-    #[serde(rename = "targetMesh", default)]
-    target_mesh: Option<RawMesh>,
-    #[serde(rename = "attractionMesh", default)]
-    attraction_mesh: Option<RawMesh>,
+    pub(crate) alpha_tar: f64,
+    pub(crate) mult: usize,
+    pub(crate) subdivision: usize,
+    #[serde(rename = "initE0", default, skip_serializing_if = "Option::is_none")]
+    pub(crate) init_e0: Option<f64>,
+    #[serde(
+        rename = "targetMesh",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub(crate) target_mesh: Option<RawMesh>,
+    #[serde(
+        rename = "attractionMesh",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub(crate) attraction_mesh: Option<RawMesh>,
 }
 
 /// Reads a C-shell design file (plain or gzipped JSON).

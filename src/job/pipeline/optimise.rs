@@ -214,6 +214,8 @@ pub fn run_optimise_chain(
     // attraction waits for the optimisation's targets (the closest points of this state), which
     // coincide with the surface term here, so the state is the same.
     let file_targets = target_joints(job, spec, &mesh, flat.num_joints, None)?;
+    // The flat equilibrium the optimiser tracks (and constrains) starts from the same linkage.
+    let flat_state = flat::relaxed_flat_state(job, &linkage)?;
     observer.stage("initial deploy");
     let initial = run_deploy(
         job,
@@ -234,7 +236,6 @@ pub fn run_optimise_chain(
         None => target_joints(job, spec, &mesh, flat.num_joints, Some(&initial.linkage))?
             .unwrap_or_default(),
     };
-    let flat_state = flat::relaxed_flat_state(job, &initial_flat(job, flat, material)?)?;
 
     let mut settings = DesignSettings::new(
         ObjectiveWeights {
@@ -451,17 +452,6 @@ fn error_key(e: &OptimiseStageError) -> String {
         OptimiseStageError::Setup(DesignError::Setup { .. }) => "deploy".into(),
         _ => "optimise".into(),
     }
-}
-
-/// The initial design's linkage, as the layout built it (the chain consumed the one the
-/// pipeline passed for the deployment).
-fn initial_flat(job: &Job, flat: &FlatDesign, material: &Material) -> Result<Linkage, JobFailure> {
-    linkage_from_design(flat, material).in_stage(Stage::Linkage, || {
-        format!(
-            "{}: key `layout`: cannot build the linkage",
-            job.file.display()
-        )
-    })
 }
 
 /// Largest joint distance between two states of the same linkage, in % of the first one's
