@@ -18,6 +18,7 @@ use crate::geom::network::{CurveNetwork, PlanarDesign};
 use crate::geom::scalar::{Dual, Scalar};
 use crate::geom::spline::{NaturalCubicSpline, SplineError};
 
+mod copies;
 #[cfg(test)]
 mod tests;
 
@@ -261,6 +262,8 @@ pub struct SplineMap {
     curves: Vec<CurveLayout>,
     /// CSR row pointers of `∂p/∂q` (the pattern does not depend on `q`).
     row_ptr: Vec<usize>,
+    /// Curves recorded as rigid copies of others (see `copies`).
+    copies: Vec<Option<copies::RigidCopy>>,
 }
 
 impl SplineMap {
@@ -352,6 +355,7 @@ impl SplineMap {
             num_segments,
             curves,
             row_ptr: Vec::new(),
+            copies: Vec::new(),
         };
         // Row r of ∂p/∂q stores all local variables of its curve: the spline solve couples the
         // whole curve, so these blocks are dense, and a q-independent pattern lets callers
@@ -570,9 +574,29 @@ impl SplineMap {
             *self.row_ptr.last().unwrap_or(&0),
             "Jacobian buffer does not match the pattern"
         );
-        let blocks = self.per_curve(|c| self.curve_jacobian(c, q))?;
-        for (c, (values, block)) in blocks.iter().enumerate() {
+        // Rigid copies take their source's values and turned Jacobian block.
+        let copy_of: Vec<Option<&copies::RigidCopy>> =
+            (0..self.curves.len()).map(|c| self.copy_at(c, q)).collect();
+        let evaluated = self.per_curve(|c| match copy_of[c] {
+            Some(_) => Ok(None),
+            None => self.curve_jacobian(c, q).map(Some),
+        })?;
+        for (c, own) in evaluated.iter().enumerate() {
             let d = self.curves[c].local_vars.len();
+            let (turned, computed);
+            let source = copy_of[c].and_then(|copy| Some((copy, evaluated[copy.source].as_ref()?)));
+            let (values, block) = match (own, source) {
+                (Some((values, block)), _) => (values, block),
+                (None, Some((copy, (values, block)))) => {
+                    turned = Self::copy_block(copy, block, d);
+                    (values, &turned)
+                }
+                // Not reached: a source is never a copy itself (detect_rigid_copies).
+                (None, None) => {
+                    computed = self.curve_jacobian(c, q)?;
+                    (&computed.0, &computed.1)
+                }
+            };
             let rows = self.kappa_rows(c).chain(self.length_rows(c));
             for (i, r) in rows.enumerate() {
                 p[r] = values[i];

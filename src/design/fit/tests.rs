@@ -432,3 +432,61 @@ fn damped_iteration_converges_from_zero_offsets() {
     let dc = control_point_distance(&fit.design, &file.design, options.spline);
     assert!(dc < 1e-12, "{dc}");
 }
+
+/// The fitted torus made exactly 22-fold symmetric has 42 of its 44 curves as rigid copies of
+/// the two others; the spline map then evaluates only those two and must give the same `p` and
+/// Jacobian as a map that evaluates every curve (to round-off: a copy's values are its
+/// source's, computed from coordinates turned by 2πk/22). A design perturbed off the symmetry
+/// is evaluated curve by curve again, bit for bit as without copies.
+#[test]
+fn rigid_copies_of_the_symmetric_torus_reproduce_the_full_spline_map() {
+    use crate::design::reduce::{Symmetry, SymmetryReducer};
+    let fit = fit_design(
+        &reference("torus_symmetric").to_flat_design(),
+        &FitOptions::default(),
+    )
+    .expect("fit succeeds");
+    let reducer = SymmetryReducer::new(
+        &fit.design,
+        &Symmetry::Radial {
+            order: 22,
+            centre: None,
+        },
+    )
+    .expect("the torus is 22-fold symmetric");
+    let q = reducer
+        .expand(&reducer.reduce(&fit.design.q).unwrap())
+        .unwrap();
+    let options = SplineMapOptions::default();
+    let full = SplineMap::for_design(&fit.design, options).unwrap();
+    let mut copies = full.clone();
+    assert_eq!(copies.detect_rigid_copies(&q), 42);
+
+    let (p_full, j_full) = full.p_and_jacobian(&q).unwrap();
+    let (p_copy, j_copy) = copies.p_and_jacobian(&q).unwrap();
+    let rel = |a: &[f64], b: &[f64]| {
+        let scale = a.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+        a.iter()
+            .zip(b)
+            .fold(0.0_f64, |m, (x, y)| m.max((x - y).abs()))
+            / scale
+    };
+    let (dp, dj) = (rel(&p_full, &p_copy), rel(&j_full.values, &j_copy.values));
+    eprintln!("symmetric torus: p differs by {dp:.2e}, the Jacobian by {dj:.2e} (relative to max)");
+    assert!(dp < 1e-13 && dj < 1e-12, "p {dp:.2e}, Jacobian {dj:.2e}");
+    assert_eq!(j_full.col_idx, j_copy.col_idx);
+
+    // Off the symmetry every curve is evaluated again.
+    let mut off = q.clone();
+    off[2 * fit.design.network.num_joints + 3] += 1e-3;
+    off[7] += 1e-3;
+    let (p_full, j_full) = full.p_and_jacobian(&off).unwrap();
+    let (p_copy, j_copy) = copies.p_and_jacobian(&off).unwrap();
+    let broken = (0..44)
+        .filter(|&c| copies.copy_at_for_tests(c, &off))
+        .count();
+    assert!(broken < 42, "the perturbation breaks some copies");
+    // The copies that still hold give round-off differences only; the perturbed curves are
+    // evaluated from their own coordinates.
+    assert!(rel(&p_full, &p_copy) < 1e-13 && rel(&j_full.values, &j_copy.values) < 1e-12);
+}

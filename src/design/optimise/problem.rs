@@ -223,7 +223,7 @@ impl DesignProblem {
                 deployed.joints().len()
             )));
         }
-        let spline = SplineMap::for_design(design, spline_options)?;
+        let mut spline = SplineMap::for_design(design, spline_options)?;
         if spline.num_params() != deployed.num_rest_params() {
             return Err(DesignError::Invalid(format!(
                 "the design has {} rest parameters, the linkage {} (was it built from this design?)",
@@ -234,6 +234,14 @@ impl DesignProblem {
         let reducer = SymmetryReducer::new(design, &settings.symmetry)?;
         let r0 = reducer.reduce(&design.q)?;
         let q0 = reducer.expand(&r0)?;
+        // A symmetric design keeps its rigid copies of curves for the whole run (q = S·r + b):
+        // the spline map evaluates one curve per orbit.
+        let copies = spline.detect_rigid_copies(&q0);
+        tracing::debug!(
+            copies,
+            curves = design.network.curves.len(),
+            "rigid curve copies"
+        );
         let p0 = spline.p(&q0)?;
         let map = flat.rest_length_map().ok_or_else(|| {
             DesignError::Invalid("the flat linkage has no rest-length map".into())
@@ -535,12 +543,14 @@ impl DesignProblem {
         let mut grad_p = vec![0.0; np];
 
         // Deployed state: value, ∂J/∂x (target term only: ∇E_total = 0 at equilibrium).
+        // Failed re-solves are timed too: they cost the most.
+        let solved = self.deployed.solve(&self.map, &p, Some(angle));
+        lap(&mut self.times.deployed_solve);
         let SolveInfo {
             iterations,
             predicted,
             gradient_norm,
-        } = self.deployed.solve(&self.map, &p, Some(angle))?;
-        lap(&mut self.times.deployed_solve);
+        } = solved?;
         terms.deployed_newton_iterations = iterations;
         terms.predicted = predicted;
         terms.deployed_gradient_norm = gradient_norm;
@@ -615,7 +625,11 @@ impl DesignProblem {
         // Flat state: γ term (envelope theorem) and the soft-minimum angle constraint.
         let mut constraint_p = None;
         if let Some(flat) = &mut self.flat {
-            let info = flat.solve(&self.map, &p, None)?;
+            let solved = flat.solve(&self.map, &p, None);
+            if solved.is_err() {
+                lap(&mut self.times.flat);
+            }
+            let info = solved?;
             terms.flat_newton_iterations = info.iterations;
             let problem = &mut flat.problem;
             let linkage = problem.linkage();

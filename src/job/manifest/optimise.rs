@@ -32,6 +32,7 @@ pub struct RawOptimise {
     pub ftol_iters: Option<i64>,
     pub pgtol: Option<f64>,
     pub newton_iterations: Option<i64>,
+    pub lbfgs_memory: Option<i64>,
     pub checkpoint_every: Option<i64>,
 }
 
@@ -81,6 +82,8 @@ pub struct OptimiseSpec {
     pub pgtol: f64,
     /// Newton iteration cap of every equilibrium re-solve.
     pub newton_iterations: usize,
+    /// Curvature pairs the outer L-BFGS keeps.
+    pub lbfgs_memory: usize,
     /// Outer iterations between checkpoints.
     pub checkpoint_every: usize,
 }
@@ -96,9 +99,14 @@ impl OptimiseSpec {
     pub const DEFAULT_FTOL_ITERS: i64 = 3;
     /// 1e−3 of the initial projected gradient (MATH.md §8.9 suggests 1e−2). Measured: with 1e−2
     /// the torus stops after 141 iterations at Tgt. Fit. 21.6 % and dome02 at J = 57.7 %, both
-    /// while J still falls; 1e−3 gives 12.7 % (559 iterations) and 48.5 %.
+    /// while J still falls; 1e−3 gives 12.7 % (559 iterations) and 48.5 % (with an L-BFGS
+    /// memory of 10; with the default 60 the torus converges by 1e−3 after 283 iterations).
     pub const DEFAULT_PGTOL: f64 = 1e-3;
     pub const DEFAULT_CHECKPOINT_EVERY: i64 = 10;
+    /// Measured (docs/validation.md): 10 → 30 → 60 pairs take the torus from 559 to 396 to 283
+    /// iterations and dome02 from 157 to 84 to 62, to the same optimum; the memory's O(m·n) cost
+    /// per iteration is nothing beside one equilibrium re-solve.
+    pub const DEFAULT_LBFGS_MEMORY: i64 = 60;
 }
 
 fn non_negative(ctx: &Ctx, key: &str, v: f64) -> Result<f64, JobError> {
@@ -269,6 +277,13 @@ pub(super) fn validate_optimise(
         1,
         1_000_000,
     )?;
+    let lbfgs_memory = count(
+        ctx,
+        "optimise.lbfgs_memory",
+        o.lbfgs_memory.unwrap_or(OptimiseSpec::DEFAULT_LBFGS_MEMORY),
+        1,
+        1000,
+    )?;
     let checkpoint_every = count(
         ctx,
         "optimise.checkpoint_every",
@@ -284,6 +299,7 @@ pub(super) fn validate_optimise(
         ftol,
         ftol_iters,
         pgtol_relative: pgtol,
+        memory: lbfgs_memory,
         ..OptimizerOptions::default()
     };
     options
@@ -307,6 +323,7 @@ pub(super) fn validate_optimise(
         ftol_iters,
         pgtol,
         newton_iterations,
+        lbfgs_memory,
         checkpoint_every,
     })
 }

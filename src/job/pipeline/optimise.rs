@@ -279,6 +279,7 @@ pub fn run_optimise_chain(
             ftol: spec.ftol,
             ftol_iters: spec.ftol_iters,
             pgtol_relative: spec.pgtol,
+            memory: spec.lbfgs_memory,
             ..OptimizerOptions::default()
         },
         checkpoint_every: spec.checkpoint_every,
