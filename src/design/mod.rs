@@ -1,9 +1,11 @@
 //! Design variables `q` → rest quantities `p(q)` with the exact Jacobian; the fit of a spline
 //! design to a stored linkage; symmetry reducers `q = S·r + b`; the regularisers and the
-//! flat-angle constraint; the design objective with its adjoint gradients (`optimise`).
+//! flat-angle constraint; the design objective with its adjoint gradients (`optimise`); the
+//! planarisation of a target surface into a flat layout (`planarise`).
 
 pub mod fit;
 pub mod optimise;
+pub mod planarise;
 pub mod reduce;
 pub mod regularise;
 pub mod spline_map;

@@ -1,0 +1,219 @@
+//! Finite-difference and analytic checks of the planarisation's geometric terms and flat
+//! constraints (docs/design/MATH.md §9.4–§9.5).
+
+use super::constraints::FlatConstraints;
+use super::terms::{GeometricTerms, GeometricWeights, LengthScales};
+use super::topology::PlanarisationTopology;
+use crate::geom::layout::{regular_grid, RegularGrid};
+use crate::testing::SplitMix64;
+
+struct Fixture {
+    topology: PlanarisationTopology,
+    c: Vec<[f64; 2]>,
+    x: Vec<[f64; 3]>,
+    c0: Vec<[f64; 2]>,
+    x0: Vec<[f64; 3]>,
+}
+
+/// A sheared 4 × 5 grid, its joints perturbed (flat `c`), and the same grid bent over a bump
+/// and perturbed (surface `X`); the starting states differ from both, so every term is non-zero.
+fn setup() -> Fixture {
+    let design = regular_grid(&RegularGrid {
+        n_u: 4,
+        n_v: 5,
+        spacing_u: 1.0,
+        spacing_v: 1.1,
+        angle: 1.2,
+        interior_control_points: 1,
+    })
+    .unwrap();
+    let topology = PlanarisationTopology::from_network(&design.network).unwrap();
+    let mut rng = SplitMix64(7);
+    let nj = topology.num_joints;
+    let grid: Vec<[f64; 2]> = (0..nj).map(|j| design.joint_xy(j)).collect();
+    let mut noise = |s: f64| s * rng.sym();
+    let c: Vec<[f64; 2]> = grid
+        .iter()
+        .map(|p| [p[0] + noise(0.05), p[1] + noise(0.05)])
+        .collect();
+    let x: Vec<[f64; 3]> = grid
+        .iter()
+        .map(|p| {
+            [
+                1.05 * p[0] + noise(0.03),
+                0.95 * p[1] + noise(0.03),
+                0.4 * (0.8 * p[0]).sin() * (0.6 * p[1]).cos() + noise(0.03),
+            ]
+        })
+        .collect();
+    let c0: Vec<[f64; 2]> = c
+        .iter()
+        .map(|p| [p[0] + noise(0.02), p[1] + noise(0.02)])
+        .collect();
+    let x0: Vec<[f64; 3]> = x
+        .iter()
+        .map(|p| [p[0] + noise(0.02), p[1] + noise(0.02), p[2] + noise(0.02)])
+        .collect();
+    Fixture {
+        topology,
+        c,
+        x,
+        c0,
+        x0,
+    }
+}
+
+fn weights() -> GeometricWeights {
+    GeometricWeights {
+        length: 5e3,
+        angle_spread: 5.0,
+        mean_push: 1.0,
+        boundary: 5e2,
+        flat: 1e-1,
+    }
+}
+
+/// Error of `an` against `fd` relative to `max(|fd|, 1e-3·‖fd‖∞)`.
+fn worst_error(an: &[f64], fd: &[f64]) -> f64 {
+    let inf = fd.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    an.iter()
+        .zip(fd)
+        .map(|(a, f)| (a - f).abs() / f.abs().max(1e-3 * inf).max(f64::MIN_POSITIVE))
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn geometric_terms_match_central_differences() {
+    let Fixture {
+        topology,
+        c,
+        x,
+        c0,
+        x0,
+    } = setup();
+    let nj = topology.num_joints;
+    let terms = GeometricTerms::new(topology, weights(), c0, x0);
+    let (mut gc, mut gx) = (vec![0.0; 2 * nj], vec![0.0; 3 * nj]);
+    let values = terms.evaluate(&c, &x, &mut gc, &mut gx);
+    for (name, v) in [
+        ("length", values.length),
+        ("angle spread", values.angle_spread),
+        ("mean push", values.mean_push),
+        ("boundary", values.boundary),
+        ("flat", values.flat),
+    ] {
+        assert!(v > 0.0 && v.is_finite(), "{name} = {v}");
+    }
+    let total = |c: &[[f64; 2]], x: &[[f64; 3]]| {
+        let (mut a, mut b) = (vec![0.0; 2 * nj], vec![0.0; 3 * nj]);
+        terms.evaluate(c, x, &mut a, &mut b).total()
+    };
+    let h = 1e-6;
+    let mut fd_c = vec![0.0; 2 * nj];
+    for (i, fd) in fd_c.iter_mut().enumerate() {
+        let (mut cp, mut cm) = (c.clone(), c.clone());
+        cp[i / 2][i % 2] += h;
+        cm[i / 2][i % 2] -= h;
+        *fd = (total(&cp, &x) - total(&cm, &x)) / (2.0 * h);
+    }
+    let mut fd_x = vec![0.0; 3 * nj];
+    for (i, fd) in fd_x.iter_mut().enumerate() {
+        let (mut xp, mut xm) = (x.clone(), x.clone());
+        xp[i / 3][i % 3] += h;
+        xm[i / 3][i % 3] -= h;
+        *fd = (total(&c, &xp) - total(&c, &xm)) / (2.0 * h);
+    }
+    let (ec, ex) = (worst_error(&gc, &fd_c), worst_error(&gx, &fd_x));
+    eprintln!("geometric terms: worst relative gradient error {ec:.2e} (flat), {ex:.2e} (surface)");
+    assert!(ec < 1e-6 && ex < 1e-6, "{ec:.2e} {ex:.2e}");
+}
+
+/// On the starting state with a surface equal to the lifted flat layout, every term but the
+/// mean push vanishes, and the push is `w_mean` (zero mean increment).
+#[test]
+fn an_isometric_start_has_only_the_mean_push() {
+    let Fixture { topology, c, .. } = setup();
+    let nj = topology.num_joints;
+    let x: Vec<[f64; 3]> = c.iter().map(|p| [p[0], p[1], 0.0]).collect();
+    let terms = GeometricTerms::new(topology, weights(), c.clone(), x.clone());
+    let (mut gc, mut gx) = (vec![0.0; 2 * nj], vec![0.0; 3 * nj]);
+    let v = terms.evaluate(&c, &x, &mut gc, &mut gx);
+    assert!(v.length.abs() < 1e-25 && v.angle_spread.abs() < 1e-25);
+    assert_eq!((v.boundary, v.flat), (0.0, 0.0));
+    assert!((v.mean_push - 1.0).abs() < 1e-12 && v.mean_relative_length_error < 1e-15);
+}
+
+/// The length scales are the longest surface polylines of each family.
+#[test]
+fn length_scales_are_the_longest_polylines_per_family() {
+    let Fixture { topology, c, .. } = setup();
+    let x: Vec<[f64; 3]> = c.iter().map(|p| [2.0 * p[0], 2.0 * p[1], 0.0]).collect();
+    let s = LengthScales::of(&topology, &x);
+    let longest = |family: crate::geom::network::Family| {
+        topology
+            .curves
+            .iter()
+            .filter(|(_, f)| *f == family)
+            .map(|(js, _)| {
+                js.windows(2)
+                    .map(|w| {
+                        let (a, b) = (x[w[0]], x[w[1]]);
+                        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+                    })
+                    .sum::<f64>()
+            })
+            .fold(0.0, f64::max)
+    };
+    assert!((s.l_a - longest(crate::geom::network::Family::A)).abs() < 1e-12);
+    assert!((s.l_b - longest(crate::geom::network::Family::B)).abs() < 1e-12);
+    assert_eq!(s.l_min(), s.l_a.min(s.l_b));
+}
+
+#[test]
+fn flat_constraints_match_central_differences_and_detect_inversion() {
+    let Fixture {
+        topology, c, c0, ..
+    } = setup();
+    let nj = topology.num_joints;
+    let constraints = FlatConstraints::new(topology.quads.clone(), &c0, 0.02, 4.0, 3.0);
+    let m = constraints.len();
+    assert_eq!(m, 5 * 12);
+    let mut values = vec![0.0; m];
+    let mut jac = vec![0.0; m * 2 * nj];
+    constraints.evaluate(&c, &mut values, Some(&mut jac));
+    // The perturbed sheared grid is valid: every quad positive and every corner convex.
+    assert!(values.iter().all(|&v| v > 0.0), "{values:?}");
+    // Corner angles of a quad sum to 2π.
+    for k in 0..12 {
+        let sum: f64 = values[5 * k + 1..5 * k + 5].iter().sum();
+        assert!(
+            (sum - std::f64::consts::TAU).abs() < 1e-12,
+            "quad {k}: {sum}"
+        );
+    }
+    let h = 1e-5;
+    let mut worst = 0.0_f64;
+    for i in 0..2 * nj {
+        let (mut cp, mut cm) = (c.clone(), c.clone());
+        cp[i / 2][i % 2] += h;
+        cm[i / 2][i % 2] -= h;
+        let (mut vp, mut vm) = (vec![0.0; m], vec![0.0; m]);
+        constraints.evaluate(&cp, &mut vp, None);
+        constraints.evaluate(&cm, &mut vm, None);
+        for r in 0..m {
+            let fd = (vp[r] - vm[r]) / (2.0 * h);
+            let an = jac[r * 2 * nj + i];
+            worst = worst.max((fd - an).abs() / fd.abs().max(1e-3));
+        }
+    }
+    eprintln!("flat constraints: worst Jacobian error {worst:.2e}");
+    assert!(worst < 1e-6, "{worst:.2e}");
+
+    // Folding one corner joint across its quad's diagonal inverts that quad.
+    let q = topology.quads[0];
+    let mut folded = c.clone();
+    let (a, b, d) = (c[q[0]], c[q[1]], c[q[3]]);
+    folded[q[0]] = [b[0] + d[0] - a[0], b[1] + d[1] - a[1]];
+    constraints.evaluate(&folded, &mut values, None);
+    assert!(values[0] < 0.0 && values[1] < 0.0, "{:?}", &values[..5]);
+}
