@@ -4,6 +4,7 @@
 //! composes them).
 
 pub mod constraints;
+pub mod init;
 pub mod terms;
 pub mod topology;
 

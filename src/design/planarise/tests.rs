@@ -217,3 +217,95 @@ fn flat_constraints_match_central_differences_and_detect_inversion() {
     constraints.evaluate(&folded, &mut values, None);
     assert!(values[0] < 0.0 && values[1] < 0.0, "{:?}", &values[..5]);
 }
+
+/// A bicubic 6 × 5 net over [0, 4] × [0, 3] with a bump: a smooth, non-developable surface.
+pub(super) fn bump_surface() -> crate::geom::bspline::BSplineSurface {
+    let (n_u, n_v) = (6, 5);
+    let mut control = Vec::with_capacity(n_u * n_v);
+    for i in 0..n_u {
+        for k in 0..n_v {
+            let (x, y) = (
+                4.0 * i as f64 / (n_u - 1) as f64,
+                3.0 * k as f64 / (n_v - 1) as f64,
+            );
+            let z = 1.2 * (-((x - 2.0).powi(2) + (y - 1.5).powi(2)) / 1.5).exp();
+            control.push(nalgebra::Vector3::new(x, y, z));
+        }
+    }
+    crate::geom::bspline::BSplineSurface::bicubic(n_u, n_v, control).unwrap()
+}
+
+/// The square start (MATH.md §9.6): uv on the grid, rows of flat length ℓ̄_A, columns of flat
+/// length ℓ̄_B (the shear keeps the B sides), every quad positively oriented; the perturbation
+/// is reproducible, keeps uv in [0, 1] and leaves pinned parameters alone.
+#[test]
+fn square_start_sizes_the_sheared_grid_by_the_surface_polylines() {
+    use super::init::{perturb, rows_are_family_a, square_start, surface_joints};
+    let (n_u, n_v) = (5, 6);
+    let design = regular_grid(&RegularGrid {
+        n_u,
+        n_v,
+        ..RegularGrid::default()
+    })
+    .unwrap();
+    let topology = PlanarisationTopology::from_network(&design.network).unwrap();
+    assert!(rows_are_family_a(&topology, n_v));
+    let surface = bump_surface();
+    let start = square_start(&topology, &surface, n_u, n_v).unwrap();
+    assert_eq!(start.uv[n_v + 2], [0.25, 0.4]);
+    let x = surface_joints(&surface, &start.uv).unwrap();
+    let polyline = |js: &[usize], p: &dyn Fn(usize) -> [f64; 3]| -> f64 {
+        js.windows(2)
+            .map(|w| {
+                let (a, b) = (p(w[0]), p(w[1]));
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+            })
+            .sum()
+    };
+    let flat = |j: usize| [start.flat[j][0], start.flat[j][1], 0.0];
+    let surf = |j: usize| x[j];
+    for family in [
+        crate::geom::network::Family::A,
+        crate::geom::network::Family::B,
+    ] {
+        let curves: Vec<&Vec<usize>> = topology
+            .curves
+            .iter()
+            .filter(|(_, f)| *f == family)
+            .map(|(js, _)| js)
+            .collect();
+        let mean_surface =
+            curves.iter().map(|js| polyline(js, &surf)).sum::<f64>() / curves.len() as f64;
+        for js in &curves {
+            assert!((polyline(js, &flat) - mean_surface).abs() < 1e-12 * mean_surface);
+        }
+    }
+    let constraints = FlatConstraints::new(topology.quads.clone(), &start.flat, 0.02, 4.0, 3.0);
+    let mut values = vec![0.0; constraints.len()];
+    constraints.evaluate(&start.flat, &mut values, None);
+    assert!(values.iter().all(|&v| v > 0.0));
+
+    let (mut a, mut b) = (start.clone(), start.clone());
+    perturb(&mut a, 1123, &[7]);
+    perturb(&mut b, 1123, &[7]);
+    assert_eq!(a, b, "seeded");
+    assert_ne!(a.flat, start.flat);
+    assert_eq!(a.uv[7], start.uv[7], "pinned");
+    assert!(a.uv.iter().flatten().all(|v| (0.0..=1.0).contains(v)));
+    let moved = a
+        .flat
+        .iter()
+        .zip(&start.flat)
+        .map(|(p, q)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt())
+        .fold(0.0, f64::max);
+    let mean = start
+        .flat
+        .iter()
+        .map(|p| (p[0] * p[0] + p[1] * p[1]).sqrt())
+        .sum::<f64>()
+        / 30.0;
+    assert!(
+        moved > 1e-3 * mean && moved < 6e-2 * mean,
+        "{moved} vs {mean}"
+    );
+}
