@@ -4,6 +4,7 @@
 
 pub mod fit;
 pub mod optimise;
+pub mod planarise;
 pub mod reduce;
 pub mod regularise;
 pub mod spline_map;
