@@ -309,3 +309,242 @@ fn square_start_sizes_the_sheared_grid_by_the_surface_polylines() {
         "{moved} vs {mean}"
     );
 }
+
+/// The whole planarisation objective, E_eq included, against central differences in every flat
+/// coordinate and every surface parameter (the chain through S_u, S_v), and the constraint
+/// Jacobian's columns: flat entries as the constraints', zero in uv.
+#[test]
+fn planarisation_objective_matches_central_differences() {
+    use super::equilibrium::{EquilibriumOptions, EquilibriumTerm};
+    use super::init::{perturb, square_start, surface_joints};
+    use super::problem::PlanarisationProblem;
+    use crate::rod::der::RodMaterial;
+    use crate::solve::optimize::OptProblem;
+
+    let (n_u, n_v) = (4, 5);
+    let design = regular_grid(&RegularGrid {
+        n_u,
+        n_v,
+        ..RegularGrid::default()
+    })
+    .unwrap();
+    let topology = PlanarisationTopology::from_network(&design.network).unwrap();
+    let surface = bump_surface();
+    let mut start = square_start(&topology, &surface, n_u, n_v).unwrap();
+    let x0 = surface_joints(&surface, &start.uv).unwrap();
+    let flat0 = start.flat.clone();
+    // Evaluate away from the start so that E_flat and E_bnd are not at their minimum; keep uv
+    // inside (0, 1) so that central differences stay on the surface.
+    perturb(&mut start, 5, &[]);
+    for p in &mut start.uv {
+        for v in p.iter_mut() {
+            *v = 0.02 + 0.96 * *v;
+        }
+    }
+    let geometric = GeometricTerms::new(topology.clone(), weights(), flat0.clone(), x0);
+    let scales = geometric.scales();
+    let constraints =
+        FlatConstraints::new(topology.quads.clone(), &flat0, 0.02, scales.l_a, scales.l_b);
+    let rod = RodMaterial {
+        stretch: 504.0,
+        bend: [1.68, 60.48],
+        twist: 2.0,
+    };
+    let curves = topology.curves.iter().map(|(js, _)| js.clone()).collect();
+    let eq = EquilibriumTerm::new(
+        topology.num_joints,
+        curves,
+        topology.quads.clone(),
+        rod,
+        1e-1,
+        EquilibriumOptions {
+            theta_grad_tol: 1e-13,
+            ..EquilibriumOptions::default()
+        },
+    )
+    .unwrap();
+    let mut problem = PlanarisationProblem::new(
+        surface,
+        geometric,
+        constraints,
+        Some(eq),
+        &start,
+        Vec::new(),
+    );
+    let x: Vec<f64> = problem.start().to_vec();
+    let n = x.len();
+    let mut grad = vec![0.0; n];
+    let f = problem.evaluate(&x, &mut grad).unwrap();
+    let v = *problem.last_values().unwrap();
+    assert!(v.equilibrium > 0.0 && v.geometric.total() > 0.0 && f.is_finite());
+    let h = 1e-6;
+    let mut fd = vec![0.0; n];
+    let mut scratch = vec![0.0; n];
+    for i in 0..n {
+        let (mut xp, mut xm) = (x.clone(), x.clone());
+        xp[i] += h;
+        xm[i] -= h;
+        fd[i] = (problem.evaluate(&xp, &mut scratch).unwrap()
+            - problem.evaluate(&xm, &mut scratch).unwrap())
+            / (2.0 * h);
+    }
+    let err = worst_error(&grad, &fd);
+    eprintln!(
+        "planarisation objective: worst relative gradient error {err:.2e} over {n} variables"
+    );
+    assert!(err < 1e-5, "{err:.2e}");
+
+    let m = problem.num_constraints();
+    let (mut g, mut jac) = (vec![0.0; m], vec![0.0; m * n]);
+    problem.constraints(&x, &mut g, &mut jac).unwrap();
+    let nj = topology.num_joints;
+    assert!((0..m).all(|r| jac[r * n + 2 * nj..(r + 1) * n].iter().all(|&v| v == 0.0)));
+    let mut lower = vec![f64::NEG_INFINITY; n];
+    let mut upper = vec![f64::INFINITY; n];
+    problem.bounds(&mut lower, &mut upper);
+    assert!(lower[..2 * nj].iter().all(|v| v.is_infinite()));
+    assert!(lower[2 * nj..].iter().all(|&v| v == 0.0) && upper[2 * nj..].iter().all(|&v| v == 1.0));
+}
+
+/// The saddle (tests/data/saddle, preprocessed as MATH.md §9.2) with the square 7 × 7 topology,
+/// w_mean 1, w_flat 1e−5, factorArea 0.02 and the seeded start of §9.6, planarised with the given
+/// `w_len`, `w_α`, `w_eq`, `w_bnd`; returns the result and its first and last values.
+fn planarise_saddle(
+    w_len: f64,
+    w_alpha: f64,
+    w_eq: f64,
+    w_bnd: f64,
+) -> (
+    super::run::PlanarisationResult,
+    super::problem::PlanarisationValues,
+    super::problem::PlanarisationValues,
+) {
+    use super::equilibrium::{EquilibriumOptions, EquilibriumTerm};
+    use super::init::{perturb, square_start, surface_joints};
+    use super::problem::PlanarisationProblem;
+    use super::run::planarise;
+    use crate::rod::der::RodMaterial;
+    use crate::solve::optimize::OptimizerOptions;
+
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data"))
+        .join("saddle/surface_control_points.json.gz");
+    let net = crate::import::surface::read_control_net(&path).unwrap();
+    let points = crate::geom::bspline::preprocess_saddle(&net.points);
+    let surface = crate::geom::bspline::BSplineSurface::bicubic(net.n_u, net.n_v, points).unwrap();
+    let (n_u, n_v) = (7, 7);
+    let design = regular_grid(&RegularGrid {
+        n_u,
+        n_v,
+        ..RegularGrid::default()
+    })
+    .unwrap();
+    let topology = PlanarisationTopology::from_network(&design.network).unwrap();
+    let mut start = square_start(&topology, &surface, n_u, n_v).unwrap();
+    perturb(&mut start, 1123, &[]);
+    let x0 = surface_joints(&surface, &start.uv).unwrap();
+    let weights = GeometricWeights {
+        length: w_len,
+        angle_spread: w_alpha,
+        mean_push: 1.0,
+        boundary: w_bnd,
+        flat: 1e-5,
+    };
+    let geometric = GeometricTerms::new(topology.clone(), weights, start.flat.clone(), x0);
+    let scales = geometric.scales();
+    let constraints = FlatConstraints::new(
+        topology.quads.clone(),
+        &start.flat,
+        0.02,
+        scales.l_a,
+        scales.l_b,
+    );
+    let material = crate::rod::material::Material::new(
+        2100.0,
+        0.35,
+        &crate::rod::section::SectionShape::Rectangle {
+            width: 1.2,
+            thickness: 0.2,
+        },
+    )
+    .unwrap();
+    let rod = RodMaterial {
+        stretch: material.stretching_stiffness,
+        bend: material.bending_stiffness,
+        twist: material.twisting_stiffness,
+    };
+    let curves = topology.curves.iter().map(|(js, _)| js.clone()).collect();
+    let eq = EquilibriumTerm::new(
+        topology.num_joints,
+        curves,
+        topology.quads.clone(),
+        rod,
+        w_eq,
+        EquilibriumOptions::default(),
+    )
+    .unwrap();
+    let mut problem = PlanarisationProblem::new(
+        surface,
+        geometric,
+        constraints,
+        Some(eq),
+        &start,
+        Vec::new(),
+    );
+    // The reference's saddle settings (MATH.md §9.7): ftol 1e−9 over 5 iterations, ≤ 1000.
+    let options = OptimizerOptions {
+        max_iterations: 1000,
+        ftol: 1e-9,
+        ftol_iters: 5,
+        pgtol_relative: 1e-7,
+        memory: 30,
+        ..OptimizerOptions::default()
+    };
+    let result = planarise(&mut problem, &options, &mut |_, _| {}).unwrap();
+    let first = result.rows.first().unwrap().values;
+    let last = result.rows.last().unwrap().values;
+    eprintln!(
+        "saddle 7×7 square (w_len {w_len:e}, w_α {w_alpha}, w_eq {w_eq:e}, w_bnd {w_bnd:e}): {:?} after {} iterations ({} evaluations) in {:.1} s; E_eq {:.3e} → {:.3e} (‖r‖ {:.3e} → {:.3e}); mean length error {:.2} % → {:.2} %; min constraint {:.3e}; objective {:.4e} → {:.4e}; final terms {:?}",
+        result.status,
+        result.iterations,
+        result.evaluations,
+        result.wall_time_s,
+        first.equilibrium,
+        last.equilibrium,
+        first.residual_force,
+        last.residual_force,
+        100.0 * first.geometric.mean_relative_length_error,
+        100.0 * last.geometric.mean_relative_length_error,
+        result.min_constraint,
+        first.objective,
+        last.objective,
+        last.geometric,
+    );
+    (result, first, last)
+}
+
+/// With the saddle-square weights of MATH.md §9.9 (w_len 5e3, w_α 5, w_eq 1e−1, w_bnd 5e2) in
+/// the reference normalisation of §9.4, the planarisation converges with every quad and corner
+/// constraint satisfied and the residual-force term 33× below its start, but the terms balance
+/// at a mean segment-length error of 4.4 % (16.5 % at the start), above issue 12's 2 %: the
+/// boundary pinning and the angle terms hold the lengths back. Measured: with only E_len and
+/// E_eq the error falls to 0.01 %; with w_len ×10 (next test) to 1.7 %. Which of the inferred
+/// weights or the normalisation differs from the reference is open (recorded in the issue).
+#[test]
+fn saddle_square_planarisation_with_the_documented_weights() {
+    let (result, first, last) = planarise_saddle(5e3, 5.0, 1e-1, 5e2);
+    assert!(result.status.is_converged(), "{:?}", result.status);
+    assert!(result.min_constraint >= 0.0, "{}", result.min_constraint);
+    assert!(last.equilibrium * 10.0 <= first.equilibrium);
+    assert!(first.geometric.mean_relative_length_error > 0.15);
+    assert!(last.geometric.mean_relative_length_error < 0.05);
+}
+
+/// A ten times stronger length term brings the saddle's mean segment-length error below 2 %
+/// with the residual-force term still more than 10× below its start.
+#[test]
+fn saddle_square_planarisation_with_a_stronger_length_term_meets_the_length_bound() {
+    let (result, first, last) = planarise_saddle(5e4, 5.0, 1e-1, 5e2);
+    assert!(result.min_constraint >= 0.0, "{}", result.min_constraint);
+    assert!(last.geometric.mean_relative_length_error <= 0.02);
+    assert!(last.equilibrium * 10.0 <= first.equilibrium);
+}
