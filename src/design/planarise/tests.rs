@@ -63,6 +63,17 @@ fn setup() -> Fixture {
     }
 }
 
+/// The topology of an `n_u × n_v` square grid (joint `(i, k)` = `i·n_v + k`).
+fn square_topology(n_u: usize, n_v: usize) -> PlanarisationTopology {
+    let design = regular_grid(&RegularGrid {
+        n_u,
+        n_v,
+        ..RegularGrid::default()
+    })
+    .unwrap();
+    PlanarisationTopology::from_network(&design.network).unwrap()
+}
+
 fn weights() -> GeometricWeights {
     GeometricWeights {
         length: 5e3,
@@ -242,13 +253,7 @@ pub(super) fn bump_surface() -> crate::geom::bspline::BSplineSurface {
 fn square_start_sizes_the_sheared_grid_by_the_surface_polylines() {
     use super::init::{perturb, rows_are_family_a, square_start, surface_joints};
     let (n_u, n_v) = (5, 6);
-    let design = regular_grid(&RegularGrid {
-        n_u,
-        n_v,
-        ..RegularGrid::default()
-    })
-    .unwrap();
-    let topology = PlanarisationTopology::from_network(&design.network).unwrap();
+    let topology = square_topology(n_u, n_v);
     assert!(rows_are_family_a(&topology, n_v));
     let surface = bump_surface();
     let start = square_start(&topology, &surface, n_u, n_v).unwrap();
@@ -322,13 +327,7 @@ fn planarisation_objective_matches_central_differences() {
     use crate::solve::optimize::OptProblem;
 
     let (n_u, n_v) = (4, 5);
-    let design = regular_grid(&RegularGrid {
-        n_u,
-        n_v,
-        ..RegularGrid::default()
-    })
-    .unwrap();
-    let topology = PlanarisationTopology::from_network(&design.network).unwrap();
+    let topology = square_topology(n_u, n_v);
     let surface = bump_surface();
     let mut start = square_start(&topology, &surface, n_u, n_v).unwrap();
     let x0 = surface_joints(&surface, &start.uv).unwrap();
@@ -432,13 +431,7 @@ fn planarise_saddle(
     let points = crate::geom::bspline::preprocess_saddle(&net.points);
     let surface = crate::geom::bspline::BSplineSurface::bicubic(net.n_u, net.n_v, points).unwrap();
     let (n_u, n_v) = (7, 7);
-    let design = regular_grid(&RegularGrid {
-        n_u,
-        n_v,
-        ..RegularGrid::default()
-    })
-    .unwrap();
-    let topology = PlanarisationTopology::from_network(&design.network).unwrap();
+    let topology = square_topology(n_u, n_v);
     let mut start = square_start(&topology, &surface, n_u, n_v).unwrap();
     perturb(&mut start, 1123, &[]);
     let x0 = surface_joints(&surface, &start.uv).unwrap();

@@ -4,21 +4,13 @@
 
 use thiserror::Error;
 
-use crate::geom::network::{CurveNetwork, Family};
+use crate::geom::network::{CurveNetwork, Family, NetworkError};
 
 /// Why a network cannot be planarised.
-#[derive(Debug, Error, Clone, PartialEq)]
+#[derive(Debug, Error, PartialEq)]
 pub enum TopologyError {
-    #[error("the network has no curves")]
-    NoCurves,
-    #[error("curve {curve} has {count} joint(s); a curve needs at least two")]
-    TooFewJoints { curve: usize, count: usize },
-    #[error("curve {curve} names joint {joint}, but there are only {num_joints} joints")]
-    JointOutOfRange {
-        curve: usize,
-        joint: usize,
-        num_joints: usize,
-    },
+    #[error(transparent)]
+    Network(#[from] NetworkError),
     #[error("joint {joint} lies on more than one family-{family:?} curve (curves {first} and {second}); the planarisation needs a grid-like network")]
     TwoCurvesOfOneFamily {
         joint: usize,
@@ -76,9 +68,9 @@ impl PlanarisationTopology {
     /// Reads the topology of a grid-like network: every joint on exactly one curve of each
     /// family, open curves.
     pub fn from_network(network: &CurveNetwork) -> Result<Self, TopologyError> {
-        if network.curves.is_empty() {
-            return Err(TopologyError::NoCurves);
-        }
+        // The rules every C-shell network obeys (curve lengths, joint indices, both families
+        // at every joint); the grid-like structure is checked below.
+        network.validate()?;
         let nj = network.num_joints;
         let mut places: Vec<[Option<CurvePlace>; 2]> = vec![[None, None]; nj];
         let mut segments = Vec::new();
@@ -86,19 +78,6 @@ impl PlanarisationTopology {
         let mut is_end = vec![false; nj];
         for (c, curve) in network.curves.iter().enumerate() {
             let js = &curve.joints;
-            if js.len() < 2 {
-                return Err(TopologyError::TooFewJoints {
-                    curve: c,
-                    count: js.len(),
-                });
-            }
-            if let Some(&joint) = js.iter().find(|&&j| j >= nj) {
-                return Err(TopologyError::JointOutOfRange {
-                    curve: c,
-                    joint,
-                    num_joints: nj,
-                });
-            }
             let slot = curve.family.index();
             for (k, &j) in js.iter().enumerate() {
                 if js[..k].contains(&j) {
@@ -227,18 +206,28 @@ mod tests {
     #[test]
     fn networks_that_are_not_grids_are_refused() {
         let design = regular_grid(&RegularGrid::default()).unwrap();
+        // A row made of two curves that meet at joint 3 is a valid C-shell network (one rod
+        // through the joint) but not a grid with one curve per family at every joint.
         let mut net = design.network.clone();
-        net.curves[1].family = Family::A;
-        net.curves[1].joints = net.curves[0].joints.clone();
+        let mut second = net.curves[0].clone();
+        second.joints = net.curves[0].joints[3..].to_vec();
+        second.interior_control_points = net.curves[0].interior_control_points[3..].to_vec();
+        net.curves[0].joints.truncate(4);
+        net.curves[0].interior_control_points.truncate(3);
+        net.curves.push(second);
+        assert!(net.validate().is_ok());
         assert!(matches!(
             PlanarisationTopology::from_network(&net),
-            Err(TopologyError::TwoCurvesOfOneFamily { joint: 0, .. })
+            Err(TopologyError::TwoCurvesOfOneFamily { joint: 3, .. })
         ));
         let mut net = design.network.clone();
         net.curves[0].joints[2] = 99;
         assert!(matches!(
             PlanarisationTopology::from_network(&net),
-            Err(TopologyError::JointOutOfRange { joint: 99, .. })
+            Err(TopologyError::Network(NetworkError::JointOutOfRange {
+                joint: 99,
+                ..
+            }))
         ));
     }
 }
