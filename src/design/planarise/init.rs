@@ -89,6 +89,11 @@ pub fn square_start(
             topology.num_joints
         )));
     }
+    if !rows_are_family_a(topology, n_v) {
+        return Err(InitError::Invalid(format!(
+            "the square start needs the rows i·{n_v} + k (k = 0..{n_v}) as the A curves and the columns as the B curves"
+        )));
+    }
     let uv: Vec<[f64; 2]> = (0..n_u * n_v)
         .map(|j| {
             let (i, k) = (j / n_v, j % n_v);

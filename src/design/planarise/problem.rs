@@ -9,7 +9,7 @@ use nalgebra::Vector3;
 
 use super::constraints::FlatConstraints;
 use super::equilibrium::EquilibriumTerm;
-use super::init::PlanarStart;
+use super::init::{InitError, PlanarStart};
 use super::terms::{GeometricTerms, GeometricValues};
 use crate::geom::bspline::BSplineSurface;
 use crate::solve::optimize::{EvalFailure, OptProblem};
@@ -72,10 +72,22 @@ impl PlanarisationProblem {
         equilibrium: Option<EquilibriumTerm>,
         start: &PlanarStart,
         pinned: Vec<usize>,
-    ) -> Self {
+    ) -> Result<Self, InitError> {
+        let nj = start.flat.len();
+        if start.uv.len() != nj {
+            return Err(InitError::Invalid(format!(
+                "{nj} flat joints but {} surface parameters",
+                start.uv.len()
+            )));
+        }
+        if let Some(&j) = pinned.iter().find(|&&j| j >= nj) {
+            return Err(InitError::Invalid(format!(
+                "pinned joint {j} does not exist (there are {nj} joints)"
+            )));
+        }
         let mut x: Vec<f64> = start.flat.iter().flatten().copied().collect();
         x.extend(start.uv.iter().flatten());
-        PlanarisationProblem {
+        Ok(PlanarisationProblem {
             surface,
             geometric,
             constraints,
@@ -84,12 +96,18 @@ impl PlanarisationProblem {
             start: x,
             last: None,
             accepted: Vec::new(),
-        }
+        })
     }
 
     /// The starting variables `[c ; uv]`.
     pub fn start(&self) -> &[f64] {
         &self.start
+    }
+
+    /// Forgets the accepted values and the last evaluation (a new run starts from the start).
+    pub fn clear_history(&mut self) {
+        self.accepted.clear();
+        self.last = None;
     }
 
     /// Values at the start and at every accepted iterate so far.

@@ -17,7 +17,8 @@ pub struct PlanarisationRow {
     pub values: PlanarisationValues,
     /// Largest constraint violation `max(0, −g_i)`.
     pub max_violation: f64,
-    pub projected_gradient_norm: f64,
+    /// `None` at the start (the optimiser reports it from the first iteration on).
+    pub projected_gradient_norm: Option<f64>,
     pub evaluations: usize,
     pub wall_time_s: f64,
 }
@@ -60,6 +61,7 @@ pub fn planarise(
     let clock = Instant::now();
     let optimizer = Optimizer::new(options.clone())?;
     let start = problem.start().to_vec();
+    problem.clear_history();
     let mut records = Vec::new();
     let report = optimizer.run(problem, Start::Point(&start), &mut |record, _| {
         if record.accepted {
@@ -84,7 +86,7 @@ pub fn planarise(
             iteration: 0,
             values: *first,
             max_violation: g.iter().fold(0.0_f64, |v, &c| v.max(-c)),
-            projected_gradient_norm: f64::NAN,
+            projected_gradient_norm: None,
             evaluations: 1,
             wall_time_s: 0.0,
         });
@@ -94,7 +96,7 @@ pub fn planarise(
             iteration: record.iteration,
             values: *v,
             max_violation: record.max_violation,
-            projected_gradient_norm: record.projected_gradient_norm,
+            projected_gradient_norm: Some(record.projected_gradient_norm),
             evaluations: record.evaluations,
             wall_time_s: *time,
         });

@@ -313,6 +313,16 @@ fn square_start_sizes_the_sheared_grid_by_the_surface_polylines() {
         moved > 1e-3 * mean && moved < 6e-2 * mean,
         "{moved} vs {mean}"
     );
+
+    // The square start needs the rows as A curves: a grid with swapped families is refused.
+    let mut swapped = topology.clone();
+    for (_, family) in &mut swapped.curves {
+        *family = match family {
+            crate::geom::network::Family::A => crate::geom::network::Family::B,
+            crate::geom::network::Family::B => crate::geom::network::Family::A,
+        };
+    }
+    assert!(square_start(&swapped, &surface, n_u, n_v).is_err());
 }
 
 /// The whole planarisation objective, E_eq included, against central differences in every flat
@@ -369,7 +379,8 @@ fn planarisation_objective_matches_central_differences() {
         Some(eq),
         &start,
         Vec::new(),
-    );
+    )
+    .unwrap();
     let x: Vec<f64> = problem.start().to_vec();
     let n = x.len();
     let mut grad = vec![0.0; n];
@@ -482,7 +493,8 @@ fn planarise_saddle(
         Some(eq),
         &start,
         Vec::new(),
-    );
+    )
+    .unwrap();
     // The reference's saddle settings (MATH.md §9.7): ftol 1e−9 over 5 iterations, ≤ 1000.
     let options = OptimizerOptions {
         max_iterations: 1000,

@@ -73,16 +73,24 @@ impl SplineMap {
         {
             return None;
         }
-        // Joints in curve order (a closed curve's first joint once).
+        // Joints in curve order (a closed curve's first joint once). The correspondence must be
+        // one to one: a joint the source revisits must be revisited by the copy at the same
+        // place, or some copy slot would go unchecked.
         let mut joint_slots: Vec<([usize; 2], [usize; 2])> = Vec::new();
-        let mut push = |pair: ([usize; 2], [usize; 2])| {
-            if !joint_slots.iter().any(|p| p.0 == pair.0) {
-                joint_slots.push(pair);
-            }
+        let mut one_to_one = true;
+        let mut push = |pair: ([usize; 2], [usize; 2])| match joint_slots
+            .iter()
+            .find(|p| p.0 == pair.0 || p.1 == pair.1)
+        {
+            Some(p) => one_to_one &= *p == pair,
+            None => joint_slots.push(pair),
         };
         for (x, y) in a.segments.iter().zip(&b.segments) {
             push((x.start, y.start));
             push((x.end, y.end));
+        }
+        if !one_to_one {
+            return None;
         }
         let offset_slots: Vec<(usize, usize)> = a
             .segments

@@ -100,7 +100,7 @@ impl OptimiseSpec {
     /// 1e−3 of the initial projected gradient (MATH.md §8.9 suggests 1e−2). Measured: with 1e−2
     /// the torus stops after 141 iterations at Tgt. Fit. 21.6 % and dome02 at J = 57.7 %, both
     /// while J still falls; 1e−3 gives 12.7 % (559 iterations) and 48.5 % (with an L-BFGS
-    /// memory of 10; with the default 60 the torus converges by 1e−3 after 283 iterations).
+    /// memory of 10; with the default 60 the torus converges by 1e−3 after 283–287 iterations).
     pub const DEFAULT_PGTOL: f64 = 1e-3;
     pub const DEFAULT_CHECKPOINT_EVERY: i64 = 10;
     /// Measured (docs/validation.md): 10 → 30 → 60 pairs take the torus from 559 to 396 to 283
