@@ -103,7 +103,7 @@ impl OptimiseSpec {
     /// memory of 10; with the default 60 the torus converges by 1e−3 after 283–287 iterations).
     pub const DEFAULT_PGTOL: f64 = 1e-3;
     pub const DEFAULT_CHECKPOINT_EVERY: i64 = 10;
-    /// Measured (docs/validation.md): 10 → 30 → 60 pairs take the torus from 559 to 396 to 283
+    /// Measured (docs/validation.md): 10 → 30 → 60 pairs take the torus from 559 to 396 to 287
     /// iterations and dome02 from 157 to 84 to 62, to the same optimum; the memory's O(m·n) cost
     /// per iteration is nothing beside one equilibrium re-solve.
     pub const DEFAULT_LBFGS_MEMORY: i64 = 60;
