@@ -325,14 +325,55 @@ fn square_start_sizes_the_sheared_grid_by_the_surface_polylines() {
     assert!(square_start(&swapped, &surface, n_u, n_v).is_err());
 }
 
+/// The planarisation problem of `topology` on `surface`: the flat constraints fixed at
+/// `constraint_start` (factorArea 0.02), E_eq with `rod` and `w_eq`, no pinned parameters.
+#[allow(clippy::too_many_arguments)]
+fn assemble_problem(
+    topology: &PlanarisationTopology,
+    surface: crate::geom::bspline::BSplineSurface,
+    geometric: GeometricTerms,
+    constraint_start: &[[f64; 2]],
+    rod: crate::rod::der::RodMaterial,
+    w_eq: f64,
+    options: super::equilibrium::EquilibriumOptions,
+    start: &super::init::PlanarStart,
+) -> super::problem::PlanarisationProblem {
+    let scales = geometric.scales();
+    let constraints = FlatConstraints::new(
+        topology.quads.clone(),
+        constraint_start,
+        0.02,
+        scales.l_a,
+        scales.l_b,
+    );
+    let curves = topology.curves.iter().map(|(js, _)| js.clone()).collect();
+    let eq = super::equilibrium::EquilibriumTerm::new(
+        topology.num_joints,
+        curves,
+        topology.quads.clone(),
+        rod,
+        w_eq,
+        options,
+    )
+    .unwrap();
+    super::problem::PlanarisationProblem::new(
+        surface,
+        geometric,
+        constraints,
+        Some(eq),
+        start,
+        Vec::new(),
+    )
+    .unwrap()
+}
+
 /// The whole planarisation objective, E_eq included, against central differences in every flat
 /// coordinate and every surface parameter (the chain through S_u, S_v), and the constraint
 /// Jacobian's columns: flat entries as the constraints', zero in uv.
 #[test]
 fn planarisation_objective_matches_central_differences() {
-    use super::equilibrium::{EquilibriumOptions, EquilibriumTerm};
+    use super::equilibrium::EquilibriumOptions;
     use super::init::{perturb, square_start, surface_joints};
-    use super::problem::PlanarisationProblem;
     use crate::rod::der::RodMaterial;
     use crate::solve::optimize::OptProblem;
 
@@ -351,36 +392,18 @@ fn planarisation_objective_matches_central_differences() {
         }
     }
     let geometric = GeometricTerms::new(topology.clone(), weights(), flat0.clone(), x0);
-    let scales = geometric.scales();
-    let constraints =
-        FlatConstraints::new(topology.quads.clone(), &flat0, 0.02, scales.l_a, scales.l_b);
     let rod = RodMaterial {
         stretch: 504.0,
         bend: [1.68, 60.48],
         twist: 2.0,
     };
-    let curves = topology.curves.iter().map(|(js, _)| js.clone()).collect();
-    let eq = EquilibriumTerm::new(
-        topology.num_joints,
-        curves,
-        topology.quads.clone(),
-        rod,
-        1e-1,
-        EquilibriumOptions {
-            theta_grad_tol: 1e-13,
-            ..EquilibriumOptions::default()
-        },
-    )
-    .unwrap();
-    let mut problem = PlanarisationProblem::new(
-        surface,
-        geometric,
-        constraints,
-        Some(eq),
-        &start,
-        Vec::new(),
-    )
-    .unwrap();
+    let options = EquilibriumOptions {
+        theta_grad_tol: 1e-13,
+        ..EquilibriumOptions::default()
+    };
+    let mut problem = assemble_problem(
+        &topology, surface, geometric, &flat0, rod, 1e-1, options, &start,
+    );
     let x: Vec<f64> = problem.start().to_vec();
     let n = x.len();
     let mut grad = vec![0.0; n];
@@ -429,9 +452,8 @@ fn planarise_saddle(
     super::problem::PlanarisationValues,
     super::problem::PlanarisationValues,
 ) {
-    use super::equilibrium::{EquilibriumOptions, EquilibriumTerm};
+    use super::equilibrium::EquilibriumOptions;
     use super::init::{perturb, square_start, surface_joints};
-    use super::problem::PlanarisationProblem;
     use super::run::planarise;
     use crate::rod::der::RodMaterial;
     use crate::solve::optimize::OptimizerOptions;
@@ -454,14 +476,6 @@ fn planarise_saddle(
         flat: 1e-5,
     };
     let geometric = GeometricTerms::new(topology.clone(), weights, start.flat.clone(), x0);
-    let scales = geometric.scales();
-    let constraints = FlatConstraints::new(
-        topology.quads.clone(),
-        &start.flat,
-        0.02,
-        scales.l_a,
-        scales.l_b,
-    );
     let material = crate::rod::material::Material::new(
         2100.0,
         0.35,
@@ -476,25 +490,16 @@ fn planarise_saddle(
         bend: material.bending_stiffness,
         twist: material.twisting_stiffness,
     };
-    let curves = topology.curves.iter().map(|(js, _)| js.clone()).collect();
-    let eq = EquilibriumTerm::new(
-        topology.num_joints,
-        curves,
-        topology.quads.clone(),
+    let mut problem = assemble_problem(
+        &topology,
+        surface,
+        geometric,
+        &start.flat,
         rod,
         w_eq,
         EquilibriumOptions::default(),
-    )
-    .unwrap();
-    let mut problem = PlanarisationProblem::new(
-        surface,
-        geometric,
-        constraints,
-        Some(eq),
         &start,
-        Vec::new(),
-    )
-    .unwrap();
+    );
     // The reference's saddle settings (MATH.md §9.7): ftol 1e−9 over 5 iterations, ≤ 1000.
     let options = OptimizerOptions {
         max_iterations: 1000,
