@@ -53,7 +53,7 @@ use thiserror::Error;
 use crate::rod::der::frame::rest_directors;
 use crate::rod::der::{DenseSink, DerError, ElasticRod, RodMaterial, Stiffness};
 
-mod angles;
+pub(super) mod angles;
 #[cfg(test)]
 use angles::CornerAngle;
 use angles::MeanAngle;

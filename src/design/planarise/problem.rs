@@ -9,7 +9,7 @@ use nalgebra::Vector3;
 
 use super::constraints::FlatConstraints;
 use super::equilibrium::EquilibriumTerm;
-use super::init::{InitError, PlanarStart};
+use super::init::{surface_joints, InitError, PlanarStart};
 use super::terms::{GeometricTerms, GeometricValues};
 use crate::geom::bspline::BSplineSurface;
 use crate::solve::optimize::{EvalFailure, OptProblem};
@@ -134,17 +134,7 @@ impl PlanarisationProblem {
     /// The surface joints of the variables `x`.
     pub fn surface_joints(&self, x: &[f64]) -> Option<Vec<[f64; 3]>> {
         let (_, uv) = self.split(x);
-        surface_with_derivatives(&self.surface, &uv).map(|v| v.into_iter().map(|p| p.0).collect())
-    }
-
-    /// All term values at `x` (without gradients).
-    pub fn values(&mut self, x: &[f64]) -> Result<PlanarisationValues, EvalFailure> {
-        let mut g = vec![0.0; x.len()];
-        self.evaluate(x, &mut g)?;
-        self.last
-            .as_ref()
-            .map(|(_, v)| *v)
-            .ok_or(EvalFailure::OutOfDomain)
+        surface_joints(&self.surface, &uv).ok()
     }
 }
 

@@ -8,6 +8,7 @@
 
 use nalgebra::Vector3;
 
+use super::equilibrium::angles::CornerAngle;
 use super::topology::PlanarisationTopology;
 use crate::geom::network::Family;
 
@@ -94,19 +95,16 @@ fn lift(p: [f64; 2]) -> V3 {
 }
 
 /// The unsigned angle `atan2(|a×b|, a·b)` between two vectors and its gradients in `a` and `b`
-/// (zero where the vectors are parallel: the angle is not differentiable there).
+/// (the equilibrium term's corner angle; zero gradients where the vectors are parallel: the
+/// angle is not differentiable there).
 pub fn angle_and_gradient(a: &V3, b: &V3) -> (f64, V3, V3) {
-    let u = a.cross(b);
-    let (s, c) = (u.norm(), a.dot(b));
-    let angle = s.atan2(c);
-    let denom = s * s + c * c;
-    if s <= f64::EPSILON * denom.sqrt() || denom == 0.0 {
-        return (angle, V3::zeros(), V3::zeros());
+    match CornerAngle::new(*a, *b) {
+        Some(angle) => {
+            let (ga, gb) = angle.gradient();
+            (angle.value, ga, gb)
+        }
+        None => (a.cross(b).norm().atan2(a.dot(b)), V3::zeros(), V3::zeros()),
     }
-    // ds/da = (b × u)/s, ds/db = (u × a)/s, dc/da = b, dc/db = a.
-    let ga = (b.cross(&u) * (c / s) - b * s) / denom;
-    let gb = (u.cross(a) * (c / s) - a * s) / denom;
-    (angle, ga, gb)
 }
 
 impl GeometricTerms {

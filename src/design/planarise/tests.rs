@@ -534,8 +534,8 @@ fn planarise_saddle(
 
 /// With the saddle-square weights of MATH.md §9.9 (w_len 5e3, w_α 5, w_eq 1e−1, w_bnd 5e2) in
 /// the reference normalisation of §9.4, the planarisation converges with every quad and corner
-/// constraint satisfied and the residual-force term 33× below its start, but the terms balance
-/// at a mean segment-length error of 4.4 % (16.5 % at the start), above issue 12's 2 %: the
+/// constraint satisfied and the residual-force term 34× below its start, but the terms balance
+/// at a mean segment-length error of 4.5 % (16.5 % at the start), above issue 12's 2 %: the
 /// boundary pinning and the angle terms hold the lengths back. Measured: with only E_len and
 /// E_eq the error falls to 0.01 %; with w_len ×10 (next test) to 1.7 %. Which of the inferred
 /// weights or the normalisation differs from the reference is open (recorded in the issue).

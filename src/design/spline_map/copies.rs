@@ -51,11 +51,6 @@ impl SplineMap {
         self.copies.iter().filter(|c| c.is_some()).count()
     }
 
-    /// Number of curves currently recorded as rigid copies.
-    pub fn num_rigid_copies(&self) -> usize {
-        self.copies.iter().filter(|c| c.is_some()).count()
-    }
-
     /// Whether curve `c` is, at `q`, the copy recorded for it (and which).
     pub(super) fn copy_at(&self, c: usize, q: &[f64]) -> Option<&RigidCopy> {
         let copy = self.copies.get(c)?.as_ref()?;

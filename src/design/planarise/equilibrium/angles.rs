@@ -13,8 +13,8 @@ use super::{surface_point, EquilibriumError, CORNER_EPS, V3};
 /// `∇c = (b, a)` and `∇²A = diag(2I, 0)`, `∇²B = diag(0, 2I)`, `∇²c = [[0, I], [I, 0]]` the chain
 /// rule gives the gradient and Hessian in `(a, b)` exactly; they are smooth while `0 < α < π`.
 #[derive(Debug, Clone, Copy)]
-pub(super) struct CornerAngle {
-    pub(super) value: f64,
+pub(in crate::design::planarise) struct CornerAngle {
+    pub(in crate::design::planarise) value: f64,
     pub(super) a: V3,
     pub(super) b: V3,
     /// `(α_A, α_B, α_c)`.
@@ -25,7 +25,7 @@ pub(super) struct CornerAngle {
 
 impl CornerAngle {
     /// `None` if an edge is zero or the angle is (numerically) 0 or π.
-    pub(super) fn new(a: V3, b: V3) -> Option<Self> {
+    pub(in crate::design::planarise) fn new(a: V3, b: V3) -> Option<Self> {
         let (big_a, big_b) = (a.norm_squared(), b.norm_squared());
         let s = a.cross(&b).norm();
         let c = a.dot(&b);
@@ -50,7 +50,7 @@ impl CornerAngle {
     }
 
     /// `(∂α/∂a, ∂α/∂b)`.
-    pub(super) fn gradient(&self) -> (V3, V3) {
+    pub(in crate::design::planarise) fn gradient(&self) -> (V3, V3) {
         let [fa, fb, fc] = self.d1;
         (
             self.a * (2.0 * fa) + self.b * fc,
