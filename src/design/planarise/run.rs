@@ -105,12 +105,8 @@ pub fn planarise(
     let surface_joints = problem
         .surface_joints(&state.x)
         .ok_or_else(|| PlanariseError::Start("the final parameters leave the surface".into()))?;
-    let m = problem.num_constraints();
-    let mut g = vec![0.0; m];
-    let mut jac = vec![0.0; m * state.x.len()];
-    problem
-        .constraints(&state.x, &mut g, &mut jac)
-        .map_err(|e| PlanariseError::Start(e.to_string()))?;
+    // The optimiser's state holds the constraint values at its final point.
+    let g = &state.constraints;
     Ok(PlanarisationResult {
         status: report.status,
         rows,
