@@ -72,6 +72,55 @@ poisson_ratio = 0.35
 cross_section = { shape = "rectangle", width = 1.0, thickness = 0.2 }
 "#;
 
+/// A flatten layout of a 4 × 4 square grid (the `[surface]` is added per case).
+const FLATTEN_LAYOUT: &str = r#"
+[layout]
+source = "flatten"
+[flatten]
+topology = "square"
+grid = [4, 4]
+"#;
+
+/// A 4 × 4 bicubic patch: a gentle dome over [0, 30]² (one Bézier patch).
+const SMALL_SURFACE: &str = r#"
+[surface]
+size_u = 4
+size_v = 4
+control_points = [
+  [0.0, 0.0, 0.0], [0.0, 10.0, 1.0], [0.0, 20.0, 1.0], [0.0, 30.0, 0.0],
+  [10.0, 0.0, 1.0], [10.0, 10.0, 4.0], [10.0, 20.0, 4.0], [10.0, 30.0, 1.0],
+  [20.0, 0.0, 1.0], [20.0, 10.0, 4.0], [20.0, 20.0, 4.0], [20.0, 30.0, 1.0],
+  [30.0, 0.0, 0.0], [30.0, 10.0, 1.0], [30.0, 20.0, 1.0], [30.0, 30.0, 0.0],
+]
+"#;
+
+/// A degenerate net: every control point on the x axis (the "surface" is a segment).
+const LINE_SURFACE: &str = r#"
+[surface]
+size_u = 4
+size_v = 4
+control_points = [
+  [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0],
+  [10.0, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 0.0, 0.0],
+  [20.0, 0.0, 0.0], [20.0, 0.0, 0.0], [20.0, 0.0, 0.0], [20.0, 0.0, 0.0],
+  [30.0, 0.0, 0.0], [30.0, 0.0, 0.0], [30.0, 0.0, 0.0], [30.0, 0.0, 0.0],
+]
+"#;
+
+/// A patch whose whole u = 0 edge collapses into one point: the grid's first row of joints
+/// lands on one surface point.
+const COLLAPSED_EDGE_SURFACE: &str = r#"
+[surface]
+size_u = 4
+size_v = 4
+control_points = [
+  [0.0, 15.0, 0.0], [0.0, 15.0, 0.0], [0.0, 15.0, 0.0], [0.0, 15.0, 0.0],
+  [10.0, 0.0, 1.0], [10.0, 10.0, 4.0], [10.0, 20.0, 4.0], [10.0, 30.0, 1.0],
+  [20.0, 0.0, 1.0], [20.0, 10.0, 4.0], [20.0, 20.0, 4.0], [20.0, 30.0, 1.0],
+  [30.0, 0.0, 0.0], [30.0, 10.0, 1.0], [30.0, 20.0, 1.0], [30.0, 30.0, 0.0],
+]
+"#;
+
 /// A small valid inline layout: two A curves and two B curves crossing at 4 joints.
 const INLINE_LAYOUT: &str = r#"
 [layout]
@@ -649,6 +698,107 @@ fn inline_bilinear_surface_is_a_plane() {
     }
 }
 
+/// A surface job: the 4 × 4 dome flattened with a 4 × 4 square grid (the target angle left to
+/// the planarisation), deployed with the pop and the weak attraction; its flatten outputs.
+#[test]
+fn flatten_job_planarises_deploys_and_records_the_figures() {
+    let ran = RanJob::run(
+        "fl",
+        &format!(
+            "name = \"fl\"\n{MATERIAL}{FLATTEN_LAYOUT}max_iterations = 300\n{SMALL_SURFACE}\n[deploy]\nsteps = 10\nrigid = \"attract\"\n"
+        ),
+    );
+    let m = ran.json("metrics.json");
+    let f = &m["flatten"];
+    assert_eq!(f["topology"], "square");
+    assert_eq!(f["grid"], serde_json::json!([4, 4]));
+    assert_eq!(f["constraints_satisfied"], true);
+    assert!(
+        f["final_length_error_percent"].as_f64().unwrap()
+            < f["initial_length_error_percent"].as_f64().unwrap()
+    );
+    assert!(f["final_equilibrium"].as_f64().unwrap() < f["initial_equilibrium"].as_f64().unwrap());
+    assert!(m["stages"]["flatten"]["wall_time_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(m["num_joints"], 16);
+    // One interior control point per segment: 2·16 joint coordinates + 24 offsets.
+    assert_eq!(m["n_q"], 56);
+    let planarised = ran.json("planarised.json");
+    assert_eq!(planarised["format"], "cshell-batch-planarised-json/1");
+    assert_eq!(planarised["flat_joints"].as_array().unwrap().len(), 16);
+    assert_eq!(planarised["curves"].as_array().unwrap().len(), 8);
+    // The deployment reached ᾱ_t of the planarisation.
+    let deployed = ran.json("deployed.json");
+    let angle = deployed["average_angle"].as_f64().unwrap();
+    let target = f["target_angle"].as_f64().unwrap();
+    assert!((angle - target).abs() < 1e-9, "{angle} vs {target}");
+    let dir = ran.tmp.path().join("r").join("fl");
+    let csv = std::fs::read_to_string(dir.join("flatten.csv")).unwrap();
+    assert!(csv.starts_with("iteration,objective,length_term"));
+    assert_eq!(
+        csv.lines().count(),
+        f["iterations"].as_u64().unwrap() as usize + 2
+    );
+    let svg = std::fs::read_to_string(dir.join("planarised_flat.svg")).unwrap();
+    assert_eq!(svg.matches("<line").count(), 24);
+    assert!(dir.join("plot_flatten.svg").is_file());
+    let report = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert!(report.contains("Flatten (planarisation)"));
+    assert!(report.contains("plot_flatten.svg"));
+}
+
+/// The flatten job exactly as issue 12 writes it (checks outside the suite write such jobs),
+/// from a `jobs/` folder beside `tests/data`: `check` parses it and builds its planarised layout.
+#[test]
+fn flatten_job_with_the_documented_keys() {
+    let tmp = tempfile::tempdir().unwrap();
+    let saddle = tmp.path().join("tests/data/saddle");
+    std::fs::create_dir_all(&saddle).unwrap();
+    std::fs::copy(
+        data("saddle/surface_control_points.json.gz"),
+        saddle.join("surface_control_points.json.gz"),
+    )
+    .unwrap();
+    std::fs::create_dir_all(tmp.path().join("jobs")).unwrap();
+    let job = tmp.path().join("jobs/saddle-square.toml");
+    std::fs::write(
+        &job,
+        r#"name = "saddle-square"
+[material]
+young_modulus = 2100.0
+poisson_ratio = 0.35
+cross_section = { shape = "rectangle", width = 1.2, thickness = 0.2 }
+[surface]
+path = "../tests/data/saddle/surface_control_points.json.gz"   # or inline control_points
+preprocess = "saddle"
+[layout]
+source = "flatten"                # the layout is the planarised one
+[flatten]
+topology = "square"               # or "rhombus"
+grid = [7, 7]                     # joints along u and v
+[deploy]
+# target_angle may be omitted after flattening: MATH.md §9.8 gives it
+steps = 30
+rigid = "attract"
+[optimise]
+w_T = 6e4
+w_kappa = 1.6e-3
+w_ip = 3e2
+epsilon = 0.0245                  # π/128
+feature_joints = "boundary"
+feature_multiplier = 200
+max_iterations = 400
+"#,
+    )
+    .unwrap();
+    let o = run(&["check", job.to_str().unwrap()], tmp.path());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("49 joints, 14 rods, 84 segments"),
+        "{}",
+        stdout(&o)
+    );
+}
+
 #[test]
 fn reference_linkage_job_runs() {
     let ran = RanJob::run(
@@ -861,9 +1011,59 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "layout.subdivision",
         ),
         (
-            "stage_not_available",
-            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[flatten]\nrows = 7\n"),
+            "flatten_without_flatten_layout",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[flatten]\ntopology = \"square\"\ngrid = [7, 7]\n"),
             "flatten",
+        ),
+        (
+            "flatten_without_surface",
+            format!("name = \"x\"\n{MATERIAL}{FLATTEN_LAYOUT}"),
+            "surface",
+        ),
+        (
+            "flatten_unknown_topology",
+            format!("name = \"x\"\n{MATERIAL}{}{SMALL_SURFACE}", FLATTEN_LAYOUT.replace("\"square\"", "\"hexagon\"")),
+            "flatten.topology",
+        ),
+        (
+            "flatten_grid_of_three",
+            format!("name = \"x\"\n{MATERIAL}{}{SMALL_SURFACE}", FLATTEN_LAYOUT.replace("[4, 4]", "[4, 4, 4]")),
+            "flatten.grid",
+        ),
+        (
+            "flatten_grid_too_small",
+            format!("name = \"x\"\n{MATERIAL}{}{SMALL_SURFACE}", FLATTEN_LAYOUT.replace("[4, 4]", "[1, 4]")),
+            "flatten.grid[0]",
+        ),
+        (
+            "flatten_rhombus_too_small",
+            format!("name = \"x\"\n{MATERIAL}{}{SMALL_SURFACE}", FLATTEN_LAYOUT.replace("\"square\"", "\"rhombus\"").replace("[4, 4]", "[2, 4]")),
+            "flatten.grid",
+        ),
+        (
+            "flatten_negative_weight",
+            format!("name = \"x\"\n{MATERIAL}{FLATTEN_LAYOUT}w_eq = -1.0\n{SMALL_SURFACE}"),
+            "flatten.w_eq",
+        ),
+        (
+            "flatten_bad_knots",
+            format!("name = \"x\"\n{MATERIAL}{FLATTEN_LAYOUT}{SMALL_SURFACE}knots_u = [0.0, 0.0, 0.0, 1.0, 1.0, 1.0]\n"),
+            "surface.knots_u",
+        ),
+        (
+            "flatten_degenerate_net",
+            format!("name = \"x\"\n{MATERIAL}{FLATTEN_LAYOUT}{LINE_SURFACE}"),
+            "surface.control_points",
+        ),
+        (
+            "flatten_grid_does_not_fit",
+            format!("name = \"x\"\n{MATERIAL}{FLATTEN_LAYOUT}{COLLAPSED_EDGE_SURFACE}"),
+            "flatten.grid",
+        ),
+        (
+            "unknown_surface_generator",
+            format!("name = \"x\"\n{MATERIAL}{FLATTEN_LAYOUT}\n[surface]\ngenerator = \"triple-bumps\"\n"),
+            "surface.generator",
         ),
         (
             "optimise_without_deploy",

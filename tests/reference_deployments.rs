@@ -73,6 +73,7 @@ fn reproduce(model: &str, attract: bool) {
         newton_iters_per_step: 500,
         newton_iters_final: 1000,
         prediction: Prediction::FirstOrder,
+        pop_weight: None,
     };
     let mut times = Vec::new();
     let mut last = None;

@@ -61,6 +61,13 @@ pub struct Metrics {
     /// The design optimisation (jobs with `[optimise]`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub optimisation: Option<OptimisationMetrics>,
+    /// The planarisation of a surface into the flat layout (`layout.source = "flatten"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flatten: Option<FlattenMetrics>,
+    /// With `[optimise]`: the target deviation of the initial design's deployment (the
+    /// optimised one is `target_deviation`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial_target_deviation: Option<DeviationMetrics>,
     /// The fit of spline design variables to a stored linkage (`design = "fit"`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub design_fit: Option<FitMetrics>,
@@ -69,6 +76,39 @@ pub struct Metrics {
     /// Where the timings were taken.
     #[serde(default)]
     pub machine: Machine,
+}
+
+/// The flatten stage (docs/design/MATH.md §9): its stop, the figures at the start and at the
+/// end, and what the later stages take from it.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct FlattenMetrics {
+    pub topology: String,
+    pub grid: [usize; 2],
+    /// `"paper"` or `"reference"` weights (MATH.md §9.4).
+    pub weights: String,
+    pub status: String,
+    pub converged: bool,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub failed_evaluations: usize,
+    pub wall_time_s: f64,
+    pub initial_objective: f64,
+    pub final_objective: f64,
+    /// Mean relative segment-length error between the flat and the surface polylines (%).
+    pub initial_length_error_percent: f64,
+    pub final_length_error_percent: f64,
+    /// `E_eq` and the residual force norm `‖r‖` of the surface joints.
+    pub initial_equilibrium: f64,
+    pub final_equilibrium: f64,
+    pub initial_residual_force: f64,
+    pub final_residual_force: f64,
+    /// Smallest quad-area / corner-angle constraint value at the end (satisfied when ≥ 0).
+    pub min_constraint: f64,
+    pub constraints_satisfied: bool,
+    /// `ᾱ_t` given to the deployment (rad) and the flat layout's mean joint angle.
+    pub target_angle: f64,
+    pub flat_mean_angle: f64,
+    pub pinned_joints: Vec<usize>,
 }
 
 /// Target deviation statistics of one state (docs/design/MATH.md §11.2).

@@ -10,6 +10,7 @@ pub mod cut_svg;
 pub mod design_json;
 pub mod mesh;
 pub mod metrics;
+pub mod planarised;
 pub mod plot;
 pub mod records;
 pub mod report;

@@ -73,6 +73,30 @@ pub fn convergence_plot(
     )
 }
 
+/// The planarisation's convergence (paper Fig. 14, bottom row): the mean segment-length
+/// deviation between the flat and the surface polylines (top) and the residual force norm of the
+/// surface joints (bottom), per iteration.
+pub fn flatten_plot(
+    title: &str,
+    iteration: &[f64],
+    length_error_percent: &[f64],
+    residual_force: &[f64],
+) -> Result<String> {
+    two_panel_plot(
+        title,
+        iteration,
+        "planarisation iteration",
+        [
+            (
+                length_error_percent,
+                "mean length deviation (%)".to_string(),
+                BLUE,
+            ),
+            (residual_force, "residual force ‖r‖".to_string(), RED),
+        ],
+    )
+}
+
 /// Two series over the same x values, one panel each, lines with point markers.
 fn two_panel_plot(
     title: &str,

@@ -222,7 +222,49 @@ pub fn detail_tables(m: &Metrics) -> Vec<DetailTable> {
                 .collect(),
         });
     }
-    if let Some(d) = &m.target_deviation {
+    if let Some(f) = &m.flatten {
+        tables.push(DetailTable {
+            title: "Flatten (planarisation)".to_string(),
+            note: Some(format!(
+                "{} topology, grid {} × {}, {} weights: {} after {} iterations ({} evaluations) in {:.2} s; smallest constraint {:.3e} ({}); ᾱ_t = {:.4} rad.",
+                f.topology,
+                f.grid[0],
+                f.grid[1],
+                f.weights,
+                f.status,
+                f.iterations,
+                f.evaluations,
+                f.wall_time_s,
+                f.min_constraint,
+                if f.constraints_satisfied { "all satisfied" } else { "violated" },
+                f.target_angle
+            )),
+            header: vec!["", "start", "end"],
+            rows: vec![
+                vec![
+                    "mean segment-length error (%)".to_string(),
+                    f4(f.initial_length_error_percent),
+                    f4(f.final_length_error_percent),
+                ],
+                vec![
+                    "E_eq".to_string(),
+                    format!("{:.4e}", f.initial_equilibrium),
+                    format!("{:.4e}", f.final_equilibrium),
+                ],
+                vec![
+                    "residual force ‖r‖".to_string(),
+                    format!("{:.4e}", f.initial_residual_force),
+                    format!("{:.4e}", f.final_residual_force),
+                ],
+                vec![
+                    "objective".to_string(),
+                    format!("{:.4e}", f.initial_objective),
+                    format!("{:.4e}", f.final_objective),
+                ],
+            ],
+        });
+    }
+    for d in m.initial_target_deviation.iter().chain(&m.target_deviation) {
         let row = |name: String, st: &super::metrics::DeviationStats| {
             let mut r = vec![name];
             r.extend([st.mean, st.median, st.std, st.min, st.max, st.p5, st.p95].map(f4));
@@ -358,6 +400,8 @@ mod tests {
             cut: None,
             optimisation: None,
             design_fit: None,
+            flatten: None,
+            initial_target_deviation: None,
             stages: Default::default(),
             wall_time_s: 1.0,
             machine: Machine::default(),

@@ -174,25 +174,19 @@ pub struct RhombusGrid {
     pub interior_control_points: usize,
 }
 
-/// Builds a rhombus grid of straight beams, centred at the origin.
-pub fn rhombus_grid(p: &RhombusGrid) -> Result<PlanarDesign, LayoutError> {
-    if p.n_x < 2 || p.n_y < 2 {
-        return Err(invalid(
-            "n_x/n_y",
-            format!("{} x {}: need at least 2 x 2", p.n_x, p.n_y),
-        ));
-    }
-    check_positive("spacing_x", p.spacing_x)?;
-    check_positive("spacing_y", p.spacing_y)?;
+/// The joints of the rhombus topology as lattice points `(a, b)`, in the joint order of
+/// [`rhombus_grid`]: `0 ≤ a ≤ n_x`, `0 ≤ b ≤ n_y`, `a + b` even, row by row, without the points
+/// that would be alone on their A (`a − b`) or B (`a + b`) line.
+pub fn rhombus_lattice(n_x: usize, n_y: usize) -> Vec<[usize; 2]> {
     let mut alive: Vec<(i64, i64)> = Vec::new();
-    for b in 0..=p.n_y as i64 {
-        for a in 0..=p.n_x as i64 {
+    for b in 0..=n_y as i64 {
+        for a in 0..=n_x as i64 {
             if (a + b) % 2 == 0 {
                 alive.push((a, b));
             }
         }
     }
-    // Drop points that are alone on their A (a − b) or B (a + b) line, until none is.
+    // Drop points that are alone on their line, until none is.
     loop {
         let mut count_d = std::collections::HashMap::new();
         let mut count_s = std::collections::HashMap::new();
@@ -206,6 +200,26 @@ pub fn rhombus_grid(p: &RhombusGrid) -> Result<PlanarDesign, LayoutError> {
             break;
         }
     }
+    alive
+        .iter()
+        .map(|&(a, b)| [a as usize, b as usize])
+        .collect()
+}
+
+/// Builds a rhombus grid of straight beams, centred at the origin.
+pub fn rhombus_grid(p: &RhombusGrid) -> Result<PlanarDesign, LayoutError> {
+    if p.n_x < 2 || p.n_y < 2 {
+        return Err(invalid(
+            "n_x/n_y",
+            format!("{} x {}: need at least 2 x 2", p.n_x, p.n_y),
+        ));
+    }
+    check_positive("spacing_x", p.spacing_x)?;
+    check_positive("spacing_y", p.spacing_y)?;
+    let alive: Vec<(i64, i64)> = rhombus_lattice(p.n_x, p.n_y)
+        .into_iter()
+        .map(|[a, b]| (a as i64, b as i64))
+        .collect();
     if alive.is_empty() {
         return Err(invalid("n_x/n_y", "no joints survive the clipping"));
     }

@@ -11,4 +11,5 @@ pub mod network;
 pub mod outline;
 pub mod scalar;
 pub mod spline;
+pub mod surface_examples;
 pub mod sweep;

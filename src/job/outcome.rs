@@ -26,6 +26,8 @@ pub enum Stage {
     Layout,
     Material,
     Surface,
+    /// The planarisation of the surface into the flat layout.
+    Flatten,
     /// Building the linkage from the layout (and its clean rest state).
     Linkage,
     /// The flat equilibrium the flat-state outputs are evaluated on.
@@ -46,6 +48,7 @@ impl Stage {
             Stage::Layout => "layout",
             Stage::Material => "material",
             Stage::Surface => "surface",
+            Stage::Flatten => "flatten",
             Stage::Linkage => "linkage",
             Stage::FlatEquilibrium => "flat equilibrium",
             Stage::Deploy => "deploy",
@@ -76,6 +79,8 @@ pub enum StageError {
     Surface(#[from] BSplineError),
     #[error(transparent)]
     Mesh(#[from] MeshError),
+    #[error(transparent)]
+    Flatten(#[from] crate::stages::flatten::FlattenError),
     #[error(transparent)]
     Linkage(#[from] LinkageError),
     #[error(transparent)]

@@ -86,6 +86,12 @@ impl Attraction {
             .for_each(|(c, p)| *c = tree.closest_point_near(p, Some(c.face)));
     }
 
+    /// Multiplies the weight `w` by `factor` (a deployment that settles with a weaker attraction
+    /// than it started with keeps its targets, closest points and `l0`).
+    pub fn scale_weight(&mut self, factor: f64) {
+        self.scale *= factor;
+    }
+
     /// Current closest points.
     pub fn closest_points(&self) -> &[MeshClosestPoint] {
         &self.closest

@@ -152,6 +152,15 @@ impl LinkageProblem {
         self.avg.pull_back_gradient(g);
     }
 
+    /// Multiplies the attraction's weight by `factor` (no-op without attraction); the Hessian
+    /// cache is reset because the attraction changed.
+    pub fn scale_attraction(&mut self, factor: f64) {
+        if let Some(a) = &mut self.attraction {
+            a.scale_weight(factor);
+            self.hessian_current = false;
+        }
+    }
+
     fn refresh_attraction(&mut self) {
         if let Some(a) = &mut self.attraction {
             for (p, j) in self.positions.iter_mut().zip(self.linkage.joints()) {

@@ -44,6 +44,10 @@ pub struct DeployOptions {
     pub newton_iters_per_step: usize,
     pub newton_iters_final: usize,
     pub prediction: Prediction,
+    /// With attraction: the weight of a first, strong deployment that "pops" the shape toward
+    /// the surface; the state then settles at the target angle with the attraction's own weight
+    /// (docs/design/MATH.md §9.8).
+    pub pop_weight: Option<f64>,
 }
 
 impl DeployOptions {
@@ -57,6 +61,10 @@ impl DeployOptions {
     pub const MAX_NEWTON_ITERS: usize = 1_000_000;
     /// Attraction weight `w_a` of the authors' deployments (MATH.md §6.2).
     pub const DEFAULT_ATTRACTION_WEIGHT: f64 = 1e-5;
+    /// The weak attraction after flattening (MATH.md §9.8, the saddle's 10⁻⁴).
+    pub const FLATTENED_ATTRACTION_WEIGHT: f64 = 1e-4;
+    /// The strong attraction of the "pop" deployment after flattening (MATH.md §9.8).
+    pub const DEFAULT_POP_WEIGHT: f64 = 1.0;
     /// `ω_J` when target joints are given (MATH.md §6.2); 0 without them.
     pub const DEFAULT_JOINT_WEIGHT: f64 = 0.5;
 
@@ -66,6 +74,9 @@ impl DeployOptions {
         count_in("steps", self.steps, 1, Self::MAX_STEPS)?;
         positive("grad_tol", self.grad_tol)?;
         positive("grad_tol_final", self.grad_tol_final)?;
+        if let Some(w) = self.pop_weight {
+            positive("pop_weight", w)?;
+        }
         count_in(
             "newton_iters_per_step",
             self.newton_iters_per_step,
@@ -280,10 +291,19 @@ pub fn deploy(
     let flat_energy = problem.linkage().energy_breakdown().total();
     let initial_average_angle = problem.vars()[control];
 
+    // A pop deployment opens with the strong attraction (the flat state above was relaxed with
+    // the weak one: pulled hard toward a curved surface, a flat state has no equilibrium near it).
+    let pop = match (opts.pop_weight, &opts.rigid) {
+        (Some(pop), RigidHandling::Attract { weight, .. }) => Some((pop, *weight)),
+        _ => None,
+    };
+    if let Some((pop, weight)) = pop {
+        problem.scale_attraction(pop / weight);
+    }
     let cont = ContinuationOptions {
         steps: opts.steps,
         step_newton,
-        final_newton,
+        final_newton: final_newton.clone(),
         prediction: opts.prediction,
     };
     let report = continue_to(
@@ -302,6 +322,41 @@ pub fn deploy(
             status: f.status,
             residual: f.residual,
         });
+    }
+    let mut report = report;
+    if let Some((pop, weight)) = pop {
+        // The popped state settles at the target angle with the attraction's own weight.
+        let started = std::time::Instant::now();
+        problem.scale_attraction(weight / pop);
+        let settle = solver.solve(&mut problem, &fixed, &final_newton)?;
+        if !settle.converged() {
+            return Err(DeployError::StepFailed {
+                step: opts.steps + 2,
+                steps: opts.steps,
+                status: settle.status,
+                residual: settle.free_gradient_norm,
+            });
+        }
+        let last = report.steps.last().cloned();
+        report.total_iterations += settle.iterations;
+        report.wall_time_s += started.elapsed().as_secs_f64();
+        if let Some(last) = last {
+            let mut g = vec![0.0; problem.num_vars()];
+            problem.gradient(&mut g);
+            report.steps.push(StepRecord {
+                step: last.step + 1,
+                torque: g[control],
+                energy: settle.energy,
+                iterations: settle.iterations,
+                free_gradient_norm: settle.free_gradient_norm,
+                status: settle.status,
+                predicted: false,
+                factorizations: settle.factorizations,
+                halved: false,
+                wall_time_s: started.elapsed().as_secs_f64(),
+                ..last
+            });
+        }
     }
     let final_gradient_norm = report
         .steps
@@ -478,6 +533,7 @@ mod tests {
             newton_iters_per_step: 500,
             newton_iters_final: 1000,
             prediction: Prediction::FirstOrder,
+            pop_weight: None,
         };
         let mut records = 0;
         let result = deploy(linkage, &opts, &mut |r| {
@@ -566,6 +622,7 @@ mod tests {
             newton_iters_per_step: 500,
             newton_iters_final: 1000,
             prediction: Prediction::FirstOrder,
+            pop_weight: None,
         };
         let result = deploy(linkage, &opts, &mut |_| {}).unwrap();
         // Our FEM GJ differs from the stored one by 7.7e−6 (docs/design/VALIDATION.md §2), which

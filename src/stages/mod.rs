@@ -4,6 +4,7 @@
 pub mod cut;
 pub mod deploy;
 pub mod deviation;
+pub mod flatten;
 pub mod layout;
 pub mod optimise;
 pub mod options;

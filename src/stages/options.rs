@@ -99,6 +99,7 @@ mod tests {
             newton_iters_per_step: DeployOptions::DEFAULT_NEWTON_ITERS_PER_STEP,
             newton_iters_final: DeployOptions::DEFAULT_NEWTON_ITERS_FINAL,
             prediction: Prediction::FirstOrder,
+            pop_weight: None,
         };
         assert_eq!(deploy.validate(), Ok(()));
         let bad = |d: DeployOptions| d.validate().unwrap_err().option;

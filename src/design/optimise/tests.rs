@@ -68,6 +68,7 @@ pub(crate) fn dome02_inputs() -> Dome02 {
         newton_iters_per_step: 500,
         newton_iters_final: 1000,
         prediction: Prediction::FirstOrder,
+        pop_weight: None,
     };
     let deployed = deploy(flat_linkage.clone(), &opts, &mut |_| {}).unwrap();
     let mesh = file.target_mesh.as_ref().unwrap();

@@ -25,6 +25,7 @@ pub struct RawDeploy {
     pub newton_iters_final: Option<i64>,
     pub prediction: Option<String>,
     pub z_perturbation: Option<f64>,
+    pub pop_weight: Option<f64>,
 }
 
 /// How rigid motions are removed during deployment (docs/design/MATH.md §7.1, §7.6).
@@ -46,8 +47,9 @@ pub enum PredictionMode {
 /// The `[deploy]` section (docs/design/MATH.md §7.7–§7.8).
 #[derive(Clone, Debug, PartialEq)]
 pub struct DeploySpec {
-    /// Absolute average opening angle to reach (radians).
-    pub target_angle: f64,
+    /// Absolute average opening angle to reach (radians); `None` after flattening, where
+    /// docs/design/MATH.md §9.8 gives it.
+    pub target_angle: Option<f64>,
     pub steps: usize,
     pub rigid: RigidMode,
     /// Attraction weight `w_a` (with `rigid = "attract"`).
@@ -63,27 +65,37 @@ pub struct DeploySpec {
     pub prediction: PredictionMode,
     /// Amplitude of a seeded random z perturbation of the joints before each step.
     pub z_perturbation: f64,
+    /// Attraction weight of a first, strong deployment that "pops" the shape toward the
+    /// surface before the deployment settles with `attraction_weight` (MATH.md §9.8).
+    pub pop_weight: Option<f64>,
 }
 
 pub(super) fn validate_deploy(
     ctx: &Ctx,
     d: &RawDeploy,
     has_optimise: bool,
+    flattened: bool,
     inputs: &mut Vec<PathBuf>,
 ) -> Result<DeploySpec, JobError> {
-    let target_angle = finite(
-        ctx,
-        "deploy.target_angle",
-        required(
+    // After flattening the planarised surface joints give the target angle (MATH.md §9.8).
+    let target_angle = match (d.target_angle, flattened) {
+        (None, true) => None,
+        (angle, _) => Some(finite(
             ctx,
             "deploy.target_angle",
-            d.target_angle,
-            "the average opening angle to reach, in radians",
-        )?,
-    )?;
+            required(
+                ctx,
+                "deploy.target_angle",
+                angle,
+                "the average opening angle to reach, in radians",
+            )?,
+        )?),
+    };
     // The ranges and defaults are the deploy stage's own (DeployOptions).
     let option = |e: OptionError| ctx.err(&format!("deploy.{}", e.option), e.reason);
-    check_target_angle(target_angle).map_err(option)?;
+    if let Some(angle) = target_angle {
+        check_target_angle(angle).map_err(option)?;
+    }
     let steps = count(
         ctx,
         "deploy.steps",
@@ -104,17 +116,28 @@ pub(super) fn validate_deploy(
     let attract = rigid == RigidMode::Attract;
     for (key, present) in [
         ("deploy.attraction_weight", d.attraction_weight.is_some()),
+        ("deploy.pop_weight", d.pop_weight.is_some()),
         ("deploy.target_joints", d.target_joints.is_some()),
         ("deploy.joint_weight", d.joint_weight.is_some()),
     ] {
         forbid(ctx, key, present && !attract, "unless rigid = \"attract\"")?;
     }
+    // After flattening: the saddle's weak attraction and the strong "pop" first (MATH.md §9.8).
     let attraction_weight = positive(
         ctx,
         "deploy.attraction_weight",
-        d.attraction_weight
-            .unwrap_or(DeployOptions::DEFAULT_ATTRACTION_WEIGHT),
+        d.attraction_weight.unwrap_or(if flattened {
+            DeployOptions::FLATTENED_ATTRACTION_WEIGHT
+        } else {
+            DeployOptions::DEFAULT_ATTRACTION_WEIGHT
+        }),
     )?;
+    let pop_weight = match (d.pop_weight, flattened && attract) {
+        (Some(0.0), _) => None,
+        (Some(w), _) => Some(positive(ctx, "deploy.pop_weight", w)?),
+        (None, true) => Some(DeployOptions::DEFAULT_POP_WEIGHT),
+        (None, false) => None,
+    };
     let target_joints = d
         .target_joints
         .as_deref()
@@ -123,18 +146,20 @@ pub(super) fn validate_deploy(
     if let Some(p) = &target_joints {
         inputs.push(p.clone());
     }
+    // The flattened layout brings its target joints (the surface joints of the uv grid).
     let joint_weight = finite(
         ctx,
         "deploy.joint_weight",
-        d.joint_weight.unwrap_or(if target_joints.is_some() {
-            DeployOptions::DEFAULT_JOINT_WEIGHT
-        } else {
-            0.0
-        }),
+        d.joint_weight
+            .unwrap_or(if target_joints.is_some() || (flattened && attract) {
+                DeployOptions::DEFAULT_JOINT_WEIGHT
+            } else {
+                0.0
+            }),
     )?;
     check_joint_weight(joint_weight).map_err(option)?;
     // With [optimise], the deployment's joint term uses the optimisation's target joints.
-    if joint_weight > 0.0 && target_joints.is_none() && !has_optimise {
+    if joint_weight > 0.0 && target_joints.is_none() && !has_optimise && !flattened {
         return Err(ctx.err(
             "deploy.joint_weight",
             "a joint weight needs `target_joints` (the positions to attract the joints to)",
@@ -200,5 +225,6 @@ pub(super) fn validate_deploy(
         newton_iters_final,
         prediction,
         z_perturbation,
+        pop_weight,
     })
 }

@@ -91,6 +91,8 @@ pub enum LayoutSource {
         outer_radius: f64,
         interior_control_points: usize,
     },
+    /// The planarised layout of the job's `[surface]` (the `[flatten]` section's stage).
+    Flatten,
 }
 
 /// Möbius map `f(z) = (a z + b)/(c z + d)`, complex numbers as `[re, im]`.
@@ -126,7 +128,7 @@ pub(super) fn validate_layout(
         ctx,
         "layout.source",
         l.source.as_deref(),
-        "\"reference\", \"curves\", \"grid\", \"rhombus\" or \"radial\"",
+        "\"reference\", \"curves\", \"grid\", \"rhombus\", \"radial\" or \"flatten\"",
     )?;
     let subdivision = l
         .subdivision
@@ -172,6 +174,7 @@ pub(super) fn validate_layout(
         "curves" => inline_curves(ctx, l)?,
         "grid" => grid(ctx, l)?,
         "rhombus" => rhombus(ctx, l)?,
+        "flatten" => LayoutSource::Flatten,
         _ => radial(ctx, l)?,
     };
     let clean_rest_state = match l.rest_state.as_deref() {
@@ -244,10 +247,12 @@ fn check_layout_keys(ctx: &Ctx, l: &RawLayout, source: &str, inline: bool) -> Re
             "outer_radius",
             "interior_control_points",
         ],
+        // The topology and grid are the [flatten] section's.
+        "flatten" => &[],
         other => {
             return Err(ctx.err(
                 "layout.source",
-                format!("expected \"reference\", \"curves\", \"grid\", \"rhombus\" or \"radial\", found \"{other}\""),
+                format!("expected \"reference\", \"curves\", \"grid\", \"rhombus\", \"radial\" or \"flatten\", found \"{other}\""),
             ))
         }
     };

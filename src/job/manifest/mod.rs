@@ -16,11 +16,11 @@ use serde::Deserialize;
 use self::check::Ctx;
 use self::cut::validate_cut;
 use self::deploy::validate_deploy;
+use self::flatten::validate_flatten;
 use self::layout::validate_layout;
 use self::material::{check_material_use, validate_material};
 use self::optimise::validate_optimise;
 use self::output::validate_output;
-use self::reserved::refuse_reserved;
 use self::stress::validate_stress;
 use self::surface::validate_surface;
 use super::error::{line_col, JobError};
@@ -28,23 +28,23 @@ use super::error::{line_col, JobError};
 mod check;
 mod cut;
 mod deploy;
+mod flatten;
 mod layout;
 mod material;
 mod optimise;
 mod output;
-mod reserved;
 mod stress;
 mod surface;
 
 pub use self::cut::{CutSpec, RawCut};
 pub use self::deploy::{DeploySpec, PredictionMode, RawDeploy, RigidMode};
+pub use self::flatten::RawFlatten;
 pub use self::layout::{LayoutSource, LayoutSpec, MobiusSpec, RawLayout, RawMobius};
 pub use self::material::{RawCrossSection, RawMaterial};
 pub use self::optimise::{FeatureJoints, OptimiseSpec, RawOptimise, SymmetrySpec};
 pub use self::output::{OutputSpec, RawOutput};
-pub use self::reserved::RawFlatten;
 pub use self::stress::{RawStress, StressSpec, StressState};
-pub use self::surface::{RawSurface, SurfaceNet, SurfaceSpec};
+pub use self::surface::{RawSurface, SurfaceGenerator, SurfaceNet, SurfaceSpec};
 /// Defined in the rod layer (the exporters use it too); re-exported for the job's users.
 pub use crate::rod::material::MaterialSpec;
 
@@ -112,6 +112,8 @@ pub struct Job {
     pub material: Option<MaterialSpec>,
     pub layout: LayoutSpec,
     pub surface: Option<SurfaceSpec>,
+    /// The planarisation of `[flatten]` (with `layout.source = "flatten"`).
+    pub flatten: Option<crate::stages::flatten::FlattenOptions>,
     pub deploy: Option<DeploySpec>,
     pub optimise: Option<OptimiseSpec>,
     pub stress: Option<StressSpec>,
@@ -182,16 +184,17 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
     let raw_layout = raw.layout.as_ref().ok_or_else(|| {
         ctx.err(
             "layout",
-            "missing [layout] section; expected source = \"reference\" | \"curves\" | \"grid\" | \"rhombus\" | \"radial\"",
+            "missing [layout] section; expected source = \"reference\" | \"curves\" | \"grid\" | \"rhombus\" | \"radial\" | \"flatten\"",
         )
     })?;
     let mut inputs = vec![ctx.file.to_path_buf()];
     let layout = validate_layout(ctx, raw_layout, &mut inputs)?;
+    let flattened = layout.source == LayoutSource::Flatten;
 
     let deploy = raw
         .deploy
         .as_ref()
-        .map(|d| validate_deploy(ctx, d, raw.optimise.is_some(), &mut inputs))
+        .map(|d| validate_deploy(ctx, d, raw.optimise.is_some(), flattened, &mut inputs))
         .transpose()?;
 
     check_material_use(ctx, material.as_ref(), &layout)?;
@@ -202,7 +205,28 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         .map(|s| validate_surface(ctx, s, &mut inputs))
         .transpose()?;
 
-    refuse_reserved(ctx, &raw)?;
+    let flatten = match (&raw.flatten, flattened) {
+        (Some(f), true) => Some(validate_flatten(ctx, f, raw.seed)?),
+        (None, true) => {
+            return Err(ctx.err(
+                "flatten",
+                "layout.source = \"flatten\" needs a [flatten] section (at least `topology` and `grid`)",
+            ))
+        }
+        (Some(_), false) => {
+            return Err(ctx.err(
+                "flatten",
+                "a [flatten] section needs layout.source = \"flatten\" (the planarised layout is the job's layout)",
+            ))
+        }
+        (None, false) => None,
+    };
+    if flattened && surface.is_none() {
+        return Err(ctx.err(
+            "surface",
+            "layout.source = \"flatten\" needs a [surface] section: the target surface to flatten",
+        ));
+    }
 
     let optimise = raw
         .optimise
@@ -236,6 +260,7 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         material,
         layout,
         surface,
+        flatten,
         deploy,
         optimise,
         stress,

@@ -12,6 +12,7 @@ use crate::job::error::JobError;
 #[serde(deny_unknown_fields)]
 pub struct RawSurface {
     pub path: Option<String>,
+    pub generator: Option<String>,
     pub control_points: Option<Vec<[f64; 3]>>,
     pub size_u: Option<i64>,
     pub size_v: Option<i64>,
@@ -35,6 +36,15 @@ pub enum SurfaceNet {
         size_u: usize,
         size_v: usize,
     },
+    /// A named surface of the authors' examples, generated (docs/design/MATH.md §9.2).
+    Generator(SurfaceGenerator),
+}
+
+/// The named surfaces `[surface] generator` knows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SurfaceGenerator {
+    /// The double bumps: a 10 × 7 bicubic net on an annular sector.
+    DoubleBumps,
 }
 
 /// A B-spline/NURBS target surface (docs/design/MATH.md §9.2).
@@ -59,6 +69,47 @@ pub(super) fn validate_surface(
     s: &RawSurface,
     inputs: &mut Vec<PathBuf>,
 ) -> Result<SurfaceSpec, JobError> {
+    if let Some(name) = &s.generator {
+        let conflicting = [
+            ("surface.path", s.path.is_some()),
+            ("surface.control_points", s.control_points.is_some()),
+            ("surface.size_u", s.size_u.is_some()),
+            ("surface.size_v", s.size_v.is_some()),
+            ("surface.degree_u", s.degree_u.is_some()),
+            ("surface.degree_v", s.degree_v.is_some()),
+            ("surface.knots_u", s.knots_u.is_some()),
+            ("surface.knots_v", s.knots_v.is_some()),
+            ("surface.weights", s.weights.is_some()),
+            ("surface.preprocess", s.preprocess.is_some()),
+        ];
+        for (key, present) in conflicting {
+            forbid(
+                ctx,
+                key,
+                present,
+                "with a `generator` (it defines the whole net)",
+            )?;
+        }
+        let generator = match name.as_str() {
+            "double-bumps" => SurfaceGenerator::DoubleBumps,
+            other => {
+                return Err(ctx.err(
+                    "surface.generator",
+                    format!("expected \"double-bumps\", found \"{other}\""),
+                ))
+            }
+        };
+        return Ok(SurfaceSpec {
+            net: SurfaceNet::Generator(generator),
+            degree_u: 3,
+            degree_v: 3,
+            knots_u: None,
+            knots_v: None,
+            weights: None,
+            preprocess_saddle: false,
+            tessellation: tessellation(ctx, s)?,
+        });
+    }
     let net = match (&s.path, &s.control_points) {
         (Some(_), Some(_)) => {
             return Err(ctx.err(
@@ -69,7 +120,7 @@ pub(super) fn validate_surface(
         (None, None) => {
             return Err(ctx.err(
                 "surface",
-                "missing control net; expected `path` (a control-point JSON file) or `control_points` with `size_u` and `size_v`",
+                "missing control net; expected `path` (a control-point JSON file), `control_points` with `size_u` and `size_v`, or a `generator`",
             ))
         }
         (Some(p), None) => {
@@ -146,13 +197,7 @@ pub(super) fn validate_surface(
             ))
         }
     };
-    let tessellation = count(
-        ctx,
-        "surface.tessellation",
-        s.tessellation.unwrap_or(20),
-        2,
-        10_000,
-    )?;
+    let tessellation = tessellation(ctx, s)?;
     Ok(SurfaceSpec {
         net,
         degree_u,
@@ -163,4 +208,15 @@ pub(super) fn validate_surface(
         preprocess_saddle,
         tessellation,
     })
+}
+
+/// Samples per direction of the tessellated target mesh (20: the reference's 20 × 20, §9.8).
+fn tessellation(ctx: &Ctx, s: &RawSurface) -> Result<usize, JobError> {
+    count(
+        ctx,
+        "surface.tessellation",
+        s.tessellation.unwrap_or(20),
+        2,
+        10_000,
+    )
 }

@@ -72,8 +72,21 @@ fn deploy_options(
             }
         }
     };
+    let target_angle = run.target_angle.or(spec.target_angle).ok_or_else(|| {
+        JobFailure::stage_bare(
+            Stage::Deploy,
+            StageError::Invalid(format!(
+                "{file}: key `deploy.target_angle`: missing; expected the average opening angle to reach, in radians"
+            )),
+        )
+    })?;
+    let pop_weight = match spec.rigid {
+        RigidMode::Attract => spec.pop_weight,
+        RigidMode::PinCentralJoint => None,
+    };
     Ok(DeployOptions {
-        target_angle: run.target_angle.unwrap_or(spec.target_angle),
+        target_angle,
+        pop_weight,
         steps: spec.steps,
         rigid,
         grad_tol: spec.grad_tol,

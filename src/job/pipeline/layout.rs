@@ -10,6 +10,7 @@ use crate::import::linkage::ReferenceLinkage;
 use crate::job::manifest::{Job, LayoutSource};
 use crate::job::outcome::{InStage, JobFailure, Stage, StageError};
 use crate::linkage::flat_design::FlatDesign;
+use crate::stages::flatten::Flattened;
 use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
 
 /// The flat design of a job and, for reference layouts, the stored linkage it came from.
@@ -23,10 +24,21 @@ pub struct LayoutInput {
 
 /// Builds the planar design of a job whose layout is spline based, with the subdivision and
 /// oversampling factor its design file gives (if any).
-fn planar_design(job: &Job) -> Result<(PlanarDesign, Option<usize>, Option<usize>), JobFailure> {
+fn planar_design(
+    job: &Job,
+    flattened: Option<&Flattened>,
+) -> Result<(PlanarDesign, Option<usize>, Option<usize>), JobFailure> {
     use crate::geom::layout;
     let icp = |n: usize, k: usize| vec![k; n];
     Ok(match &job.layout.source {
+        LayoutSource::Flatten => match flattened {
+            Some(f) => (f.design.clone(), None, None),
+            None => (
+                super::flatten::run_flatten(job, &super::Quiet)?.design,
+                None,
+                None,
+            ),
+        },
         LayoutSource::Reference { path, .. } => {
             return Err(JobFailure::stage_bare(
                 Stage::Layout,
@@ -153,8 +165,18 @@ pub fn build_flat_design(job: &Job) -> Result<FlatDesign, JobFailure> {
     Ok(build_layout(job)?.flat)
 }
 
-/// The layout stage; for reference layouts also the imported linkage itself.
+/// The layout stage; for reference layouts also the imported linkage itself. A flatten layout
+/// is planarised here.
 pub fn build_layout(job: &Job) -> Result<LayoutInput, JobFailure> {
+    build_layout_with(job, None)
+}
+
+/// The layout stage; `flattened` is the flatten stage's result of a flatten layout when the
+/// caller ran it already.
+pub fn build_layout_with(
+    job: &Job,
+    flattened: Option<&Flattened>,
+) -> Result<LayoutInput, JobFailure> {
     if let LayoutSource::Reference { path, fit } = &job.layout.source {
         let linkage =
             crate::import::linkage::read_reference_linkage(path).in_stage_bare(Stage::Layout)?;
@@ -173,7 +195,7 @@ pub fn build_layout(job: &Job) -> Result<LayoutInput, JobFailure> {
             fit: Some(metrics),
         });
     }
-    let (design, file_subdivision, file_mult) = planar_design(job)?;
+    let (design, file_subdivision, file_mult) = planar_design(job, flattened)?;
     let defaults = SplineMapOptions::default();
     let options = LayoutOptions {
         spline: SplineMapOptions {

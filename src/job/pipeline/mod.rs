@@ -6,6 +6,7 @@
 mod cut;
 mod deploy;
 mod flat;
+mod flatten;
 mod layout;
 mod material;
 mod meshes;
@@ -18,16 +19,16 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
-pub use self::layout::{build_flat_design, build_layout, LayoutInput};
+pub use self::layout::{build_flat_design, build_layout, build_layout_with, LayoutInput};
 pub use self::optimise::checkpoint_path;
 use crate::export::atomic::write_json_atomic;
 use crate::export::metrics::{
-    CutMetrics, DeviationMetrics, FitMetrics, Machine, Metrics, OptimisationMetrics, StageMetrics,
-    StressMetrics, SurfaceMetrics, METRICS_FORMAT,
+    CutMetrics, DeviationMetrics, FitMetrics, FlattenMetrics, Machine, Metrics,
+    OptimisationMetrics, StageMetrics, StressMetrics, SurfaceMetrics, METRICS_FORMAT,
 };
 use crate::geom::mesh::TriMesh;
 use crate::import::linkage::ReferenceLinkage;
-use crate::job::manifest::{Job, StressState};
+use crate::job::manifest::{Job, LayoutSource, StressState};
 use crate::job::outcome::{IoContext, JobFailure};
 use crate::linkage::flat_design::FlatDesign;
 use crate::linkage::model::Linkage;
@@ -91,6 +92,11 @@ pub struct JobResults {
     /// (iteration, J, Tgt. Fit. %) of every outer iteration, for the convergence plot.
     pub optimisation_series: Option<Vec<(f64, f64, f64)>>,
     pub design_fit: Option<FitMetrics>,
+    pub flatten: Option<FlattenMetrics>,
+    /// (iteration, mean length error %, residual force) of every planarisation iterate.
+    pub flatten_series: Option<Vec<(f64, f64, f64)>>,
+    /// With `[optimise]`: the initial design's deployed target deviation.
+    pub initial_target_deviation: Option<TargetDeviation>,
 }
 
 /// Writes `bytes` as `file` into the results folder `dir` (atomically); a failure names the
@@ -126,12 +132,35 @@ pub fn execute(
         .io_context(|| format!("cannot read job file {}", job.file.display()))?;
     write_file(dir, "job.toml", &job_text)?;
 
+    let flattened = if job.layout.source == LayoutSource::Flatten {
+        observer.stage("flatten");
+        let flattened = clock.time("flatten", || flatten::run_flatten(job, observer))?;
+        results.flatten = Some(flatten::write_flatten_outputs(job, &flattened, dir)?);
+        results.flatten_series = Some(flatten::flatten_series(&flattened));
+        Some(flattened)
+    } else {
+        None
+    };
+    // After flattening the deployment's target angle may come from the planarisation (§9.8).
+    let resolved;
+    let job = match (&flattened, &job.deploy) {
+        (Some(f), Some(d)) if d.target_angle.is_none() => {
+            let mut with_angle = job.clone();
+            if let Some(d) = &mut with_angle.deploy {
+                d.target_angle = Some(f.target_angle);
+            }
+            resolved = with_angle;
+            &resolved
+        }
+        _ => job,
+    };
+
     observer.stage("layout");
     let LayoutInput {
         flat,
         reference,
         fit,
-    } = clock.time("layout", || build_layout(job))?;
+    } = clock.time("layout", || build_layout_with(job, flattened.as_ref()))?;
     // A fitted design builds its own linkage; the stored one still gives material and surface.
     let fitted = fit.is_some();
     results.design_fit = fit;
@@ -174,6 +203,7 @@ pub fn execute(
             surface: surface_mesh,
             checkpoint,
             job_hash,
+            flatten_targets: flattened.as_ref().map(|f| f.target_joints.clone()),
         };
         mechanics(job, inputs, dir, observer, &mut clock, &mut results)?;
     }
@@ -188,6 +218,7 @@ pub fn execute(
                 results.target_deviation.as_ref(),
                 results.stress_values.as_ref(),
                 results.optimisation_series.as_deref(),
+                results.flatten_series.as_deref(),
             )
         })?;
     }
@@ -213,6 +244,8 @@ struct MechanicsInputs<'a> {
     surface: Option<TriMesh>,
     checkpoint: Option<&'a Path>,
     job_hash: &'a str,
+    /// The flatten stage's target joints (a flatten layout).
+    flatten_targets: Option<Vec<nalgebra::Vector3<f64>>>,
 }
 
 /// The stages that act on the linkage: flat equilibrium, deploy (with the target deviation),
@@ -233,6 +266,7 @@ fn mechanics(
         surface,
         checkpoint,
         job_hash,
+        flatten_targets,
     } = inputs;
     let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
     let stored = if fitted { None } else { reference };
@@ -256,6 +290,7 @@ fn mechanics(
                     target_mesh: target_mesh.clone(),
                     checkpoint,
                     job_hash,
+                    flatten_targets: flatten_targets.clone(),
                 },
                 dir,
                 observer,
@@ -285,6 +320,8 @@ fn mechanics(
             results.target_deviation = clock.time("target deviation", || {
                 Ok(deploy::deployed_deviation(&chain.result.deployed, mesh))
             })?;
+            results.initial_target_deviation =
+                deploy::deployed_deviation(&chain.initial.linkage, mesh);
         }
         states.push((StressState::Flat, chain.flat_state));
         states.push((StressState::Deployed, chain.result.deployed));
@@ -300,7 +337,10 @@ fn mechanics(
                     spec,
                     linkage,
                     target_mesh.clone(),
-                    &deploy::DeployRun::default(),
+                    &deploy::DeployRun {
+                        target_joints: flatten_targets.clone(),
+                        ..deploy::DeployRun::default()
+                    },
                     dir,
                     observer,
                 )
@@ -368,6 +408,18 @@ fn series(result: &crate::stages::deploy::DeployResult) -> Vec<(f64, f64, f64)> 
         .collect()
 }
 
+fn deviation_metrics(state: &str, d: &TargetDeviation) -> DeviationMetrics {
+    DeviationMetrics {
+        state: state.to_string(),
+        target_bbox_diagonal: d.target_bbox_diagonal,
+        joint_samples: d.joint_distances.len(),
+        centerline_samples: d.centerline_distances.len(),
+        absolute: d.all,
+        percent: d.all_percent,
+        joints_only: d.joints,
+    }
+}
+
 /// `metrics.json` of a finished job.
 fn job_metrics(
     job: &Job,
@@ -395,15 +447,15 @@ fn job_metrics(
         target_fit_percent: results.ratios.map(|r| r[0]),
         final_energy_percent: results.ratios.map(|r| r[1]),
         final_objective_percent: results.ratios.map(|r| r[2]),
-        target_deviation: results.target_deviation.as_ref().map(|d| DeviationMetrics {
-            state: "deployed".to_string(),
-            target_bbox_diagonal: d.target_bbox_diagonal,
-            joint_samples: d.joint_distances.len(),
-            centerline_samples: d.centerline_distances.len(),
-            absolute: d.all,
-            percent: d.all_percent,
-            joints_only: d.joints,
-        }),
+        target_deviation: results
+            .target_deviation
+            .as_ref()
+            .map(|d| deviation_metrics("deployed", d)),
+        initial_target_deviation: results
+            .initial_target_deviation
+            .as_ref()
+            .map(|d| deviation_metrics("initial deployed", d)),
+        flatten: results.flatten,
         von_mises: results.von_mises,
         cut: results.cut,
         optimisation: results.optimisation,

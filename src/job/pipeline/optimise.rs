@@ -76,6 +76,8 @@ pub struct ChainInputs<'a> {
     pub target_mesh: Option<TriMesh>,
     pub checkpoint: Option<&'a Path>,
     pub job_hash: &'a str,
+    /// The flatten stage's target joints (a flatten layout).
+    pub flatten_targets: Option<Vec<Vector3<f64>>>,
 }
 
 fn invalid(job: &Job, key: &str, message: impl std::fmt::Display) -> JobFailure {
@@ -190,6 +192,7 @@ pub fn run_optimise_chain(
         target_mesh,
         checkpoint,
         job_hash,
+        flatten_targets,
     } = inputs;
     let design = flat.design.as_ref().ok_or_else(|| {
         invalid(
@@ -213,7 +216,10 @@ pub fn run_optimise_chain(
     // The initial design's deployment. Without a target-joint file the joint term of the
     // attraction waits for the optimisation's targets (the closest points of this state), which
     // coincide with the surface term here, so the state is the same.
-    let file_targets = target_joints(job, spec, &mesh, flat.num_joints, None)?;
+    let file_targets = match target_joints(job, spec, &mesh, flat.num_joints, None)? {
+        Some(t) => Some(t),
+        None => flatten_targets,
+    };
     // The flat equilibrium the optimiser tracks (and constrains) starts from the same linkage.
     let flat_state = flat::relaxed_flat_state(job, &linkage)?;
     observer.stage("initial deploy");
@@ -317,7 +323,13 @@ pub fn run_optimise_chain(
         spline,
         flat: flat_state,
         deployed: initial.linkage.clone(),
-        target_angle: deploy.target_angle,
+        target_angle: deploy.target_angle.ok_or_else(|| {
+            invalid(
+                job,
+                "deploy.target_angle",
+                "missing; expected the average opening angle to reach, in radians",
+            )
+        })?,
     };
     let result = optimise(input, &options, resume, &mut save, &mut progress).map_err(|e| {
         let key = error_key(&e);

@@ -17,6 +17,7 @@ pub fn write_plots(
     deviation: Option<&TargetDeviation>,
     stress: Option<&(StressState, Vec<f64>)>,
     optimisation: Option<&[(f64, f64, f64)]>,
+    flatten: Option<&[(f64, f64, f64)]>,
 ) -> Result<Vec<(String, String)>, JobFailure> {
     let units = job.units.name();
     let mut plots = Vec::new();
@@ -40,6 +41,18 @@ pub fn write_plots(
         let svg = deployment_plot(&title, &angle, &energy, &torque, &energy_unit)
             .in_stage_bare(Stage::Plots)?;
         write("plot_deployment.svg", caption, svg)?;
+    }
+    if let Some(series) = flatten.filter(|s| !s.is_empty()) {
+        let (iteration, (length, residual)): (Vec<f64>, (Vec<f64>, Vec<f64>)) =
+            series.iter().map(|&(i, l, r)| (i, (l, r))).unzip();
+        let caption = format!(
+            "{}: planarisation, mean segment-length deviation between the flat and the surface polylines and residual force of the surface joints per iteration (paper Fig. 14, bottom)",
+            job.name
+        );
+        let title = format!("{}: planarisation", job.name);
+        let svg = crate::export::plot::flatten_plot(&title, &iteration, &length, &residual)
+            .in_stage_bare(Stage::Plots)?;
+        write("plot_flatten.svg", caption, svg)?;
     }
     if let Some(series) = optimisation.filter(|s| !s.is_empty()) {
         let (iteration, (objective, fit)): (Vec<f64>, (Vec<f64>, Vec<f64>)) =

@@ -5,13 +5,40 @@ use std::path::Path;
 
 use crate::export::metrics::SurfaceMetrics;
 use crate::export::records::{write_record, MeshRecord, MESH_FORMAT};
-use crate::geom::bspline::{preprocess_saddle, BSplineSurface};
+use crate::geom::bspline::{preprocess_saddle, BSplineError, BSplineSurface};
 use crate::geom::mesh::TriMesh;
-use crate::job::manifest::{Job, SurfaceNet, SurfaceSpec};
-use crate::job::outcome::{InStage, JobFailure, Stage};
+use crate::geom::surface_examples::{double_bumps_net, DOUBLE_BUMPS_NET};
+use crate::job::manifest::{Job, SurfaceGenerator, SurfaceNet, SurfaceSpec};
+use crate::job::outcome::{InStage, JobFailure, Stage, StageError};
 
-/// Builds and tessellates a job's target surface.
-pub fn build_target_surface(job: &Job, spec: &SurfaceSpec) -> Result<TriMesh, JobFailure> {
+/// The job key that gives the control net.
+fn net_key(spec: &SurfaceSpec) -> &'static str {
+    match spec.net {
+        SurfaceNet::File(_) => "surface.path",
+        SurfaceNet::Inline { .. } => "surface.control_points",
+        SurfaceNet::Generator(_) => "surface.generator",
+    }
+}
+
+/// The job key a surface construction error is about.
+fn surface_error_key(spec: &SurfaceSpec, e: &BSplineError) -> String {
+    match e {
+        BSplineError::Degree { .. } => "surface.degree_u".into(),
+        BSplineError::KnotCount { dir, .. }
+        | BSplineError::NonFiniteKnot { dir, .. }
+        | BSplineError::KnotsDecreasing { dir, .. }
+        | BSplineError::EmptyDomain { dir } => format!("surface.knots_{dir}"),
+        BSplineError::WeightCount { .. } | BSplineError::NonPositiveWeight { .. } => {
+            "surface.weights".into()
+        }
+        BSplineError::TooFewSamples { .. } => "surface.tessellation".into(),
+        _ => net_key(spec).into(),
+    }
+}
+
+/// Builds a job's B-spline/NURBS target surface, refusing a degenerate net (one whose surface
+/// has no area).
+pub fn build_surface(job: &Job, spec: &SurfaceSpec) -> Result<BSplineSurface, JobFailure> {
     use nalgebra::Vector3;
     let (points, n_u, n_v) = match &spec.net {
         SurfaceNet::File(path) => {
@@ -31,19 +58,25 @@ pub fn build_target_surface(job: &Job, spec: &SurfaceSpec) -> Result<TriMesh, Jo
             *size_u,
             *size_v,
         ),
+        SurfaceNet::Generator(SurfaceGenerator::DoubleBumps) => {
+            let (n_u, n_v) = DOUBLE_BUMPS_NET;
+            (double_bumps_net(), n_u, n_v)
+        }
     };
     let points = if spec.preprocess_saddle {
         preprocess_saddle(&points)
     } else {
         points
     };
-    let context = || format!("{}: key `surface`", job.file.display());
+    let file = job.file.display();
+    let fail = |e: BSplineError| {
+        let key = surface_error_key(spec, &e);
+        JobFailure::stage(Stage::Surface, format!("{file}: key `{key}`"), e)
+    };
     let knots = |given: &Option<Vec<f64>>, n: usize, p: usize| -> Result<Vec<f64>, JobFailure> {
         match given {
             Some(k) => Ok(k.clone()),
-            None => {
-                crate::geom::bspline::clamped_uniform_knots(n, p).in_stage(Stage::Surface, context)
-            }
+            None => crate::geom::bspline::clamped_uniform_knots(n, p).map_err(fail),
         }
     };
     let surface = BSplineSurface::new(
@@ -56,10 +89,38 @@ pub fn build_target_surface(job: &Job, spec: &SurfaceSpec) -> Result<TriMesh, Jo
         points,
         spec.weights.clone(),
     )
-    .in_stage(Stage::Surface, context)?;
+    .map_err(fail)?;
+    let mesh = surface.tessellate(8, 8).map_err(fail)?;
+    let area: f64 = mesh
+        .faces()
+        .iter()
+        .map(|f| {
+            let v = mesh.vertices();
+            (v[f[1]] - v[f[0]]).cross(&(v[f[2]] - v[f[0]])).norm() / 2.0
+        })
+        .sum();
+    let diagonal = mesh.bbox_diagonal();
+    if area.is_nan() || area <= 1e-9 * diagonal * diagonal {
+        let key = net_key(spec);
+        return Err(JobFailure::stage(
+            Stage::Surface,
+            format!("{file}: key `{key}`"),
+            StageError::Invalid(format!(
+                "the control net is degenerate: its surface has no area (area {area:.3e}, bounding-box diagonal {diagonal:.3e})"
+            )),
+        ));
+    }
+    Ok(surface)
+}
+
+/// Builds and tessellates a job's target surface.
+pub fn build_target_surface(job: &Job, spec: &SurfaceSpec) -> Result<TriMesh, JobFailure> {
+    let surface = build_surface(job, spec)?;
     surface
         .tessellate(spec.tessellation, spec.tessellation)
-        .in_stage(Stage::Surface, context)
+        .in_stage(Stage::Surface, || {
+            format!("{}: key `surface.tessellation`", job.file.display())
+        })
 }
 
 /// The surface stage: tessellates the surface and writes `target_surface.json`.

@@ -208,7 +208,9 @@ fn evaluate_point<P: OptProblem + ?Sized>(
     jac: &mut [f64],
 ) -> Result<f64, EvalFailure> {
     gf.fill(0.0);
-    let f = problem.evaluate(x, gf)?;
+    let f = problem
+        .evaluate(x, gf)
+        .inspect_err(|failure| tracing::debug!(?failure, "evaluation failed"))?;
     if !f.is_finite() || first_non_finite(gf).is_some() {
         return Err(EvalFailure::NonFinite);
     }

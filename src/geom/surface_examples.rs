@@ -1,0 +1,101 @@
+//! Named target surfaces of the authors' examples, generated rather than stored: the double bumps
+//! of docs/design/MATH.md §9.2.
+
+use std::f64::consts::PI;
+
+use nalgebra::Vector3;
+
+/// Control points per direction of the double-bump net: 10 along u (the sector's arc), 7 along v
+/// (its radius).
+pub const DOUBLE_BUMPS_NET: (usize, usize) = (10, 7);
+
+/// The double-bump control net (MATH.md §9.2), u-major: heights
+/// `10·h/max h` with `h = Σ_i w_i exp(−ε²|x − c_i|²)` (centres `(40/6, 4)` and `(28, 12)`,
+/// weights 0.43 and 0.57, `ε = 1/8`) sampled on a 10 × 7 grid of the rectangle `[0, 40] × [0, 20]`,
+/// the rectangle then bent onto the annular sector of radii 30 → 50 and angular span π/3
+/// (x along the arc, y along the radius), and the net recentred in xy. The normalisation to a
+/// unit maximum over the samples is inferred.
+pub fn double_bumps_net() -> Vec<Vector3<f64>> {
+    let (n_u, n_v) = DOUBLE_BUMPS_NET;
+    let centres = [(40.0 / 6.0, 4.0), (28.0, 12.0)];
+    let weights = [0.43, 0.57];
+    let eps2 = 1.0 / 64.0;
+    let height = |x: f64, y: f64| -> f64 {
+        centres
+            .iter()
+            .zip(weights)
+            .map(|(&(cx, cy), w)| w * (-eps2 * ((x - cx).powi(2) + (y - cy).powi(2))).exp())
+            .sum()
+    };
+    let samples: Vec<(f64, f64, f64)> = (0..n_u * n_v)
+        .map(|index| {
+            let (iu, iv) = (index / n_v, index % n_v);
+            let x = 40.0 * iu as f64 / (n_u - 1) as f64;
+            let y = 20.0 * iv as f64 / (n_v - 1) as f64;
+            (x, y, height(x, y))
+        })
+        .collect();
+    let max_h = samples.iter().map(|s| s.2).fold(0.0_f64, f64::max);
+    let mut points: Vec<Vector3<f64>> = samples
+        .iter()
+        .map(|&(x, y, h)| {
+            let radius = 30.0 + y;
+            let angle = (x / 40.0 - 0.5) * PI / 3.0;
+            Vector3::new(radius * angle.cos(), radius * angle.sin(), 10.0 * h / max_h)
+        })
+        .collect();
+    let n = points.len() as f64;
+    let mx = points.iter().map(|p| p.x).sum::<f64>() / n;
+    let my = points.iter().map(|p| p.y).sum::<f64>() / n;
+    for p in &mut points {
+        p.x -= mx;
+        p.y -= my;
+    }
+    points
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::bspline::BSplineSurface;
+
+    /// The net is 10 × 7, recentred, its highest point 10 at the larger bump's sample, its arc
+    /// spanning π/3 between radii 30 and 50; the bicubic surface over it is smooth and bounded by
+    /// the net.
+    #[test]
+    fn double_bump_net_matches_its_definition() {
+        let points = double_bumps_net();
+        let (n_u, n_v) = DOUBLE_BUMPS_NET;
+        assert_eq!(points.len(), n_u * n_v);
+        let n = points.len() as f64;
+        let mean_x = points.iter().map(|p| p.x).sum::<f64>() / n;
+        let mean_y = points.iter().map(|p| p.y).sum::<f64>() / n;
+        assert!(mean_x.abs() < 1e-12 && mean_y.abs() < 1e-12);
+        let max_z = points.iter().map(|p| p.z).fold(f64::MIN, f64::max);
+        assert!((max_z - 10.0).abs() < 1e-12);
+        let min_z = points.iter().map(|p| p.z).fold(f64::MAX, f64::min);
+        assert!(min_z > 0.0);
+        // Radial distances from the sector's centre: the first row at 30, the last at 50.
+        let centre_offset = {
+            // Undo the recentring with one known point: the first sample is at radius 30,
+            // angle −π/6; the sample at iv = n_v − 1 on the same ray at radius 50.
+            let a = points[0];
+            let b = points[n_v - 1];
+            let dir = (b - a).xy().normalize();
+            a.xy() - 30.0 * dir
+        };
+        for (index, p) in points.iter().enumerate() {
+            let iv = index % n_v;
+            let r = (p.xy() - centre_offset).norm();
+            let expected = 30.0 + 20.0 * iv as f64 / (n_v - 1) as f64;
+            assert!((r - expected).abs() < 1e-9, "{index}: {r} vs {expected}");
+        }
+        let first = points[0].xy() - centre_offset;
+        let last = points[(n_u - 1) * n_v].xy() - centre_offset;
+        let span = first.angle(&last);
+        assert!((span - PI / 3.0).abs() < 1e-12);
+        let surface = BSplineSurface::bicubic(n_u, n_v, points.clone()).unwrap();
+        let mesh = surface.tessellate(20, 20).unwrap();
+        assert!(mesh.vertices().iter().all(|v| v.z <= max_z + 1e-9));
+    }
+}

@@ -1,0 +1,163 @@
+//! The flatten stage on the shipped surfaces (measured numbers in docs/validation.md).
+
+use super::*;
+use crate::geom::bspline::preprocess_saddle;
+
+fn saddle() -> BSplineSurface {
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data"))
+        .join("saddle/surface_control_points.json.gz");
+    let net = crate::import::surface::read_control_net(&path).unwrap();
+    BSplineSurface::bicubic(net.n_u, net.n_v, preprocess_saddle(&net.points)).unwrap()
+}
+
+fn acrylic() -> Material {
+    Material::new(
+        2100.0,
+        0.35,
+        &crate::rod::section::SectionShape::Rectangle {
+            width: 1.2,
+            thickness: 0.2,
+        },
+    )
+    .unwrap()
+}
+
+fn report(name: &str, f: &Flattened) {
+    let p = &f.planarisation;
+    let (first, last) = (
+        p.rows.first().unwrap().values,
+        p.rows.last().unwrap().values,
+    );
+    eprintln!(
+        "{name}: {:?} after {} iterations ({} evaluations) in {:.2} s; E_eq {:.3e} → {:.3e}; length error {:.3} % → {:.3} %; min constraint {:.3e}; ᾱ_t {:.4}",
+        p.status,
+        p.iterations,
+        p.evaluations,
+        p.wall_time_s,
+        first.equilibrium,
+        last.equilibrium,
+        100.0 * first.geometric.mean_relative_length_error,
+        100.0 * last.geometric.mean_relative_length_error,
+        p.min_constraint,
+        f.target_angle
+    );
+}
+
+/// The acceptance of issue 12 after flattening: every quad and corner constraint satisfied,
+/// the mean segment-length error ≤ 2 % and `E_eq` at least 10× below its start.
+fn assert_flattened(f: &Flattened) {
+    let p = &f.planarisation;
+    let (first, last) = (
+        p.rows.first().unwrap().values,
+        p.rows.last().unwrap().values,
+    );
+    assert!(p.min_constraint >= 0.0, "{}", p.min_constraint);
+    assert!(
+        last.geometric.mean_relative_length_error <= 0.02,
+        "{}",
+        last.geometric.mean_relative_length_error
+    );
+    assert!(
+        10.0 * last.equilibrium <= first.equilibrium,
+        "{} → {}",
+        first.equilibrium,
+        last.equilibrium
+    );
+    // The design: one interior control point per segment, zero offsets, joints at c*.
+    let network = &f.design.network;
+    assert_eq!(network.num_offsets(), network.num_segments());
+    assert!(f.design.offsets().iter().all(|&o| o == 0.0));
+    assert_eq!(f.design.joint_xy(0), p.flat[0]);
+    // ᾱ_t = mean surface joint angle + 0.1 lies between the flat angle and π.
+    assert!(f.target_angle > 0.1 && f.target_angle < std::f64::consts::PI);
+    assert_eq!(f.target_joints.len(), network.num_joints);
+}
+
+/// Saddle, square 7 × 7 with the paper's default weights (measured: 1000 iterations, 16.5 % →
+/// 0.14 % length error, E_eq 2.6e−2 → 4.7e−6).
+#[test]
+fn saddle_square_flattens_with_the_default_weights() {
+    let options = FlattenOptions::new(FlattenTopology::Square, [7, 7]);
+    let f = flatten(&saddle(), &acrylic(), &options, &mut |_, _| {}).unwrap();
+    report("saddle square", &f);
+    assert_flattened(&f);
+    assert_eq!(f.design.network.num_joints, 49);
+}
+
+/// Saddle, rhombus topology on a 7 × 7 lattice (21 joints: the 25 even lattice points minus the 4 lone corners; measured 11.3 % → 0.009 %).
+#[test]
+fn saddle_rhombus_flattens_with_the_default_weights() {
+    let options = FlattenOptions::new(FlattenTopology::Rhombus, [7, 7]);
+    let f = flatten(&saddle(), &acrylic(), &options, &mut |_, _| {}).unwrap();
+    report("saddle rhombus", &f);
+    assert_flattened(&f);
+    assert_eq!(f.design.network.num_joints, 21);
+}
+
+/// Double bumps 8 × 5 with the highest joint's uv pinned and w_eq 1e−1 (the shipped job's
+/// settings; with the default 1e−2 E_eq falls only 5.4×, recorded in docs/validation.md).
+#[test]
+fn double_bumps_flatten_with_the_shipped_settings() {
+    let (n_u, n_v) = crate::geom::surface_examples::DOUBLE_BUMPS_NET;
+    let surface =
+        BSplineSurface::bicubic(n_u, n_v, crate::geom::surface_examples::double_bumps_net())
+            .unwrap();
+    let mut options = FlattenOptions::new(FlattenTopology::Square, [8, 5]);
+    options.pin = FlattenPin::Highest;
+    options.weights.equilibrium = 1e-1;
+    let f = flatten(&surface, &acrylic(), &options, &mut |_, _| {}).unwrap();
+    report("double bumps", &f);
+    assert_flattened(&f);
+    assert_eq!(f.pinned.len(), 1);
+    let top = f.pinned[0];
+    assert_eq!(f.planarisation.uv[top], f.start.uv[top]);
+}
+
+/// The paper convention converts E_len's and E_bnd's sums into the terms' means: the applied
+/// length weight is w·2·N_s·(ℓ_min/l̄0)², the others unchanged; the reference convention passes
+/// the weights through.
+#[test]
+fn paper_weights_convert_to_the_reference_normalisation() {
+    let options = FlattenOptions::new(FlattenTopology::Square, [4, 4]);
+    let (network, _) = topology_network(&options).unwrap();
+    let topology = PlanarisationTopology::from_network(&network).unwrap();
+    // A flat unit grid as the surface: every curve has length 3, ℓ_min = 3 = l̄0.
+    let x: Vec<[f64; 3]> = (0..16)
+        .map(|j| [(j % 4) as f64, (j / 4) as f64, 0.0])
+        .collect();
+    let w = applied_weights(&options, &topology, 3.0, &x);
+    assert_eq!(topology.segments.len(), 24);
+    assert!((w.length - 5e3 * 2.0 * 24.0).abs() < 1e-9);
+    assert!((w.boundary - 5.0 * topology.curve_ends.len() as f64).abs() < 1e-12);
+    assert_eq!(w.angle_spread, 5.0);
+    assert_eq!(w.equilibrium, 1e-2);
+    let reference = FlattenOptions {
+        convention: WeightConvention::Reference,
+        ..options
+    };
+    assert_eq!(
+        applied_weights(&reference, &topology, 3.0, &x),
+        reference.weights
+    );
+}
+
+/// A net collapsed onto a line has no surface to flatten: one error naming the grid's start.
+#[test]
+fn a_collapsed_surface_is_refused() {
+    let points: Vec<Vector3<f64>> = (0..16)
+        .map(|i| Vector3::new((i / 4) as f64, 0.0, 0.0))
+        .collect();
+    let surface = BSplineSurface::bicubic(4, 4, points).unwrap();
+    let options = FlattenOptions::new(FlattenTopology::Square, [4, 4]);
+    let e = flatten(&surface, &acrylic(), &options, &mut |_, _| {}).unwrap_err();
+    assert!(matches!(e, FlattenError::Start(_)), "{e}");
+    assert_eq!(e.option(), "grid");
+}
+
+/// Grids outside the range are refused before anything runs.
+#[test]
+fn grid_out_of_range_is_refused() {
+    let options = FlattenOptions::new(FlattenTopology::Square, [1, 7]);
+    let e = flatten(&saddle(), &acrylic(), &options, &mut |_, _| {}).unwrap_err();
+    assert_eq!(e.option(), "grid");
+}
