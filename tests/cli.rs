@@ -1061,6 +1061,11 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "flatten.grid",
         ),
         (
+            "optimise_zero_max_step",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[deploy]\ntarget_angle = 1.2\n[optimise]\nmax_step = 0.0\n"),
+            "optimise.max_step",
+        ),
+        (
             "unknown_surface_generator",
             format!("name = \"x\"\n{MATERIAL}{FLATTEN_LAYOUT}\n[surface]\ngenerator = \"triple-bumps\"\n"),
             "surface.generator",

@@ -181,6 +181,13 @@ impl TrackedEquilibrium {
         info.iterations = report.iterations;
         info.gradient_norm = report.free_gradient_norm;
         if !report.converged() {
+            tracing::debug!(
+                deployed = self.control.is_some(),
+                status = ?report.status,
+                iterations = report.iterations,
+                gradient = report.free_gradient_norm,
+                "equilibrium re-solve did not converge"
+            );
             return Err(EvalFailure::InnerSolveFailed);
         }
         // Newton's line search accepts rises of up to 1e−10·|E| per iteration in its round-off
@@ -198,6 +205,11 @@ impl TrackedEquilibrium {
             .factorize_free_hessian(&mut self.problem, &self.fixed, &self.options)
             .map_err(|_| EvalFailure::InnerSolveFailed)?;
         if shift > 0.0 {
+            tracing::debug!(
+                deployed = self.control.is_some(),
+                shift,
+                "equilibrium re-solve converged to a state whose Hessian is not positive definite"
+            );
             return Err(EvalFailure::InnerSolveFailed);
         }
         self.problem_holds_candidate = true;

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use serde::Deserialize;
 
-use super::check::{count, finite, Ctx};
+use super::check::{count, finite, positive, Ctx};
 use crate::design::optimise::DesignSettings;
 use crate::job::error::JobError;
 use crate::solve::optimize::OptimizerOptions;
@@ -33,6 +33,7 @@ pub struct RawOptimise {
     pub pgtol: Option<f64>,
     pub newton_iterations: Option<i64>,
     pub lbfgs_memory: Option<i64>,
+    pub max_step: Option<f64>,
     pub checkpoint_every: Option<i64>,
 }
 
@@ -84,6 +85,8 @@ pub struct OptimiseSpec {
     pub newton_iterations: usize,
     /// Curvature pairs the outer L-BFGS keeps.
     pub lbfgs_memory: usize,
+    /// Largest length of a search direction in the design variables (∞: none).
+    pub max_step: f64,
     /// Outer iterations between checkpoints.
     pub checkpoint_every: usize,
 }
@@ -284,6 +287,10 @@ pub(super) fn validate_optimise(
         1,
         1000,
     )?;
+    let max_step = match o.max_step {
+        None => f64::INFINITY,
+        Some(v) => positive(ctx, "optimise.max_step", v)?,
+    };
     let checkpoint_every = count(
         ctx,
         "optimise.checkpoint_every",
@@ -300,6 +307,7 @@ pub(super) fn validate_optimise(
         ftol_iters,
         pgtol_relative: pgtol,
         memory: lbfgs_memory,
+        max_step,
         ..OptimizerOptions::default()
     };
     options
@@ -324,6 +332,7 @@ pub(super) fn validate_optimise(
         pgtol,
         newton_iterations,
         lbfgs_memory,
+        max_step,
         checkpoint_every,
     })
 }

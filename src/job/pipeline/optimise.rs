@@ -286,6 +286,7 @@ pub fn run_optimise_chain(
             ftol_iters: spec.ftol_iters,
             pgtol_relative: spec.pgtol,
             memory: spec.lbfgs_memory,
+            max_step: spec.max_step,
             ..OptimizerOptions::default()
         },
         checkpoint_every: spec.checkpoint_every,
