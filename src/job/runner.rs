@@ -78,7 +78,8 @@ pub fn collect_job_files(args: &[PathBuf]) -> Result<Vec<PathBuf>> {
 
 /// Version of the set of files a job writes: raised whenever a results folder gains or changes
 /// files, so that results written by an older build are not taken as up to date.
-const RESULTS_LAYOUT: &str = "results-layout/2 (cut sheets, tables, plots, report)";
+const RESULTS_LAYOUT: &str =
+    "results-layout/3 (flatten outputs, the initial design's target deviation)";
 
 /// SHA-256 over the tool version, the results layout, the job file and every input file the
 /// job reads, so that a changed input (not only a changed job file) reruns the job.

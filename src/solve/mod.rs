@@ -20,6 +20,7 @@ pub mod newton;
 pub mod optimize;
 pub mod problem;
 pub mod sparse;
+pub mod sqp;
 
 pub use newton::{
     IterationInfo, NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, SolveError,

@@ -390,14 +390,24 @@ fn check_start(
     Ok(())
 }
 
-/// Flattens `surface` with the topology of `options` for a C-shell of `material`; `progress`
-/// sees the iteration and objective of every accepted planarisation iterate.
-pub fn flatten(
+/// The planarisation problem of a flatten run before it is solved, with what the design is
+/// built from afterwards.
+pub(crate) struct PreparedFlatten {
+    pub(crate) problem: PlanarisationProblem,
+    topology: PlanarisationTopology,
+    network: CurveNetwork,
+    start: PlanarStart,
+    grid_surface_joints: Vec<[f64; 3]>,
+    pinned: Vec<usize>,
+    applied: FlattenWeights,
+}
+
+/// Builds the topology, the seeded start, the terms and constraints of a flatten run.
+pub(crate) fn prepare(
     surface: &BSplineSurface,
     material: &Material,
     options: &FlattenOptions,
-    progress: &mut dyn FnMut(usize, f64),
-) -> Result<Flattened, FlattenError> {
+) -> Result<PreparedFlatten, FlattenError> {
     options.validate()?;
     let [n_u, n_v] = options.grid;
     let (network, lattice) = topology_network(options)?;
@@ -487,7 +497,7 @@ pub fn flatten(
     } else {
         None
     };
-    let mut problem = PlanarisationProblem::new(
+    let problem = PlanarisationProblem::new(
         surface.clone(),
         geometric,
         constraints,
@@ -496,6 +506,34 @@ pub fn flatten(
         pinned.clone(),
     )
     .map_err(|e| FlattenError::Start(e.to_string()))?;
+    Ok(PreparedFlatten {
+        problem,
+        topology,
+        network,
+        start: perturbed,
+        grid_surface_joints,
+        pinned,
+        applied,
+    })
+}
+
+/// Flattens `surface` with the topology of `options` for a C-shell of `material`; `progress`
+/// sees the iteration and objective of every accepted planarisation iterate.
+pub fn flatten(
+    surface: &BSplineSurface,
+    material: &Material,
+    options: &FlattenOptions,
+    progress: &mut dyn FnMut(usize, f64),
+) -> Result<Flattened, FlattenError> {
+    let PreparedFlatten {
+        mut problem,
+        topology,
+        network,
+        start,
+        grid_surface_joints,
+        pinned,
+        applied,
+    } = prepare(surface, material, options)?;
     let optimizer = OptimizerOptions {
         max_iterations: options.max_iterations,
         ftol: options.ftol,
@@ -531,7 +569,7 @@ pub fn flatten(
     Ok(Flattened {
         planarisation,
         design,
-        start: perturbed,
+        start,
         grid_surface_joints,
         target_joints,
         target_angle,

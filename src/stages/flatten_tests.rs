@@ -161,3 +161,40 @@ fn grid_out_of_range_is_refused() {
     let e = flatten(&saddle(), &acrylic(), &options, &mut |_, _| {}).unwrap_err();
     assert_eq!(e.option(), "grid");
 }
+
+/// The solver choice of issue 12: the trust-region SQP with clarabel QPs against the
+/// augmented-Lagrangian L-BFGS on the same saddle-square planarisation (same start, terms and
+/// constraints). Both must end feasible within the length bound; the numbers are in
+/// docs/validation.md. Ignored (about a minute): `cargo test --release -- --ignored sqp`.
+#[test]
+#[ignore]
+fn sqp_and_augmented_lagrangian_on_the_saddle_square() {
+    use crate::solve::optimize::OptProblem;
+    use crate::solve::sqp::{sqp, SqpOptions};
+    let options = FlattenOptions::new(FlattenTopology::Square, [7, 7]);
+    let al = flatten(&saddle(), &acrylic(), &options, &mut |_, _| {}).unwrap();
+    report("augmented Lagrangian", &al);
+    let mut prepared = prepare(&saddle(), &acrylic(), &options).unwrap();
+    let x0 = prepared.problem.start().to_vec();
+    let r = sqp(&mut prepared.problem, &x0, &SqpOptions::default()).unwrap();
+    let mut grad = vec![0.0; x0.len()];
+    prepared.problem.evaluate(&r.x, &mut grad).unwrap();
+    let v = *prepared.problem.last_values().unwrap();
+    eprintln!(
+        "SQP: {:?} after {} iterations ({} accepted, {} evaluations, {} failed) in {:.2} s ({:.2} s in clarabel); objective {:.6e} (AL {:.6e}); length error {:.3} %; E_eq {:.3e}; min constraint {:.3e}",
+        r.status,
+        r.iterations,
+        r.accepted,
+        r.evaluations,
+        r.failed_evaluations,
+        r.wall_time_s,
+        r.qp_time_s,
+        r.objective,
+        al.planarisation.rows.last().unwrap().values.objective,
+        100.0 * v.geometric.mean_relative_length_error,
+        v.equilibrium,
+        r.min_constraint
+    );
+    assert!(r.min_constraint >= -1e-8);
+    assert!(v.geometric.mean_relative_length_error <= 0.02);
+}
