@@ -1046,6 +1046,11 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "flatten.w_eq",
         ),
         (
+            "flatten_with_target_joint_file",
+            format!("name = \"x\"\n{MATERIAL}{FLATTEN_LAYOUT}{SMALL_SURFACE}\n[deploy]\nrigid = \"attract\"\ntarget_joints = \"{}\"\n", data("dome02/deployed_initial.json.gz")),
+            "deploy.target_joints",
+        ),
+        (
             "flatten_bad_knots",
             format!("name = \"x\"\n{MATERIAL}{FLATTEN_LAYOUT}{SMALL_SURFACE}knots_u = [0.0, 0.0, 0.0, 1.0, 1.0, 1.0]\n"),
             "surface.knots_u",

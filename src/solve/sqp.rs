@@ -255,6 +255,13 @@ pub fn sqp<P: OptProblem + ?Sized>(
     let mut lower = vec![f64::NEG_INFINITY; n];
     let mut upper = vec![f64::INFINITY; n];
     problem.bounds(&mut lower, &mut upper);
+    if let Some(i) = (0..n).find(|&i| lower[i].is_nan() || upper[i].is_nan() || lower[i] > upper[i])
+    {
+        return Err(SqpError::Setup(format!(
+            "variable {i} has bounds [{}, {}]",
+            lower[i], upper[i]
+        )));
+    }
     let mut x: Vec<f64> = x0
         .iter()
         .zip(lower.iter().zip(&upper))
@@ -263,8 +270,7 @@ pub fn sqp<P: OptProblem + ?Sized>(
     let mut point = evaluate(problem, &x).map_err(SqpError::Start)?;
     let mut evaluations = 1;
     let mut failed_evaluations = 0;
-    // B starts as a multiple of the identity scaled to the gradient (a unit-length first step
-    // would be far too long for stiff terms; the trust region bounds it anyway).
+    // B starts as the identity; the trust region bounds the first steps, BFGS learns the scale.
     let mut b = vec![0.0; n * n];
     for i in 0..n {
         b[i * n + i] = 1.0;
@@ -285,10 +291,10 @@ pub fn sqp<P: OptProblem + ?Sized>(
             status = SqpStatus::QpFailed;
             break;
         };
+        // The step was computed with this penalty: merit, prediction and ratio use it too; a
+        // larger one for the multipliers takes effect from the next iteration.
         let max_lambda = qp_lambda.iter().fold(0.0_f64, |a, &l| a.max(l));
-        if penalty < 2.0 * max_lambda {
-            penalty = 2.0 * max_lambda;
-        }
+        let next_penalty = penalty.max(2.0 * max_lambda);
         let merit = point.f + penalty * violation(&point.c);
         let bd: Vec<f64> = (0..n)
             .map(|i| (0..n).map(|j| b[i * n + j] * d[j]).sum())
@@ -338,7 +344,11 @@ pub fn sqp<P: OptProblem + ?Sized>(
             x = trial;
             point = new;
             accepted += 1;
-            problem.accept(&x);
+            if problem.accept(&x) {
+                // The problem changed at x (warm starts, anchors): evaluate it again there.
+                evaluations += 1;
+                point = evaluate(problem, &x).map_err(SqpError::Start)?;
+            }
             if ratio > 0.75 && step_norm >= 0.99 * radius {
                 radius *= 2.0;
             }
@@ -358,6 +368,7 @@ pub fn sqp<P: OptProblem + ?Sized>(
         if (0.1..0.25).contains(&ratio) {
             radius *= 0.5;
         }
+        penalty = next_penalty;
         if radius < options.min_radius {
             status = SqpStatus::RadiusCollapsed;
             break;

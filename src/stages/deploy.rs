@@ -354,8 +354,13 @@ pub fn deploy(
                 factorizations: settle.factorizations,
                 halved: false,
                 wall_time_s: started.elapsed().as_secs_f64(),
+                // The settle solve's phases are not split out; the field keeps no stale values.
+                phase_times_s: [0.0; 5],
                 ..last
             });
+            if let Some(settled) = report.steps.last() {
+                observer(settled);
+            }
         }
     }
     let final_gradient_norm = report

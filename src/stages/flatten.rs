@@ -216,6 +216,8 @@ pub enum FlattenError {
     Surface(#[from] BSplineError),
     #[error("the grid does not fit the surface: {0}")]
     Start(String),
+    #[error("the planarisation cannot be set up: {0}")]
+    Setup(String),
     #[error("planarisation: {0}")]
     Planarise(#[from] PlanariseError),
     #[error("the planarised layout does not form a C-shell design: {0}")]
@@ -229,7 +231,9 @@ impl FlattenError {
             FlattenError::InvalidOption(e) => e.option,
             FlattenError::Topology { .. } | FlattenError::Start(_) => "grid",
             FlattenError::Surface(_) => "surface",
-            FlattenError::Planarise(_) | FlattenError::Design(_) => "flatten",
+            FlattenError::Setup(_) | FlattenError::Planarise(_) | FlattenError::Design(_) => {
+                "flatten"
+            }
         }
     }
 }
@@ -492,7 +496,7 @@ pub(crate) fn prepare(
                 applied.equilibrium,
                 EquilibriumOptions::default(),
             )
-            .map_err(|e| FlattenError::Start(e.to_string()))?,
+            .map_err(|e| FlattenError::Setup(e.to_string()))?,
         )
     } else {
         None
@@ -505,7 +509,7 @@ pub(crate) fn prepare(
         &perturbed,
         pinned.clone(),
     )
-    .map_err(|e| FlattenError::Start(e.to_string()))?;
+    .map_err(|e| FlattenError::Setup(e.to_string()))?;
     Ok(PreparedFlatten {
         problem,
         topology,

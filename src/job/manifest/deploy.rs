@@ -138,6 +138,12 @@ pub(super) fn validate_deploy(
         (None, true) => Some(DeployOptions::DEFAULT_POP_WEIGHT),
         (None, false) => None,
     };
+    forbid(
+        ctx,
+        "deploy.target_joints",
+        flattened && d.target_joints.is_some(),
+        "with layout.source = \"flatten\" (the planarisation gives the target joints; see flatten.targets)",
+    )?;
     let target_joints = d
         .target_joints
         .as_deref()

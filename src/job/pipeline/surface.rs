@@ -23,6 +23,9 @@ fn net_key(spec: &SurfaceSpec) -> &'static str {
 /// The job key a surface construction error is about.
 fn surface_error_key(spec: &SurfaceSpec, e: &BSplineError) -> String {
     match e {
+        BSplineError::Degree { degree } if *degree == spec.degree_v && *degree != spec.degree_u => {
+            "surface.degree_v".into()
+        }
         BSplineError::Degree { .. } => "surface.degree_u".into(),
         BSplineError::KnotCount { dir, .. }
         | BSplineError::NonFiniteKnot { dir, .. }
