@@ -46,3 +46,26 @@ impl Lcg {
         (0..n).map(|_| self.next()).collect()
     }
 }
+
+/// The authors' saddle target (tests/data, MATH.md §9.2): the 21 × 21 net preprocessed and
+/// made bicubic.
+pub(crate) fn saddle_surface() -> crate::geom::bspline::BSplineSurface {
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data"))
+        .join("saddle/surface_control_points.json.gz");
+    let net = crate::import::surface::read_control_net(&path).unwrap();
+    let points = crate::geom::bspline::preprocess_saddle(&net.points);
+    crate::geom::bspline::BSplineSurface::bicubic(net.n_u, net.n_v, points).unwrap()
+}
+
+/// The authors' examples' material: E 2100, ν 0.35, a 1.2 × 0.2 rectangle.
+pub(crate) fn acrylic_material() -> crate::rod::material::Material {
+    crate::rod::material::Material::new(
+        2100.0,
+        0.35,
+        &crate::rod::section::SectionShape::Rectangle {
+            width: 1.2,
+            thickness: 0.2,
+        },
+    )
+    .unwrap()
+}

@@ -1,25 +1,13 @@
 //! The flatten stage on the shipped surfaces (measured numbers in docs/validation.md).
 
 use super::*;
-use crate::geom::bspline::preprocess_saddle;
 
 fn saddle() -> BSplineSurface {
-    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data"))
-        .join("saddle/surface_control_points.json.gz");
-    let net = crate::import::surface::read_control_net(&path).unwrap();
-    BSplineSurface::bicubic(net.n_u, net.n_v, preprocess_saddle(&net.points)).unwrap()
+    crate::testing::saddle_surface()
 }
 
 fn acrylic() -> Material {
-    Material::new(
-        2100.0,
-        0.35,
-        &crate::rod::section::SectionShape::Rectangle {
-            width: 1.2,
-            thickness: 0.2,
-        },
-    )
-    .unwrap()
+    crate::testing::acrylic_material()
 }
 
 fn report(name: &str, f: &Flattened) {

@@ -458,11 +458,7 @@ fn planarise_saddle(
     use crate::rod::der::RodMaterial;
     use crate::solve::optimize::OptimizerOptions;
 
-    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data"))
-        .join("saddle/surface_control_points.json.gz");
-    let net = crate::import::surface::read_control_net(&path).unwrap();
-    let points = crate::geom::bspline::preprocess_saddle(&net.points);
-    let surface = crate::geom::bspline::BSplineSurface::bicubic(net.n_u, net.n_v, points).unwrap();
+    let surface = crate::testing::saddle_surface();
     let (n_u, n_v) = (7, 7);
     let topology = square_topology(n_u, n_v);
     let mut start = square_start(&topology, &surface, n_u, n_v).unwrap();
@@ -476,15 +472,7 @@ fn planarise_saddle(
         flat: 1e-5,
     };
     let geometric = GeometricTerms::new(topology.clone(), weights, start.flat.clone(), x0);
-    let material = crate::rod::material::Material::new(
-        2100.0,
-        0.35,
-        &crate::rod::section::SectionShape::Rectangle {
-            width: 1.2,
-            thickness: 0.2,
-        },
-    )
-    .unwrap();
+    let material = crate::testing::acrylic_material();
     let rod = RodMaterial {
         stretch: material.stretching_stiffness,
         bend: material.bending_stiffness,
