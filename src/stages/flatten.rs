@@ -14,7 +14,9 @@ use crate::design::planarise::init::{
 };
 use crate::design::planarise::problem::PlanarisationProblem;
 use crate::design::planarise::run::{planarise, PlanarisationResult, PlanariseError};
-use crate::design::planarise::terms::{angle_and_gradient, GeometricTerms, GeometricWeights};
+use crate::design::planarise::terms::{
+    angle_and_gradient, GeometricTerms, GeometricWeights, LengthScales,
+};
 use crate::design::planarise::topology::{PlanarisationTopology, TopologyError};
 use crate::geom::bspline::{BSplineError, BSplineSurface};
 use crate::geom::layout::{regular_grid, rhombus_grid, rhombus_lattice, RegularGrid, RhombusGrid};
@@ -339,9 +341,7 @@ fn mean_joint_angle(topology: &PlanarisationTopology, x: &[[f64; 3]]) -> f64 {
     let p = |j: usize| Vector3::from(x[j]);
     let sum: f64 = (0..topology.num_joints)
         .map(|j| {
-            let [a, b] = topology.places[j];
-            let (a0, a1) = a.angle_edge(j);
-            let (b0, b1) = b.angle_edge(j);
+            let [(a0, a1), (b0, b1)] = topology.angle_edges(j);
             angle_and_gradient(&(p(a1) - p(a0)), &(p(b1) - p(b0))).0
         })
         .sum();
@@ -447,19 +447,7 @@ pub(crate) fn prepare(
     let surface_start = surface_joints(surface, &perturbed.uv)?;
 
     // The length scales are fixed on the start's surface joints; the weights converted with them.
-    let probe = GeometricTerms::new(
-        topology.clone(),
-        GeometricWeights {
-            length: 1.0,
-            angle_spread: 0.0,
-            mean_push: 0.0,
-            boundary: 0.0,
-            flat: 0.0,
-        },
-        perturbed.flat.clone(),
-        surface_start.clone(),
-    );
-    let scales = probe.scales();
+    let scales = LengthScales::of(&topology, &surface_start);
     let applied = applied_weights(options, &topology, scales.l_min(), &surface_start);
     let geometric = GeometricTerms::new(
         topology.clone(),

@@ -137,9 +137,7 @@ impl GeometricTerms {
     /// Joint angle `α_j` of a configuration given as 3D points (§9.3), with its gradient as
     /// `(joint, ∂α/∂X_joint)` contributions.
     fn joint_angle(&self, j: usize, pos: &dyn Fn(usize) -> V3) -> (f64, [(usize, V3); 4]) {
-        let [a, b] = self.topology.places[j];
-        let (a0, a1) = a.angle_edge(j);
-        let (b0, b1) = b.angle_edge(j);
+        let [(a0, a1), (b0, b1)] = self.topology.angle_edges(j);
         let (ea, eb) = (pos(a1) - pos(a0), pos(b1) - pos(b0));
         let (angle, ga, gb) = angle_and_gradient(&ea, &eb);
         (angle, [(a1, ga), (a0, -ga), (b1, gb), (b0, -gb)])

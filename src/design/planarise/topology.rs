@@ -65,6 +65,13 @@ pub struct PlanarisationTopology {
 }
 
 impl PlanarisationTopology {
+    /// The `(from, to)` edges along joint `j`'s A and B curves that its joint angle `α_j` is
+    /// measured between (§9.3).
+    pub fn angle_edges(&self, j: usize) -> [(usize, usize); 2] {
+        let [a, b] = self.places[j];
+        [a.angle_edge(j), b.angle_edge(j)]
+    }
+
     /// Reads the topology of a grid-like network: every joint on exactly one curve of each
     /// family, open curves.
     pub fn from_network(network: &CurveNetwork) -> Result<Self, TopologyError> {
