@@ -10,11 +10,12 @@ use std::time::Duration;
 use clap::{Parser, Subcommand};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use cshell_batch::job::manifest::load_job;
+use cshell_batch::job::error::JobError;
 use cshell_batch::job::outcome::JobFailure;
 use cshell_batch::job::pipeline::build_flat_design;
 use cshell_batch::job::runner::{
-    collect_job_files, run_batch, BatchObserver, JobReport, Outcome, RunOptions,
+    collect_job_files, expand_jobs, job_states, run_batch, BatchObserver, ExpandedJob, JobReport,
+    JobState, Outcome, RunOptions, Shard,
 };
 
 #[derive(Parser)]
@@ -44,11 +45,66 @@ enum Command {
         /// Rerun jobs whose results are complete and unchanged.
         #[arg(long)]
         force: bool,
+        /// Run only the I-th of N equal shares of the expanded, sorted job list (1 ≤ I ≤ N).
+        #[arg(long, value_name = "I/N")]
+        shard: Option<Shard>,
     },
     /// Parse and validate jobs, including their layouts, without running the stages.
     Check {
         #[arg(required = true, value_name = "JOB")]
         files: Vec<PathBuf>,
+    },
+    /// Write (and with --submit, submit) an sbatch script for a Slurm job array whose tasks
+    /// each run one shard of the jobs into one shared results folder.
+    Slurm {
+        #[arg(required = true, value_name = "JOB")]
+        files: Vec<PathBuf>,
+        /// Results folder shared by the tasks; the script and the task logs go to OUT/slurm/.
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+        /// Array tasks (default: one per job; never more than the jobs).
+        #[arg(long, value_name = "N")]
+        tasks: Option<usize>,
+        /// Slurm partition.
+        #[arg(long, value_name = "P")]
+        partition: Option<String>,
+        /// Time limit per task, in Slurm's format (e.g. 30:00).
+        #[arg(long, value_name = "T")]
+        time: Option<String>,
+        /// CPUs per task (the task's jobs use that many threads).
+        #[arg(long, default_value_t = 1, value_name = "C")]
+        cpus_per_task: usize,
+        /// Where to write the script [default: OUT/slurm/cshell-batch.sbatch].
+        #[arg(long, value_name = "FILE")]
+        script: Option<PathBuf>,
+        /// Submit the script with sbatch and print the job id.
+        #[arg(long)]
+        submit: bool,
+        /// Submit, wait until every task has ended, then report the jobs that failed.
+        #[arg(long)]
+        wait: bool,
+        /// Give up waiting after this many seconds.
+        #[arg(long, value_name = "SECONDS")]
+        timeout: Option<u64>,
+        /// Pass --force to every task's run.
+        #[arg(long)]
+        force: bool,
+    },
+    /// List every job (each sweep variant) with its state in a results folder: done, stale,
+    /// failed or missing.
+    Status {
+        #[arg(required = true, value_name = "JOB")]
+        files: Vec<PathBuf>,
+        #[arg(long, default_value = "results")]
+        out: PathBuf,
+    },
+    /// Compare two results folders: the same jobs with the same metrics.json and deployed.json
+    /// apart from times and the machine record.
+    Compare {
+        #[arg(value_name = "RESULTS_A")]
+        a: PathBuf,
+        #[arg(value_name = "RESULTS_B")]
+        b: PathBuf,
     },
     /// Print one Markdown table of results like the paper's Table 1.
     Table {
@@ -121,12 +177,42 @@ fn main() -> ExitCode {
             csv,
             markdown,
         } => table(&results, csv, markdown),
+        Command::Slurm {
+            files,
+            out,
+            tasks,
+            partition,
+            time,
+            cpus_per_task,
+            script,
+            submit,
+            wait,
+            timeout,
+            force,
+        } => slurm(
+            &files,
+            SlurmArgs {
+                out,
+                tasks,
+                partition,
+                time,
+                cpus_per_task,
+                script,
+                submit: submit || wait,
+                wait,
+                timeout,
+                force,
+            },
+        ),
+        Command::Status { files, out } => status(&files, &out),
+        Command::Compare { a, b } => compare(&a, &b),
         Command::Run {
             files,
             out,
             jobs,
             force,
-        } => run(&files, out, jobs, force, multi),
+            shard,
+        } => run(&files, out, jobs, force, shard, multi),
     }
 }
 
@@ -138,15 +224,17 @@ fn check(args: &[PathBuf]) -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    let expanded = expand_jobs(&files);
     let mut failed = 0;
-    for f in &files {
-        let checked = load_job(f)
+    for (file, job) in &expanded {
+        let checked = job
+            .clone()
             .map_err(JobFailure::from)
             .and_then(|job| build_flat_design(&job).map(|flat| (job, flat)));
         match checked {
             Ok((job, flat)) => println!(
                 "ok      {} ({}: {} joints, {} rods, {} segments)",
-                f.display(),
+                file.display(),
                 job.name,
                 flat.num_joints,
                 flat.num_rods,
@@ -158,7 +246,11 @@ fn check(args: &[PathBuf]) -> ExitCode {
             }
         }
     }
-    println!("{} job(s) checked, {failed} invalid", files.len());
+    println!(
+        "{} file(s), {} job(s) checked, {failed} invalid",
+        files.len(),
+        expanded.len()
+    );
     if failed > 0 {
         ExitCode::FAILURE
     } else {
@@ -189,7 +281,14 @@ fn table(results: &[PathBuf], csv: Option<PathBuf>, markdown: Option<PathBuf>) -
     ExitCode::SUCCESS
 }
 
-fn run(args: &[PathBuf], out: PathBuf, jobs: usize, force: bool, multi: MultiProgress) -> ExitCode {
+fn run(
+    args: &[PathBuf],
+    out: PathBuf,
+    jobs: usize,
+    force: bool,
+    shard: Option<Shard>,
+    multi: MultiProgress,
+) -> ExitCode {
     let files = match collect_job_files(args) {
         Ok(f) => f,
         Err(e) => {
@@ -205,6 +304,7 @@ fn run(args: &[PathBuf], out: PathBuf, jobs: usize, force: bool, multi: MultiPro
         out_dir: out,
         jobs,
         force,
+        shard,
     };
     let reports = run_batch(&files, &opts, &bars);
     let _ = bars.multi.clear();
@@ -264,6 +364,181 @@ fn print_summary(reports: &[JobReport]) {
                 );
                 eprintln!("error: {}", e.report());
             }
+        }
+    }
+}
+
+struct SlurmArgs {
+    out: PathBuf,
+    tasks: Option<usize>,
+    partition: Option<String>,
+    time: Option<String>,
+    cpus_per_task: usize,
+    script: Option<PathBuf>,
+    submit: bool,
+    wait: bool,
+    timeout: Option<u64>,
+    force: bool,
+}
+
+/// The job files' expansion, or the exit code after printing why there is none.
+fn expanded_or_exit(args: &[PathBuf]) -> Result<(Vec<PathBuf>, Vec<ExpandedJob>), ExitCode> {
+    let files = collect_job_files(args).map_err(|e| {
+        eprintln!("error: {e:#}");
+        ExitCode::from(2)
+    })?;
+    let expanded = expand_jobs(&files);
+    Ok((files, expanded))
+}
+
+fn slurm(args: &[PathBuf], a: SlurmArgs) -> ExitCode {
+    use cshell_batch::job::slurm::{sbatch_script, submit, wait_for, ArraySpec};
+    let (files, expanded) = match expanded_or_exit(args) {
+        Ok(x) => x,
+        Err(code) => return code,
+    };
+    // Invalid jobs would only fail on the cluster: refuse before anything is submitted.
+    let invalid: Vec<&JobError> = expanded
+        .iter()
+        .filter_map(|(_, j)| j.as_ref().err())
+        .collect();
+    if !invalid.is_empty() {
+        for e in &invalid {
+            eprintln!("error: {e}");
+        }
+        eprintln!(
+            "{} invalid job(s); nothing written or submitted",
+            invalid.len()
+        );
+        return ExitCode::from(2);
+    }
+    let jobs = expanded.len();
+    let tasks = a.tasks.unwrap_or(jobs).clamp(1, jobs);
+    let absolute = |p: &PathBuf| std::fs::canonicalize(p).unwrap_or_else(|_| p.clone());
+    if let Err(e) = std::fs::create_dir_all(&a.out) {
+        eprintln!("error: cannot create {}: {e}", a.out.display());
+        return ExitCode::FAILURE;
+    }
+    let spec = ArraySpec {
+        executable: std::env::current_exe()
+            .map(|p| absolute(&p))
+            .unwrap_or_else(|_| "cshell-batch".into()),
+        job_files: files.iter().map(absolute).collect(),
+        out_dir: absolute(&a.out),
+        tasks,
+        jobs,
+        partition: a.partition,
+        time: a.time,
+        cpus_per_task: a.cpus_per_task.max(1),
+        force: a.force,
+    };
+    let script = a
+        .script
+        .unwrap_or_else(|| spec.out_dir.join("slurm").join("cshell-batch.sbatch"));
+    let written = std::fs::create_dir_all(spec.log_dir()).and_then(|_| {
+        if let Some(dir) = script.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        cshell_batch::export::atomic::write_atomic(&script, sbatch_script(&spec).as_bytes())
+    });
+    if let Err(e) = written {
+        eprintln!("error: cannot write {}: {e}", script.display());
+        return ExitCode::FAILURE;
+    }
+    println!(
+        "wrote {} ({jobs} job(s) in {tasks} array task(s))",
+        script.display()
+    );
+    if !a.submit {
+        return ExitCode::SUCCESS;
+    }
+    let id = match submit(&script) {
+        Ok(id) => id,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::FAILURE;
+        }
+    };
+    println!(
+        "submitted job array {id}; task logs in {}",
+        spec.log_dir().display()
+    );
+    if !a.wait {
+        return ExitCode::SUCCESS;
+    }
+    let timeout = a.timeout.map(Duration::from_secs);
+    if let Err(e) = wait_for(&id, Duration::from_secs(1), timeout) {
+        eprintln!("error: {e:#}");
+        return ExitCode::FAILURE;
+    }
+    println!("job array {id} ended");
+    // Task k of the array ran the jobs at positions p with p mod tasks = k − 1.
+    let task_of = |position: usize| position % tasks + 1;
+    report_states(&expanded, &spec.out_dir, Some(&task_of))
+}
+
+fn status(args: &[PathBuf], out: &std::path::Path) -> ExitCode {
+    match expanded_or_exit(args) {
+        Ok((_, expanded)) => report_states(&expanded, out, None),
+        Err(code) => code,
+    }
+}
+
+/// Prints each job's state (and, after an array, its task); success when every job is done.
+fn report_states(
+    expanded: &[ExpandedJob],
+    out: &std::path::Path,
+    task_of: Option<&dyn Fn(usize) -> usize>,
+) -> ExitCode {
+    let states = job_states(expanded, out);
+    let width = states.iter().map(|(n, _)| n.len()).max().unwrap_or(3);
+    let mut not_done = 0;
+    for (position, (name, state)) in states.iter().enumerate() {
+        let (word, detail) = match state {
+            JobState::Done => ("done", String::new()),
+            JobState::Stale => ("stale", "results of an older version of the job".into()),
+            JobState::Failed(m) => ("FAILED", m.clone()),
+            JobState::Missing => ("missing", "no results".into()),
+            JobState::Invalid(m) => ("INVALID", m.clone()),
+        };
+        if *state != JobState::Done {
+            not_done += 1;
+        }
+        let task = task_of.map_or(String::new(), |t| format!("task {:>3}  ", t(position)));
+        println!("{task}{name:<width$}  {word:<7}  {detail}");
+    }
+    println!(
+        "{} job(s): {} done, {not_done} not done",
+        states.len(),
+        states.len() - not_done
+    );
+    if not_done == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+fn compare(a: &std::path::Path, b: &std::path::Path) -> ExitCode {
+    match cshell_batch::export::compare::compare_results(a, b) {
+        Ok(diffs) if diffs.is_empty() => {
+            println!(
+                "{} and {} hold the same jobs with the same metrics.json and deployed.json (times and machine aside)",
+                a.display(),
+                b.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Ok(diffs) => {
+            for d in &diffs {
+                println!("{d}");
+            }
+            eprintln!("{} difference(s)", diffs.len());
+            ExitCode::FAILURE
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
         }
     }
 }

@@ -1215,7 +1215,178 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             format!("name = \"x\"\n{MATERIAL}{}", INLINE_LAYOUT.replace("\"B\", \"B\"", "\"B\", \"C\"")),
             "layout.families[3]",
         ),
+        (
+            "sweep_wrong_value",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}{SWEEP_DEPLOY}[sweep]\n\"deploy.target_angle\" = [1.1, \"wide\"]\n"),
+            "sweep.deploy.target_angle",
+        ),
+        (
+            "sweep_unknown_key",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}{SWEEP_DEPLOY}[sweep]\n\"deploy.target_angel\" = [1.1]\n"),
+            "sweep.deploy.target_angel",
+        ),
+        (
+            "sweep_not_a_section",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}{SWEEP_DEPLOY}[sweep]\n\"deplo.steps\" = [10]\n"),
+            "sweep.deplo.steps",
+        ),
+        (
+            "sweep_zip_lengths",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}{SWEEP_DEPLOY}[sweep]\nmode = \"zip\"\n\"deploy.target_angle\" = [1.1, 1.2]\n\"deploy.steps\" = [10]\n"),
+            "sweep.deploy.steps",
+        ),
+        (
+            "sweep_refused_value",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}{SWEEP_DEPLOY}[sweep]\n\"material.poisson_ratio\" = [0.35, 0.7]\n"),
+            "sweep.material.poisson_ratio",
+        ),
     ]
+}
+
+/// A short deployment for the sweep tests.
+const SWEEP_DEPLOY: &str = "[deploy]\ntarget_angle = 1.2\nsteps = 5\n";
+
+#[test]
+fn a_sweep_runs_every_variant_by_shards_and_tables_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("sw.toml");
+    std::fs::write(
+        &file,
+        format!(
+            "name = \"sw\"\n[layout]\nsource = \"reference\"\npath = \"{}\"\n[deploy]\ntarget_angle = 1.2\nrigid = \"pin-central-joint\"\n[sweep]\n\"deploy.target_angle\" = [1.0, 1.1]\n\"deploy.steps\" = [4, 6]\n",
+            data("dome02/flat_initial.json.gz")
+        ),
+    )
+    .unwrap();
+    let f = file.to_str().unwrap();
+    let names = [
+        "sw/target_angle=1,steps=4",
+        "sw/target_angle=1,steps=6",
+        "sw/target_angle=1.1,steps=4",
+        "sw/target_angle=1.1,steps=6",
+    ];
+    let count = names.len();
+    // `check` validates and lists every variant.
+    let c = run(&["check", f], tmp.path());
+    assert!(c.status.success(), "{}", stderr(&c));
+    for n in names {
+        assert!(
+            stdout(&c).contains(&format!("({n}: 56 joints")),
+            "{n}: {}",
+            stdout(&c)
+        );
+    }
+    assert!(stdout(&c).contains("1 file(s), 4 job(s) checked, 0 invalid"));
+
+    // Two shards share the sorted list round robin; together they run every variant once.
+    let out = tmp.path().join("r");
+    let o = out.to_str().unwrap();
+    let first = run(&["run", f, "--out", o, "--shard", "1/2"], tmp.path());
+    assert!(first.status.success(), "{}", stderr(&first));
+    for (k, n) in names.iter().enumerate() {
+        assert_eq!(
+            out.join(n).join("metrics.json").is_file(),
+            k % 2 == 0,
+            "{n}"
+        );
+    }
+    let pending = run(&["status", f, "--out", o], tmp.path());
+    assert!(!pending.status.success());
+    assert!(
+        stdout(&pending).contains("4 job(s): 2 done, 2 not done"),
+        "{}",
+        stdout(&pending)
+    );
+    let second = run(&["run", f, "--out", o, "--shard", "2/2"], tmp.path());
+    assert!(second.status.success(), "{}", stderr(&second));
+    let status = run(&["status", f, "--out", o], tmp.path());
+    assert!(status.status.success(), "{}", stdout(&status));
+    assert!(stdout(&status).contains("4 job(s): 4 done, 0 not done"));
+    // Everything is up to date now: a full run skips all.
+    let again = run(&["run", f, "--out", o], tmp.path());
+    assert_eq!(
+        stdout(&again).matches("skipped").count(),
+        count,
+        "{}",
+        stdout(&again)
+    );
+    let bad = run(&["run", f, "--out", o, "--shard", "3/2"], tmp.path());
+    assert!(!bad.status.success());
+    assert!(stderr(&bad).contains("expected I/N"), "{}", stderr(&bad));
+
+    // Each variant records its values; its job.toml is the job with them.
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join(names[3]).join("metrics.json")).unwrap())
+            .unwrap();
+    assert_eq!(m["job"], names[3]);
+    assert_eq!(m["sweep"]["name"], "sw");
+    assert_eq!(m["sweep"]["values"]["deploy.target_angle"], 1.1);
+    assert_eq!(m["sweep"]["values"]["deploy.steps"], 6);
+    let deployed: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join(names[3]).join("deployed.json")).unwrap())
+            .unwrap();
+    assert!(
+        (deployed["average_angle"].as_f64().unwrap() - 1.1).abs() < 1e-9,
+        "{}",
+        deployed["average_angle"]
+    );
+    let job_toml = std::fs::read_to_string(out.join(names[3]).join("job.toml")).unwrap();
+    assert!(job_toml.contains("target_angle = 1.1"), "{job_toml}");
+    assert!(!job_toml.contains("[sweep]"));
+
+    // The table has one row per variant and the swept keys as columns.
+    let t = run(&["table", o], tmp.path());
+    assert!(t.status.success(), "{}", stderr(&t));
+    let table = stdout(&t);
+    let lines: Vec<&str> = table.lines().collect();
+    assert!(
+        lines[0].starts_with("| Model | deploy.steps | deploy.target_angle | #J |"),
+        "{}",
+        lines[0]
+    );
+    assert_eq!(lines.len(), 2 + count);
+    assert!(
+        lines[2 + 3].starts_with(&format!("| {} | 6 | 1.1 | 56 |", names[3])),
+        "{}",
+        lines[5]
+    );
+
+    // The same sweep run at once, two jobs at a time, gives the same records.
+    let other = tmp.path().join("r2");
+    let all = run(
+        &["run", f, "--out", other.to_str().unwrap(), "--jobs", "2"],
+        tmp.path(),
+    );
+    assert!(all.status.success(), "{}", stderr(&all));
+    let cmp = run(&["compare", o, other.to_str().unwrap()], tmp.path());
+    assert!(cmp.status.success(), "{}{}", stdout(&cmp), stderr(&cmp));
+
+    // The Slurm script of the sweep: an array of 4 tasks, each running its shard.
+    let slurm_out = tmp.path().join("r3");
+    let s = run(
+        &[
+            "slurm",
+            f,
+            "--out",
+            slurm_out.to_str().unwrap(),
+            "--tasks",
+            "4",
+            "--time",
+            "10:00",
+        ],
+        tmp.path(),
+    );
+    assert!(s.status.success(), "{}", stderr(&s));
+    assert!(
+        stdout(&s).contains("(4 job(s) in 4 array task(s))"),
+        "{}",
+        stdout(&s)
+    );
+    let script = std::fs::read_to_string(slurm_out.join("slurm/cshell-batch.sbatch")).unwrap();
+    assert!(script.contains("#SBATCH --array=1-4\n"), "{script}");
+    assert!(script.contains("#SBATCH --time=10:00\n"), "{script}");
+    assert!(script.contains("--shard \"$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT\""));
+    assert!(slurm_out.join("slurm/logs").is_dir());
 }
 
 #[test]

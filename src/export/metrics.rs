@@ -71,6 +71,9 @@ pub struct Metrics {
     /// The fit of spline design variables to a stored linkage (`design = "fit"`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub design_fit: Option<FitMetrics>,
+    /// A variant of a `[sweep]`: the sweep and the values this variant gives its keys.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sweep: Option<SweepMetrics>,
     pub stages: BTreeMap<String, StageMetrics>,
     pub wall_time_s: f64,
     /// Where the timings were taken.
@@ -181,6 +184,17 @@ pub struct FitMetrics {
     pub length_rms: f64,
 }
 
+/// The sweep a job is a variant of (docs/jobs.md, "Sweeps").
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct SweepMetrics {
+    /// The job name of the sweep's file (the variants' common prefix).
+    pub name: String,
+    /// Position of the variant in the sweep's expansion (0-based).
+    pub variant: usize,
+    /// Swept key (dotted path) → the value this variant gives it.
+    pub values: BTreeMap<String, serde_json::Value>,
+}
+
 /// The machine and thread count of a run.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Machine {
@@ -274,22 +288,14 @@ pub fn collect_metrics(paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<Metri
             out.push(read_metrics(path)?);
             continue;
         }
-        let entries = std::fs::read_dir(path).map_err(|e| {
+        std::fs::read_dir(path).map_err(|e| {
             anyhow::anyhow!(
                 "{}: {e}; expected a job's results folder or a folder of them",
                 path.display()
             )
         })?;
-        let mut dirs: Vec<std::path::PathBuf> = entries
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            // Hidden folders are the runner's staging folders of unfinished jobs.
-            .filter(|p| {
-                p.file_name()
-                    .and_then(|n| n.to_str())
-                    .is_some_and(|n| !n.starts_with('.'))
-            })
-            .filter(|p| p.join("metrics.json").is_file())
-            .collect();
+        let mut dirs = Vec::new();
+        results_folders_under(path, RESULTS_DEPTH, &mut dirs);
         dirs.sort();
         anyhow::ensure!(
             !dirs.is_empty(),
@@ -301,4 +307,30 @@ pub fn collect_metrics(paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<Metri
         }
     }
     Ok(out)
+}
+
+/// How deep [`collect_metrics`] looks: a results folder holds jobs, a sweep's folder its
+/// variants (`results/<sweep>/<key=value>/`).
+const RESULTS_DEPTH: usize = 3;
+
+/// The folders holding a `metrics.json` below `dir` (not `dir` itself), `depth` levels down.
+/// Hidden folders are the runner's staging folders of unfinished jobs.
+pub(crate) fn results_folders_under(dir: &Path, depth: usize, out: &mut Vec<std::path::PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for p in entries.filter_map(|e| e.ok().map(|e| e.path())) {
+        let visible = p
+            .file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| !n.starts_with('.'));
+        if !visible || !p.is_dir() {
+            continue;
+        }
+        if p.join("metrics.json").is_file() {
+            out.push(p);
+        } else if depth > 1 {
+            results_folders_under(&p, depth - 1, out);
+        }
+    }
 }

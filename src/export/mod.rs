@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 pub mod atomic;
+pub mod compare;
 pub mod cshell;
 pub mod cut_svg;
 pub mod design_json;

@@ -130,22 +130,63 @@ const COLUMNS: &[Column] = &[
     },
 ];
 
-/// The table of `rows` as Markdown (with a header row and the alignment row).
-pub fn markdown_table(rows: &[Metrics]) -> String {
-    let mut s = String::new();
-    let header: Vec<&str> = COLUMNS.iter().map(|c| c.markdown).collect();
-    let _ = writeln!(s, "| {} |", header.join(" | "));
-    let align: Vec<&str> = COLUMNS
+/// The swept keys of any of `rows`, sorted: one column each after the model's name.
+fn swept_keys(rows: &[Metrics]) -> Vec<&str> {
+    let keys: std::collections::BTreeSet<&str> = rows
         .iter()
-        .enumerate()
-        .map(|(i, _)| if i == 0 { "---" } else { "---:" })
+        .filter_map(|m| m.sweep.as_ref())
+        .flat_map(|s| s.values.keys().map(String::as_str))
+        .collect();
+    keys.into_iter().collect()
+}
+
+/// A swept value as a cell: strings without quotes, anything else as JSON.
+fn swept_cell(m: &Metrics, key: &str) -> Option<String> {
+    let v = m.sweep.as_ref()?.values.get(key)?;
+    Some(match v {
+        serde_json::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    })
+}
+
+/// The cells of one row: the model, the swept values, then the fixed columns.
+fn row_cells<'a>(
+    m: &'a Metrics,
+    swept: &'a [&str],
+    text: impl Fn(Option<Cell>) -> String + 'a,
+    missing: &'a str,
+) -> impl Iterator<Item = String> + 'a {
+    let model = std::iter::once(text((COLUMNS[0].value)(m)));
+    let values = swept
+        .iter()
+        .map(move |k| swept_cell(m, k).unwrap_or_else(|| missing.to_string()));
+    let rest = COLUMNS[1..].iter().map(move |c| text((c.value)(m)));
+    model.chain(values).chain(rest)
+}
+
+/// The table of `rows` as Markdown (with a header row and the alignment row); the keys a
+/// sweep varied are columns after the model's name.
+pub fn markdown_table(rows: &[Metrics]) -> String {
+    let swept = swept_keys(rows);
+    let mut s = String::new();
+    let header: Vec<&str> = std::iter::once(COLUMNS[0].markdown)
+        .chain(swept.iter().copied())
+        .chain(COLUMNS[1..].iter().map(|c| c.markdown))
+        .collect();
+    let _ = writeln!(s, "| {} |", header.join(" | "));
+    let align: Vec<&str> = (0..header.len())
+        .map(|i| if i == 0 { "---" } else { "---:" })
         .collect();
     let _ = writeln!(s, "|{}|", align.join("|"));
     for m in rows {
-        let cells: Vec<String> = COLUMNS
-            .iter()
-            .map(|c| (c.value)(m).map_or_else(|| "n/a".to_string(), |v| v.text.replace('|', "\\|")))
-            .collect();
+        let cells: Vec<String> = row_cells(
+            m,
+            &swept,
+            |c| c.map_or_else(|| "n/a".to_string(), |v| v.text),
+            "n/a",
+        )
+        .map(|t| t.replace('|', "\\|"))
+        .collect();
         let _ = writeln!(s, "| {} |", cells.join(" | "));
     }
     s
@@ -182,14 +223,19 @@ fn csv_field(v: &str) -> String {
 
 /// The table of `rows` as CSV; a value not computed is an empty field.
 pub fn csv_table(rows: &[Metrics]) -> String {
+    let swept = swept_keys(rows);
     let mut s = String::new();
-    let header: Vec<&str> = COLUMNS.iter().map(|c| c.csv).collect();
+    let header: Vec<String> = std::iter::once(COLUMNS[0].csv)
+        .chain(swept.iter().copied())
+        .chain(COLUMNS[1..].iter().map(|c| c.csv))
+        .map(csv_field)
+        .collect();
     let _ = writeln!(s, "{}", header.join(","));
     for m in rows {
-        let cells: Vec<String> = COLUMNS
-            .iter()
-            .map(|c| (c.value)(m).map_or_else(String::new, |v| csv_field(&v.raw)))
-            .collect();
+        let cells: Vec<String> =
+            row_cells(m, &swept, |c| c.map_or_else(String::new, |v| v.raw), "")
+                .map(|t| csv_field(&t))
+                .collect();
         let _ = writeln!(s, "{}", cells.join(","));
     }
     s
@@ -402,6 +448,7 @@ mod tests {
             design_fit: None,
             flatten: None,
             initial_target_deviation: None,
+            sweep: None,
             stages: Default::default(),
             wall_time_s: 1.0,
             machine: Machine::default(),

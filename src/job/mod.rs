@@ -7,3 +7,4 @@ pub mod manifest;
 pub mod outcome;
 pub mod pipeline;
 pub mod runner;
+pub mod slurm;

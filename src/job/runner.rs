@@ -12,7 +12,7 @@ use sha2::{Digest, Sha256};
 
 use super::error::JobError;
 use super::log::{register_job_log, JOB_SPAN};
-use super::manifest::{load_job, Job};
+use super::manifest::{load_jobs, Job};
 use super::outcome::{InStage, IoContext, JobFailure, Stage};
 use super::pipeline::{execute, StageObserver};
 use crate::export::atomic::{write_atomic, StagedDir};
@@ -26,6 +26,81 @@ pub struct RunOptions {
     pub jobs: usize,
     /// Rerun jobs even when their results are complete and unchanged.
     pub force: bool,
+    /// Run only this share of the expanded job list.
+    pub shard: Option<Shard>,
+}
+
+/// The `I`-th of `N` equal shares of the expanded, sorted job list (`--shard I/N`, 1-based as
+/// Slurm's array task ids): the jobs at positions `k` with `k mod N = I − 1`, so that a sweep
+/// ordered by one value spreads its cheap and dear variants over all shares.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    /// Whether the job at `position` of the sorted list belongs to this share.
+    pub fn holds(&self, position: usize) -> bool {
+        position % self.count == self.index - 1
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("expected I/N with 1 ≤ I ≤ N (e.g. 2/8), found `{s}`");
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let index: usize = i.trim().parse().map_err(|_| bad())?;
+        let count: usize = n.trim().parse().map_err(|_| bad())?;
+        if index == 0 || count == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+/// One entry of the expanded job list: the file, and its job (a variant of its sweep) or why
+/// the file is not a valid job.
+pub type ExpandedJob = (PathBuf, Result<Job, JobError>);
+
+/// Every job of `files` (a sweep's variants each), sorted by name, with a later job whose name
+/// an earlier one already has refused (their results would share a folder). This list is the
+/// same for every shard of a run, whatever the order of the arguments.
+pub fn expand_jobs(files: &[PathBuf]) -> Vec<ExpandedJob> {
+    let mut list: Vec<ExpandedJob> = Vec::new();
+    for file in files {
+        match load_jobs(file) {
+            Ok(jobs) => list.extend(jobs.into_iter().map(|j| (file.clone(), Ok(j)))),
+            Err(e) => list.push((file.clone(), Err(e))),
+        }
+    }
+    let name_of = |(file, job): &ExpandedJob| match job {
+        Ok(j) => j.name.clone(),
+        Err(_) => stem(file),
+    };
+    list.sort_by_key(name_of);
+    let mut first_of_name: HashMap<String, PathBuf> = HashMap::new();
+    for (file, job) in &mut list {
+        let Ok(j) = job else { continue };
+        match first_of_name.get(&j.name) {
+            Some(other) => {
+                *job = Err(JobError::at_key(
+                    file,
+                    "name",
+                    format!(
+                        "job name `{}` is already used by {}; results would collide",
+                        j.name,
+                        other.display()
+                    ),
+                ))
+            }
+            None => {
+                first_of_name.insert(j.name.clone(), file.clone());
+            }
+        }
+    }
+    list
 }
 
 #[derive(Debug)]
@@ -81,12 +156,15 @@ pub fn collect_job_files(args: &[PathBuf]) -> Result<Vec<PathBuf>> {
 const RESULTS_LAYOUT: &str =
     "results-layout/3 (flatten outputs, the initial design's target deviation)";
 
-/// SHA-256 over the tool version, the results layout, the job file and every input file the
-/// job reads, so that a changed input (not only a changed job file) reruns the job.
+/// SHA-256 over the tool version, the results layout, the job's text and every input file the
+/// job reads, so that a changed input (not only a changed job file) reruns the job. A sweep
+/// variant hashes its own text: adding a value to the sweep does not rerun the others.
 pub fn job_hash(job: &Job) -> Result<String, JobFailure> {
     let mut h = Sha256::new();
     h.update(env!("CARGO_PKG_VERSION").as_bytes());
     h.update(RESULTS_LAYOUT.as_bytes());
+    h.update((job.text.len() as u64).to_le_bytes());
+    h.update(job.text.as_bytes());
     for input in &job.inputs {
         let bytes =
             std::fs::read(input).io_context(|| format!("cannot read {}", input.display()))?;
@@ -114,38 +192,19 @@ impl StageObserver for JobStages<'_> {
     }
 }
 
-/// Validates every job first (so name clashes are known), then runs the valid ones in
-/// parallel. Never stops at a failing job.
+/// Validates every job first (so name clashes are known), keeps the run's shard of them, then
+/// runs the valid ones in parallel. Never stops at a failing job.
 pub fn run_batch(
     files: &[PathBuf],
     opts: &RunOptions,
     observer: &dyn BatchObserver,
 ) -> Vec<JobReport> {
-    let loaded: Vec<Result<Job, JobError>> = files.iter().map(|f| load_job(f)).collect();
-    // Two jobs with one name would write one folder: refuse every job after the first.
-    let mut first_of_name: HashMap<String, PathBuf> = HashMap::new();
-    let mut work = Vec::with_capacity(files.len());
-    for (file, job) in files.iter().zip(loaded) {
-        let job = match job {
-            Ok(job) => match first_of_name.get(&job.name) {
-                Some(other) => Err(JobError::at_key(
-                    file,
-                    "name",
-                    format!(
-                        "job name `{}` is already used by {}; results would collide",
-                        job.name,
-                        other.display()
-                    ),
-                )),
-                None => {
-                    first_of_name.insert(job.name.clone(), file.clone());
-                    Ok(job)
-                }
-            },
-            Err(e) => Err(e),
-        };
-        work.push((file.clone(), job));
-    }
+    let work: Vec<ExpandedJob> = expand_jobs(files)
+        .into_iter()
+        .enumerate()
+        .filter(|(k, _)| opts.shard.is_none_or(|s| s.holds(*k)))
+        .map(|(_, entry)| entry)
+        .collect();
 
     // One job at a time runs on a worker of the global rayon pool (sized by RAYON_NUM_THREADS),
     // not on the caller's thread: a Newton iteration opens some ten parallel loops, and from
@@ -255,7 +314,8 @@ fn write_failure_status(out_dir: &Path, report: &JobReport) {
         report.wall_time_s,
     );
     let path = out_dir.join(format!("{}.status.json", report.name));
-    if std::fs::create_dir_all(out_dir).is_ok() {
+    // A sweep variant's name holds a folder (`sweep/key=value`).
+    if std::fs::create_dir_all(path.parent().unwrap_or(out_dir)).is_ok() {
         if let Err(e) = write_record(&path, &record, true) {
             tracing::warn!("{e}");
         }
@@ -329,4 +389,54 @@ fn run_job(
             Err(e)
         }
     }
+}
+
+/// Where a job of the expanded list stands in a results folder.
+#[derive(Clone, Debug, PartialEq)]
+pub enum JobState {
+    /// Complete results of this very job (same hash): a run would skip it.
+    Done,
+    /// Complete results of an older version of the job (its text or an input changed).
+    Stale,
+    /// The last run failed; the message of its `status.json`.
+    Failed(String),
+    /// No results yet (not run, or still running).
+    Missing,
+    /// The job file is not a valid job.
+    Invalid(String),
+}
+
+/// The state of every job of the expanded list in `out_dir`, with the job's name.
+pub fn job_states(expanded: &[ExpandedJob], out_dir: &Path) -> Vec<(String, JobState)> {
+    expanded
+        .iter()
+        .map(|(file, job)| match job {
+            Err(e) => (stem(file), JobState::Invalid(e.to_string())),
+            Ok(job) => {
+                let recorded = recorded_hash(&out_dir.join(&job.name));
+                let state = match (recorded, job_hash(job)) {
+                    (Some(r), Ok(h)) if r == h => JobState::Done,
+                    (Some(_), _) => JobState::Stale,
+                    (None, _) => failed_message(&out_dir.join(format!("{}.status.json", job.name)))
+                        .map_or(JobState::Missing, JobState::Failed),
+                };
+                (job.name.clone(), state)
+            }
+        })
+        .collect()
+}
+
+/// The failure message of a `<name>.status.json` that records a failed run.
+fn failed_message(status: &Path) -> Option<String> {
+    let bytes = std::fs::read(status).ok()?;
+    let v: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
+    if v.get("status")?.as_str()? != "failed" {
+        return None;
+    }
+    Some(
+        v.pointer("/failure/message")
+            .and_then(|m| m.as_str())
+            .unwrap_or("failed")
+            .to_string(),
+    )
 }

@@ -35,6 +35,7 @@ mod optimise;
 mod output;
 mod stress;
 mod surface;
+mod sweep;
 
 pub use self::cut::{CutSpec, RawCut};
 pub use self::deploy::{DeploySpec, PredictionMode, RawDeploy, RigidMode};
@@ -45,6 +46,7 @@ pub use self::optimise::{FeatureJoints, OptimiseSpec, RawOptimise, SymmetrySpec}
 pub use self::output::{OutputSpec, RawOutput};
 pub use self::stress::{RawStress, StressSpec, StressState};
 pub use self::surface::{RawSurface, SurfaceGenerator, SurfaceNet, SurfaceSpec};
+pub use self::sweep::{load_jobs, parse_jobs, SweepPoint, SweptValue};
 /// Defined in the rod layer (the exporters use it too); re-exported for the job's users.
 pub use crate::rod::material::MaterialSpec;
 
@@ -119,22 +121,21 @@ pub struct Job {
     pub stress: Option<StressSpec>,
     pub cut: CutSpec,
     pub output: OutputSpec,
-    /// Files the job reads (their contents enter the job hash).
+    /// Files the job reads besides its own text (their contents enter the job hash).
     pub inputs: Vec<PathBuf>,
+    /// The job's text: the file's, or for a sweep variant the file's with its values put in
+    /// (written to the results as job.toml; it enters the job hash).
+    pub text: String,
+    /// For a variant of a `[sweep]`: the sweep's name and the variant's values.
+    pub sweep: Option<SweepPoint>,
 }
 
 // ---------------------------------------------------------------------------------------------
 // Parsing
 // ---------------------------------------------------------------------------------------------
 
-/// Reads, parses and validates one job file.
-pub fn load_job(file: &Path) -> Result<Job, JobError> {
-    let text = std::fs::read_to_string(file)
-        .map_err(|e| JobError::new(file, format!("cannot read job file: {e}")))?;
-    parse_job(file, &text)
-}
-
 /// Parses and validates a job from its text; `file` names it in errors and anchors relative paths.
+/// The text holds one job: a file with a `[sweep]` goes through [`parse_jobs`].
 pub fn parse_job(file: &Path, text: &str) -> Result<Job, JobError> {
     let ctx = Ctx { file, text };
     let raw: RawJob = toml::from_str(text).map_err(|e| {
@@ -187,7 +188,7 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
             "missing [layout] section; expected source = \"reference\" | \"curves\" | \"grid\" | \"rhombus\" | \"radial\" | \"flatten\"",
         )
     })?;
-    let mut inputs = vec![ctx.file.to_path_buf()];
+    let mut inputs = Vec::new();
     let layout = validate_layout(ctx, raw_layout, &mut inputs)?;
     let flattened = layout.source == LayoutSource::Flatten;
 
@@ -267,6 +268,8 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         cut,
         output,
         inputs,
+        text: ctx.text.to_string(),
+        sweep: None,
     })
 }
 

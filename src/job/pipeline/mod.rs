@@ -24,11 +24,11 @@ pub use self::optimise::checkpoint_path;
 use crate::export::atomic::write_json_atomic;
 use crate::export::metrics::{
     CutMetrics, DeviationMetrics, FitMetrics, FlattenMetrics, Machine, Metrics,
-    OptimisationMetrics, StageMetrics, StressMetrics, SurfaceMetrics, METRICS_FORMAT,
+    OptimisationMetrics, StageMetrics, StressMetrics, SurfaceMetrics, SweepMetrics, METRICS_FORMAT,
 };
 use crate::geom::mesh::TriMesh;
 use crate::import::linkage::ReferenceLinkage;
-use crate::job::manifest::{Job, LayoutSource, StressState};
+use crate::job::manifest::{Job, LayoutSource, StressState, SweepPoint};
 use crate::job::outcome::{IoContext, JobFailure};
 use crate::linkage::flat_design::FlatDesign;
 use crate::linkage::model::Linkage;
@@ -128,9 +128,7 @@ pub fn execute(
     let mut clock = StageClock::default();
     let mut results = JobResults::default();
 
-    let job_text = std::fs::read(&job.file)
-        .io_context(|| format!("cannot read job file {}", job.file.display()))?;
-    write_file(dir, "job.toml", &job_text)?;
+    write_file(dir, "job.toml", job.text.as_bytes())?;
 
     let flattened = if job.layout.source == LayoutSource::Flatten {
         observer.stage("flatten");
@@ -460,8 +458,41 @@ fn job_metrics(
         cut: results.cut,
         optimisation: results.optimisation,
         design_fit: results.design_fit,
+        sweep: job.sweep.as_ref().map(sweep_metrics),
         stages: clock.stages,
         wall_time_s: started.elapsed().as_secs_f64(),
         machine: Machine::current(),
+    }
+}
+
+fn sweep_metrics(point: &SweepPoint) -> SweepMetrics {
+    SweepMetrics {
+        name: point.base.clone(),
+        variant: point.index,
+        values: point
+            .values
+            .iter()
+            .map(|v| (v.key.clone(), toml_to_json(&v.value)))
+            .collect(),
+    }
+}
+
+/// A TOML value as JSON (a date as its text; a non-finite float, which JSON lacks, as text).
+fn toml_to_json(v: &toml::Value) -> serde_json::Value {
+    use serde_json::Value as J;
+    match v {
+        toml::Value::String(s) => J::String(s.clone()),
+        toml::Value::Integer(i) => J::from(*i),
+        toml::Value::Float(x) => {
+            serde_json::Number::from_f64(*x).map_or_else(|| J::String(x.to_string()), J::Number)
+        }
+        toml::Value::Boolean(b) => J::Bool(*b),
+        toml::Value::Datetime(d) => J::String(d.to_string()),
+        toml::Value::Array(items) => J::Array(items.iter().map(toml_to_json).collect()),
+        toml::Value::Table(t) => J::Object(
+            t.iter()
+                .map(|(k, v)| (k.clone(), toml_to_json(v)))
+                .collect(),
+        ),
     }
 }
