@@ -36,6 +36,8 @@ if ! command -v slurmctld >/dev/null || ! command -v slurmd >/dev/null || ! comm
         slurm-wlm munge >/dev/null || fail "apt-get install slurm-wlm munge did not finish"
 fi
 id munge >/dev/null 2>&1 || fail "the munge user is missing (the munge package creates it)"
+# The daemons run as root here and munged as the munge user: that takes root.
+[ "$(id -u)" = 0 ] || fail "starting the cluster needs root (munged runs as the munge user, slurmd as root)"
 
 # --- state folder, configuration --------------------------------------------------------------
 DIR=$(mktemp -d /tmp/cshell-slurm.XXXXXX)
@@ -43,6 +45,11 @@ chmod 755 "$DIR"
 PIDS=()
 cleanup() {
     local status=$?
+    # Tasks still running (a timeout) would outlive slurmd and keep the cores busy.
+    if [ -n "${SLURM_CONF:-}" ] && [ "${#PIDS[@]}" -ge 2 ]; then
+        scancel --quiet --name=cshell-batch 2>/dev/null || true
+        sleep 1
+    fi
     for pid in "${PIDS[@]}"; do
         kill "$pid" 2>/dev/null || true
     done
@@ -60,7 +67,7 @@ mkdir -p "$MUNGE_DIR" "$DIR/state" "$DIR/spool"
 chown munge:munge "$MUNGE_DIR"
 chmod 755 "$MUNGE_DIR" # munged wants its socket folder searchable by all
 SOCKET=$MUNGE_DIR/munge.socket
-# Ports away from a system Slurm's 6817/6818.
+# Ports away from a system Slurm's 6817/6818 (override when taken).
 CTLD_PORT=${CTLD_PORT:-16817}
 SLURMD_PORT=${SLURMD_PORT:-16818}
 cat >"$DIR/slurm.conf" <<EOF
@@ -96,11 +103,12 @@ PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 EOF
 export SLURM_CONF=$DIR/slurm.conf
 
-wait_until() { # seconds, description, command...
+wait_until() { # seconds, description, command... (the last daemon started must stay alive)
     local seconds=$1 what=$2
     shift 2
     for _ in $(seq $((seconds * 5))); do
         if "$@" >/dev/null 2>&1; then return 0; fi
+        kill -0 "${PIDS[-1]}" 2>/dev/null || fail "$what exited while starting (logs in $DIR; a port taken? CTLD_PORT / SLURMD_PORT choose others)"
         sleep 0.2
     done
     fail "$what did not come up within ${seconds} s (logs in $DIR)"
@@ -132,8 +140,8 @@ echo "   cluster up: $(sinfo -h -o '%P %D %T %c CPUs')"
 # --- the sweep on the cluster and locally -----------------------------------------------------
 echo "== $SWEEP as a job array of $TASKS tasks"
 started=$(date +%s%N)
-"$CSHELL_BATCH" slurm "$SWEEP" --out "$DIR/cluster" --tasks "$TASKS" --wait --timeout 900 ||
-    fail "the job array did not finish every job (task logs in $DIR/cluster/slurm/logs)"
+"$CSHELL_BATCH" slurm "$SWEEP" --out "$DIR/cluster" --tasks "$TASKS" --wait --timeout 600 ||
+    fail "the job array did not finish every job (task logs in $DIR/cluster/.slurm/logs)"
 cluster_ms=$((($(date +%s%N) - started) / 1000000))
 echo "== $SWEEP locally"
 started=$(date +%s%N)

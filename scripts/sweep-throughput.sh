@@ -8,7 +8,7 @@
 #   LEAN=1 scripts/sweep-throughput.sh    the variants write their records only (no meshes,
 #                                          plots or report: the [output] switches)
 #
-# Uses target/release/cshell-batch (built when missing) and python3 for the statistics.
+# Builds and uses target/release/cshell-batch, and python3 for the statistics.
 # Results: docs/validation.md, "Sweeps and Slurm".
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,7 +16,7 @@ ROOT=$(pwd)
 N=${1:-100}
 JOBS=${2:-2}
 BIN=$ROOT/target/release/cshell-batch
-[ -x "$BIN" ] || cargo build --release --quiet
+cargo build --release --quiet
 TMP=$(mktemp -d /tmp/cshell-throughput.XXXXXX)
 trap 'rm -rf "$TMP"' EXIT
 
@@ -40,7 +40,11 @@ if [ -n "${LEAN:-}" ]; then
 fi
 
 start=$(date +%s%N)
-"$BIN" run "$TMP/sweep.toml" --out "$TMP/results" --jobs "$JOBS" >"$TMP/run.log" 2>&1
+if ! "$BIN" run "$TMP/sweep.toml" --out "$TMP/results" --jobs "$JOBS" >"$TMP/run.log" 2>&1; then
+    tail -20 "$TMP/run.log" >&2
+    echo "sweep-throughput: the sweep failed" >&2
+    exit 1
+fi
 total_ms=$((($(date +%s%N) - start) / 1000000))
 
 python3 - "$TMP/results" "$total_ms" "$JOBS" <<'EOF'

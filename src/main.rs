@@ -59,7 +59,7 @@ enum Command {
     Slurm {
         #[arg(required = true, value_name = "JOB")]
         files: Vec<PathBuf>,
-        /// Results folder shared by the tasks; the script and the task logs go to OUT/slurm/.
+        /// Results folder shared by the tasks; the script and the task logs go to OUT/.slurm/.
         #[arg(long, default_value = "results")]
         out: PathBuf,
         /// Array tasks (default: one per job; never more than the jobs).
@@ -74,7 +74,7 @@ enum Command {
         /// CPUs per task (the task's jobs use that many threads).
         #[arg(long, default_value_t = 1, value_name = "C")]
         cpus_per_task: usize,
-        /// Where to write the script [default: OUT/slurm/cshell-batch.sbatch].
+        /// Where to write the script [default: OUT/.slurm/cshell-batch.sbatch].
         #[arg(long, value_name = "FILE")]
         script: Option<PathBuf>,
         /// Submit the script with sbatch and print the job id.
@@ -413,7 +413,8 @@ fn slurm(args: &[PathBuf], a: SlurmArgs) -> ExitCode {
         return ExitCode::from(2);
     }
     let jobs = expanded.len();
-    let tasks = a.tasks.unwrap_or(jobs).clamp(1, jobs);
+    // One task per job by default, within Slurm's default MaxArraySize of 1001.
+    let tasks = a.tasks.unwrap_or(jobs.min(1000)).clamp(1, jobs);
     let absolute = |p: &PathBuf| std::fs::canonicalize(p).unwrap_or_else(|_| p.clone());
     if let Err(e) = std::fs::create_dir_all(&a.out) {
         eprintln!("error: cannot create {}: {e}", a.out.display());
@@ -434,7 +435,7 @@ fn slurm(args: &[PathBuf], a: SlurmArgs) -> ExitCode {
     };
     let script = a
         .script
-        .unwrap_or_else(|| spec.out_dir.join("slurm").join("cshell-batch.sbatch"));
+        .unwrap_or_else(|| spec.slurm_dir().join("cshell-batch.sbatch"));
     let written = std::fs::create_dir_all(spec.log_dir()).and_then(|_| {
         if let Some(dir) = script.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
@@ -472,8 +473,7 @@ fn slurm(args: &[PathBuf], a: SlurmArgs) -> ExitCode {
         return ExitCode::FAILURE;
     }
     println!("job array {id} ended");
-    // Task k of the array ran the jobs at positions p with p mod tasks = k − 1.
-    let task_of = |position: usize| position % tasks + 1;
+    let task_of = |position: usize| Shard::index_of(position, tasks);
     report_states(&expanded, &spec.out_dir, Some(&task_of))
 }
 

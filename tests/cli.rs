@@ -1277,6 +1277,24 @@ fn a_sweep_runs_every_variant_by_shards_and_tables_them() {
         );
     }
     assert!(stdout(&c).contains("1 file(s), 4 job(s) checked, 0 invalid"));
+    // A plain job with the sweep's name would replace the folder of its variants.
+    let plain = tmp.path().join("plain.toml");
+    std::fs::write(
+        &plain,
+        format!(
+            "name = \"sw\"\n[layout]\nsource = \"reference\"\npath = \"{}\"\n",
+            data("dome02/flat_initial.json.gz")
+        ),
+    )
+    .unwrap();
+    let clash = run(&["check", f, plain.to_str().unwrap()], tmp.path());
+    assert!(!clash.status.success());
+    assert!(
+        stderr(&clash)
+            .contains("plain.toml: key `name`: job name `sw` is the name of the sweep in"),
+        "{}",
+        stderr(&clash)
+    );
 
     // Two shards share the sorted list round robin; together they run every variant once.
     let out = tmp.path().join("r");
@@ -1382,11 +1400,11 @@ fn a_sweep_runs_every_variant_by_shards_and_tables_them() {
         "{}",
         stdout(&s)
     );
-    let script = std::fs::read_to_string(slurm_out.join("slurm/cshell-batch.sbatch")).unwrap();
+    let script = std::fs::read_to_string(slurm_out.join(".slurm/cshell-batch.sbatch")).unwrap();
     assert!(script.contains("#SBATCH --array=1-4\n"), "{script}");
     assert!(script.contains("#SBATCH --time=10:00\n"), "{script}");
-    assert!(script.contains("--shard \"$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT\""));
-    assert!(slurm_out.join("slurm/logs").is_dir());
+    assert!(script.contains("--shard \"$SLURM_ARRAY_TASK_ID/4\""));
+    assert!(slurm_out.join(".slurm/logs").is_dir());
 }
 
 #[test]

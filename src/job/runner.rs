@@ -42,7 +42,12 @@ pub struct Shard {
 impl Shard {
     /// Whether the job at `position` of the sorted list belongs to this share.
     pub fn holds(&self, position: usize) -> bool {
-        position % self.count == self.index - 1
+        Shard::index_of(position, self.count) == self.index
+    }
+
+    /// The (1-based) share of `count` that holds the job at `position`.
+    pub fn index_of(position: usize, count: usize) -> usize {
+        position % count + 1
     }
 }
 
@@ -80,9 +85,33 @@ pub fn expand_jobs(files: &[PathBuf]) -> Vec<ExpandedJob> {
         Err(_) => stem(file),
     };
     list.sort_by_key(name_of);
+    // A sweep's variants live in the folder named after the sweep: a plain job of that name
+    // would replace the folder, and the variants with it.
+    let sweeps: HashMap<String, PathBuf> = list
+        .iter()
+        .filter_map(|(file, job)| {
+            let base = job.as_ref().ok()?.sweep.as_ref()?.base.clone();
+            Some((base, file.clone()))
+        })
+        .collect();
     let mut first_of_name: HashMap<String, PathBuf> = HashMap::new();
     for (file, job) in &mut list {
         let Ok(j) = job else { continue };
+        if j.sweep.is_none() {
+            if let Some(sweep_file) = sweeps.get(&j.name) {
+                *job = Err(JobError::at_key(
+                    file,
+                    "name",
+                    format!(
+                        "job name `{}` is the name of the sweep in {}, whose variants' results are folders inside `{}/`; rename one",
+                        j.name,
+                        sweep_file.display(),
+                        j.name
+                    ),
+                ));
+                continue;
+            }
+        }
         match first_of_name.get(&j.name) {
             Some(other) => {
                 *job = Err(JobError::at_key(
@@ -414,11 +443,15 @@ pub fn job_states(expanded: &[ExpandedJob], out_dir: &Path) -> Vec<(String, JobS
             Err(e) => (stem(file), JobState::Invalid(e.to_string())),
             Ok(job) => {
                 let recorded = recorded_hash(&out_dir.join(&job.name));
-                let state = match (recorded, job_hash(job)) {
-                    (Some(r), Ok(h)) if r == h => JobState::Done,
-                    (Some(_), _) => JobState::Stale,
-                    (None, _) => failed_message(&out_dir.join(format!("{}.status.json", job.name)))
-                        .map_or(JobState::Missing, JobState::Failed),
+                // A failure record is removed when the job next succeeds: if there is one,
+                // the last run failed, whatever older results are still in place.
+                let failed = failed_message(&out_dir.join(format!("{}.status.json", job.name)));
+                let state = match (job_hash(job), recorded, failed) {
+                    (Err(e), _, _) => JobState::Invalid(e.report()),
+                    (Ok(h), Some(r), _) if r == h => JobState::Done,
+                    (_, _, Some(message)) => JobState::Failed(message),
+                    (_, Some(_), None) => JobState::Stale,
+                    (_, None, None) => JobState::Missing,
                 };
                 (job.name.clone(), state)
             }

@@ -1,5 +1,5 @@
 //! Batches on a Slurm cluster: the sbatch script of a job array whose tasks each run one shard
-//! of the expanded job list (`cshell-batch run --shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT`),
+//! of the expanded job list (`cshell-batch run --shard $SLURM_ARRAY_TASK_ID/N`),
 //! its submission, and the wait for its end. Every task writes into one shared results folder
 //! with the runner's atomic writes, so `cshell-batch table` gathers the array's results as it
 //! would a local run's.
@@ -32,9 +32,15 @@ pub struct ArraySpec {
 }
 
 impl ArraySpec {
+    /// Folder of the script and the logs: hidden, so that no job's results folder (a job name
+    /// never starts with a dot) can be it, and `table` does not look into it.
+    pub fn slurm_dir(&self) -> PathBuf {
+        self.out_dir.join(".slurm")
+    }
+
     /// Folder of the tasks' logs (`<task id>-<array index>.log`).
     pub fn log_dir(&self) -> PathBuf {
-        self.out_dir.join("slurm").join("logs")
+        self.slurm_dir().join("logs")
     }
 }
 
@@ -57,9 +63,10 @@ pub fn sbatch_script(spec: &ArraySpec) -> String {
     s += "#SBATCH --job-name=cshell-batch\n";
     s += &format!("#SBATCH --array=1-{}\n", spec.tasks);
     s += &format!("#SBATCH --cpus-per-task={}\n", spec.cpus_per_task);
+    // `%` is a pattern character of sbatch's file names: a literal one is `%%`.
     s += &format!(
-        "#SBATCH --output={}\n",
-        spec.log_dir().join("%A-%a.log").display()
+        "#SBATCH --output={}/%A-%a.log\n",
+        spec.log_dir().display().to_string().replace('%', "%%")
     );
     if let Some(p) = &spec.partition {
         s += &format!("#SBATCH --partition={p}\n");
@@ -70,11 +77,14 @@ pub fn sbatch_script(spec: &ArraySpec) -> String {
     s += "set -u\n";
     // The job's inner parallel loops use the task's cores, not the whole node's.
     s += "export RAYON_NUM_THREADS=\"${SLURM_CPUS_PER_TASK:-1}\"\n";
+    // The share count is the array's size as written here, not SLURM_ARRAY_TASK_COUNT: a task
+    // resubmitted alone (`sbatch --array=3`) must still run the 3rd of the original shares.
     s += &format!(
-        "exec {} run --out {}{} --shard \"$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT\"",
+        "exec {} run --out {}{} --shard \"$SLURM_ARRAY_TASK_ID/{}\"",
         quote_path(&spec.executable),
         quote_path(&spec.out_dir),
-        if spec.force { " --force" } else { "" }
+        if spec.force { " --force" } else { "" },
+        spec.tasks
     );
     for f in &spec.job_files {
         s += " \\\n    ";
@@ -110,15 +120,29 @@ pub fn submit(script: &Path) -> Result<String> {
 /// Polls `squeue` until no task of the array is pending or running (or `timeout` passes).
 pub fn wait_for(job_id: &str, poll: Duration, timeout: Option<Duration>) -> Result<()> {
     let started = Instant::now();
+    let mut failures = 0;
     loop {
         let out = Command::new("squeue")
             .args(["-h", "-j", job_id, "-o", "%i %T"])
             .output()
             .context("cannot run squeue")?;
         let text = String::from_utf8_lossy(&out.stdout);
-        // squeue fails for a job id the controller no longer knows: the array has ended.
-        if !out.status.success() || text.trim().is_empty() {
-            return Ok(());
+        if out.status.success() {
+            failures = 0;
+            if text.trim().is_empty() {
+                return Ok(());
+            }
+        } else {
+            let err = String::from_utf8_lossy(&out.stderr);
+            // A job id the controller no longer knows has ended; any other failure (the
+            // controller busy or restarting) is retried a while.
+            if err.contains("Invalid job id") {
+                return Ok(());
+            }
+            failures += 1;
+            if failures > 30 {
+                bail!("squeue keeps failing: {}", err.trim());
+            }
         }
         if timeout.is_some_and(|t| started.elapsed() > t) {
             bail!(
@@ -153,14 +177,14 @@ mod tests {
         for line in [
             "#SBATCH --array=1-4",
             "#SBATCH --cpus-per-task=2",
-            "#SBATCH --output=/results/slurm/logs/%A-%a.log",
+            "#SBATCH --output=/results/.slurm/logs/%A-%a.log",
             "#SBATCH --partition=debug",
             "#SBATCH --time=30:00",
         ] {
             assert!(s.lines().any(|l| l == line), "{line} missing:\n{s}");
         }
         assert!(s.contains(
-            "exec '/opt/bin/cshell-batch' run --out '/results' --shard \"$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT\""
+            "exec '/opt/bin/cshell-batch' run --out '/results' --shard \"$SLURM_ARRAY_TASK_ID/4\""
         ));
         assert!(s.contains("'/jobs/a b.toml'"));
         assert!(s.contains(r"'/jobs/it'\''s.toml'"));

@@ -75,7 +75,7 @@ pub fn parse_jobs(file: &Path, text: &str) -> Result<Vec<Job>, JobError> {
 
     let combos = plan.combinations();
     let labels = plan.labels();
-    let mut names: Vec<String> = Vec::with_capacity(combos.len());
+    let mut names = std::collections::HashSet::with_capacity(combos.len());
     let mut jobs = Vec::with_capacity(combos.len());
     for (index, combo) in combos.iter().enumerate() {
         let mut doc = base.clone();
@@ -101,7 +101,7 @@ pub fn parse_jobs(file: &Path, text: &str) -> Result<Vec<Job>, JobError> {
                 ),
             ));
         }
-        if names.contains(&name) {
+        if !names.insert(name.clone()) {
             return Err(located(
                 &ctx,
                 ctx.err(
@@ -130,7 +130,6 @@ pub fn parse_jobs(file: &Path, text: &str) -> Result<Vec<Job>, JobError> {
             index,
             values,
         });
-        names.push(name);
         jobs.push(job);
     }
     Ok(jobs)
@@ -243,6 +242,21 @@ impl SweepPlan {
                 ));
             }
         }
+        // One path twice (`"a.b"` and a nested `a.b`), or a path inside another swept one:
+        // one entry would silently overwrite the other's values.
+        for (i, e) in entries.iter().enumerate() {
+            if let Some(other) = entries[..i].iter().find(|o| {
+                o.path == e.path || o.path.starts_with(&e.path) || e.path.starts_with(&o.path)
+            }) {
+                return Err(err(
+                    &e.sweep_key(),
+                    format!(
+                        "overlaps the swept key `{}`: a key can be swept once, and not together with a key inside it",
+                        other.key
+                    ),
+                ));
+            }
+        }
         if zip {
             let n = entries[0].values.len();
             if let Some(e) = entries.iter().find(|e| e.values.len() != n) {
@@ -317,20 +331,20 @@ impl SweepPlan {
             .iter()
             .map(|e| {
                 let texts: Vec<String> = e.values.iter().map(value_label).collect();
-                // Two values that read alike (two tables with one shape) get their position.
-                let unique = texts
+                // Values that read alike (two tables with one shape) get a short digest of
+                // their content: unlike a position, it stays when the list grows, so the other
+                // variants keep their names and results.
+                let texts = texts
                     .iter()
-                    .enumerate()
-                    .all(|(i, t)| !texts[..i].contains(t));
-                let texts = if unique {
-                    texts
-                } else {
-                    texts
-                        .iter()
-                        .enumerate()
-                        .map(|(i, t)| format!("{t}-{}", i + 1))
-                        .collect()
-                };
+                    .zip(&e.values)
+                    .map(|(t, v)| {
+                        if texts.iter().filter(|u| *u == t).count() > 1 {
+                            format!("{t}-{}", digest(v))
+                        } else {
+                            t.clone()
+                        }
+                    })
+                    .collect();
                 (e.key.clone(), texts)
             })
             .collect()
@@ -443,6 +457,13 @@ fn value_label(v: &Value) -> String {
     safe
 }
 
+/// Six hex digits of the SHA-256 of a value's TOML text.
+fn digest(v: &Value) -> String {
+    use sha2::{Digest, Sha256};
+    let hash = Sha256::digest(v.to_string().as_bytes());
+    hash.iter().take(3).map(|b| format!("{b:02x}")).collect()
+}
+
 fn short_float(x: f64) -> String {
     let plain = format!("{x}");
     let sci = format!("{x:e}");
@@ -475,7 +496,7 @@ fn locate_sweep_aware(ctx: &Ctx, key: &str) -> Option<(usize, usize)> {
     let mut offset = 0;
     for line in ctx.text.split_inclusive('\n') {
         let trimmed = line.trim_start();
-        if trimmed.starts_with('[') {
+        if is_table_header(trimmed) {
             in_sweep = trimmed.starts_with("[sweep]");
         } else if in_sweep && (trimmed.starts_with(&quoted) || trimmed.starts_with(inner)) {
             let rest = trimmed
@@ -489,6 +510,19 @@ fn locate_sweep_aware(ctx: &Ctx, key: &str) -> Option<(usize, usize)> {
         offset += line.len();
     }
     ctx.locate(key).or_else(|| ctx.locate("sweep"))
+}
+
+/// Whether a line opens a table (`[name]`), not a line of a multi-line list (`[1.0, 2.0],`).
+fn is_table_header(line: &str) -> bool {
+    let body = line.split('#').next().unwrap_or("").trim_end();
+    body.strip_prefix('[')
+        .and_then(|b| b.strip_suffix(']'))
+        .is_some_and(|name| {
+            !name.is_empty()
+                && name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "_-. \"'".contains(c))
+        })
 }
 
 /// A variant's error, moved from the generated text to the job file: at the sweep entry when

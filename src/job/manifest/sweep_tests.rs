@@ -174,6 +174,16 @@ fn bad_paths_name_the_sweep_key() {
             "zip",
         ),
         (
+            "\"deploy.steps\" = [1, 2]\ndeploy.steps = [3]",
+            "sweep.deploy.steps",
+            "overlaps the swept key `deploy.steps`",
+        ),
+        (
+            "\"material.cross_section\" = [{ shape = \"rectangle\", width = 1.0, thickness = 0.2 }]\n\"material.cross_section.width\" = [1.0]",
+            "sweep.material.cross_section.width",
+            "overlaps",
+        ),
+        (
             "\"deploy.steps\" = [10, 20, 10]",
             "sweep.deploy.steps",
             "names 10 twice",
@@ -196,4 +206,35 @@ fn an_error_outside_the_sweep_points_at_the_file() {
     let e = parse_jobs(Path::new("sweep.toml"), &text).unwrap_err();
     assert_eq!(e.key.as_deref(), Some("material.poisson_ratio"));
     assert_eq!(e.location.map(|l| l.0), Some(4));
+}
+
+#[test]
+fn values_that_read_alike_keep_their_names_when_the_list_grows() {
+    // A list item on a line of its own does not end the [sweep] table for the locator.
+    let e =
+        jobs("[sweep]\n\"deploy.steps\" = [\n  10,\n]\n\"deploy.target_angle\" = [\n  [1.0],\n]\n")
+            .unwrap_err();
+    assert_eq!(e.key.as_deref(), Some("sweep.deploy.target_angle"), "{e}");
+    assert_eq!(
+        e.location.map(|l| l.0),
+        Some(BASE.lines().count() + 5),
+        "{e}"
+    );
+    let rect = |w: f64| format!("{{ shape = \"rectangle\", width = {w}, thickness = 0.2 }}");
+    let sweep = |items: &[String]| {
+        jobs(&format!(
+            "[sweep]\n\"material.cross_section\" = [{}]\n",
+            items.join(", ")
+        ))
+        .unwrap()
+    };
+    let before = sweep(&[rect(1.0), rect(0.8)]);
+    let after = sweep(&[rect(1.0), rect(0.8), rect(0.6)]);
+    assert!(
+        before[0].name.starts_with("small/cross_section=rectangle-"),
+        "{}",
+        before[0].name
+    );
+    assert_ne!(before[0].name, before[1].name);
+    assert_eq!(names(&before), names(&after)[..2]);
 }
