@@ -1253,7 +1253,7 @@ fn a_sweep_runs_every_variant_by_shards_and_tables_them() {
     std::fs::write(
         &file,
         format!(
-            "name = \"sw\"\n[layout]\nsource = \"reference\"\npath = \"{}\"\n[deploy]\ntarget_angle = 1.2\nrigid = \"pin-central-joint\"\n[sweep]\n\"deploy.target_angle\" = [1.0, 1.1]\n\"deploy.steps\" = [4, 6]\n",
+            "name = \"sw\"\n[layout]\nsource = \"reference\"\npath = \"{}\"\n[deploy]\ntarget_angle = 1.2\nrigid = \"pin-central-joint\"\nstiffness = true\n[sweep]\n\"deploy.target_angle\" = [1.0, 1.1]\n\"deploy.steps\" = [4, 6]\n",
             data("dome02/flat_initial.json.gz")
         ),
     )
@@ -1340,6 +1340,11 @@ fn a_sweep_runs_every_variant_by_shards_and_tables_them() {
     assert_eq!(m["sweep"]["name"], "sw");
     assert_eq!(m["sweep"]["values"]["deploy.target_angle"], 1.1);
     assert_eq!(m["sweep"]["values"]["deploy.steps"], 6);
+    // `deploy.stiffness`: the lowest mode of H v = μ M v of the deployed state.
+    let k = &m["stiffness"];
+    assert_eq!(k["state"], "deployed");
+    assert_eq!(k["converged"], true, "{k}");
+    assert!(k["mu"].as_f64().unwrap() > 0.0, "{k}");
     let deployed: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join(names[3]).join("deployed.json")).unwrap())
             .unwrap();

@@ -74,6 +74,7 @@ fn reproduce(model: &str, attract: bool) {
         newton_iters_final: 1000,
         prediction: Prediction::FirstOrder,
         pop_weight: None,
+        stiffness: false,
     };
     let mut times = Vec::new();
     let mut last = None;

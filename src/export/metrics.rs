@@ -71,6 +71,9 @@ pub struct Metrics {
     /// The fit of spline design variables to a stored linkage (`design = "fit"`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub design_fit: Option<FitMetrics>,
+    /// With `deploy.stiffness = true`: the stiffness μ of the deployed state.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stiffness: Option<StiffnessMetrics>,
     /// A variant of a `[sweep]`: the sweep and the values this variant gives its keys.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sweep: Option<SweepMetrics>,
@@ -182,6 +185,18 @@ pub struct FitMetrics {
     pub kappa_rms: f64,
     pub length_max_abs: f64,
     pub length_rms: f64,
+}
+
+/// The stiffness of a deployed state (paper Fig. 18c): the smallest generalised eigenvalue of
+/// `H v = μ M v` (docs/jobs.md, `deploy.stiffness`).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct StiffnessMetrics {
+    /// `"deployed"`, or `"redeployed"` for an optimised design (its deployment from flat).
+    pub state: String,
+    pub mu: f64,
+    pub iterations: usize,
+    pub residual: f64,
+    pub converged: bool,
 }
 
 /// The sweep a job is a variant of (docs/jobs.md, "Sweeps").

@@ -119,6 +119,16 @@ const COLUMNS: &[Column] = &[
         value: |m| deployed_von_mises(m).map(|s| num(s.median, 3)),
     },
     Column {
+        markdown: "μ",
+        csv: "stiffness_mu",
+        value: |m| {
+            m.stiffness.as_ref().map(|k| Cell {
+                text: format!("{:.4e}", k.mu),
+                raw: format!("{}", k.mu),
+            })
+        },
+    },
+    Column {
         markdown: "Tgt. dev. mean (%)",
         csv: "target_deviation_mean_percent",
         value: |m| m.target_deviation.as_ref().map(|d| num(d.percent.mean, 3)),
@@ -449,6 +459,13 @@ mod tests {
             flatten: None,
             initial_target_deviation: None,
             sweep: None,
+            stiffness: deployed.then(|| crate::export::metrics::StiffnessMetrics {
+                state: "deployed".to_string(),
+                mu: 8.952065e-6,
+                iterations: 4,
+                residual: 1e-7,
+                converged: true,
+            }),
             stages: Default::default(),
             wall_time_s: 1.0,
             machine: Machine::default(),
@@ -462,18 +479,21 @@ mod tests {
         let lines: Vec<&str> = md.lines().collect();
         assert_eq!(
             lines[0],
-            "| Model | #J | #R | n_q | Sim. Time | Opt. Time | Tgt. Fit. (%) | Final En. (%) | Final Obj. (%) | max σ_vM | median σ_vM | Tgt. dev. mean (%) | Tgt. dev. max (%) |"
+            "| Model | #J | #R | n_q | Sim. Time | Opt. Time | Tgt. Fit. (%) | Final En. (%) | Final Obj. (%) | max σ_vM | median σ_vM | μ | Tgt. dev. mean (%) | Tgt. dev. max (%) |"
         );
         assert_eq!(
             lines[2],
-            "| dome, v2 | 56 | 16 | 304 | 1:15.50 | n/a | n/a | n/a | n/a | 16.170 | 7.600 | 20.000 | 30.000 |"
+            "| dome, v2 | 56 | 16 | 304 | 1:15.50 | n/a | n/a | n/a | n/a | 16.170 | 7.600 | 8.9521e-6 | 20.000 | 30.000 |"
         );
-        assert_eq!(lines[3].matches("n/a").count(), 10);
+        assert_eq!(lines[3].matches("n/a").count(), 11);
         let csv = csv_table(&rows);
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines[0].split(',').count(), COLUMNS.len());
-        assert_eq!(lines[1], "\"dome, v2\",56,16,304,75.5,,,,,16.17,7.6,20,30");
-        assert_eq!(lines[2], "flat-only,56,16,,,,,,,,,,");
+        assert_eq!(
+            lines[1],
+            "\"dome, v2\",56,16,304,75.5,,,,,16.17,7.6,0.000008952065,20,30"
+        );
+        assert_eq!(lines[2], "flat-only,56,16,,,,,,,,,,,");
         let report = job_report_markdown(&rows[0]);
         assert!(report.contains("## Target deviation (deployed state)"));
         assert!(report.contains("| deployed | 16.1700 |"));

@@ -48,6 +48,8 @@ pub struct DeployOptions {
     /// the surface; the state then settles at the target angle with the attraction's own weight
     /// (docs/design/MATH.md §9.8).
     pub pop_weight: Option<f64>,
+    /// Also compute the deployed state's stiffness (the lowest mode of `H v = μ M v`).
+    pub stiffness: bool,
 }
 
 impl DeployOptions {
@@ -160,6 +162,30 @@ pub struct DeployResult {
     pub final_gradient_norm: f64,
     /// The deployed linkage (for later stages: stresses, meshes).
     pub linkage: Linkage,
+    /// With [`DeployOptions::stiffness`]: the stiffness of the deployed state.
+    pub stiffness: Option<Stiffness>,
+}
+
+/// The stiffness of a deployed state (paper Fig. 18c): the smallest generalised eigenvalue `μ`
+/// of `H v = μ M v`, `H` the elastic Hessian and `M` the lumped mass metric (MATH.md §2.9) in
+/// the linkage's average-angle variables, with the opening angle and the central joint's
+/// position and rotation fixed and no attraction (its small weight would otherwise be what
+/// holds the rigid motions, and μ would measure it).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stiffness {
+    pub mu: f64,
+    /// Inverse iterations and the final relative residual of `H v = μ M v`.
+    pub iterations: usize,
+    pub residual: f64,
+    pub converged: bool,
+}
+
+impl Stiffness {
+    /// Subspace iterations allowed, and the relative residual `‖H v − μ M v‖/(μ ‖M v‖)` that
+    /// ends them. Round-off puts a floor of about ε‖H‖/(μ‖M‖) under that residual; measured on
+    /// dome02 (μ = 9.0e−6) it stalls at 3.5e−8, where μ has long been stable to 9 digits.
+    pub const MAX_ITERATIONS: usize = 300;
+    pub const TOLERANCE: f64 = 1e-6;
 }
 
 #[derive(Debug, Error)]
@@ -369,6 +395,25 @@ pub fn deploy(
         .map_or(f64::NAN, |s| s.free_gradient_norm);
     let average_angle = problem.vars()[control];
     let total = problem.energy();
+    let stiffness = if opts.stiffness {
+        problem.scale_attraction(0.0);
+        let fixed = problem.fixed_vars(SolveMode::Pinned);
+        let pair = solver.smallest_generalised_eigenpair(
+            &mut problem,
+            &fixed,
+            &final_newton,
+            Stiffness::MAX_ITERATIONS,
+            Stiffness::TOLERANCE,
+        )?;
+        Some(Stiffness {
+            mu: pair.value,
+            iterations: pair.iterations,
+            residual: pair.residual,
+            converged: pair.converged,
+        })
+    } else {
+        None
+    };
     let linkage = problem.into_linkage();
     let elastic_energy = linkage.energy_breakdown();
     Ok(DeployResult {
@@ -393,6 +438,7 @@ pub fn deploy(
         flat_energy,
         final_gradient_norm,
         linkage,
+        stiffness,
     })
 }
 
@@ -539,6 +585,7 @@ mod tests {
             newton_iters_final: 1000,
             prediction: Prediction::FirstOrder,
             pop_weight: None,
+            stiffness: false,
         };
         let mut records = 0;
         let result = deploy(linkage, &opts, &mut |r| {
@@ -628,6 +675,7 @@ mod tests {
             newton_iters_final: 1000,
             prediction: Prediction::FirstOrder,
             pop_weight: None,
+            stiffness: false,
         };
         let result = deploy(linkage, &opts, &mut |_| {}).unwrap();
         // Our FEM GJ differs from the stored one by 7.7e−6 (docs/design/VALIDATION.md §2), which

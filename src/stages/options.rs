@@ -100,6 +100,7 @@ mod tests {
             newton_iters_final: DeployOptions::DEFAULT_NEWTON_ITERS_FINAL,
             prediction: Prediction::FirstOrder,
             pop_weight: None,
+            stiffness: false,
         };
         assert_eq!(deploy.validate(), Ok(()));
         let bad = |d: DeployOptions| d.validate().unwrap_err().option;

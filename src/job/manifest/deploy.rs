@@ -26,6 +26,7 @@ pub struct RawDeploy {
     pub prediction: Option<String>,
     pub z_perturbation: Option<f64>,
     pub pop_weight: Option<f64>,
+    pub stiffness: Option<bool>,
 }
 
 /// How rigid motions are removed during deployment (docs/design/MATH.md §7.1, §7.6).
@@ -68,6 +69,8 @@ pub struct DeploySpec {
     /// Attraction weight of a first, strong deployment that "pops" the shape toward the
     /// surface before the deployment settles with `attraction_weight` (MATH.md §9.8).
     pub pop_weight: Option<f64>,
+    /// Compute the deployed state's stiffness μ (paper Fig. 18c).
+    pub stiffness: bool,
 }
 
 pub(super) fn validate_deploy(
@@ -232,5 +235,6 @@ pub(super) fn validate_deploy(
         prediction,
         z_perturbation,
         pop_weight,
+        stiffness: d.stiffness.unwrap_or(false),
     })
 }

@@ -87,6 +87,7 @@ fn deploy_options(
     Ok(DeployOptions {
         target_angle,
         pop_weight,
+        stiffness: spec.stiffness,
         steps: spec.steps,
         rigid,
         grad_tol: spec.grad_tol,

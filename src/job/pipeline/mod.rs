@@ -24,7 +24,8 @@ pub use self::optimise::checkpoint_path;
 use crate::export::atomic::write_json_atomic;
 use crate::export::metrics::{
     CutMetrics, DeviationMetrics, FitMetrics, FlattenMetrics, Machine, Metrics,
-    OptimisationMetrics, StageMetrics, StressMetrics, SurfaceMetrics, SweepMetrics, METRICS_FORMAT,
+    OptimisationMetrics, StageMetrics, StiffnessMetrics, StressMetrics, SurfaceMetrics,
+    SweepMetrics, METRICS_FORMAT,
 };
 use crate::geom::mesh::TriMesh;
 use crate::import::linkage::ReferenceLinkage;
@@ -97,6 +98,7 @@ pub struct JobResults {
     pub flatten_series: Option<Vec<(f64, f64, f64)>>,
     /// With `[optimise]`: the initial design's deployed target deviation.
     pub initial_target_deviation: Option<TargetDeviation>,
+    pub stiffness: Option<StiffnessMetrics>,
 }
 
 /// Writes `bytes` as `file` into the results folder `dir` (atomically); a failure names the
@@ -299,6 +301,7 @@ fn mechanics(
         }
         results.sim_time_s = Some(chain.initial.wall_time_s);
         results.deployment_series = Some(series(&chain.redeployed));
+        results.stiffness = stiffness_metrics("redeployed", &chain.redeployed);
         results.opt_time_s = Some(chain.result.wall_time_s);
         results.ratios = Some([
             chain.result.target_fit_percent(),
@@ -345,6 +348,7 @@ fn mechanics(
             })?;
             results.sim_time_s = Some(result.wall_time_s);
             results.deployment_series = Some(series(&result));
+            results.stiffness = stiffness_metrics("deployed", &result);
             if let Some(mesh) = &target_mesh {
                 results.target_deviation = clock.time("target deviation", || {
                     Ok(deploy::deployed_deviation(&result.linkage, mesh))
@@ -458,11 +462,25 @@ fn job_metrics(
         cut: results.cut,
         optimisation: results.optimisation,
         design_fit: results.design_fit,
+        stiffness: results.stiffness,
         sweep: job.sweep.as_ref().map(sweep_metrics),
         stages: clock.stages,
         wall_time_s: started.elapsed().as_secs_f64(),
         machine: Machine::current(),
     }
+}
+
+fn stiffness_metrics(
+    state: &str,
+    result: &crate::stages::deploy::DeployResult,
+) -> Option<StiffnessMetrics> {
+    result.stiffness.as_ref().map(|k| StiffnessMetrics {
+        state: state.to_string(),
+        mu: k.mu,
+        iterations: k.iterations,
+        residual: k.residual,
+        converged: k.converged,
+    })
 }
 
 fn sweep_metrics(point: &SweepPoint) -> SweepMetrics {

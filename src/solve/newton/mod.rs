@@ -20,11 +20,13 @@ use super::sparse::{
     SymmetricPattern,
 };
 
+mod eigen;
 mod options;
 mod report;
 #[cfg(test)]
 mod tests;
 
+pub use eigen::Eigenpair;
 pub use options::{NewtonOptions, SolveError};
 pub use report::{IterationInfo, NewtonReport, NewtonStatus, NewtonTimings};
 

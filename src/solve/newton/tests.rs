@@ -764,3 +764,92 @@ fn hopeless_indefiniteness_reports_shift_overflow() {
     assert_eq!(r.factorizations, 148);
     assert_eq!(p.x, vec![0.5, 0.5]);
 }
+
+#[test]
+fn smallest_generalised_eigenpair_matches_a_dense_solve() {
+    // A chain of springs of varied stiffness with varied masses, its first variable fixed:
+    // H tridiagonal, M diagonal; μ_min from the dense symmetric problem M^{-1/2} H M^{-1/2}.
+    let n = 30;
+    let k: Vec<f64> = (0..n).map(|i| 1.0 + 0.3 * (i as f64 * 0.7).sin()).collect();
+    let m: Vec<f64> = (0..n).map(|i| 0.5 + 0.2 * (i as f64 * 1.3).cos()).collect();
+    let mut entries = Vec::new();
+    for i in 0..n {
+        entries.push((i, i));
+        if i + 1 < n {
+            entries.push((i, i + 1));
+        }
+    }
+    let hess = {
+        let k = k.clone();
+        move |_x: &[f64], sink: &mut dyn FnMut(usize, usize, f64)| {
+            // Spring i joins variable i to i + 1 (the last one's free end is 0-anchored).
+            for i in 0..n {
+                sink(i, i, k[i]);
+                if i + 1 < n {
+                    sink(i + 1, i + 1, k[i]);
+                    sink(i, i + 1, -k[i]);
+                }
+            }
+        }
+    };
+    let mut p = TestProblem::new(
+        vec![0.0; n],
+        entries,
+        Box::new(|_| 0.0),
+        Box::new(|_, g| g.fill(0.0)),
+        Box::new(hess),
+    );
+    p.metric_diag = Some(m.clone());
+    let mut solver = NewtonSolver::new();
+    let opts = NewtonOptions::default();
+    let pair = solver
+        .smallest_generalised_eigenpair(&mut p, &[0], &opts, 2000, 1e-10)
+        .unwrap();
+    assert!(pair.converged, "{pair:?}");
+
+    // Dense reference on the free variables 1..n.
+    let mut h = DMatrix::<f64>::zeros(n, n);
+    for i in 0..n {
+        h[(i, i)] += k[i];
+        if i + 1 < n {
+            h[(i + 1, i + 1)] += k[i];
+            h[(i, i + 1)] -= k[i];
+            h[(i + 1, i)] -= k[i];
+        }
+    }
+    let free = n - 1;
+    let scaled = DMatrix::from_fn(free, free, |a, b| {
+        h[(a + 1, b + 1)] / (m[a + 1] * m[b + 1]).sqrt()
+    });
+    let mu_min = scaled.symmetric_eigenvalues().min();
+    assert!(
+        (pair.value - mu_min).abs() <= 1e-9 * mu_min,
+        "{} against {mu_min}",
+        pair.value
+    );
+    // The mode is M-normalised, 0 on the fixed variable, and an eigenvector.
+    assert_eq!(pair.vector[0], 0.0);
+    let v = DVector::from_column_slice(&pair.vector);
+    let mv: f64 = (0..n).map(|i| m[i] * v[i] * v[i]).sum();
+    assert!((mv - 1.0).abs() < 1e-12);
+    let hv = &h * &v;
+    for i in 1..n {
+        assert!((hv[i] - pair.value * m[i] * v[i]).abs() < 1e-7, "row {i}");
+    }
+
+    // An indefinite Hessian (an unstable state) has no stiffness: refused.
+    let mut unstable = TestProblem::new(
+        vec![0.0; 2],
+        vec![(0, 0), (1, 1)],
+        Box::new(|_| 0.0),
+        Box::new(|_, g| g.fill(0.0)),
+        Box::new(|_, sink| {
+            sink(0, 0, 1.0);
+            sink(1, 1, -1.0);
+        }),
+    );
+    assert!(matches!(
+        solver.smallest_generalised_eigenpair(&mut unstable, &[], &opts, 100, 1e-10),
+        Err(SolveError::FactorizationFailed(_))
+    ));
+}
