@@ -56,40 +56,7 @@ enum Command {
     },
     /// Write (and with --submit, submit) an sbatch script for a Slurm job array whose tasks
     /// each run one shard of the jobs into one shared results folder.
-    Slurm {
-        #[arg(required = true, value_name = "JOB")]
-        files: Vec<PathBuf>,
-        /// Results folder shared by the tasks; the script and the task logs go to OUT/.slurm/.
-        #[arg(long, default_value = "results")]
-        out: PathBuf,
-        /// Array tasks (default: one per job; never more than the jobs).
-        #[arg(long, value_name = "N")]
-        tasks: Option<usize>,
-        /// Slurm partition.
-        #[arg(long, value_name = "P")]
-        partition: Option<String>,
-        /// Time limit per task, in Slurm's format (e.g. 30:00).
-        #[arg(long, value_name = "T")]
-        time: Option<String>,
-        /// CPUs per task (the task's jobs use that many threads).
-        #[arg(long, default_value_t = 1, value_name = "C")]
-        cpus_per_task: usize,
-        /// Where to write the script [default: OUT/.slurm/cshell-batch.sbatch].
-        #[arg(long, value_name = "FILE")]
-        script: Option<PathBuf>,
-        /// Submit the script with sbatch and print the job id.
-        #[arg(long)]
-        submit: bool,
-        /// Submit, wait until every task has ended, then report the jobs that failed.
-        #[arg(long)]
-        wait: bool,
-        /// Give up waiting after this many seconds.
-        #[arg(long, value_name = "SECONDS")]
-        timeout: Option<u64>,
-        /// Pass --force to every task's run.
-        #[arg(long)]
-        force: bool,
-    },
+    Slurm(SlurmArgs),
     /// List every job (each sweep variant) with its state in a results folder: done, stale,
     /// failed or missing.
     Status {
@@ -177,33 +144,7 @@ fn main() -> ExitCode {
             csv,
             markdown,
         } => table(&results, csv, markdown),
-        Command::Slurm {
-            files,
-            out,
-            tasks,
-            partition,
-            time,
-            cpus_per_task,
-            script,
-            submit,
-            wait,
-            timeout,
-            force,
-        } => slurm(
-            &files,
-            SlurmArgs {
-                out,
-                tasks,
-                partition,
-                time,
-                cpus_per_task,
-                script,
-                submit: submit || wait,
-                wait,
-                timeout,
-                force,
-            },
-        ),
+        Command::Slurm(args) => slurm(args),
         Command::Status { files, out } => status(&files, &out),
         Command::Compare { a, b } => compare(&a, &b),
         Command::Run {
@@ -217,14 +158,10 @@ fn main() -> ExitCode {
 }
 
 fn check(args: &[PathBuf]) -> ExitCode {
-    let files = match collect_job_files(args) {
-        Ok(f) => f,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            return ExitCode::from(2);
-        }
+    let (files, expanded) = match expanded_or_exit(args) {
+        Ok(x) => x,
+        Err(code) => return code,
     };
-    let expanded = expand_jobs(&files);
     let mut failed = 0;
     for (file, job) in &expanded {
         let checked = job
@@ -368,16 +305,41 @@ fn print_summary(reports: &[JobReport]) {
     }
 }
 
+/// The options of `cshell-batch slurm`.
+#[derive(clap::Args)]
 struct SlurmArgs {
+    /// Job files, or folders whose *.toml files are jobs.
+    #[arg(required = true, value_name = "JOB")]
+    files: Vec<PathBuf>,
+    /// Results folder shared by the tasks; the script and the task logs go to OUT/.slurm/.
+    #[arg(long, default_value = "results")]
     out: PathBuf,
+    /// Array tasks (default: one per job; never more than the jobs).
+    #[arg(long, value_name = "N")]
     tasks: Option<usize>,
+    /// Slurm partition.
+    #[arg(long, value_name = "P")]
     partition: Option<String>,
+    /// Time limit per task, in Slurm's format (e.g. 30:00).
+    #[arg(long, value_name = "T")]
     time: Option<String>,
+    /// CPUs per task (the task's jobs use that many threads).
+    #[arg(long, default_value_t = 1, value_name = "C")]
     cpus_per_task: usize,
+    /// Where to write the script [default: OUT/.slurm/cshell-batch.sbatch].
+    #[arg(long, value_name = "FILE")]
     script: Option<PathBuf>,
+    /// Submit the script with sbatch and print the job id.
+    #[arg(long)]
     submit: bool,
+    /// Submit, wait until every task has ended, then report the jobs that failed.
+    #[arg(long)]
     wait: bool,
+    /// Give up waiting after this many seconds.
+    #[arg(long, value_name = "SECONDS")]
     timeout: Option<u64>,
+    /// Pass --force to every task's run.
+    #[arg(long)]
     force: bool,
 }
 
@@ -391,9 +353,9 @@ fn expanded_or_exit(args: &[PathBuf]) -> Result<(Vec<PathBuf>, Vec<ExpandedJob>)
     Ok((files, expanded))
 }
 
-fn slurm(args: &[PathBuf], a: SlurmArgs) -> ExitCode {
+fn slurm(a: SlurmArgs) -> ExitCode {
     use cshell_batch::job::slurm::{sbatch_script, submit, wait_for, ArraySpec};
-    let (files, expanded) = match expanded_or_exit(args) {
+    let (files, expanded) = match expanded_or_exit(&a.files) {
         Ok(x) => x,
         Err(code) => return code,
     };
@@ -450,7 +412,8 @@ fn slurm(args: &[PathBuf], a: SlurmArgs) -> ExitCode {
         "wrote {} ({jobs} job(s) in {tasks} array task(s))",
         script.display()
     );
-    if !a.submit {
+    // --wait submits too.
+    if !(a.submit || a.wait) {
         return ExitCode::SUCCESS;
     }
     let id = match submit(&script) {
