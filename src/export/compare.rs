@@ -61,7 +61,7 @@ pub fn compare_results(a: &Path, b: &Path) -> Result<Vec<String>> {
 fn job_folders(root: &Path) -> Result<BTreeSet<PathBuf>> {
     anyhow::ensure!(root.is_dir(), "{}: not a results folder", root.display());
     let mut dirs = Vec::new();
-    super::metrics::results_folders_under(root, 3, &mut dirs);
+    super::metrics::results_folders_under(root, super::metrics::RESULTS_DEPTH, &mut dirs);
     anyhow::ensure!(
         !dirs.is_empty(),
         "{}: no job results (metrics.json) in it",

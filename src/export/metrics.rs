@@ -326,7 +326,7 @@ pub fn collect_metrics(paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<Metri
 
 /// How deep [`collect_metrics`] looks: a results folder holds jobs, a sweep's folder its
 /// variants (`results/<sweep>/<key=value>/`).
-const RESULTS_DEPTH: usize = 3;
+pub(crate) const RESULTS_DEPTH: usize = 3;
 
 /// The folders holding a `metrics.json` below `dir` (not `dir` itself), `depth` levels down.
 /// Hidden folders are the runner's staging folders of unfinished jobs.

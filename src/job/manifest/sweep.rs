@@ -74,7 +74,6 @@ pub fn parse_jobs(file: &Path, text: &str) -> Result<Vec<Job>, JobError> {
     base.remove("sweep");
 
     let combos = plan.combinations();
-    let labels = plan.labels();
     let mut names = std::collections::HashSet::with_capacity(combos.len());
     let mut jobs = Vec::with_capacity(combos.len());
     for (index, combo) in combos.iter().enumerate() {
@@ -85,7 +84,7 @@ pub fn parse_jobs(file: &Path, text: &str) -> Result<Vec<Job>, JobError> {
             let value = entry.values[i].clone();
             set_path(&mut doc, &entry.path, value.clone())
                 .map_err(|m| located(&ctx, ctx.err(&entry.sweep_key(), m)))?;
-            suffix.push(format!("{}={}", entry.label, labels[&entry.key][i]));
+            suffix.push(format!("{}={}", entry.label, entry.value_labels[i]));
             values.push(SweptValue {
                 key: entry.key.clone(),
                 value,
@@ -167,6 +166,8 @@ struct Entry {
     /// The name the variant names use for it: the last path segment, or the whole path when
     /// two entries share a last segment.
     label: String,
+    /// How each value reads in the variant names.
+    value_labels: Vec<String>,
 }
 
 impl Entry {
@@ -299,6 +300,7 @@ impl SweepPlan {
             } else {
                 lasts[i].clone()
             };
+            e.value_labels = value_labels(&e.values);
         }
     }
 
@@ -323,31 +325,6 @@ impl SweepPlan {
                 .collect();
         }
         combos
-    }
-
-    /// The readable form of every value of every entry, as variant names show it.
-    fn labels(&self) -> std::collections::HashMap<String, Vec<String>> {
-        self.entries
-            .iter()
-            .map(|e| {
-                let texts: Vec<String> = e.values.iter().map(value_label).collect();
-                // Values that read alike (two tables with one shape) get a short digest of
-                // their content: unlike a position, it stays when the list grows, so the other
-                // variants keep their names and results.
-                let texts = texts
-                    .iter()
-                    .zip(&e.values)
-                    .map(|(t, v)| {
-                        if texts.iter().filter(|u| *u == t).count() > 1 {
-                            format!("{t}-{}", digest(v))
-                        } else {
-                            t.clone()
-                        }
-                    })
-                    .collect();
-                (e.key.clone(), texts)
-            })
-            .collect()
     }
 }
 
@@ -384,6 +361,7 @@ fn collect_entries(
                     path,
                     values: values.clone(),
                     label: String::new(),
+                    value_labels: Vec::new(),
                 });
             }
             other => {
@@ -413,6 +391,24 @@ fn set_path(doc: &mut Table, path: &[String], value: Value) -> Result<(), String
     }
     table.insert(last.clone(), value);
     Ok(())
+}
+
+/// The readable form of every value of a list, as variant names show it. Values that read
+/// alike (two tables with one shape) get a short digest of their content: unlike a position,
+/// it stays when the list grows, so the other variants keep their names and results.
+fn value_labels(values: &[Value]) -> Vec<String> {
+    let texts: Vec<String> = values.iter().map(value_label).collect();
+    texts
+        .iter()
+        .zip(values)
+        .map(|(t, v)| {
+            if texts.iter().filter(|u| *u == t).count() > 1 {
+                format!("{t}-{}", digest(v))
+            } else {
+                t.clone()
+            }
+        })
+        .collect()
 }
 
 /// How a value reads in a variant name: numbers in their shortest form (`6e4`, `1.2`),
