@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use cshell_batch::job::error::JobError;
+use cshell_batch::job::manifest::KeyOverride;
 use cshell_batch::job::outcome::JobFailure;
 use cshell_batch::job::pipeline::build_flat_design;
 use cshell_batch::job::runner::{
@@ -48,11 +49,15 @@ enum Command {
         /// Run only the I-th of N equal shares of the expanded, sorted job list (1 ≤ I ≤ N).
         #[arg(long, value_name = "I/N")]
         shard: Option<Shard>,
+        #[command(flatten)]
+        overrides: Overrides,
     },
     /// Parse and validate jobs, including their layouts, without running the stages.
     Check {
         #[arg(required = true, value_name = "JOB")]
         files: Vec<PathBuf>,
+        #[command(flatten)]
+        overrides: Overrides,
     },
     /// Write (and with --submit, submit) an sbatch script for a Slurm job array whose tasks
     /// each run one shard of the jobs into one shared results folder.
@@ -64,6 +69,8 @@ enum Command {
         files: Vec<PathBuf>,
         #[arg(long, default_value = "results")]
         out: PathBuf,
+        #[command(flatten)]
+        overrides: Overrides,
     },
     /// Compare two results folders: the same jobs with the same metrics.json and deployed.json
     /// apart from times and the machine record.
@@ -73,6 +80,9 @@ enum Command {
         #[arg(value_name = "RESULTS_B")]
         b: PathBuf,
     },
+    /// Write the paper's Table 1 beside our rows (docs/table1.md) from a results folder and a
+    /// rows file; record the banded figures of the run, or check them against a recording.
+    PaperTable(PaperTableArgs),
     /// Print one Markdown table of results like the paper's Table 1.
     Table {
         /// Job results folders (holding metrics.json), or folders of them.
@@ -85,6 +95,15 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         markdown: Option<PathBuf>,
     },
+}
+
+/// `--set KEY=VALUE`, repeatable.
+#[derive(clap::Args, Clone, Default)]
+struct Overrides {
+    /// Set a job key in every job whose file has its section, e.g. `--set
+    /// optimise.max_iterations=25` (the value in TOML; a bare word is a string). Repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<KeyOverride>,
 }
 
 struct Bars {
@@ -138,14 +157,19 @@ fn main() -> ExitCode {
     };
     cshell_batch::job::log::init(&multi);
     match cli.command {
-        Command::Check { files } => check(&files),
+        Command::Check { files, overrides } => check(&files, &overrides.set),
         Command::Table {
             results,
             csv,
             markdown,
         } => table(&results, csv, markdown),
         Command::Slurm(args) => slurm(args),
-        Command::Status { files, out } => status(&files, &out),
+        Command::PaperTable(args) => paper_table(args),
+        Command::Status {
+            files,
+            out,
+            overrides,
+        } => status(&files, &out, &overrides.set),
         Command::Compare { a, b } => compare(&a, &b),
         Command::Run {
             files,
@@ -153,12 +177,21 @@ fn main() -> ExitCode {
             jobs,
             force,
             shard,
-        } => run(&files, out, jobs, force, shard, multi),
+            overrides,
+        } => {
+            let opts = RunOptions {
+                out_dir: out,
+                jobs,
+                force,
+                shard,
+            };
+            run(&files, &overrides.set, opts, multi)
+        }
     }
 }
 
-fn check(args: &[PathBuf]) -> ExitCode {
-    let (files, expanded) = match expanded_or_exit(args) {
+fn check(args: &[PathBuf], overrides: &[KeyOverride]) -> ExitCode {
+    let (files, expanded) = match expanded_or_exit(args, overrides) {
         Ok(x) => x,
         Err(code) => return code,
     };
@@ -220,30 +253,19 @@ fn table(results: &[PathBuf], csv: Option<PathBuf>, markdown: Option<PathBuf>) -
 
 fn run(
     args: &[PathBuf],
-    out: PathBuf,
-    jobs: usize,
-    force: bool,
-    shard: Option<Shard>,
+    overrides: &[KeyOverride],
+    opts: RunOptions,
     multi: MultiProgress,
 ) -> ExitCode {
-    let files = match collect_job_files(args) {
-        Ok(f) => f,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            return ExitCode::from(2);
-        }
+    let expanded = match expanded_or_exit(args, overrides) {
+        Ok((_, expanded)) => expanded,
+        Err(code) => return code,
     };
     let bars = Bars {
         multi,
         bars: Mutex::new(Vec::new()),
     };
-    let opts = RunOptions {
-        out_dir: out,
-        jobs,
-        force,
-        shard,
-    };
-    let reports = run_batch(&files, &opts, &bars);
+    let reports = run_batch(expanded, &opts, &bars);
     let _ = bars.multi.clear();
     print_summary(&reports);
     let failed: Vec<&JobReport> = reports
@@ -305,6 +327,171 @@ fn print_summary(reports: &[JobReport]) {
     }
 }
 
+/// The options of `cshell-batch paper-table`.
+#[derive(clap::Args)]
+struct PaperTableArgs {
+    /// Results folder of the rows' jobs.
+    #[arg(value_name = "RESULTS")]
+    results: PathBuf,
+    /// The rows file: our job and the paper's figures per model (scripts/table1/rows.toml).
+    #[arg(long, value_name = "FILE")]
+    rows: PathBuf,
+    /// Write the Markdown table to this file (else print it).
+    #[arg(long, value_name = "FILE")]
+    markdown: Option<PathBuf>,
+    /// How the rows were run, for the table's title (`full` or `quick`).
+    #[arg(long, default_value = "full")]
+    mode: String,
+    /// The command named in the table's header as the one that made it.
+    #[arg(long, default_value = "cshell-batch paper-table")]
+    command: String,
+    /// Record the run's Tgt. Fit., Final En. and Final Obj. per row into this file.
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
+    /// With --record: the band's floor in percentage points.
+    #[arg(long, default_value_t = 2.0, value_name = "POINTS")]
+    band_absolute: f64,
+    /// With --record: the band as a share of the recorded value.
+    #[arg(long, default_value_t = 0.05, value_name = "SHARE")]
+    band_relative: f64,
+    /// Fail unless every figure recorded in this file is matched within its band.
+    #[arg(long, value_name = "FILE")]
+    check: Option<PathBuf>,
+}
+
+fn read_toml<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), e.to_string().trim()))
+}
+
+fn paper_table(a: PaperTableArgs) -> ExitCode {
+    use cshell_batch::export::atomic::write_atomic;
+    use cshell_batch::export::paper_table::{
+        check_bands, record, render_markdown, Bands, Recording, RowsSpec, TableContext,
+    };
+    let spec: RowsSpec = match read_toml(&a.rows) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Err(e) = spec.validate() {
+        eprintln!("error: {}: {e}", a.rows.display());
+        return ExitCode::from(2);
+    }
+    let metrics =
+        match cshell_batch::export::metrics::collect_metrics(std::slice::from_ref(&a.results)) {
+            Ok(m) => m,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                return ExitCode::from(2);
+            }
+        };
+    // A job whose last run failed keeps its older results folder: those are not this run's.
+    let failed_jobs: Vec<String> = spec
+        .rows
+        .iter()
+        .map(|r| r.job.clone())
+        .filter(|job| a.results.join(format!("{job}.status.json")).is_file())
+        .collect();
+    let metrics: Vec<_> = metrics
+        .into_iter()
+        .filter(|m| !failed_jobs.contains(&m.job))
+        .collect();
+    let md = render_markdown(
+        &spec,
+        &metrics,
+        &TableContext {
+            mode: &a.mode,
+            command: &a.command,
+            failed_jobs: &failed_jobs,
+        },
+    );
+    let write = |path: &PathBuf, text: &str| {
+        write_atomic(path, text.as_bytes()).map_err(|e| {
+            eprintln!("error: cannot write {}: {e}", path.display());
+            ExitCode::FAILURE
+        })
+    };
+    match &a.markdown {
+        Some(path) => {
+            if let Err(code) = write(path, &md) {
+                return code;
+            }
+        }
+        None => print!("{md}"),
+    }
+    if let Some(path) = &a.record {
+        let bands = Bands {
+            absolute: a.band_absolute,
+            relative: a.band_relative,
+        };
+        let recording = match record(&spec, &metrics, &a.mode, bands) {
+            Ok(r) => r,
+            Err(gaps) => {
+                for g in &gaps {
+                    eprintln!("record: {g}");
+                }
+                eprintln!("nothing recorded: every row needs its figures");
+                return ExitCode::FAILURE;
+            }
+        };
+        let serialised = match toml::to_string(&recording) {
+            Ok(t) => t,
+            Err(e) => {
+                eprintln!("error: cannot serialise the recording: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        let text = format!(
+            "# Figures of `{}` ({} mode), recorded by `cshell-batch paper-table --record`: a later\n\
+             # run passes `--check` when each is within max(absolute, relative · |value|).\n{}",
+            a.results.display(),
+            a.mode,
+            serialised
+        );
+        if let Err(code) = write(path, &text) {
+            return code;
+        }
+    }
+    if let Some(path) = &a.check {
+        let recording: Recording = match read_toml(path) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
+            }
+        };
+        let mut problems = check_bands(&recording, &spec, &metrics);
+        if recording.mode != a.mode {
+            problems.push(format!(
+                "the recording is of {} mode, this table of {} mode",
+                recording.mode, a.mode
+            ));
+        }
+        if !problems.is_empty() {
+            for p in &problems {
+                eprintln!("band check: {p}");
+            }
+            eprintln!(
+                "{} figure(s) outside the bands recorded in {}",
+                problems.len(),
+                path.display()
+            );
+            return ExitCode::FAILURE;
+        }
+        let figures: usize = recording.rows.values().map(|r| r.len()).sum();
+        eprintln!(
+            "band check: all {figures} figures of {} rows within the bands of {}",
+            recording.rows.len(),
+            path.display()
+        );
+    }
+    ExitCode::SUCCESS
+}
+
 /// The options of `cshell-batch slurm`.
 #[derive(clap::Args)]
 struct SlurmArgs {
@@ -341,21 +528,30 @@ struct SlurmArgs {
     /// Pass --force to every task's run.
     #[arg(long)]
     force: bool,
+    /// Passed on to every task's run.
+    #[command(flatten)]
+    overrides: Overrides,
 }
 
 /// The job files' expansion, or the exit code after printing why there is none.
-fn expanded_or_exit(args: &[PathBuf]) -> Result<(Vec<PathBuf>, Vec<ExpandedJob>), ExitCode> {
+fn expanded_or_exit(
+    args: &[PathBuf],
+    overrides: &[KeyOverride],
+) -> Result<(Vec<PathBuf>, Vec<ExpandedJob>), ExitCode> {
     let files = collect_job_files(args).map_err(|e| {
         eprintln!("error: {e:#}");
         ExitCode::from(2)
     })?;
-    let expanded = expand_jobs(&files);
+    let expanded = expand_jobs(&files, overrides).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })?;
     Ok((files, expanded))
 }
 
 fn slurm(a: SlurmArgs) -> ExitCode {
     use cshell_batch::job::slurm::{sbatch_script, submit, wait_for, ArraySpec};
-    let (files, expanded) = match expanded_or_exit(&a.files) {
+    let (files, expanded) = match expanded_or_exit(&a.files, &a.overrides.set) {
         Ok(x) => x,
         Err(code) => return code,
     };
@@ -394,6 +590,7 @@ fn slurm(a: SlurmArgs) -> ExitCode {
         time: a.time,
         cpus_per_task: a.cpus_per_task.max(1),
         force: a.force,
+        overrides: a.overrides.set.iter().map(KeyOverride::to_arg).collect(),
     };
     let script = a
         .script
@@ -440,8 +637,8 @@ fn slurm(a: SlurmArgs) -> ExitCode {
     report_states(&expanded, &spec.out_dir, Some(&task_of))
 }
 
-fn status(args: &[PathBuf], out: &std::path::Path) -> ExitCode {
-    match expanded_or_exit(args) {
+fn status(args: &[PathBuf], out: &std::path::Path, overrides: &[KeyOverride]) -> ExitCode {
+    match expanded_or_exit(args, overrides) {
         Ok((_, expanded)) => report_states(&expanded, out, None),
         Err(code) => code,
     }

@@ -178,6 +178,7 @@ fn default_job_runs_and_writes_complete_results() {
         "beams_deployed.obj",
         "centerlines_flat.obj",
         "centerlines_deployed.obj",
+        "stiffness_mode.ply",
         "target_surface.ply",
         "metrics.json",
         "metrics.md",
@@ -1243,6 +1244,91 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
     ]
 }
 
+/// `--set` changes a key in every job whose file has its section and records itself in the
+/// job's text; one no job takes, a bad value and a swept key are each one clear error.
+#[test]
+fn set_overrides_a_key_of_every_job_that_has_its_section() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("small.toml");
+    std::fs::write(
+        &file,
+        format!(
+            "name = \"small\"\n[layout]\nsource = \"reference\"\npath = \"{}\"\n[deploy]\ntarget_angle = 1.2\nrigid = \"pin-central-joint\"\nsteps = 5\n",
+            data("dome02/flat_initial.json.gz")
+        ),
+    )
+    .unwrap();
+    let f = file.to_str().unwrap();
+    let out = tmp.path().join("r");
+    let o = out.to_str().unwrap();
+    let r = run(
+        &[
+            "run",
+            f,
+            "--out",
+            o,
+            "--set",
+            "deploy.steps=3",
+            "--set",
+            "deploy.grad_tol=1e-6",
+        ],
+        tmp.path(),
+    );
+    assert!(r.status.success(), "{}", stderr(&r));
+    let text = std::fs::read_to_string(out.join("small").join("job.toml")).unwrap();
+    assert!(
+        text.starts_with("# small.toml with --set deploy.steps=3 --set deploy.grad_tol=1e-6\n"),
+        "{text}"
+    );
+    assert!(
+        text.contains("steps = 3") && !text.contains("steps = 5"),
+        "{text}"
+    );
+    let rows = || {
+        std::fs::read_to_string(out.join("small").join("deployment.csv"))
+            .unwrap()
+            .lines()
+            .count()
+    };
+    let with_three = rows();
+    // The same run without the overrides is another job version: it reruns (not skips), with
+    // the file's 5 steps.
+    let plain = run(&["run", f, "--out", o], tmp.path());
+    assert!(plain.status.success(), "{}", stderr(&plain));
+    assert!(!stdout(&plain).contains("skipped"), "{}", stdout(&plain));
+    assert_eq!(rows(), with_three + 2);
+    let check = run(&["check", f, "--set", "deploy.steps=3"], tmp.path());
+    assert!(check.status.success(), "{}", stderr(&check));
+    let unused = run(
+        &["check", f, "--set", "optimise.max_iterations=3"],
+        tmp.path(),
+    );
+    assert_eq!(unused.status.code(), Some(2));
+    assert!(
+        stderr(&unused).contains(
+            "error: --set optimise.max_iterations: none of the jobs has a [optimise] section"
+        ),
+        "{}",
+        stderr(&unused)
+    );
+    let bad = run(&["check", f, "--set", "deploy.steps=many"], tmp.path());
+    assert!(!bad.status.success());
+    assert!(
+        stderr(&bad).contains(
+            "small.toml: key `deploy.steps`: with --set deploy.steps=many: invalid type: string \"many\""
+        ),
+        "{}",
+        stderr(&bad)
+    );
+    let malformed = run(&["check", f, "--set", "steps=3"], tmp.path());
+    assert_eq!(malformed.status.code(), Some(2));
+    assert!(
+        stderr(&malformed).contains("expected a dotted key inside a job section"),
+        "{}",
+        stderr(&malformed)
+    );
+}
+
 /// A short deployment for the sweep tests.
 const SWEEP_DEPLOY: &str = "[deploy]\ntarget_angle = 1.2\nsteps = 5\n";
 
@@ -1345,6 +1431,30 @@ fn a_sweep_runs_every_variant_by_shards_and_tables_them() {
     assert_eq!(k["state"], "deployed");
     assert_eq!(k["converged"], true, "{k}");
     assert!(k["mu"].as_f64().unwrap() > 0.0, "{k}");
+    // Its mode shape: the deployed beams with the mode's displacement per vertex, the largest 1.
+    {
+        use ply_rs::parser::Parser;
+        use ply_rs::ply::{DefaultElement, Property};
+        let mut f = std::fs::File::open(out.join(names[3]).join("stiffness_mode.ply")).unwrap();
+        let ply = Parser::<DefaultElement>::new().read_ply(&mut f).unwrap();
+        let vertices = &ply.payload["vertex"];
+        let beams = std::fs::read(out.join(names[3]).join("beams_deployed.ply")).unwrap();
+        assert!(!vertices.is_empty());
+        assert!(String::from_utf8_lossy(&beams[..200])
+            .contains(&format!("element vertex {}\n", vertices.len())));
+        let float = |p: &Property| match p {
+            Property::Float(v) => f64::from(*v),
+            other => panic!("{other:?}"),
+        };
+        let largest = vertices
+            .iter()
+            .map(|v| {
+                let d = [&v["mode_x"], &v["mode_y"], &v["mode_z"]].map(float);
+                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+            })
+            .fold(0.0_f64, f64::max);
+        assert!((largest - 1.0).abs() < 1e-6, "{largest}");
+    }
     let deployed: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join(names[3]).join("deployed.json")).unwrap())
             .unwrap();

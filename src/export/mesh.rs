@@ -18,6 +18,9 @@ pub struct PropertyMesh {
     pub rod_id: Option<Vec<u32>>,
     /// Per vertex: family, 0 = A, 1 = B (PLY property `family`, uchar).
     pub family: Option<Vec<u8>>,
+    /// Per vertex: a displacement, e.g. the stiffness mode's (PLY properties `mode_x`, `mode_y`,
+    /// `mode_z`, float; ParaView's "Warp By Vector" shows the mode).
+    pub mode: Option<Vec<[f64; 3]>>,
 }
 
 /// PLY encoding.
@@ -39,6 +42,7 @@ pub fn write_ply(
         ("von_mises", mesh.von_mises.as_ref().map(Vec::len)),
         ("rod_id", mesh.rod_id.as_ref().map(Vec::len)),
         ("family", mesh.family.as_ref().map(Vec::len)),
+        ("mode", mesh.mode.as_ref().map(Vec::len)),
     ] {
         if let Some(len) = len {
             if len != nv {
@@ -65,6 +69,9 @@ pub fn write_ply(
     if mesh.family.is_some() {
         header.push_str("property uchar family\n");
     }
+    if mesh.mode.is_some() {
+        header.push_str("property float mode_x\nproperty float mode_y\nproperty float mode_z\n");
+    }
     let _ = writeln!(header, "element face {}", mesh.faces.len());
     header.push_str("property list uchar int vertex_indices\nend_header\n");
     let mut bytes = header.into_bytes();
@@ -82,6 +89,11 @@ pub fn write_ply(
                 }
                 if let Some(f) = &mesh.family {
                     bytes.push(f[i]);
+                }
+                if let Some(m) = &mesh.mode {
+                    for c in m[i] {
+                        bytes.extend_from_slice(&(c as f32).to_le_bytes());
+                    }
                 }
             }
             for f in &mesh.faces {
@@ -103,6 +115,13 @@ pub fn write_ply(
                 }
                 if let Some(f) = &mesh.family {
                     let _ = write!(text, " {}", f[i]);
+                }
+                if let Some(m) = &mesh.mode {
+                    let _ = write!(
+                        text,
+                        " {} {} {}",
+                        m[i][0] as f32, m[i][1] as f32, m[i][2] as f32
+                    );
                 }
                 text.push('\n');
             }
@@ -166,15 +185,18 @@ pub fn write_obj_polylines(path: &Path, lines: &[Vec<[f64; 3]>]) -> Result<(), E
 /// The solid beams of a linkage state: every segment's rod swept with `outline` (section
 /// coordinates) along its centreline and material frame; per vertex the von Mises stress of its
 /// centreline vertex (`stress`, when given), the segment's rod id (`rods`) and family (B when
-/// the segment hangs on its joints as rod B).
+/// the segment hangs on its joints as rod B), and with `mode` (per segment, per centreline
+/// vertex) the displacement of its centreline vertex (the section moves with it, unrotated).
 pub fn beam_mesh(
     linkage: &crate::linkage::Linkage,
     outline: &[nalgebra::Vector2<f64>],
     rods: &[usize],
     stress: Option<&crate::stages::stress::LinkageStress>,
+    mode: Option<&[Vec<[f64; 3]>]>,
 ) -> Option<PropertyMesh> {
     let mut mesh = PropertyMesh {
         von_mises: stress.map(|_| Vec::new()),
+        mode: mode.map(|_| Vec::new()),
         rod_id: Some(Vec::new()),
         family: Some(Vec::new()),
         ..PropertyMesh::default()
@@ -196,6 +218,9 @@ pub fn beam_mesh(
         for &cv in &swept.centerline_vertex {
             if let (Some(vm), Some(st)) = (mesh.von_mises.as_mut(), stress) {
                 vm.push(st.segments.get(s)?.vertices.get(cv)?.von_mises);
+            }
+            if let (Some(out), Some(m)) = (mesh.mode.as_mut(), mode) {
+                out.push(*m.get(s)?.get(cv)?);
             }
             mesh.rod_id.as_mut()?.push(rod);
             mesh.family.as_mut()?.push(family);
@@ -232,6 +257,12 @@ mod tests {
             von_mises: Some(vec![0.0, 1.0, 2.0, 3.0]),
             rod_id: Some(vec![0, 0, 1, 1]),
             family: Some(vec![0, 1, 0, 1]),
+            mode: Some(vec![
+                [0.0; 3],
+                [0.5, 0.0, 0.0],
+                [0.0, -1.0, 0.0],
+                [0.0, 0.0, 0.25],
+            ]),
         }
     }
 
@@ -251,7 +282,22 @@ mod tests {
             let faces = &ply.payload["face"];
             assert_eq!((verts.len(), faces.len()), (4, 4));
             let props: Vec<&String> = ply.header.elements["vertex"].properties.keys().collect();
-            assert_eq!(props, ["x", "y", "z", "von_mises", "rod_id", "family"]);
+            assert_eq!(
+                props,
+                [
+                    "x",
+                    "y",
+                    "z",
+                    "von_mises",
+                    "rod_id",
+                    "family",
+                    "mode_x",
+                    "mode_y",
+                    "mode_z"
+                ]
+            );
+            assert_eq!(verts[2]["mode_y"], Property::Float(-1.0));
+            assert_eq!(verts[3]["mode_z"], Property::Float(0.25));
             assert_eq!(verts[3]["von_mises"], Property::Float(3.0));
             assert_eq!(verts[2]["rod_id"], Property::Int(1));
             assert_eq!(verts[1]["family"], Property::UChar(1));

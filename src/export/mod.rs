@@ -11,6 +11,7 @@ pub mod cut_svg;
 pub mod design_json;
 pub mod mesh;
 pub mod metrics;
+pub mod paper_table;
 pub mod planarised;
 pub mod plot;
 pub mod records;

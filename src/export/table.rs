@@ -411,65 +411,9 @@ pub fn job_report_markdown(m: &Metrics) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::export::metrics::{DeviationMetrics, Machine, StressMetrics, METRICS_FORMAT};
 
     fn metrics(name: &str, deployed: bool) -> Metrics {
-        let stats = crate::geom::mesh::deviation_statistics(&[1.0, 2.0, 3.0]).unwrap();
-        Metrics {
-            format: METRICS_FORMAT.to_string(),
-            job: name.to_string(),
-            job_hash: String::new(),
-            complete: true,
-            tool_version: "0".to_string(),
-            units: "cm".to_string(),
-            num_joints: 56,
-            num_rods: 16,
-            num_segments: 96,
-            n_q: deployed.then_some(304),
-            target_surface: None,
-            sim_time_s: deployed.then_some(75.5),
-            opt_time_s: None,
-            target_fit_percent: None,
-            final_energy_percent: None,
-            final_objective_percent: None,
-            target_deviation: deployed.then(|| DeviationMetrics {
-                state: "deployed".to_string(),
-                target_bbox_diagonal: 10.0,
-                joint_samples: 1,
-                centerline_samples: 2,
-                absolute: stats,
-                percent: stats.scaled(10.0),
-                joints_only: stats,
-            }),
-            von_mises: deployed.then(|| {
-                [(
-                    "deployed".to_string(),
-                    StressMetrics {
-                        max: 16.17,
-                        median: 7.6,
-                        p90: 12.0,
-                        p99: 15.0,
-                    },
-                )]
-                .into()
-            }),
-            cut: None,
-            optimisation: None,
-            design_fit: None,
-            flatten: None,
-            initial_target_deviation: None,
-            sweep: None,
-            stiffness: deployed.then(|| crate::export::metrics::StiffnessMetrics {
-                state: "deployed".to_string(),
-                mu: 8.952065e-6,
-                iterations: 4,
-                residual: 1e-7,
-                converged: true,
-            }),
-            stages: Default::default(),
-            wall_time_s: 1.0,
-            machine: Machine::default(),
-        }
+        Metrics::sample_for_tests(name, deployed)
     }
 
     #[test]

@@ -1,5 +1,5 @@
-//! Named target surfaces of the authors' examples, generated rather than stored: the double bumps
-//! of docs/design/MATH.md §9.2.
+//! Named target surfaces, generated rather than stored: the double bumps of the authors' example
+//! (docs/design/MATH.md §9.2) and a three-bump surface of our own for the paper's 3Bumps rows.
 
 use std::f64::consts::PI;
 
@@ -54,6 +54,44 @@ pub fn double_bumps_net() -> Vec<Vector3<f64>> {
     points
 }
 
+/// Control points per direction of the three-bump net (ours): 10 × 10 over a square.
+pub const THREE_BUMPS_NET: (usize, usize) = (10, 10);
+
+/// A three-bump control net of our own, standing in for the paper's 3Bumps target (Fig. 5),
+/// whose surface is not published. Heights `8·h/max h` with
+/// `h = Σ_i w_i exp(−ε²|x − c_i|²)`, three bumps at the corners of a triangle (centres
+/// `(12, 12)`, `(30, 14)`, `(20, 30)` with weights 1, 0.8, 0.9, `ε = 1/9`), sampled on a 10 × 10
+/// grid of the square `[0, 42]²` and recentred in xy. Like the paper's surface it has three
+/// separate peaks with saddle-shaped passes between them, so the deployed shell must bend both
+/// ways.
+pub fn three_bumps_net() -> Vec<Vector3<f64>> {
+    let (n_u, n_v) = THREE_BUMPS_NET;
+    let centres = [(12.0, 12.0), (30.0, 14.0), (20.0, 30.0)];
+    let weights = [1.0, 0.8, 0.9];
+    let eps2 = 1.0 / 81.0;
+    let side = 42.0;
+    let height = |x: f64, y: f64| -> f64 {
+        centres
+            .iter()
+            .zip(weights)
+            .map(|(&(cx, cy), w)| w * (-eps2 * ((x - cx).powi(2) + (y - cy).powi(2))).exp())
+            .sum()
+    };
+    let samples: Vec<(f64, f64, f64)> = (0..n_u * n_v)
+        .map(|index| {
+            let (iu, iv) = (index / n_v, index % n_v);
+            let x = side * iu as f64 / (n_u - 1) as f64;
+            let y = side * iv as f64 / (n_v - 1) as f64;
+            (x, y, height(x, y))
+        })
+        .collect();
+    let max_h = samples.iter().map(|s| s.2).fold(0.0_f64, f64::max);
+    samples
+        .iter()
+        .map(|&(x, y, h)| Vector3::new(x - side / 2.0, y - side / 2.0, 8.0 * h / max_h))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -97,5 +135,37 @@ mod tests {
         let surface = BSplineSurface::bicubic(n_u, n_v, points.clone()).unwrap();
         let mesh = surface.tessellate(20, 20).unwrap();
         assert!(mesh.vertices().iter().all(|v| v.z <= max_z + 1e-9));
+    }
+
+    /// The three-bump net is 10 × 10, centred, its highest sample 8; along the line between two
+    /// bump centres the height dips (a pass), so the surface has three separate peaks.
+    #[test]
+    fn three_bump_net_has_three_peaks() {
+        let points = three_bumps_net();
+        let (n_u, n_v) = THREE_BUMPS_NET;
+        assert_eq!(points.len(), n_u * n_v);
+        let max_z = points.iter().map(|p| p.z).fold(f64::MIN, f64::max);
+        assert!((max_z - 8.0).abs() < 1e-12);
+        let n = points.len() as f64;
+        assert!(points.iter().map(|p| p.x).sum::<f64>().abs() / n < 1e-12);
+        let surface = BSplineSurface::bicubic(n_u, n_v, points).unwrap();
+        let size = 41;
+        let mesh = surface.tessellate(size, size).unwrap();
+        // Local maxima of the tessellated heights (strictly above their 8 neighbours).
+        let z = |i: usize, k: usize| mesh.vertices()[i * size + k].z;
+        let mut peaks = 0;
+        for i in 1..size - 1 {
+            for k in 1..size - 1 {
+                let here = z(i, k);
+                let higher_than_all = (-1i32..=1).all(|di| {
+                    (-1i32..=1).all(|dk| {
+                        (di == 0 && dk == 0)
+                            || here > z((i as i32 + di) as usize, (k as i32 + dk) as usize)
+                    })
+                });
+                peaks += usize::from(higher_than_all);
+            }
+        }
+        assert_eq!(peaks, 3);
     }
 }

@@ -12,7 +12,7 @@ use sha2::{Digest, Sha256};
 
 use super::error::JobError;
 use super::log::{register_job_log, JOB_SPAN};
-use super::manifest::{load_jobs, Job};
+use super::manifest::{parse_jobs_with, Job, KeyOverride};
 use super::outcome::{InStage, IoContext, JobFailure, Stage};
 use super::pipeline::{execute, StageObserver};
 use crate::export::atomic::{write_atomic, StagedDir};
@@ -72,13 +72,40 @@ pub type ExpandedJob = (PathBuf, Result<Job, JobError>);
 /// Every job of `files` (a sweep's variants each), sorted by name, with a later job whose name
 /// an earlier one already has refused (their results would share a folder). This list is the
 /// same for every shard of a run, whatever the order of the arguments.
-pub fn expand_jobs(files: &[PathBuf]) -> Vec<ExpandedJob> {
+///
+/// `overrides` (`--set`) go into every job whose file has their section; one that no file has
+/// the section for is an error of the whole batch (a misspelt section would otherwise pass
+/// unnoticed).
+pub fn expand_jobs(
+    files: &[PathBuf],
+    overrides: &[KeyOverride],
+) -> Result<Vec<ExpandedJob>, String> {
     let mut list: Vec<ExpandedJob> = Vec::new();
+    let mut applied = vec![false; overrides.len()];
     for file in files {
-        match load_jobs(file) {
+        let (parsed, used) = match std::fs::read_to_string(file) {
+            Ok(text) => parse_jobs_with(file, &text, overrides),
+            Err(e) => (
+                Err(JobError::new(file, format!("cannot read job file: {e}"))),
+                vec![false; overrides.len()],
+            ),
+        };
+        for (a, u) in applied.iter_mut().zip(used) {
+            *a |= u;
+        }
+        match parsed {
             Ok(jobs) => list.extend(jobs.into_iter().map(|j| (file.clone(), Ok(j)))),
             Err(e) => list.push((file.clone(), Err(e))),
         }
+    }
+    // An override that no file has the section for is a typo; one that went into a file whose
+    // jobs are invalid is reported with those jobs.
+    if let Some((o, _)) = overrides.iter().zip(&applied).find(|(_, &a)| !a) {
+        return Err(format!(
+            "--set {}: none of the jobs has a [{}] section to set it in",
+            o.key,
+            o.section()
+        ));
     }
     let name_of = |(file, job): &ExpandedJob| match job {
         Ok(j) => j.name.clone(),
@@ -129,7 +156,7 @@ pub fn expand_jobs(files: &[PathBuf]) -> Vec<ExpandedJob> {
             }
         }
     }
-    list
+    Ok(list)
 }
 
 #[derive(Debug)]
@@ -221,14 +248,14 @@ impl StageObserver for JobStages<'_> {
     }
 }
 
-/// Validates every job first (so name clashes are known), keeps the run's shard of them, then
-/// runs the valid ones in parallel. Never stops at a failing job.
+/// Takes the expanded jobs (validated, name clashes refused: `expand_jobs`), keeps the run's
+/// shard of them, then runs the valid ones in parallel. Never stops at a failing job.
 pub fn run_batch(
-    files: &[PathBuf],
+    expanded: Vec<ExpandedJob>,
     opts: &RunOptions,
     observer: &dyn BatchObserver,
 ) -> Vec<JobReport> {
-    let work: Vec<ExpandedJob> = expand_jobs(files)
+    let work: Vec<ExpandedJob> = expanded
         .into_iter()
         .enumerate()
         .filter(|(k, _)| opts.shard.is_none_or(|s| s.holds(*k)))

@@ -29,6 +29,8 @@ pub struct ArraySpec {
     pub cpus_per_task: usize,
     /// Passed on to every task's `run`.
     pub force: bool,
+    /// `--set` overrides (`key=value`), passed on to every task's `run`.
+    pub overrides: Vec<String>,
 }
 
 impl ArraySpec {
@@ -86,6 +88,9 @@ pub fn sbatch_script(spec: &ArraySpec) -> String {
         if spec.force { " --force" } else { "" },
         spec.tasks
     );
+    for o in &spec.overrides {
+        s += &format!(" --set {}", quote(o));
+    }
     for f in &spec.job_files {
         s += " \\\n    ";
         s += &quote_path(f);
@@ -171,6 +176,10 @@ mod tests {
             time: Some("30:00".into()),
             cpus_per_task: 2,
             force: false,
+            overrides: vec![
+                "optimise.max_iterations=25".into(),
+                "deploy.rigid=\"attract\"".into(),
+            ],
         };
         let s = sbatch_script(&spec);
         assert!(s.starts_with("#!/bin/bash\n"));
@@ -185,6 +194,9 @@ mod tests {
         }
         assert!(s.contains(
             "exec '/opt/bin/cshell-batch' run --out '/results' --shard \"$SLURM_ARRAY_TASK_ID/4\""
+        ));
+        assert!(s.contains(
+            "--shard \"$SLURM_ARRAY_TASK_ID/4\" --set 'optimise.max_iterations=25' --set 'deploy.rigid=\"attract\"'"
         ));
         assert!(s.contains("'/jobs/a b.toml'"));
         assert!(s.contains(r"'/jobs/it'\''s.toml'"));

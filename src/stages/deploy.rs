@@ -174,6 +174,10 @@ pub struct DeployResult {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Stiffness {
     pub mu: f64,
+    /// The mode's displacement of every centreline vertex, per segment (as
+    /// [`DeployResult::centerlines`]), scaled to a largest displacement of 1; its sign is
+    /// arbitrary.
+    pub mode: Vec<Vec<[f64; 3]>>,
     /// Inverse iterations and the final relative residual of `H v = μ M v`.
     pub iterations: usize,
     pub residual: f64,
@@ -405,16 +409,23 @@ pub fn deploy(
             Stiffness::MAX_ITERATIONS,
             Stiffness::TOLERANCE,
         )?;
-        Some(Stiffness {
-            mu: pair.value,
-            iterations: pair.iterations,
-            residual: pair.residual,
-            converged: pair.converged,
-        })
+        let mut direction = vec![0.0; pair.vector.len()];
+        problem.to_joint_angle_direction(&pair.vector, &mut direction);
+        Some((pair, direction))
     } else {
         None
     };
     let linkage = problem.into_linkage();
+    let stiffness = match stiffness {
+        Some((pair, direction)) => Some(Stiffness {
+            mu: pair.value,
+            mode: mode_displacements(&linkage, &direction)?,
+            iterations: pair.iterations,
+            residual: pair.residual,
+            converged: pair.converged,
+        }),
+        None => None,
+    };
     let elastic_energy = linkage.energy_breakdown();
     Ok(DeployResult {
         joint_positions: linkage
@@ -440,6 +451,70 @@ pub fn deploy(
         linkage,
         stiffness,
     })
+}
+
+/// The centreline displacements of a variable direction (joint-angle variables) at `linkage`:
+/// a central difference with a step of 1e−6 in the largest variable, exact to round-off for the
+/// linear part, scaled so that the largest vertex displacement is 1.
+fn mode_displacements(
+    linkage: &Linkage,
+    direction: &[f64],
+) -> Result<Vec<Vec<[f64; 3]>>, LinkageError> {
+    assert_eq!(
+        direction.len(),
+        linkage.dofs().len(),
+        "a mode has one entry per variable"
+    );
+    let largest = direction.iter().fold(0.0_f64, |m, d| m.max(d.abs()));
+    if largest == 0.0 {
+        return Ok(linkage
+            .segments()
+            .iter()
+            .map(|s| vec![[0.0; 3]; s.rod.positions().len()])
+            .collect());
+    }
+    let h = 1e-6 / largest;
+    let moved = |sign: f64| -> Result<Linkage, LinkageError> {
+        let mut l = linkage.clone();
+        let x: Vec<f64> = linkage
+            .dofs()
+            .iter()
+            .zip(direction)
+            .map(|(x, d)| x + sign * h * d)
+            .collect();
+        l.set_dofs(&x)?;
+        Ok(l)
+    };
+    let (plus, minus) = (moved(1.0)?, moved(-1.0)?);
+    let mut mode: Vec<Vec<[f64; 3]>> = plus
+        .segments()
+        .iter()
+        .zip(minus.segments())
+        .map(|(p, m)| {
+            p.rod
+                .positions()
+                .iter()
+                .zip(m.rod.positions())
+                .map(|(a, b)| {
+                    let d = (a - b) / (2.0 * h);
+                    [d.x, d.y, d.z]
+                })
+                .collect()
+        })
+        .collect();
+    let longest = mode
+        .iter()
+        .flatten()
+        .map(|d| (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt())
+        .fold(0.0_f64, f64::max);
+    if longest > 0.0 {
+        for d in mode.iter_mut().flatten() {
+            for c in d.iter_mut() {
+                *c /= longest;
+            }
+        }
+    }
+    Ok(mode)
 }
 
 /// Newton settings of a flat equilibrium (pinned central joint): gradTol 1e−7, ≤ 500

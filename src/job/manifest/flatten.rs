@@ -31,6 +31,7 @@ pub struct RawFlatten {
     pub interior_control_points: Option<i64>,
     pub angle_offset: Option<f64>,
     pub targets: Option<String>,
+    pub cross_section: Option<super::RawCrossSection>,
 }
 
 /// `choice` must be one of `options` (the first is the default).

@@ -76,7 +76,7 @@ pub(super) fn validate_material(ctx: &Ctx, m: &RawMaterial) -> Result<MaterialSp
         m.cross_section.as_ref(),
         "a table such as { shape = \"rectangle\", width = 1.0, thickness = 0.2 }",
     )?;
-    let cross_section = validate_cross_section(ctx, cs)?;
+    let cross_section = validate_cross_section(ctx, "material.cross_section", cs)?;
     Ok(MaterialSpec {
         young_modulus,
         poisson_ratio,
@@ -85,16 +85,20 @@ pub(super) fn validate_material(ctx: &Ctx, m: &RawMaterial) -> Result<MaterialSp
     })
 }
 
-fn validate_cross_section(ctx: &Ctx, cs: &RawCrossSection) -> Result<SectionShape, JobError> {
-    const K: &str = "material.cross_section";
+/// A cross-section table at key `at` (`material.cross_section`, or `flatten.cross_section`).
+pub(super) fn validate_cross_section(
+    ctx: &Ctx,
+    at: &str,
+    cs: &RawCrossSection,
+) -> Result<SectionShape, JobError> {
     let shape = required(
         ctx,
-        &format!("{K}.shape"),
+        &format!("{at}.shape"),
         cs.shape.as_deref(),
         "\"rectangle\", \"ellipse\", \"L\" or \"polygon\"",
     )?;
     let get = |name: &str, v: Option<f64>| -> Result<f64, JobError> {
-        let key = format!("{K}.{name}");
+        let key = format!("{at}.{name}");
         positive(ctx, &key, required(ctx, &key, v, "a positive length")?)
     };
     let all = [
@@ -115,7 +119,7 @@ fn validate_cross_section(ctx: &Ctx, cs: &RawCrossSection) -> Result<SectionShap
         "polygon" => &["points"],
         other => {
             return Err(ctx.err(
-                &format!("{K}.shape"),
+                &format!("{at}.shape"),
                 format!(
                     "expected \"rectangle\", \"ellipse\", \"L\" or \"polygon\", found \"{other}\""
                 ),
@@ -126,7 +130,7 @@ fn validate_cross_section(ctx: &Ctx, cs: &RawCrossSection) -> Result<SectionShap
         if present && !allowed.contains(&name) {
             forbid(
                 ctx,
-                &format!("{K}.{name}"),
+                &format!("{at}.{name}"),
                 true,
                 &format!("by shape \"{shape}\""),
             )?;
@@ -150,14 +154,14 @@ fn validate_cross_section(ctx: &Ctx, cs: &RawCrossSection) -> Result<SectionShap
             );
             if h1 >= b || h2 >= a {
                 return Err(ctx.err(
-                    &format!("{K}.h1"),
+                    &format!("{at}.h1"),
                     format!("leg thicknesses must be smaller than the legs: need h1 < b and h2 < a, found h1 = {h1}, b = {b}, h2 = {h2}, a = {a}"),
                 ));
             }
             SectionShape::LShape { a, b, h1, h2 }
         }
         _ => {
-            let key = format!("{K}.points");
+            let key = format!("{at}.points");
             let points = required(ctx, &key, cs.points.clone(), "a list of [x, y] corners")?;
             if points.len() < 3 {
                 return Err(ctx.err(

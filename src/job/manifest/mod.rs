@@ -33,6 +33,7 @@ mod layout;
 mod material;
 mod optimise;
 mod output;
+mod overrides;
 mod stress;
 mod surface;
 mod sweep;
@@ -44,6 +45,7 @@ pub use self::layout::{LayoutSource, LayoutSpec, MobiusSpec, RawLayout, RawMobiu
 pub use self::material::{RawCrossSection, RawMaterial};
 pub use self::optimise::{FeatureJoints, OptimiseSpec, RawOptimise, SymmetrySpec};
 pub use self::output::{OutputSpec, RawOutput};
+pub use self::overrides::{parse_jobs_with, KeyOverride};
 pub use self::stress::{RawStress, StressSpec, StressState};
 pub use self::surface::{RawSurface, SurfaceGenerator, SurfaceNet, SurfaceSpec};
 pub use self::sweep::{load_jobs, parse_jobs, SweepPoint, SweptValue};
@@ -116,6 +118,9 @@ pub struct Job {
     pub surface: Option<SurfaceSpec>,
     /// The planarisation of `[flatten]` (with `layout.source = "flatten"`).
     pub flatten: Option<crate::stages::flatten::FlattenOptions>,
+    /// `flatten.cross_section`: the section the planarisation's equilibrium term assumes, when
+    /// it is not the material's (so that jobs differing only in their section share a layout).
+    pub flatten_cross_section: Option<crate::rod::section::SectionShape>,
     pub deploy: Option<DeploySpec>,
     pub optimise: Option<OptimiseSpec>,
     pub stress: Option<StressSpec>,
@@ -206,6 +211,23 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         .map(|s| validate_surface(ctx, s, &mut inputs))
         .transpose()?;
 
+    let flatten_cross_section = match (&raw.flatten, flattened) {
+        (Some(f), true) => match &f.cross_section {
+            Some(_) if raw.material.is_none() => {
+                return Err(ctx.err(
+                    "flatten.cross_section",
+                    "needs a [material] section (its moduli go with the section)",
+                ))
+            }
+            Some(cs) => Some(material::validate_cross_section(
+                ctx,
+                "flatten.cross_section",
+                cs,
+            )?),
+            None => None,
+        },
+        _ => None,
+    };
     let flatten = match (&raw.flatten, flattened) {
         (Some(f), true) => Some(validate_flatten(ctx, f, raw.seed)?),
         (None, true) => {
@@ -262,6 +284,7 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
         layout,
         surface,
         flatten,
+        flatten_cross_section,
         deploy,
         optimise,
         stress,

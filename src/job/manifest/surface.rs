@@ -45,6 +45,8 @@ pub enum SurfaceNet {
 pub enum SurfaceGenerator {
     /// The double bumps: a 10 × 7 bicubic net on an annular sector.
     DoubleBumps,
+    /// Our three-bump surface for the paper's 3Bumps rows: a 10 × 10 bicubic net on a square.
+    ThreeBumps,
 }
 
 /// A B-spline/NURBS target surface (docs/design/MATH.md §9.2).
@@ -92,10 +94,11 @@ pub(super) fn validate_surface(
         }
         let generator = match name.as_str() {
             "double-bumps" => SurfaceGenerator::DoubleBumps,
+            "three-bumps" => SurfaceGenerator::ThreeBumps,
             other => {
                 return Err(ctx.err(
                     "surface.generator",
-                    format!("expected \"double-bumps\", found \"{other}\""),
+                    format!("expected \"double-bumps\" or \"three-bumps\", found \"{other}\""),
                 ))
             }
         };

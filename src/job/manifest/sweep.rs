@@ -374,6 +374,26 @@ fn collect_entries(
     Ok(())
 }
 
+/// The dotted paths a valid `[sweep]` table varies (its entries, quoted or nested).
+pub(super) fn swept_paths(sweep: &Table) -> Vec<Vec<String>> {
+    fn walk(table: &Table, prefix: &[String], out: &mut Vec<Vec<String>>) {
+        for (k, v) in table {
+            if prefix.is_empty() && k == "mode" {
+                continue;
+            }
+            let mut path = prefix.to_vec();
+            path.extend(k.split('.').map(str::to_string));
+            match v {
+                Value::Table(t) => walk(t, &path, out),
+                _ => out.push(path),
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(sweep, &[], &mut out);
+    out
+}
+
 /// Puts `value` at `path`, creating the tables on the way (a section the file does not have).
 fn set_path(doc: &mut Table, path: &[String], value: Value) -> Result<(), String> {
     let (last, parents) = path.split_last().expect("a sweep path has a segment");

@@ -26,7 +26,10 @@ pub fn run_flatten(job: &Job, observer: &dyn StageObserver) -> Result<Flattened,
         ));
     };
     let surface = super::surface::build_surface(job, spec)?;
-    let material = super::material::build_material(job, None)?;
+    let material = match &job.flatten_cross_section {
+        Some(section) => super::material::build_material_with_section(job, section)?,
+        None => super::material::build_material(job, None)?,
+    };
     let flattened = flatten(&surface, &material, options, &mut |iteration, objective| {
         if iteration % 10 == 0 {
             observer.stage(&format!("flatten: it {iteration} E {objective:.4e}"));

@@ -4,7 +4,35 @@
 use crate::job::manifest::Job;
 use crate::job::outcome::{InStage, JobFailure, Stage, StageError};
 use crate::rod::material::{Material, StoredMaterial};
-use crate::rod::section::SectionOptions;
+use crate::rod::section::{SectionOptions, SectionShape};
+
+/// The job's material with another cross-section (`flatten.cross_section`).
+pub fn build_material_with_section(
+    job: &Job,
+    section: &SectionShape,
+) -> Result<Material, JobFailure> {
+    let file = job.file.display();
+    let spec = job.material.as_ref().ok_or_else(|| {
+        JobFailure::stage_bare(
+            Stage::Material,
+            StageError::Invalid(format!(
+                "{file}: key `flatten.cross_section`: needs [material]"
+            )),
+        )
+    })?;
+    Material::with_options(
+        spec.young_modulus,
+        spec.poisson_ratio,
+        section,
+        &SectionOptions {
+            stiff_axis: spec.stiff_axis,
+            ..SectionOptions::default()
+        },
+    )
+    .in_stage(Stage::Material, || {
+        format!("{file}: key `flatten.cross_section`")
+    })
+}
 
 pub fn build_material(job: &Job, stored: Option<&StoredMaterial>) -> Result<Material, JobFailure> {
     let file = job.file.display();

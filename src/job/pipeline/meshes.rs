@@ -1,5 +1,5 @@
-//! Mesh outputs: `beams_<state>.{ply,obj}`, `centerlines_<state>.obj` and
-//! `target_surface.ply`.
+//! Mesh outputs: `beams_<state>.{ply,obj}`, `centerlines_<state>.obj`, `stiffness_mode.ply`
+//! and `target_surface.ply`.
 
 use std::path::Path;
 
@@ -13,8 +13,10 @@ use crate::linkage::model::Linkage;
 use crate::rod::material::Material;
 use crate::stages::stress::LinkageStress;
 
-/// Writes `beams_<state>.{ply,obj}` and `centerlines_<state>.obj` for every state, and
-/// `target_surface.ply` when there is a target surface.
+/// Writes `beams_<state>.{ply,obj}` and `centerlines_<state>.obj` for every state,
+/// `stiffness_mode.ply` (the beams of the state whose stiffness was computed, with its lowest
+/// mode as per-vertex `mode_x/y/z`) and `target_surface.ply` when there is a target surface.
+#[allow(clippy::too_many_arguments)]
 pub fn write_meshes(
     job: &Job,
     material: &Material,
@@ -22,6 +24,7 @@ pub fn write_meshes(
     states: &[(StressState, Linkage)],
     stresses: &[LinkageStress],
     target: Option<&TriMesh>,
+    stiffness_mode: Option<(&Linkage, &[Vec<[f64; 3]>])>,
     dir: &Path,
 ) -> Result<(), JobFailure> {
     let encoding = if job.output.ply_ascii {
@@ -31,8 +34,8 @@ pub fn write_meshes(
     };
     for ((state, linkage), st) in states.iter().zip(stresses) {
         let name = state.name();
-        let mesh =
-            beam_mesh(linkage, &material.boundary_points, rods, Some(st)).ok_or_else(|| {
+        let mesh = beam_mesh(linkage, &material.boundary_points, rods, Some(st), None).ok_or_else(
+            || {
                 JobFailure::stage_bare(
                     Stage::Meshes,
                     StageError::Invalid(format!(
@@ -40,7 +43,8 @@ pub fn write_meshes(
                         job.file.display()
                     )),
                 )
-            })?;
+            },
+        )?;
         write_ply(&dir.join(format!("beams_{name}.ply")), &mesh, encoding)
             .in_stage_bare(Stage::Meshes)?;
         write_obj(&dir.join(format!("beams_{name}.obj")), &mesh).in_stage_bare(Stage::Meshes)?;
@@ -51,6 +55,19 @@ pub fn write_meshes(
             .collect();
         write_obj_polylines(&dir.join(format!("centerlines_{name}.obj")), &lines)
             .in_stage_bare(Stage::Meshes)?;
+    }
+    if let Some((linkage, mode)) = stiffness_mode {
+        let mesh = beam_mesh(linkage, &material.boundary_points, rods, None, Some(mode))
+            .ok_or_else(|| {
+                JobFailure::stage_bare(
+                    Stage::Meshes,
+                    StageError::Invalid(format!(
+                        "{}: cannot sweep the beams of the stiffness mode",
+                        job.file.display()
+                    )),
+                )
+            })?;
+        write_ply(&dir.join("stiffness_mode.ply"), &mesh, encoding).in_stage_bare(Stage::Meshes)?;
     }
     if let Some(t) = target {
         let mesh = PropertyMesh {

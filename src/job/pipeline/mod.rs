@@ -276,6 +276,8 @@ fn mechanics(
     let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
 
     let mut states: Vec<(StressState, Linkage)> = Vec::new();
+    // The state whose stiffness was computed and its lowest mode, for stiffness_mode.ply.
+    let mut stiffness_mode: Option<(Linkage, Vec<Vec<[f64; 3]>>)> = None;
     if let (Some(spec), Some(deploy_spec)) = (&job.optimise, &job.deploy) {
         observer.stage("optimise");
         let chain = clock.time("optimise", || {
@@ -302,6 +304,11 @@ fn mechanics(
         results.sim_time_s = Some(chain.initial.wall_time_s);
         results.deployment_series = Some(series(&chain.redeployed));
         results.stiffness = stiffness_metrics("redeployed", &chain.redeployed);
+        stiffness_mode = chain
+            .redeployed
+            .stiffness
+            .as_ref()
+            .map(|k| (chain.redeployed.linkage.clone(), k.mode.clone()));
         results.opt_time_s = Some(chain.result.wall_time_s);
         results.ratios = Some([
             chain.result.target_fit_percent(),
@@ -349,6 +356,10 @@ fn mechanics(
             results.sim_time_s = Some(result.wall_time_s);
             results.deployment_series = Some(series(&result));
             results.stiffness = stiffness_metrics("deployed", &result);
+            stiffness_mode = result
+                .stiffness
+                .as_ref()
+                .map(|k| (result.linkage.clone(), k.mode.clone()));
             if let Some(mesh) = &target_mesh {
                 results.target_deviation = clock.time("target deviation", || {
                     Ok(deploy::deployed_deviation(&result.linkage, mesh))
@@ -394,6 +405,7 @@ fn mechanics(
                 &states,
                 &stresses,
                 target_mesh.as_ref(),
+                stiffness_mode.as_ref().map(|(l, m)| (l, m.as_slice())),
                 dir,
             )
         })?;

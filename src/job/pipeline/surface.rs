@@ -7,7 +7,9 @@ use crate::export::metrics::SurfaceMetrics;
 use crate::export::records::{write_record, MeshRecord, MESH_FORMAT};
 use crate::geom::bspline::{preprocess_saddle, BSplineError, BSplineSurface};
 use crate::geom::mesh::TriMesh;
-use crate::geom::surface_examples::{double_bumps_net, DOUBLE_BUMPS_NET};
+use crate::geom::surface_examples::{
+    double_bumps_net, three_bumps_net, DOUBLE_BUMPS_NET, THREE_BUMPS_NET,
+};
 use crate::job::manifest::{Job, SurfaceGenerator, SurfaceNet, SurfaceSpec};
 use crate::job::outcome::{InStage, JobFailure, Stage, StageError};
 
@@ -64,6 +66,10 @@ pub fn build_surface(job: &Job, spec: &SurfaceSpec) -> Result<BSplineSurface, Jo
         SurfaceNet::Generator(SurfaceGenerator::DoubleBumps) => {
             let (n_u, n_v) = DOUBLE_BUMPS_NET;
             (double_bumps_net(), n_u, n_v)
+        }
+        SurfaceNet::Generator(SurfaceGenerator::ThreeBumps) => {
+            let (n_u, n_v) = THREE_BUMPS_NET;
+            (three_bumps_net(), n_u, n_v)
         }
     };
     let points = if spec.preprocess_saddle {
