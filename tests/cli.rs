@@ -1320,6 +1320,23 @@ fn set_overrides_a_key_of_every_job_that_has_its_section() {
         "{}",
         stderr(&bad)
     );
+    // A file that cannot be read is reported as such, override or not.
+    let missing = tmp.path().join("missing.toml");
+    let unread = run(
+        &[
+            "check",
+            missing.to_str().unwrap(),
+            "--set",
+            "deploy.steps=3",
+        ],
+        tmp.path(),
+    );
+    assert!(!unread.status.success());
+    assert!(
+        stderr(&unread).contains("missing.toml") && !stderr(&unread).contains("none of the jobs"),
+        "{}",
+        stderr(&unread)
+    );
     let malformed = run(&["check", f, "--set", "steps=3"], tmp.path());
     assert_eq!(malformed.status.code(), Some(2));
     assert!(

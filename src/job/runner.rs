@@ -85,9 +85,11 @@ pub fn expand_jobs(
     for file in files {
         let (parsed, used) = match std::fs::read_to_string(file) {
             Ok(text) => parse_jobs_with(file, &text, overrides),
+            // Unread, the file cannot say which sections it has: its read error is the one to
+            // report, not "no job has the section".
             Err(e) => (
                 Err(JobError::new(file, format!("cannot read job file: {e}"))),
-                vec![false; overrides.len()],
+                vec![true; overrides.len()],
             ),
         };
         for (a, u) in applied.iter_mut().zip(used) {
@@ -99,7 +101,8 @@ pub fn expand_jobs(
         }
     }
     // An override that no file has the section for is a typo; one that went into a file whose
-    // jobs are invalid is reported with those jobs.
+    // jobs are invalid (or that may have, in a file that could not be read) is reported with
+    // those jobs.
     if let Some((o, _)) = overrides.iter().zip(&applied).find(|(_, &a)| !a) {
         return Err(format!(
             "--set {}: none of the jobs has a [{}] section to set it in",

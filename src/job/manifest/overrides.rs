@@ -100,8 +100,8 @@ fn is_section(name: &str) -> bool {
 }
 
 /// The jobs of a file's text with the overrides put in, and which of the overrides apply to
-/// the file (those whose section it has; known whenever the text is TOML, also when the jobs are
-/// invalid). The file is validated as written first, so its own errors keep their lines; an
+/// the file (those whose section it has, also when the jobs are invalid; all of them when the
+/// text is not TOML). The file is validated as written first, so its own errors keep their lines; an
 /// error the overrides cause names them.
 pub fn parse_jobs_with(
     file: &Path,
@@ -109,11 +109,13 @@ pub fn parse_jobs_with(
     overrides: &[KeyOverride],
 ) -> (Result<Vec<Job>, JobError>, Vec<bool>) {
     let doc: Option<Table> = text.parse().ok();
+    // A text that is not TOML cannot say which sections it has: count every override as taken,
+    // so that the file's own error is what the user sees, not "no job has the section".
     let applied: Vec<bool> = overrides
         .iter()
         .map(|o| {
             doc.as_ref()
-                .is_some_and(|d| matches!(d.get(o.section()), Some(Value::Table(_))))
+                .is_none_or(|d| matches!(d.get(o.section()), Some(Value::Table(_))))
         })
         .collect();
     let jobs = match parse_jobs(file, text) {
@@ -287,6 +289,11 @@ steps = 30
         );
         assert_eq!(e.key.as_deref(), Some("deploy.steps"));
         // It applied, though the job it gives is invalid.
+        assert_eq!(applied, vec![true]);
+        // A text that is not TOML reports its own error; the override counts as taken.
+        let (jobs, applied) =
+            parse_jobs_with(file, "name = ", &["deploy.steps=3".parse().unwrap()]);
+        assert!(jobs.is_err());
         assert_eq!(applied, vec![true]);
         // Quoted, nested or enclosing: a swept key cannot be set as well.
         for (sweep, set) in [
