@@ -9,6 +9,33 @@ use nalgebra::Vector3;
 /// (its radius).
 pub const DOUBLE_BUMPS_NET: (usize, usize) = (10, 7);
 
+/// The samples `(x, y, h)` of `h = Σ_i w_i exp(−ε²|x − c_i|²)` (`eps2` = ε²) on a `net.0 × net.1`
+/// grid spanning `[0, size.0] × [0, size.1]`, u-major (`index = iu·net.1 + iv`).
+fn gaussian_bump_samples(
+    net: (usize, usize),
+    size: (f64, f64),
+    centres: &[(f64, f64)],
+    weights: &[f64],
+    eps2: f64,
+) -> Vec<(f64, f64, f64)> {
+    let (n_u, n_v) = net;
+    let height = |x: f64, y: f64| -> f64 {
+        centres
+            .iter()
+            .zip(weights)
+            .map(|(&(cx, cy), &w)| w * (-eps2 * ((x - cx).powi(2) + (y - cy).powi(2))).exp())
+            .sum()
+    };
+    (0..n_u * n_v)
+        .map(|index| {
+            let (iu, iv) = (index / n_v, index % n_v);
+            let x = size.0 * iu as f64 / (n_u - 1) as f64;
+            let y = size.1 * iv as f64 / (n_v - 1) as f64;
+            (x, y, height(x, y))
+        })
+        .collect()
+}
+
 /// The double-bump control net (MATH.md §9.2), u-major: heights
 /// `10·h/max h` with `h = Σ_i w_i exp(−ε²|x − c_i|²)` (centres `(40/6, 4)` and `(28, 12)`,
 /// weights 0.43 and 0.57, `ε = 1/8`) sampled on a 10 × 7 grid of the rectangle `[0, 40] × [0, 20]`,
@@ -16,25 +43,13 @@ pub const DOUBLE_BUMPS_NET: (usize, usize) = (10, 7);
 /// (x along the arc, y along the radius), and the net recentred in xy. The normalisation to a
 /// unit maximum over the samples is inferred.
 pub fn double_bumps_net() -> Vec<Vector3<f64>> {
-    let (n_u, n_v) = DOUBLE_BUMPS_NET;
-    let centres = [(40.0 / 6.0, 4.0), (28.0, 12.0)];
-    let weights = [0.43, 0.57];
-    let eps2 = 1.0 / 64.0;
-    let height = |x: f64, y: f64| -> f64 {
-        centres
-            .iter()
-            .zip(weights)
-            .map(|(&(cx, cy), w)| w * (-eps2 * ((x - cx).powi(2) + (y - cy).powi(2))).exp())
-            .sum()
-    };
-    let samples: Vec<(f64, f64, f64)> = (0..n_u * n_v)
-        .map(|index| {
-            let (iu, iv) = (index / n_v, index % n_v);
-            let x = 40.0 * iu as f64 / (n_u - 1) as f64;
-            let y = 20.0 * iv as f64 / (n_v - 1) as f64;
-            (x, y, height(x, y))
-        })
-        .collect();
+    let samples = gaussian_bump_samples(
+        DOUBLE_BUMPS_NET,
+        (40.0, 20.0),
+        &[(40.0 / 6.0, 4.0), (28.0, 12.0)],
+        &[0.43, 0.57],
+        1.0 / 64.0,
+    );
     let max_h = samples.iter().map(|s| s.2).fold(0.0_f64, f64::max);
     let mut points: Vec<Vector3<f64>> = samples
         .iter()
@@ -65,26 +80,14 @@ pub const THREE_BUMPS_NET: (usize, usize) = (10, 10);
 /// separate peaks with saddle-shaped passes between them, so the deployed shell must bend both
 /// ways.
 pub fn three_bumps_net() -> Vec<Vector3<f64>> {
-    let (n_u, n_v) = THREE_BUMPS_NET;
-    let centres = [(12.0, 12.0), (30.0, 14.0), (20.0, 30.0)];
-    let weights = [1.0, 0.8, 0.9];
-    let eps2 = 1.0 / 81.0;
     let side = 42.0;
-    let height = |x: f64, y: f64| -> f64 {
-        centres
-            .iter()
-            .zip(weights)
-            .map(|(&(cx, cy), w)| w * (-eps2 * ((x - cx).powi(2) + (y - cy).powi(2))).exp())
-            .sum()
-    };
-    let samples: Vec<(f64, f64, f64)> = (0..n_u * n_v)
-        .map(|index| {
-            let (iu, iv) = (index / n_v, index % n_v);
-            let x = side * iu as f64 / (n_u - 1) as f64;
-            let y = side * iv as f64 / (n_v - 1) as f64;
-            (x, y, height(x, y))
-        })
-        .collect();
+    let samples = gaussian_bump_samples(
+        THREE_BUMPS_NET,
+        (side, side),
+        &[(12.0, 12.0), (30.0, 14.0), (20.0, 30.0)],
+        &[1.0, 0.8, 0.9],
+        1.0 / 81.0,
+    );
     let max_h = samples.iter().map(|s| s.2).fold(0.0_f64, f64::max);
     samples
         .iter()
