@@ -13,7 +13,7 @@ use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use cshell_batch::job::error::JobError;
 use cshell_batch::job::manifest::KeyOverride;
 use cshell_batch::job::outcome::JobFailure;
-use cshell_batch::job::pipeline::build_flat_design;
+use cshell_batch::job::pipeline::check_inputs;
 use cshell_batch::job::runner::{
     collect_job_files, expand_jobs, job_states, run_batch, BatchObserver, ExpandedJob, JobReport,
     JobState, Outcome, RunOptions, Shard,
@@ -49,6 +49,10 @@ enum Command {
         /// Run only the I-th of N equal shares of the expanded, sorted job list (1 ≤ I ≤ N).
         #[arg(long, value_name = "I/N")]
         shard: Option<Shard>,
+        /// Wall-time limit of each job: a job still running after this many seconds stops at
+        /// its next progress report and fails without results (the batch goes on).
+        #[arg(long, value_name = "SECONDS", value_parser = positive_seconds)]
+        timeout: Option<f64>,
         #[command(flatten)]
         overrides: Overrides,
     },
@@ -177,6 +181,7 @@ fn main() -> ExitCode {
             jobs,
             force,
             shard,
+            timeout,
             overrides,
         } => {
             let opts = RunOptions {
@@ -184,6 +189,7 @@ fn main() -> ExitCode {
                 jobs,
                 force,
                 shard,
+                timeout_s: timeout,
             };
             run(&files, &overrides.set, opts, multi)
         }
@@ -200,7 +206,7 @@ fn check(args: &[PathBuf], overrides: &[KeyOverride]) -> ExitCode {
         let checked = job
             .clone()
             .map_err(JobFailure::from)
-            .and_then(|job| build_flat_design(&job).map(|flat| (job, flat)));
+            .and_then(|job| check_inputs(&job).map(|flat| (job, flat)));
         match checked {
             Ok((job, flat)) => println!(
                 "ok      {} ({}: {} joints, {} rods, {} segments)",
@@ -528,9 +534,22 @@ struct SlurmArgs {
     /// Pass --force to every task's run.
     #[arg(long)]
     force: bool,
+    /// Wall-time limit of each job in seconds, passed on as every task's `run --timeout`.
+    #[arg(long, value_name = "SECONDS", value_parser = positive_seconds)]
+    job_timeout: Option<f64>,
     /// Passed on to every task's run.
     #[command(flatten)]
     overrides: Overrides,
+}
+
+/// A wall-time limit: a finite number of seconds above 0.
+fn positive_seconds(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 => Ok(s),
+        _ => Err(format!(
+            "expected a number of seconds above 0 (e.g. 3600 or 0.5), found `{text}`"
+        )),
+    }
 }
 
 /// The job files' expansion, or the exit code after printing why there is none.
@@ -591,6 +610,7 @@ fn slurm(a: SlurmArgs) -> ExitCode {
         cpus_per_task: a.cpus_per_task.max(1),
         force: a.force,
         overrides: a.overrides.set.iter().map(KeyOverride::to_arg).collect(),
+        job_timeout_s: a.job_timeout,
     };
     let script = a
         .script

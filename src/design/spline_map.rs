@@ -32,6 +32,14 @@ pub struct SplineMapOptions {
     pub mult: usize,
 }
 
+impl SplineMapOptions {
+    /// The range of `S` a layout accepts (at least 3, see above).
+    pub const MIN_SUBDIVISION: usize = 3;
+    pub const MAX_SUBDIVISION: usize = 1000;
+    /// The largest `μ` a layout accepts.
+    pub const MAX_MULT: usize = 1000;
+}
+
 impl Default for SplineMapOptions {
     /// The reference settings `S = 10`, `μ = 5`.
     fn default() -> Self {

@@ -1,5 +1,11 @@
 //! Crash-safe file and folder writes: write to a temporary name in the same folder, then rename,
 //! so a killed run never leaves a half-written file behind.
+//!
+//! Temporary names end in the writing process's tag `HOST-PID-START` (its host name, process
+//! id and start time in clock ticks since boot), so that a later run can tell the leftovers of
+//! a killed run from those of one still running: [`remove_stale_leftovers`] removes only
+//! those whose process is provably gone (same host, and no process with that id and start
+//! time). On another host, or without `/proc`, nothing can be proved and nothing is removed.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -11,7 +17,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "out".into());
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let tmp = dir.join(format!(".{name}.tmp-{}", process_tag()));
     {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -54,7 +60,8 @@ impl StagedDir {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "job".into());
-        let staging = parent.join(format!(".{name}.partial-{}", std::process::id()));
+        remove_stale_leftovers(parent);
+        let staging = parent.join(format!(".{name}.partial-{}", process_tag()));
         if staging.exists() {
             std::fs::remove_dir_all(&staging)?;
         }
@@ -80,7 +87,7 @@ impl StagedDir {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let old = parent.join(format!(".{name}.old-{}", std::process::id()));
+        let old = parent.join(format!(".{name}.old-{}", process_tag()));
         let had_old = self.target.exists();
         if had_old {
             if old.exists() {
@@ -100,6 +107,91 @@ impl StagedDir {
         }
         Ok(self.target.clone())
     }
+}
+
+/// The kinds of temporary names this module gives (`.NAME.KIND-TAG`).
+const LEFTOVER_KINDS: [&str; 3] = [".partial-", ".old-", ".tmp-"];
+
+/// This process's tag `HOST-PID-START` (see the module documentation).
+pub fn process_tag() -> String {
+    static TAG: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    TAG.get_or_init(|| {
+        let pid = std::process::id();
+        format!(
+            "{}-{pid}-{}",
+            host_name(),
+            process_start_ticks(pid).unwrap_or(0)
+        )
+    })
+    .clone()
+}
+
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().to_string())
+        .ok()
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "unknown-host".into())
+}
+
+/// Field 22 of `/proc/PID/stat`, the process's start time; `None` when there is no such
+/// process (or no `/proc`).
+fn process_start_ticks(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name (field 2) is in parentheses and may hold spaces: count after it.
+    let after_name = &stat[stat.rfind(')')? + 1..];
+    after_name.split_whitespace().nth(19)?.parse().ok()
+}
+
+/// Whether a temporary name's tag belongs to a process that has provably ended.
+fn tag_is_dead(tag: &str) -> bool {
+    let mut parts = tag.rsplitn(3, '-');
+    let (Some(start), Some(pid), Some(host)) = (parts.next(), parts.next(), parts.next()) else {
+        return false;
+    };
+    let (Ok(start), Ok(pid)) = (start.parse::<u64>(), pid.parse::<u32>()) else {
+        return false;
+    };
+    // Without /proc for this very process nothing can be proved.
+    if process_start_ticks(std::process::id()).is_none() || host != host_name() {
+        return false;
+    }
+    process_start_ticks(pid) != Some(start)
+}
+
+/// Removes from `dir` the staging folders, set-aside old folders and temporary files that
+/// killed runs left behind (see the module documentation). Best effort: what cannot be read or
+/// removed stays. Returns how many entries were removed.
+pub fn remove_stale_leftovers(dir: &Path) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(name) = name.to_str() else { continue };
+        if !name.starts_with('.') {
+            continue;
+        }
+        let tag = LEFTOVER_KINDS
+            .iter()
+            .filter_map(|kind| name.rfind(kind).map(|at| &name[at + kind.len()..]))
+            .next();
+        if !tag.is_some_and(tag_is_dead) {
+            continue;
+        }
+        let path = entry.path();
+        let gone = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        if gone.is_ok() {
+            tracing::info!(path = %path.display(), "removed the leftover of a killed run");
+            removed += 1;
+        }
+    }
+    removed
 }
 
 impl Drop for StagedDir {
@@ -124,6 +216,46 @@ mod tests {
         }
         assert!(!target.exists());
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn leftovers_of_dead_processes_are_removed_and_live_ones_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let host = host_name();
+        // A process id above the kernel's limit (2^22) never exists.
+        let dead = format!("{host}-4194999-12345");
+        let mine = process_tag();
+        for name in [
+            format!(".job.partial-{dead}"),
+            format!(".job.old-{dead}"),
+            format!(".job.partial-{mine}"),
+            ".job.partial-otherhost-4194999-1".to_string(),
+            ".job.partial-4194999".to_string(),
+        ] {
+            std::fs::create_dir_all(dir.path().join(name)).unwrap();
+        }
+        std::fs::write(
+            dir.path().join(format!(".job.status.json.tmp-{dead}")),
+            b"{",
+        )
+        .unwrap();
+        std::fs::write(dir.path().join("visible.partial-x-4194999-1"), b"").unwrap();
+        assert_eq!(remove_stale_leftovers(dir.path()), 3);
+        let mut left: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        left.sort();
+        // This (living) process's folder, another host's, an untagged old-style one and a
+        // name that is not hidden all stay.
+        let mut expected = vec![
+            format!(".job.partial-{mine}"),
+            ".job.partial-4194999".to_string(),
+            ".job.partial-otherhost-4194999-1".to_string(),
+            "visible.partial-x-4194999-1".to_string(),
+        ];
+        expected.sort();
+        assert_eq!(left, expected);
     }
 
     #[test]

@@ -74,6 +74,10 @@ pub struct Metrics {
     /// With `deploy.stiffness = true`: the stiffness μ of the deployed state.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stiffness: Option<StiffnessMetrics>,
+    /// What the stages warned about and went on from (e.g. "deployment: flat pre-solve stopped
+    /// at its cap after …"); absent when there was nothing.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     /// A variant of a `[sweep]`: the sweep and the values this variant gives its keys.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sweep: Option<SweepMetrics>,
@@ -399,6 +403,7 @@ impl Metrics {
             design_fit: None,
             flatten: None,
             initial_target_deviation: None,
+            warnings: Vec::new(),
             sweep: None,
             stiffness: deployed.then(|| crate::export::metrics::StiffnessMetrics {
                 state: "deployed".to_string(),

@@ -62,6 +62,10 @@ pub struct DeployedRecord<'a> {
     pub attraction_energy: f64,
     pub newton_iterations: usize,
     pub flat_presolve_iterations: usize,
+    /// Set when the flat pre-solve stopped short of its tolerance and the deployment opened from
+    /// its last iterate.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub presolve_warning: Option<String>,
     pub flat_energy: f64,
     pub final_gradient_norm: f64,
     pub wall_time_s: f64,
@@ -156,6 +160,9 @@ pub struct FailureRecord {
     pub solver_status: Option<String>,
     /// `‖g_free‖₂` when the solver stopped.
     pub residual: Option<f64>,
+    /// For a failed opening step: the average angle of the last equilibrium reached.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub angle_reached: Option<f64>,
     /// The one-line error message the batch printed.
     pub message: String,
 }

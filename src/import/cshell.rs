@@ -121,14 +121,25 @@ fn convert(path: &Path, raw: RawCShell) -> Result<CShellDesignFile, ImportError>
             raw.ncp_per_rod_edge.len()
         )));
     }
-    if raw.mult == 0 {
-        return Err(bad("mult must be at least 1".into()));
+    if !(1..=SplineMapOptions::MAX_MULT).contains(&raw.mult) {
+        return Err(bad(format!(
+            "mult is {}, expected an integer from 1 to {}",
+            raw.mult,
+            SplineMapOptions::MAX_MULT
+        )));
     }
     // S − 2 full steps per interior segment (docs/design/MATH.md §1.6) must be positive.
-    if raw.subdivision < 3 {
+    if raw.subdivision < SplineMapOptions::MIN_SUBDIVISION {
         return Err(bad(format!(
             "subdivision is {}, at least 3 edges per segment are needed",
             raw.subdivision
+        )));
+    }
+    if raw.subdivision > SplineMapOptions::MAX_SUBDIVISION {
+        return Err(bad(format!(
+            "subdivision is {}, expected at most {} edges per segment",
+            raw.subdivision,
+            SplineMapOptions::MAX_SUBDIVISION
         )));
     }
     if !raw.alpha_tar.is_finite() {
@@ -185,9 +196,21 @@ fn convert(path: &Path, raw: RawCShell) -> Result<CShellDesignFile, ImportError>
 /// curves). So the rule is checked here per *rod incidence* instead: a curve passing through a
 /// joint counts twice, a curve ending there once, and each family must have one or two
 /// incidences at every joint (a rod ends there, or passes / continues through it).
+/// Interior control points per segment, as a job's `layout.interior_control_points` allows.
+const MAX_INTERIOR_CONTROL_POINTS: usize = 64;
+
 fn check_network(network: &CurveNetwork) -> Result<(), String> {
     if network.curves.is_empty() {
         return Err("the design has no curves".into());
+    }
+    // Every joint lies on a curve: nJ cannot exceed the curves' joint entries (checked before
+    // anything is sized by it).
+    let entries: usize = network.curves.iter().map(|c| c.joints.len()).sum();
+    if network.num_joints > entries {
+        return Err(format!(
+            "nJ = {} joints, but the curves list only {entries} joint entries",
+            network.num_joints
+        ));
     }
     let mut incidences = vec![[0usize; 2]; network.num_joints];
     for (c, curve) in network.curves.iter().enumerate() {
@@ -202,6 +225,15 @@ fn check_network(network: &CurveNetwork) -> Result<(), String> {
                 "nCPperRodEdge[{c}] has {} entries for {} segments",
                 curve.interior_control_points.len(),
                 m - 1
+            ));
+        }
+        if let Some(&n) = curve
+            .interior_control_points
+            .iter()
+            .find(|&&n| n > MAX_INTERIOR_CONTROL_POINTS)
+        {
+            return Err(format!(
+                "nCPperRodEdge[{c}] has {n} interior control points on a segment, expected at most {MAX_INTERIOR_CONTROL_POINTS}"
             ));
         }
         for (k, &j) in curve.joints.iter().enumerate() {

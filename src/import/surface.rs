@@ -68,7 +68,7 @@ pub fn read_control_net(path: &Path) -> Result<ControlNet, ImportError> {
         ));
     }
     let c = file.content;
-    let (n_u, n_v) = (c.u + 1, c.v + 1);
+    let (n_u, n_v) = (c.u.saturating_add(1), c.v.saturating_add(1));
     if n_u.checked_mul(n_v) != Some(c.control_points.len()) {
         return Err(ImportError::content(
             path,

@@ -2,6 +2,7 @@
 //! messages live here and in `export`/`import`, never in the cores.
 
 pub mod error;
+pub mod guard;
 pub mod log;
 pub mod manifest;
 pub mod outcome;

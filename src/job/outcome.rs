@@ -114,6 +114,17 @@ pub enum JobFailure {
         context: String,
         source: std::io::Error,
     },
+    /// The job panicked: a bug, caught so that the batch goes on. `job` names the file and
+    /// the job; `message` is the panic's (with its source location when it was raised on the
+    /// job's own thread).
+    Internal { job: String, message: String },
+    /// The job ran past the wall-time limit (`--timeout`) and was stopped; `during` is its
+    /// last progress report (e.g. "deploy: step 3/30").
+    TimedOut {
+        job: String,
+        limit_s: f64,
+        during: Option<String>,
+    },
 }
 
 impl From<JobError> for JobFailure {
@@ -135,6 +146,24 @@ impl fmt::Display for JobFailure {
                 ..
             } => source.fmt(f),
             JobFailure::Io { context, .. } => f.write_str(context),
+            JobFailure::Internal { job, message } => write!(
+                f,
+                "{job} hit an internal error (a bug; please report it with the job file): {message}"
+            ),
+            JobFailure::TimedOut {
+                job,
+                limit_s,
+                during,
+            } => {
+                write!(
+                    f,
+                    "{job} exceeded the wall-time limit of {limit_s} s (--timeout)"
+                )?;
+                if let Some(during) = during {
+                    write!(f, " during {during}")?;
+                }
+                f.write_str("; no results written")
+            }
         }
     }
 }
@@ -155,6 +184,7 @@ impl StdError for JobFailure {
                 ..
             } => source.source(),
             JobFailure::Io { source, .. } => Some(source),
+            JobFailure::Internal { .. } | JobFailure::TimedOut { .. } => None,
         }
     }
 }
@@ -168,6 +198,8 @@ pub struct SolverFailure {
     pub status: String,
     /// `‖g_free‖₂` when the solver stopped.
     pub residual: f64,
+    /// For an opening step that failed: the average angle of the last equilibrium reached.
+    pub angle_reached: Option<f64>,
 }
 
 impl JobFailure {
@@ -195,12 +227,14 @@ impl JobFailure {
         }
     }
 
-    /// `"invalid_input"`, `"stage_failed"` or `"io"`.
+    /// `"invalid_input"`, `"stage_failed"`, `"io"`, `"internal_error"` or `"timed_out"`.
     pub fn kind(&self) -> &'static str {
         match self {
             JobFailure::InvalidInput(_) => "invalid_input",
             JobFailure::StageFailed { .. } => "stage_failed",
             JobFailure::Io { .. } => "io",
+            JobFailure::Internal { .. } => "internal_error",
+            JobFailure::TimedOut { .. } => "timed_out",
         }
     }
 
@@ -213,24 +247,37 @@ impl JobFailure {
 
     /// The Newton solve that failed, when a solver ended the stage.
     pub fn solver_failure(&self) -> Option<SolverFailure> {
-        match self {
-            JobFailure::StageFailed {
-                source:
-                    StageError::Deploy(DeployError::StepFailed {
-                        step,
-                        steps,
-                        status,
-                        residual,
-                    }),
+        let JobFailure::StageFailed {
+            source: StageError::Deploy(failure),
+            ..
+        } = self
+        else {
+            return None;
+        };
+        let (step, steps, status, residual, angle_reached) = match failure {
+            DeployError::StepFailed {
+                step,
+                steps,
+                status,
+                residual,
+            } => (step, steps, status, residual, None),
+            DeployError::OpeningFailed {
+                step,
+                steps,
+                angle,
+                status,
+                residual,
                 ..
-            } => Some(SolverFailure {
-                step: *step,
-                steps: *steps,
-                status: format!("{status:?}"),
-                residual: *residual,
-            }),
-            _ => None,
-        }
+            } => (step, steps, status, residual, Some(*angle)),
+            _ => return None,
+        };
+        Some(SolverFailure {
+            step: *step,
+            steps: *steps,
+            status: format!("{status:?}"),
+            residual: *residual,
+            angle_reached,
+        })
     }
 
     /// The whole message on one line: this error and every source below it, joined by `: `.
@@ -238,8 +285,13 @@ impl JobFailure {
         let mut text = self.to_string();
         let mut next = self.source();
         while let Some(e) = next {
-            text.push_str(": ");
-            text.push_str(&e.to_string());
+            // Many errors print their source in their own message too (`cannot read: {source}`);
+            // a cause is said once.
+            let cause = e.to_string();
+            if !text.ends_with(&cause) {
+                text.push_str(": ");
+                text.push_str(&cause);
+            }
             next = e.source();
         }
         text
@@ -315,5 +367,63 @@ mod tests {
         assert_eq!(io.report(), "cannot write results/x/a.json: disk full");
         assert_eq!(io.kind(), "io");
         assert!(io.solver_failure().is_none());
+        // A source that the error's own text already ends with is not repeated.
+        let read = JobFailure::stage_bare(
+            Stage::Layout,
+            ImportError::Io {
+                path: "bad.json.gz".into(),
+                source: std::io::Error::other("unexpected end of file"),
+            },
+        );
+        assert_eq!(
+            read.report(),
+            "bad.json.gz: cannot read: unexpected end of file"
+        );
+    }
+
+    #[test]
+    fn an_opening_failure_names_the_angle_reached() {
+        let f = JobFailure::stage(
+            Stage::Deploy,
+            "job.toml: key `deploy`",
+            DeployError::OpeningFailed {
+                step: 4,
+                steps: 10,
+                angle: 0.35,
+                target: 1.2,
+                status: NewtonStatus::LineSearchFailed,
+                residual: 2e-3,
+                subdivision: 64,
+            },
+        );
+        assert_eq!(
+            f.report(),
+            "job.toml: key `deploy`: deployment failed at step 4 of 10 at average angle 0.350000 rad (target 1.200000): Newton ended with LineSearchFailed, free-gradient norm 2.000e-3, after bisecting the step down to 1/64"
+        );
+        let s = f.solver_failure().unwrap();
+        assert_eq!((s.step, s.angle_reached), (4, Some(0.35)));
+    }
+
+    #[test]
+    fn panics_and_time_limits_are_failures_of_their_own_kind() {
+        let p = JobFailure::Internal {
+            job: "a.toml: job `a`".into(),
+            message: "index out of bounds (at src/x.rs:3:5)".into(),
+        };
+        assert_eq!(p.kind(), "internal_error");
+        assert_eq!(
+            p.report(),
+            "a.toml: job `a` hit an internal error (a bug; please report it with the job file): index out of bounds (at src/x.rs:3:5)"
+        );
+        let t = JobFailure::TimedOut {
+            job: "a.toml: job `a`".into(),
+            limit_s: 2.5,
+            during: Some("optimise: it 4".into()),
+        };
+        assert_eq!(t.kind(), "timed_out");
+        assert_eq!(
+            t.report(),
+            "a.toml: job `a` exceeded the wall-time limit of 2.5 s (--timeout) during optimise: it 4; no results written"
+        );
     }
 }

@@ -11,6 +11,7 @@ use rayon::prelude::*;
 use sha2::{Digest, Sha256};
 
 use super::error::JobError;
+use super::guard::{run_guarded, Deadline};
 use super::log::{register_job_log, JOB_SPAN};
 use super::manifest::{parse_jobs_with, Job, KeyOverride};
 use super::outcome::{InStage, IoContext, JobFailure, Stage};
@@ -28,6 +29,9 @@ pub struct RunOptions {
     pub force: bool,
     /// Run only this share of the expanded job list.
     pub shard: Option<Shard>,
+    /// Wall-time limit of each job, in seconds (`--timeout`): a job past it is stopped at its
+    /// next progress report and fails without results.
+    pub timeout_s: Option<f64>,
 }
 
 /// The `I`-th of `N` equal shares of the expanded, sorted job list (`--shard I/N`, 1-based as
@@ -242,12 +246,22 @@ fn stem(file: &Path) -> String {
 struct JobStages<'a> {
     name: &'a str,
     observer: &'a dyn BatchObserver,
+    deadline: Option<&'a Deadline>,
 }
 
 impl StageObserver for JobStages<'_> {
     fn stage(&self, stage: &str) {
         tracing::debug!(stage, "stage started");
         self.observer.job_stage(self.name, stage);
+        if let Some(d) = self.deadline {
+            d.check(Some(stage));
+        }
+    }
+
+    fn poll(&self) {
+        if let Some(d) = self.deadline {
+            d.check(None);
+        }
     }
 }
 
@@ -352,6 +366,7 @@ fn status_record<'a>(
                 steps: solver.as_ref().map(|s| s.steps),
                 solver_status: solver.as_ref().map(|s| s.status.clone()),
                 residual: solver.as_ref().map(|s| s.residual),
+                angle_reached: solver.as_ref().and_then(|s| s.angle_reached),
                 message: f.report(),
             }
         }),
@@ -408,12 +423,18 @@ fn run_job(
     let result = {
         let _entered = span.enter();
         tracing::info!(file = %job.file.display(), "job started");
+        let deadline = opts.timeout_s.map(|limit| Deadline::new(started, limit));
         let stages = JobStages {
             name: &job.name,
             observer,
+            deadline: deadline.as_ref(),
         };
         let checkpoint = crate::job::pipeline::checkpoint_path(&opts.out_dir, &job.name);
-        let r = execute(job, staged.path(), &hash, Some(&checkpoint), &stages).and_then(|m| {
+        let who = format!("{}: job `{}`", job.file.display(), job.name);
+        let r = run_guarded(&who, deadline.as_ref(), || {
+            execute(job, staged.path(), &hash, Some(&checkpoint), &stages)
+        })
+        .and_then(|m| {
             let record = status_record(&job.name, &job.file, None, started.elapsed().as_secs_f64());
             write_record(&staged.path().join("status.json"), &record, true)
                 .in_stage_bare(Stage::Report)?;
@@ -503,3 +524,6 @@ fn failed_message(status: &Path) -> Option<String> {
             .to_string(),
     )
 }
+#[cfg(test)]
+#[path = "runner_tests.rs"]
+mod tests;

@@ -31,6 +31,8 @@ pub struct ArraySpec {
     pub force: bool,
     /// `--set` overrides (`key=value`), passed on to every task's `run`.
     pub overrides: Vec<String>,
+    /// Every job's wall-time limit in seconds, passed on as each task's `run --timeout`.
+    pub job_timeout_s: Option<f64>,
 }
 
 impl ArraySpec {
@@ -88,6 +90,9 @@ pub fn sbatch_script(spec: &ArraySpec) -> String {
         if spec.force { " --force" } else { "" },
         spec.tasks
     );
+    if let Some(limit) = spec.job_timeout_s {
+        s += &format!(" --timeout {limit}");
+    }
     for o in &spec.overrides {
         s += &format!(" --set {}", quote(o));
     }
@@ -180,6 +185,7 @@ mod tests {
                 "optimise.max_iterations=25".into(),
                 "deploy.rigid=\"attract\"".into(),
             ],
+            job_timeout_s: Some(5400.0),
         };
         let s = sbatch_script(&spec);
         assert!(s.starts_with("#!/bin/bash\n"));
@@ -196,7 +202,7 @@ mod tests {
             "exec '/opt/bin/cshell-batch' run --out '/results' --shard \"$SLURM_ARRAY_TASK_ID/4\""
         ));
         assert!(s.contains(
-            "--shard \"$SLURM_ARRAY_TASK_ID/4\" --set 'optimise.max_iterations=25' --set 'deploy.rigid=\"attract\"'"
+            "--shard \"$SLURM_ARRAY_TASK_ID/4\" --timeout 5400 --set 'optimise.max_iterations=25' --set 'deploy.rigid=\"attract\"'"
         ));
         assert!(s.contains("'/jobs/a b.toml'"));
         assert!(s.contains(r"'/jobs/it'\''s.toml'"));
@@ -204,6 +210,7 @@ mod tests {
         let bare = sbatch_script(&ArraySpec {
             partition: None,
             time: None,
+            job_timeout_s: None,
             ..spec
         });
         assert!(!bare.contains("--partition") && !bare.contains("--time"));

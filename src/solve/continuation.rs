@@ -60,8 +60,9 @@ pub struct StepRecord {
     /// Time of the last Newton solve by phase: assembly, factorisation, solves, line search,
     /// norm estimates (seconds).
     pub phase_times_s: [f64; 5],
-    /// Whether the increment had to be halved (the step was done as two half steps).
-    pub halved: bool,
+    /// Increments the step was done in: 1, or more when its solve failed and the increment was
+    /// bisected (see [`continue_to`]).
+    pub substeps: usize,
     pub wall_time_s: f64,
 }
 
@@ -72,7 +73,21 @@ pub struct ContinuationFailure {
     pub status: NewtonStatus,
     /// `‖g_free‖₂` where the failing solve stopped.
     pub residual: f64,
+    /// The control value of the last equilibrium reached (the problem is left there).
+    pub control_reached: f64,
+    /// The control value the failing solve aimed at.
+    pub control_goal: f64,
+    /// The smallest increment tried, as a fraction of a step (1 for the final solve, which has
+    /// no increment to bisect).
+    pub smallest_fraction: f64,
 }
+
+/// How finely a failing step's increment is bisected before the continuation gives up: down to
+/// 1/64 of a step (six halvings). Each halving quarters the prediction error of a smooth path,
+/// so six of them reach a state ~4000× closer to the last equilibrium; a step that still fails
+/// then is a fold or a jump of the path (the equilibrium does not continue), not a too-long
+/// step, and more halvings would only spend Newton iterations.
+pub const MIN_STEP_FRACTION: f64 = 1.0 / 64.0;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct ContinuationReport {
@@ -110,7 +125,7 @@ fn record<P: Problem + ?Sized>(
     rep: &NewtonReport,
     iterations: usize,
     predicted: bool,
-    halved: bool,
+    substeps: usize,
     started: Instant,
 ) -> StepRecord {
     StepRecord {
@@ -130,16 +145,20 @@ fn record<P: Problem + ?Sized>(
             rep.timings.line_search.as_secs_f64(),
             rep.timings.norm_estimates.as_secs_f64(),
         ],
-        halved,
+        substeps,
         wall_time_s: started.elapsed().as_secs_f64(),
     }
 }
 
 /// Moves `problem`'s variable `control` (which must be listed in `fixed`) to `target` in
 /// `opts.steps` equal increments, solving for equilibrium after each, then runs a final solve.
-/// A step whose solve does not converge is retried once as two half steps; if that fails too,
-/// the continuation stops and reports the step and its residual (the problem is left at the
-/// last state reached). `observer` sees every record as it is produced.
+/// A step whose solve does not converge is redone from its last equilibrium in bisected
+/// increments: half the step, and after every failure half the increment that failed (after a
+/// success the increment doubles again, up to half a step). When an increment of
+/// [`MIN_STEP_FRACTION`] of a step fails too, the continuation stops and reports the step, the
+/// control value of the last equilibrium and the residual (the problem is left at the failed
+/// solve's last iterate).
+/// `observer` sees every record as it is produced.
 pub fn continue_to<P: Problem + ?Sized>(
     problem: &mut P,
     solver: &mut NewtonSolver,
@@ -190,42 +209,29 @@ pub fn continue_to<P: Problem + ?Sized>(
             step > 1,
         )?;
         let mut iterations = rep.iterations;
-        let mut halved = false;
+        let mut substeps = 1;
         let mut final_rep = rep;
         if !final_rep.converged() {
-            // Retry from the last equilibrium with two half increments.
-            problem.set_vars(&last_good);
-            halved = true;
-            iterations = 0;
-            let mid = 0.5 * (last_good[control] + goal);
-            let mut ok = true;
-            for (half, sub_goal) in [mid, goal].into_iter().enumerate() {
-                // After restoring the last equilibrium the factorisation is the failed
-                // solve's: refactorise for the first half step.
-                let (r, _) = advance(
-                    problem,
-                    solver,
-                    control,
-                    sub_goal,
-                    fixed,
-                    opts,
-                    &mut x,
-                    &mut sensitivity,
-                    half == 1,
-                )?;
-                iterations += r.iterations;
-                let converged = r.converged();
-                final_rep = r;
-                if !converged {
-                    ok = false;
-                    break;
-                }
-            }
-            if !ok {
+            let bisected = bisect_step(
+                problem,
+                solver,
+                control,
+                goal,
+                fixed,
+                opts,
+                final_rep,
+                &mut last_good,
+                &mut x,
+                &mut sensitivity,
+            )?;
+            iterations += bisected.iterations;
+            substeps = bisected.substeps;
+            final_rep = bisected.last;
+            if let Some(smallest_fraction) = bisected.failed_at_fraction {
                 report.total_iterations += iterations;
                 let record = record(
                     problem, solver, control, &mut g, step, &final_rep, iterations, predicted,
-                    halved, t,
+                    substeps, t,
                 );
                 observer(&record);
                 report.steps.push(record);
@@ -233,6 +239,9 @@ pub fn continue_to<P: Problem + ?Sized>(
                     step,
                     status: final_rep.status,
                     residual: final_rep.free_gradient_norm,
+                    control_reached: last_good[control],
+                    control_goal: bisected.failed_goal,
+                    smallest_fraction,
                 });
                 report.wall_time_s = started.elapsed().as_secs_f64();
                 return Ok(report);
@@ -240,7 +249,7 @@ pub fn continue_to<P: Problem + ?Sized>(
         }
         report.total_iterations += iterations;
         let record = record(
-            problem, solver, control, &mut g, step, &final_rep, iterations, predicted, halved, t,
+            problem, solver, control, &mut g, step, &final_rep, iterations, predicted, substeps, t,
         );
         observer(&record);
         report.steps.push(record);
@@ -260,7 +269,7 @@ pub fn continue_to<P: Problem + ?Sized>(
         &rep,
         rep.iterations,
         false,
-        false,
+        1,
         t,
     );
     observer(&record);
@@ -270,10 +279,111 @@ pub fn continue_to<P: Problem + ?Sized>(
             step: steps + 1,
             status: rep.status,
             residual: rep.free_gradient_norm,
+            control_reached: last_good[control],
+            control_goal: target,
+            smallest_fraction: 1.0,
         });
     }
     report.wall_time_s = started.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// What the bisection of a failed step did.
+struct Bisection {
+    iterations: usize,
+    /// Increments that converged.
+    substeps: usize,
+    /// The last solve (the one at `goal` when the step was completed).
+    last: NewtonReport,
+    /// `Some(fraction of a step)` of the smallest increment, which failed: the step is given up.
+    failed_at_fraction: Option<f64>,
+    /// The control value the last failing solve aimed at.
+    failed_goal: f64,
+}
+
+/// Redoes a failed step from `last_good` (its start) to `goal` in bisected increments (see
+/// [`continue_to`]). On success the problem is at the equilibrium at `goal`; on failure at the
+/// iterate of the smallest increment's failed solve; `last_good` holds the last equilibrium
+/// reached. `failed` is the report of the full step's solve.
+#[allow(clippy::too_many_arguments)]
+fn bisect_step<P: Problem + ?Sized>(
+    problem: &mut P,
+    solver: &mut NewtonSolver,
+    control: usize,
+    goal: f64,
+    fixed: &[usize],
+    opts: &ContinuationOptions,
+    failed: NewtonReport,
+    last_good: &mut [f64],
+    x: &mut [f64],
+    sensitivity: &mut [f64],
+) -> Result<Bisection, SolveError> {
+    let full = goal - last_good[control];
+    let mut out = Bisection {
+        iterations: 0,
+        substeps: 0,
+        last: failed,
+        failed_at_fraction: None,
+        failed_goal: goal,
+    };
+    // A step of no length (or a non-finite one) has nothing to bisect.
+    if full == 0.0 || !full.is_finite() {
+        out.failed_at_fraction = Some(1.0);
+        return Ok(out);
+    }
+    let mut increment = 0.5 * full;
+    problem.set_vars(last_good);
+    // After a restore the solver's factorisation is of the failed solve's last iterate.
+    let mut reuse_factor = false;
+    loop {
+        let reached = last_good[control];
+        let remaining = goal - reached;
+        // The last increment lands exactly on `goal` (no round-off drift from repeated sums).
+        let sub_goal = if remaining.abs() <= increment.abs() * (1.0 + 1e-12) {
+            goal
+        } else {
+            reached + increment
+        };
+        let (rep, _) = advance(
+            problem,
+            solver,
+            control,
+            sub_goal,
+            fixed,
+            opts,
+            x,
+            sensitivity,
+            reuse_factor,
+        )?;
+        out.iterations += rep.iterations;
+        let converged = rep.converged();
+        out.last = rep;
+        if converged {
+            out.substeps += 1;
+            last_good.copy_from_slice(problem.vars());
+            if sub_goal == goal {
+                return Ok(out);
+            }
+            reuse_factor = true;
+            increment = (2.0 * increment).clamp(-(0.5 * full).abs(), (0.5 * full).abs());
+            continue;
+        }
+        tracing::debug!(
+            from = reached,
+            to = sub_goal,
+            status = ?out.last.status,
+            "bisected increment failed"
+        );
+        let fraction = (sub_goal - reached).abs() / full.abs();
+        if fraction <= MIN_STEP_FRACTION * (1.0 + 1e-12) {
+            out.failed_at_fraction = Some(fraction);
+            out.failed_goal = sub_goal;
+            return Ok(out);
+        }
+        increment *= 0.5;
+        problem.set_vars(last_good);
+        reuse_factor = false;
+    }
 }
 
 /// Sets the control variable to `goal` (zeroth order), optionally applies the first-order
@@ -499,5 +609,70 @@ mod tests {
             with.total_iterations,
             without.total_iterations
         );
+    }
+
+    /// Runs the chain to t = 2 in 10 steps without prediction, with `niter` Newton iterations
+    /// allowed per solve.
+    fn run_capped(niter: usize) -> (Chain, ContinuationReport, Vec<StepRecord>) {
+        let mut p = Chain::new(6);
+        let mut solver = NewtonSolver::new();
+        let control = p.n();
+        let mut opts = options(Prediction::None);
+        opts.step_newton.niter = niter;
+        let mut seen = Vec::new();
+        let rep = continue_to(
+            &mut p,
+            &mut solver,
+            control,
+            2.0,
+            &[control],
+            &opts,
+            &mut |r| seen.push(r.clone()),
+        )
+        .unwrap();
+        (p, rep, seen)
+    }
+
+    #[test]
+    fn a_step_too_long_for_its_iteration_cap_is_bisected() {
+        let (_, whole, _) = run_capped(100);
+        let most = whole.steps[..10]
+            .iter()
+            .map(|s| s.iterations)
+            .max()
+            .unwrap();
+        assert!(whole.steps.iter().all(|s| s.substeps == 1));
+        // One iteration fewer than a whole step needs: some steps must be bisected, and each
+        // shorter increment converges within the cap.
+        let (mut p, rep, seen) = run_capped(most - 1);
+        assert!(rep.failure.is_none(), "{:?}", rep.failure);
+        assert!(rep.steps.iter().any(|s| s.substeps > 1));
+        assert_eq!(seen.len(), 11);
+        // The same equilibria at every step's end.
+        for (a, b) in rep.steps.iter().zip(&whole.steps) {
+            assert_eq!(a.control, b.control);
+            assert!((a.energy - b.energy).abs() <= 1e-12 * b.energy.abs().max(1.0));
+        }
+        let mut g = vec![0.0; p.num_vars()];
+        p.gradient(&mut g);
+        let free: f64 = g[..p.n()].iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!(free < 1e-10, "{free}");
+    }
+
+    #[test]
+    fn a_step_that_fails_at_the_smallest_increment_reports_where_it_stopped() {
+        // One iteration can never reach 1e−10 from a zeroth-order start: every increment fails,
+        // down to 1/64 of the first step.
+        let (_, rep, seen) = run_capped(1);
+        let f = rep.failure.expect("the continuation must fail");
+        assert_eq!(f.step, 1);
+        assert_eq!(f.control_reached, 0.0);
+        assert_eq!(f.smallest_fraction, MIN_STEP_FRACTION);
+        assert!((f.control_goal - 0.2 * MIN_STEP_FRACTION).abs() < 1e-15);
+        assert_eq!(f.status, NewtonStatus::IterationLimit);
+        assert_eq!(seen.len(), 1);
+        // The whole step, then halves, quarters, … down to 1/64: seven one-iteration solves.
+        assert_eq!(seen[0].iterations, 7);
+        assert_eq!(seen[0].substeps, 0);
     }
 }

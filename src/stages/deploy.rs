@@ -158,6 +158,9 @@ pub struct DeployResult {
     pub flat_presolve_iterations: usize,
     /// Elastic energy of the flat state after the pre-solve.
     pub flat_energy: f64,
+    /// When the flat pre-solve stopped at its iteration cap short of its tolerance: why. The
+    /// deployment then opened from where it stopped (the pre-solve is a starting guess).
+    pub presolve_stop: Option<PresolveStop>,
     /// `‖g_free‖₂` at the end.
     pub final_gradient_norm: f64,
     /// The deployed linkage (for later stages: stresses, meshes).
@@ -192,6 +195,36 @@ impl Stiffness {
     pub const TOLERANCE: f64 = 1e-6;
 }
 
+/// A flat pre-solve that ended short of its tolerance.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PresolveStop {
+    pub iterations: usize,
+    pub status: NewtonStatus,
+    pub free_gradient_norm: f64,
+}
+
+impl std::fmt::Display for PresolveStop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.status {
+            NewtonStatus::IterationLimit => write!(
+                f,
+                "flat pre-solve stopped at its cap after {} Newton iterations",
+                self.iterations
+            )?,
+            status => write!(
+                f,
+                "flat pre-solve stopped with {status:?} after {} Newton iterations",
+                self.iterations
+            )?,
+        }
+        write!(
+            f,
+            " (free-gradient norm {:.3e}); deploying from where it stopped",
+            self.free_gradient_norm
+        )
+    }
+}
+
 #[derive(Debug, Error)]
 pub enum DeployError {
     #[error("linkage: {0}")]
@@ -210,6 +243,23 @@ pub enum DeployError {
         steps: usize,
         status: NewtonStatus,
         residual: f64,
+    },
+    /// An opening step failed even with its increment bisected down to
+    /// [`MIN_STEP_FRACTION`](crate::solve::continuation::MIN_STEP_FRACTION) of a step.
+    #[error(
+        "deployment failed at step {step} of {steps} at average angle {angle:.6} rad (target {target:.6}): Newton ended with {status:?}, free-gradient norm {residual:.3e}, after bisecting the step down to 1/{subdivision}"
+    )]
+    OpeningFailed {
+        step: usize,
+        steps: usize,
+        /// The average angle of the last equilibrium reached.
+        angle: f64,
+        /// The deployment's target angle.
+        target: f64,
+        status: NewtonStatus,
+        residual: f64,
+        /// The smallest increment tried was 1/`subdivision` of a step.
+        subdivision: u32,
     },
 }
 
@@ -309,14 +359,30 @@ pub fn deploy(
         (problem.fixed_vars(SolveMode::Flat), flat_newton_options())
     };
     let presolve = solver.solve(&mut problem, &presolve_fixed, &presolve_newton)?;
-    if !presolve.converged() {
-        return Err(DeployError::StepFailed {
-            step: 0,
-            steps: opts.steps,
-            status: presolve.status,
-            residual: presolve.free_gradient_norm,
-        });
-    }
+    // The pre-solve only brings the flat state near equilibrium before it opens: when it stops
+    // at its cap (the authors' driver goes on the same way), the opening steps start from its
+    // last iterate, and only a failing opening step or final solve fails the deployment. A
+    // state it could not evaluate (non-finite energy) is no starting point.
+    let presolve_stop = match presolve.status {
+        _ if presolve.converged() => None,
+        NewtonStatus::InvalidState => {
+            return Err(DeployError::StepFailed {
+                step: 0,
+                steps: opts.steps,
+                status: presolve.status,
+                residual: presolve.free_gradient_norm,
+            })
+        }
+        status => {
+            let stop = PresolveStop {
+                iterations: presolve.iterations,
+                status,
+                free_gradient_norm: presolve.free_gradient_norm,
+            };
+            tracing::warn!("{stop}");
+            Some(stop)
+        }
+    };
     let flat_presolve_iterations = presolve.iterations;
     let flat_energy = problem.linkage().energy_breakdown().total();
     let initial_average_angle = problem.vars()[control];
@@ -346,11 +412,23 @@ pub fn deploy(
         observer,
     )?;
     if let Some(f) = &report.failure {
-        return Err(DeployError::StepFailed {
+        if f.step > opts.steps {
+            // The final solve at the target angle: it has no increment to bisect.
+            return Err(DeployError::StepFailed {
+                step: f.step,
+                steps: opts.steps,
+                status: f.status,
+                residual: f.residual,
+            });
+        }
+        return Err(DeployError::OpeningFailed {
             step: f.step,
             steps: opts.steps,
+            angle: f.control_reached,
+            target: opts.target_angle,
             status: f.status,
             residual: f.residual,
+            subdivision: (1.0 / f.smallest_fraction).round() as u32,
         });
     }
     let mut report = report;
@@ -382,7 +460,7 @@ pub fn deploy(
                 status: settle.status,
                 predicted: false,
                 factorizations: settle.factorizations,
-                halved: false,
+                substeps: 1,
                 wall_time_s: started.elapsed().as_secs_f64(),
                 // The settle solve's phases are not split out; the field keeps no stale values.
                 phase_times_s: [0.0; 5],
@@ -447,6 +525,7 @@ pub fn deploy(
         initial_average_angle,
         flat_presolve_iterations,
         flat_energy,
+        presolve_stop,
         final_gradient_norm,
         linkage,
         stiffness,

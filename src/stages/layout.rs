@@ -39,10 +39,10 @@ pub struct LayoutOptions {
 
 impl LayoutOptions {
     /// DER edges per segment `S` (docs/design/MATH.md §0; 10 by default, [`SplineMapOptions`]).
-    pub const MIN_SUBDIVISION: usize = 3;
-    pub const MAX_SUBDIVISION: usize = 1000;
+    pub const MIN_SUBDIVISION: usize = SplineMapOptions::MIN_SUBDIVISION;
+    pub const MAX_SUBDIVISION: usize = SplineMapOptions::MAX_SUBDIVISION;
     /// Oversampling factor `μ` of the constant-speed reparametrisation (MATH.md §1.5).
-    pub const MAX_MULT: usize = 1000;
+    pub const MAX_MULT: usize = SplineMapOptions::MAX_MULT;
 
     /// Checks every option against its range; [`flat_design_from_planar`] calls it first.
     pub fn validate(&self) -> Result<(), OptionError> {

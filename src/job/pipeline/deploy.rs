@@ -27,12 +27,15 @@ pub struct DeployRun<'a> {
     pub joint_weight: Option<f64>,
 }
 
-/// The joint positions of a stored linkage (a target-joint file).
+/// The joint positions of a stored linkage (a target-joint file named by the job's `key`).
 pub fn read_joint_positions(
+    job: &Job,
+    key: &str,
     path: &Path,
     stage: Stage,
 ) -> Result<Vec<nalgebra::Vector3<f64>>, JobFailure> {
-    let linkage = crate::import::linkage::read_reference_linkage(path).in_stage_bare(stage)?;
+    let linkage = crate::import::linkage::read_reference_linkage(path)
+        .in_stage(stage, || format!("{}: key `{key}`", job.file.display()))?;
     Ok(linkage
         .joints
         .iter()
@@ -61,7 +64,12 @@ fn deploy_options(
             })?;
             let targets = match (&run.target_joints, &spec.target_joints) {
                 (Some(t), _) => Some(t.clone()),
-                (None, Some(path)) => Some(read_joint_positions(path, Stage::Deploy)?),
+                (None, Some(path)) => Some(read_joint_positions(
+                    job,
+                    "deploy.target_joints",
+                    path,
+                    Stage::Deploy,
+                )?),
                 (None, None) => None,
             };
             RigidHandling::Attract {
@@ -160,6 +168,7 @@ pub fn run_deploy(
         attraction_energy: result.attraction_energy,
         newton_iterations: result.newton_iterations,
         flat_presolve_iterations: result.flat_presolve_iterations,
+        presolve_warning: result.presolve_stop.as_ref().map(|s| s.to_string()),
         flat_energy: result.flat_energy,
         final_gradient_norm: result.final_gradient_norm,
         wall_time_s: result.wall_time_s,
@@ -172,7 +181,7 @@ pub fn run_deploy(
     )
     .in_stage_bare(Stage::Deploy)?;
     let mut csv = String::from(
-        "step,average_angle,energy,torque,newton_iterations,free_gradient_norm,predicted,halved\n",
+        "step,average_angle,energy,torque,newton_iterations,free_gradient_norm,predicted,substeps\n",
     );
     for r in &result.steps {
         csv.push_str(&format!(
@@ -184,7 +193,7 @@ pub fn run_deploy(
             r.iterations,
             r.free_gradient_norm,
             r.predicted,
-            r.halved
+            r.substeps
         ));
     }
     write_file(dir, &format!("{prefix}deployment.csv"), csv.as_bytes())?;
@@ -220,6 +229,7 @@ pub fn write_deployed_state(
         attraction_energy: state.total_energy - energy.total(),
         newton_iterations: state.newton_iterations,
         flat_presolve_iterations: 0,
+        presolve_warning: None,
         flat_energy: state.flat_energy,
         final_gradient_norm: state.gradient_norm,
         wall_time_s: state.wall_time_s,

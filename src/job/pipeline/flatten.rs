@@ -31,6 +31,7 @@ pub fn run_flatten(job: &Job, observer: &dyn StageObserver) -> Result<Flattened,
         None => super::material::build_material(job, None)?,
     };
     let flattened = flatten(&surface, &material, options, &mut |iteration, objective| {
+        observer.poll();
         if iteration % 10 == 0 {
             observer.stage(&format!("flatten: it {iteration} E {objective:.4e}"));
         }

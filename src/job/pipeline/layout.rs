@@ -49,8 +49,10 @@ fn planar_design(
             ))
         }
         LayoutSource::CurvesFile { path } => {
-            let file =
-                crate::import::cshell::read_cshell_design(path).in_stage_bare(Stage::Layout)?;
+            let file = crate::import::cshell::read_cshell_design(path)
+                .in_stage(Stage::Layout, || {
+                    format!("{}: key `layout.path`", job.file.display())
+                })?;
             (file.design, Some(file.subdivision), Some(file.mult))
         }
         LayoutSource::InlineCurves {
@@ -178,8 +180,10 @@ pub fn build_layout_with(
     flattened: Option<&Flattened>,
 ) -> Result<LayoutInput, JobFailure> {
     if let LayoutSource::Reference { path, fit } = &job.layout.source {
-        let linkage =
-            crate::import::linkage::read_reference_linkage(path).in_stage_bare(Stage::Layout)?;
+        let linkage = crate::import::linkage::read_reference_linkage(path)
+            .in_stage(Stage::Layout, || {
+                format!("{}: key `layout.path`", job.file.display())
+            })?;
         let stored = linkage.to_flat_design();
         let Some(interior_control_points) = *fit else {
             return Ok(LayoutInput {

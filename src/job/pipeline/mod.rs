@@ -7,6 +7,8 @@ mod cut;
 mod deploy;
 mod flat;
 mod flatten;
+#[cfg(test)]
+mod fuzz_tests;
 mod layout;
 mod material;
 mod meshes;
@@ -30,15 +32,18 @@ use crate::export::metrics::{
 use crate::geom::mesh::TriMesh;
 use crate::import::linkage::ReferenceLinkage;
 use crate::job::manifest::{Job, LayoutSource, StressState, SweepPoint};
-use crate::job::outcome::{IoContext, JobFailure};
+use crate::job::outcome::{IoContext, JobFailure, Stage};
 use crate::linkage::flat_design::FlatDesign;
 use crate::linkage::model::Linkage;
 use crate::rod::material::Material;
 use crate::stages::deviation::TargetDeviation;
 
-/// Receives the name of each stage as it starts (the CLI shows it on the job's progress bar).
+/// Receives the name of each stage as it starts and each progress report within it (the CLI
+/// shows them on the job's progress bar; the runner checks the job's time limit there).
 pub trait StageObserver: Sync {
     fn stage(&self, stage: &str);
+    /// A progress point with nothing to show (e.g. every planarisation iteration).
+    fn poll(&self) {}
 }
 
 /// An observer that ignores everything (tests, library use).
@@ -46,6 +51,23 @@ pub struct Quiet;
 
 impl StageObserver for Quiet {
     fn stage(&self, _stage: &str) {}
+}
+
+/// What `cshell-batch check` verifies of a job without running its stages: every data file it
+/// names is read and checked (the target surface tessellated, target-joint files read) and its
+/// flat layout is built. Returns the flat layout.
+pub fn check_inputs(job: &Job) -> Result<FlatDesign, JobFailure> {
+    // A flatten layout builds (and planarises) its surface itself.
+    if let (Some(spec), false) = (&job.surface, job.layout.source == LayoutSource::Flatten) {
+        surface::build_target_surface(job, spec)?;
+    }
+    if let Some(path) = job.deploy.as_ref().and_then(|d| d.target_joints.as_ref()) {
+        deploy::read_joint_positions(job, "deploy.target_joints", path, Stage::Deploy)?;
+    }
+    if let Some(path) = job.optimise.as_ref().and_then(|o| o.target_joints.as_ref()) {
+        deploy::read_joint_positions(job, "optimise.target_joints", path, Stage::Optimise)?;
+    }
+    build_flat_design(job)
 }
 
 /// Wall time of every finished stage, for `metrics.json`.
@@ -99,6 +121,8 @@ pub struct JobResults {
     /// With `[optimise]`: the initial design's deployed target deviation.
     pub initial_target_deviation: Option<TargetDeviation>,
     pub stiffness: Option<StiffnessMetrics>,
+    /// What a stage warned about and went on (e.g. a flat pre-solve that stopped at its cap).
+    pub warnings: Vec<String>,
 }
 
 /// Writes `bytes` as `file` into the results folder `dir` (atomically); a failure names the
@@ -304,11 +328,15 @@ fn mechanics(
         results.sim_time_s = Some(chain.initial.wall_time_s);
         results.deployment_series = Some(series(&chain.redeployed));
         results.stiffness = stiffness_metrics("redeployed", &chain.redeployed);
-        stiffness_mode = chain
-            .redeployed
-            .stiffness
-            .as_ref()
-            .map(|k| (chain.redeployed.linkage.clone(), k.mode.clone()));
+        push_presolve_warning(&mut results.warnings, "initial deployment", &chain.initial);
+        push_presolve_warning(&mut results.warnings, "re-deployment", &chain.redeployed);
+        if job.output.meshes {
+            stiffness_mode = chain
+                .redeployed
+                .stiffness
+                .as_ref()
+                .map(|k| (chain.redeployed.linkage.clone(), k.mode.clone()));
+        }
         results.opt_time_s = Some(chain.result.wall_time_s);
         results.ratios = Some([
             chain.result.target_fit_percent(),
@@ -356,10 +384,13 @@ fn mechanics(
             results.sim_time_s = Some(result.wall_time_s);
             results.deployment_series = Some(series(&result));
             results.stiffness = stiffness_metrics("deployed", &result);
-            stiffness_mode = result
-                .stiffness
-                .as_ref()
-                .map(|k| (result.linkage.clone(), k.mode.clone()));
+            push_presolve_warning(&mut results.warnings, "deployment", &result);
+            if job.output.meshes {
+                stiffness_mode = result
+                    .stiffness
+                    .as_ref()
+                    .map(|k| (result.linkage.clone(), k.mode.clone()));
+            }
             if let Some(mesh) = &target_mesh {
                 results.target_deviation = clock.time("target deviation", || {
                     Ok(deploy::deployed_deviation(&result.linkage, mesh))
@@ -434,6 +465,17 @@ fn deviation_metrics(state: &str, d: &TargetDeviation) -> DeviationMetrics {
     }
 }
 
+/// Records a deployment's flat pre-solve that stopped short of its tolerance.
+fn push_presolve_warning(
+    warnings: &mut Vec<String>,
+    which: &str,
+    result: &crate::stages::deploy::DeployResult,
+) {
+    if let Some(stop) = &result.presolve_stop {
+        warnings.push(format!("{which}: {stop}"));
+    }
+}
+
 /// `metrics.json` of a finished job.
 fn job_metrics(
     job: &Job,
@@ -475,6 +517,7 @@ fn job_metrics(
         optimisation: results.optimisation,
         design_fit: results.design_fit,
         stiffness: results.stiffness,
+        warnings: results.warnings,
         sweep: job.sweep.as_ref().map(sweep_metrics),
         stages: clock.stages,
         wall_time_s: started.elapsed().as_secs_f64(),

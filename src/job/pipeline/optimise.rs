@@ -97,7 +97,12 @@ fn target_joints(
     initial: Option<&Linkage>,
 ) -> Result<Option<Vec<Vector3<f64>>>, JobFailure> {
     if let Some(path) = &spec.target_joints {
-        let joints = super::deploy::read_joint_positions(path, Stage::Optimise)?;
+        let joints = super::deploy::read_joint_positions(
+            job,
+            "optimise.target_joints",
+            path,
+            Stage::Optimise,
+        )?;
         if joints.len() != num_joints {
             return Err(invalid(
                 job,

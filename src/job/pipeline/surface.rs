@@ -47,8 +47,10 @@ pub fn build_surface(job: &Job, spec: &SurfaceSpec) -> Result<BSplineSurface, Jo
     use nalgebra::Vector3;
     let (points, n_u, n_v) = match &spec.net {
         SurfaceNet::File(path) => {
-            let net =
-                crate::import::surface::read_control_net(path).in_stage_bare(Stage::Surface)?;
+            let net = crate::import::surface::read_control_net(path)
+                .in_stage(Stage::Surface, || {
+                    format!("{}: key `surface.path`", job.file.display())
+                })?;
             (net.points, net.n_u, net.n_v)
         }
         SurfaceNet::Inline {
