@@ -161,6 +161,14 @@ fn a_killed_batch_skips_finished_jobs_clears_its_staging_and_resumes() {
         design(&killed.join("resume")),
         design(&whole.join("resume"))
     );
+    // The deployed states too (the optimiser's, and the optimised design deployed again).
+    for file in ["deployed.json", "redeployed.json", "initial_deployed.json"] {
+        assert!(
+            computed(&killed.join("resume").join(file))
+                == computed(&whole.join("resume").join(file)),
+            "{file} differs from the uninterrupted run's"
+        );
+    }
 }
 
 /// Runs `args` with `RAYON_NUM_THREADS` set, expecting success.
@@ -271,8 +279,8 @@ fn attracted_dome02(name: &str, extra: &str) -> String {
 
 /// Issue 15, item 1: the attracted flat pre-solve of dome02 takes 85 Newton iterations; capped
 /// at 40 it stops short of its tolerance. That stop is only a warning (in deployed.json and
-/// metrics.json): the opening steps go on from where it stopped (the first one bisected) and
-/// reach the same deployed state as the uncapped run.
+/// metrics.json): the opening steps go on from where it stopped (the first one with a second
+/// round of its cap) and reach the same deployed state as the uncapped run.
 #[test]
 fn a_flat_presolve_stopped_at_its_cap_is_a_starting_guess() {
     let tmp = tempfile::tempdir().unwrap();
@@ -314,10 +322,11 @@ fn a_flat_presolve_stopped_at_its_cap_is_a_starting_guess() {
     );
     assert!(json("plain/metrics.json").get("warnings").is_none());
     let csv = std::fs::read_to_string(out.join("capped/deployment.csv")).unwrap();
+    // Step 1 went on from where the pre-solve stopped, past one round of its cap.
     let first_step: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
     assert!(
-        first_step[7].parse::<usize>().unwrap() > 1,
-        "step 1 bisected: {csv}"
+        first_step[4].parse::<usize>().unwrap() > 40,
+        "step 1: {csv}"
     );
     // The same equilibrium: joints within 1e-8 of the bounding-box diagonal.
     let joints = |v: &serde_json::Value| -> Vec<[f64; 3]> {
@@ -347,8 +356,14 @@ fn a_flat_presolve_stopped_at_its_cap_is_a_starting_guess() {
 #[test]
 fn a_job_past_its_timeout_fails_without_results() {
     let tmp = tempfile::tempdir().unwrap();
+    // 300 steps: far longer than the limit (~50 s here), so the limit is reached however fast
+    // the machine; the quick job takes milliseconds, far below it.
     let slow = tmp.path().join("slow.toml");
-    std::fs::write(&slow, attracted_dome02("slow", "")).unwrap();
+    std::fs::write(
+        &slow,
+        attracted_dome02("slow", "").replace("steps = 30", "steps = 300"),
+    )
+    .unwrap();
     let quick = tmp.path().join("quick.toml");
     std::fs::write(
         &quick,
@@ -364,7 +379,7 @@ fn a_job_past_its_timeout_fails_without_results() {
             "--out",
             out.to_str().unwrap(),
             "--timeout",
-            "0.5",
+            "2",
         ],
         tmp.path(),
     );
@@ -375,7 +390,7 @@ fn a_job_past_its_timeout_fails_without_results() {
     assert!(
         lines[0].contains("slow.toml")
             && lines[0]
-                .contains("job `slow` exceeded the wall-time limit of 0.5 s (--timeout) during ")
+                .contains("job `slow` exceeded the wall-time limit of 2 s (--timeout) during ")
             && lines[0].ends_with("; no results written"),
         "{}",
         lines[0]

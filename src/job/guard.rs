@@ -12,6 +12,7 @@
 use std::any::Any;
 use std::cell::{Cell, RefCell};
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, Once};
 use std::time::{Duration, Instant};
 
@@ -36,7 +37,8 @@ impl Deadline {
     pub fn new(started: Instant, limit_s: f64) -> Self {
         Deadline {
             started,
-            limit: Duration::from_secs_f64(limit_s),
+            // A limit beyond what a Duration holds (~5.8e11 years) is no limit.
+            limit: Duration::try_from_secs_f64(limit_s).unwrap_or(Duration::MAX),
             during: Mutex::new(String::new()),
         }
     }
@@ -48,37 +50,48 @@ impl Deadline {
     /// Notes what the job is doing (`label`, when given) and stops the job if it is past its
     /// limit.
     pub fn check(&self, label: Option<&str>) {
-        let mut during = self.during.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some(label) = label {
-            during.clear();
-            during.push_str(label);
-        }
-        if self.started.elapsed() > self.limit {
-            let during = during.clone();
-            resume_unwind(Box::new(TimeLimitReached { during }));
-        }
+        let during = {
+            let mut during = self.during.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(label) = label {
+                during.clear();
+                during.push_str(label);
+            }
+            if self.started.elapsed() <= self.limit {
+                return;
+            }
+            during.clone()
+        }; // the lock is released before unwinding (not poisoned)
+        resume_unwind(Box::new(TimeLimitReached { during }));
     }
 }
 
 thread_local! {
     /// Set while this thread runs a job under [`run_guarded`]: its panics are the job's.
     static IN_JOB: Cell<bool> = const { Cell::new(false) };
-    /// Where the last panic on this thread was raised (recorded by the hook).
-    static PANIC_LOCATION: RefCell<Option<String>> = const { RefCell::new(None) };
+    /// The message and location of the last panic raised on this thread (by the hook).
+    static LAST_PANIC: RefCell<Option<(String, String)>> = const { RefCell::new(None) };
 }
 
-/// Installs (once per process) a panic hook that, on a thread running a job, records where the
-/// panic was raised instead of printing it: the job's failure line reports it. Elsewhere the
-/// previous hook runs as before.
+/// Jobs running under [`run_guarded`] in this process.
+static GUARDED_JOBS: AtomicUsize = AtomicUsize::new(0);
+
+/// Installs (once per process) a panic hook that keeps a job's panic off the console: the
+/// job's failure line reports it. On the job's own thread it records the message and where the
+/// panic was raised; a panic on a rayon worker while jobs run (a job's parallel loop, whose
+/// panic reaches the job's thread as its payload) is not printed either. Elsewhere the previous
+/// hook runs as before.
 fn install_panic_hook() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         let previous = std::panic::take_hook();
         std::panic::set_hook(Box::new(move |info| {
             if IN_JOB.with(Cell::get) {
-                let location = info.location().map(|l| l.to_string());
-                PANIC_LOCATION.with(|p| *p.borrow_mut() = location);
-            } else {
+                let location = info.location().map(|l| l.to_string()).unwrap_or_default();
+                let message = payload_message(info.payload());
+                LAST_PANIC.with(|p| *p.borrow_mut() = Some((message, location)));
+            } else if GUARDED_JOBS.load(Ordering::SeqCst) == 0
+                || rayon::current_thread_index().is_none()
+            {
                 previous(info);
             }
         }));
@@ -106,8 +119,10 @@ pub fn run_guarded<T>(
 ) -> Result<T, JobFailure> {
     install_panic_hook();
     let was_in_job = IN_JOB.with(|f| f.replace(true));
-    PANIC_LOCATION.with(|p| p.borrow_mut().take());
+    GUARDED_JOBS.fetch_add(1, Ordering::SeqCst);
+    LAST_PANIC.with(|p| p.borrow_mut().take());
     let outcome = catch_unwind(AssertUnwindSafe(job));
+    GUARDED_JOBS.fetch_sub(1, Ordering::SeqCst);
     IN_JOB.with(|f| f.set(was_in_job));
     match outcome {
         Ok(result) => result,
@@ -121,9 +136,12 @@ pub fn run_guarded<T>(
             }
             let mut message = payload_message(payload.as_ref());
             // Only a panic raised on this thread left its location here (one raised in a
-            // parallel loop on another thread arrives with its message alone).
-            if let Some(location) = PANIC_LOCATION.with(|p| p.borrow_mut().take()) {
-                message.push_str(&format!(" (at {location})"));
+            // parallel loop on another thread arrives with its message alone); the message must
+            // match, as this thread may have run another job's parallel work meanwhile.
+            if let Some((recorded, location)) = LAST_PANIC.with(|p| p.borrow_mut().take()) {
+                if recorded == message && !location.is_empty() {
+                    message.push_str(&format!(" (at {location})"));
+                }
             }
             Err(JobFailure::Internal {
                 job: name.to_string(),

@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 use super::attraction::Attraction;
 use super::average::AverageAngleSystem;
 use super::model::{Linkage, LinkageError};
-use crate::solve::{Problem, SymmetricPattern};
+use crate::solve::{Problem, SavedState, SymmetricPattern};
 
 /// Which variables an equilibrium solve fixes (§7.1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -206,6 +206,28 @@ impl Problem for LinkageProblem {
         self.x_avg.copy_from_slice(x);
         self.avg.to_joint_angle(x, &mut self.x_ja);
         self.invalid = self.linkage.set_dofs(&self.x_ja).is_err();
+        if !self.invalid {
+            self.refresh_attraction();
+        }
+    }
+
+    /// The variables and the linkage itself: its joint and rod source frames change at every
+    /// [`Problem::begin_iteration`], and the variables are relative to them.
+    fn save_state(&self) -> SavedState {
+        let linkage_and_validity = (self.linkage.clone(), self.invalid);
+        SavedState::new(self.x_avg.clone(), Some(Box::new(linkage_and_validity)))
+    }
+
+    fn restore_state(&mut self, state: &SavedState) {
+        let Some((linkage, invalid)) = state.extra::<(Linkage, bool)>() else {
+            self.set_vars(state.vars());
+            return;
+        };
+        self.linkage.clone_from(linkage);
+        self.x_avg.copy_from_slice(state.vars());
+        self.x_ja.copy_from_slice(self.linkage.dofs());
+        self.hessian_current = false;
+        self.invalid = *invalid;
         if !self.invalid {
             self.refresh_attraction();
         }

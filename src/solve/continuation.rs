@@ -6,7 +6,7 @@
 use std::time::Instant;
 
 use super::newton::{NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, SolveError};
-use super::problem::Problem;
+use super::problem::{Problem, SavedState};
 
 /// How each step's starting point is chosen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -24,6 +24,12 @@ pub struct ContinuationOptions {
     pub step_newton: NewtonOptions,
     pub final_newton: NewtonOptions,
     pub prediction: Prediction,
+    /// Whether the starting state is an equilibrium. When it is not (a flat pre-solve that
+    /// stopped at its cap), the first step also finishes that solve's work: if its solve fails,
+    /// it goes on from where it stopped for a second round of `step_newton.niter` iterations
+    /// before the step is bisected (a bisection restarts from the step's start, which would
+    /// throw that progress away).
+    pub start_is_equilibrium: bool,
 }
 
 impl ContinuationOptions {
@@ -186,8 +192,9 @@ pub fn continue_to<P: Problem + ?Sized>(
     let mut g = vec![0.0; n];
     let mut x = vec![0.0; n];
     let mut sensitivity = vec![0.0; n];
-    // The equilibrium at the start of the step, to retry from.
-    let mut last_good = problem.vars().to_vec();
+    // The equilibrium at the start of the step, to retry from (its whole state: the failed
+    // solve's iterations move the frames the variables are relative to).
+    let mut last_good = problem.save_state();
 
     for step in 1..=steps {
         let t = Instant::now();
@@ -211,6 +218,12 @@ pub fn continue_to<P: Problem + ?Sized>(
         let mut iterations = rep.iterations;
         let mut substeps = 1;
         let mut final_rep = rep;
+        if !final_rep.converged() && step == 1 && !opts.start_is_equilibrium {
+            tracing::debug!("first step from a rough start: its solve goes on");
+            let more = solver.solve(problem, fixed, &opts.step_newton)?;
+            iterations += more.iterations;
+            final_rep = more;
+        }
         if !final_rep.converged() {
             let bisected = bisect_step(
                 problem,
@@ -239,7 +252,7 @@ pub fn continue_to<P: Problem + ?Sized>(
                     step,
                     status: final_rep.status,
                     residual: final_rep.free_gradient_norm,
-                    control_reached: last_good[control],
+                    control_reached: last_good.vars()[control],
                     control_goal: bisected.failed_goal,
                     smallest_fraction,
                 });
@@ -253,7 +266,7 @@ pub fn continue_to<P: Problem + ?Sized>(
         );
         observer(&record);
         report.steps.push(record);
-        last_good.copy_from_slice(problem.vars());
+        last_good = problem.save_state();
     }
 
     // Final solve at the target.
@@ -279,7 +292,7 @@ pub fn continue_to<P: Problem + ?Sized>(
             step: steps + 1,
             status: rep.status,
             residual: rep.free_gradient_norm,
-            control_reached: last_good[control],
+            control_reached: last_good.vars()[control],
             control_goal: target,
             smallest_fraction: 1.0,
         });
@@ -314,11 +327,11 @@ fn bisect_step<P: Problem + ?Sized>(
     fixed: &[usize],
     opts: &ContinuationOptions,
     failed: NewtonReport,
-    last_good: &mut [f64],
+    last_good: &mut SavedState,
     x: &mut [f64],
     sensitivity: &mut [f64],
 ) -> Result<Bisection, SolveError> {
-    let full = goal - last_good[control];
+    let full = goal - last_good.vars()[control];
     let mut out = Bisection {
         iterations: 0,
         substeps: 0,
@@ -332,11 +345,11 @@ fn bisect_step<P: Problem + ?Sized>(
         return Ok(out);
     }
     let mut increment = 0.5 * full;
-    problem.set_vars(last_good);
+    problem.restore_state(last_good);
     // After a restore the solver's factorisation is of the failed solve's last iterate.
     let mut reuse_factor = false;
     loop {
-        let reached = last_good[control];
+        let reached = last_good.vars()[control];
         let remaining = goal - reached;
         // The last increment lands exactly on `goal` (no round-off drift from repeated sums).
         let sub_goal = if remaining.abs() <= increment.abs() * (1.0 + 1e-12) {
@@ -356,11 +369,12 @@ fn bisect_step<P: Problem + ?Sized>(
             reuse_factor,
         )?;
         out.iterations += rep.iterations;
-        let converged = rep.converged();
+        // An increment lost in round-off makes no progress: a failure like any other.
+        let converged = rep.converged() && sub_goal != reached;
         out.last = rep;
         if converged {
             out.substeps += 1;
-            last_good.copy_from_slice(problem.vars());
+            *last_good = problem.save_state();
             if sub_goal == goal {
                 return Ok(out);
             }
@@ -374,14 +388,15 @@ fn bisect_step<P: Problem + ?Sized>(
             status = ?out.last.status,
             "bisected increment failed"
         );
-        let fraction = (sub_goal - reached).abs() / full.abs();
+        // The increment, not a shorter last remainder, decides when to give up.
+        let fraction = increment.abs() / full.abs();
         if fraction <= MIN_STEP_FRACTION * (1.0 + 1e-12) {
             out.failed_at_fraction = Some(fraction);
             out.failed_goal = sub_goal;
             return Ok(out);
         }
         increment *= 0.5;
-        problem.set_vars(last_good);
+        problem.restore_state(last_good);
         reuse_factor = false;
     }
 }
@@ -557,6 +572,7 @@ mod tests {
             step_newton: newton.clone(),
             final_newton: newton,
             prediction,
+            start_is_equilibrium: true,
         }
     }
 

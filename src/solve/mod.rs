@@ -26,5 +26,5 @@ pub use newton::{
     IterationInfo, NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, SolveError,
 };
 pub use optimize::{OptProblem, Optimizer, OptimizerOptions, OptimizerStatus};
-pub use problem::Problem;
+pub use problem::{Problem, SavedState};
 pub use sparse::{SparseCholesky, SparseError, SubPattern, SymmetricPattern};

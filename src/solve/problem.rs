@@ -14,6 +14,27 @@ use super::sparse::SymmetricPattern;
 /// reference frames) keep a *source* state that only [`Problem::begin_iteration`] updates, so
 /// every trial point of one line search is evaluated against the same source (docs/design/MATH.md
 /// §2.10, §7.5).
+/// A problem's whole state, saved by [`Problem::save_state`] to return to it exactly.
+pub struct SavedState {
+    vars: Vec<f64>,
+    /// What the variables alone do not determine (e.g. a linkage's source frames).
+    extra: Option<Box<dyn std::any::Any>>,
+}
+
+impl SavedState {
+    pub fn new(vars: Vec<f64>, extra: Option<Box<dyn std::any::Any>>) -> Self {
+        SavedState { vars, extra }
+    }
+
+    pub fn vars(&self) -> &[f64] {
+        &self.vars
+    }
+
+    pub fn extra<T: 'static>(&self) -> Option<&T> {
+        self.extra.as_ref().and_then(|e| e.downcast_ref())
+    }
+}
+
 pub trait Problem {
     /// Number of variables `n` (fixed for the problem's lifetime).
     fn num_vars(&self) -> usize;
@@ -67,6 +88,19 @@ pub trait Problem {
     /// Characteristic length `L_char` (for linkages the shortest segment rest length): the
     /// negative-curvature step displaces vertices by `10⁻²·L_char` (docs/design/MATH.md §7.4).
     fn characteristic_length(&self) -> f64;
+
+    /// The current state, for [`Problem::restore_state`]. [`Problem::begin_iteration`] may
+    /// change what the variables are relative to (a linkage's source frames), so after further
+    /// iterations `set_vars` of the saved variables would not return to the same state; a
+    /// problem with such a representation saves it too. The default saves the variables.
+    fn save_state(&self) -> SavedState {
+        SavedState::new(self.vars().to_vec(), None)
+    }
+
+    /// Returns to a state [`Problem::save_state`] saved.
+    fn restore_state(&mut self, state: &SavedState) {
+        self.set_vars(state.vars());
+    }
 
     /// Largest vertex displacement induced by the variable step `d` (length `n`).
     ///

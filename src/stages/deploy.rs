@@ -158,7 +158,7 @@ pub struct DeployResult {
     pub flat_presolve_iterations: usize,
     /// Elastic energy of the flat state after the pre-solve.
     pub flat_energy: f64,
-    /// When the flat pre-solve stopped at its iteration cap short of its tolerance: why. The
+    /// When the flat pre-solve stopped at its iteration cap short of its tolerance: where. The
     /// deployment then opened from where it stopped (the pre-solve is a starting guess).
     pub presolve_stop: Option<PresolveStop>,
     /// `‖g_free‖₂` at the end.
@@ -195,32 +195,19 @@ impl Stiffness {
     pub const TOLERANCE: f64 = 1e-6;
 }
 
-/// A flat pre-solve that ended short of its tolerance.
+/// A flat pre-solve that ended at its iteration cap, short of its tolerance.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PresolveStop {
     pub iterations: usize,
-    pub status: NewtonStatus,
     pub free_gradient_norm: f64,
 }
 
 impl std::fmt::Display for PresolveStop {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self.status {
-            NewtonStatus::IterationLimit => write!(
-                f,
-                "flat pre-solve stopped at its cap after {} Newton iterations",
-                self.iterations
-            )?,
-            status => write!(
-                f,
-                "flat pre-solve stopped with {status:?} after {} Newton iterations",
-                self.iterations
-            )?,
-        }
         write!(
             f,
-            " (free-gradient norm {:.3e}); deploying from where it stopped",
-            self.free_gradient_norm
+            "flat pre-solve stopped at its cap after {} Newton iterations (free-gradient norm {:.3e}); deploying from where it stopped",
+            self.iterations, self.free_gradient_norm
         )
     }
 }
@@ -361,26 +348,26 @@ pub fn deploy(
     let presolve = solver.solve(&mut problem, &presolve_fixed, &presolve_newton)?;
     // The pre-solve only brings the flat state near equilibrium before it opens: when it stops
     // at its cap (the authors' driver goes on the same way), the opening steps start from its
-    // last iterate, and only a failing opening step or final solve fails the deployment. A
-    // state it could not evaluate (non-finite energy) is no starting point.
+    // last iterate, and only a failing opening step or final solve fails the deployment. Any
+    // other stop (a failed line search, a non-finite state, a hopeless indefiniteness) says the
+    // state is no starting point.
     let presolve_stop = match presolve.status {
         _ if presolve.converged() => None,
-        NewtonStatus::InvalidState => {
-            return Err(DeployError::StepFailed {
-                step: 0,
-                steps: opts.steps,
-                status: presolve.status,
-                residual: presolve.free_gradient_norm,
-            })
-        }
-        status => {
+        NewtonStatus::IterationLimit => {
             let stop = PresolveStop {
                 iterations: presolve.iterations,
-                status,
                 free_gradient_norm: presolve.free_gradient_norm,
             };
             tracing::warn!("{stop}");
             Some(stop)
+        }
+        status => {
+            return Err(DeployError::StepFailed {
+                step: 0,
+                steps: opts.steps,
+                status,
+                residual: presolve.free_gradient_norm,
+            })
         }
     };
     let flat_presolve_iterations = presolve.iterations;
@@ -401,6 +388,7 @@ pub fn deploy(
         step_newton,
         final_newton: final_newton.clone(),
         prediction: opts.prediction,
+        start_is_equilibrium: presolve_stop.is_none(),
     };
     let report = continue_to(
         &mut problem,
@@ -412,8 +400,9 @@ pub fn deploy(
         observer,
     )?;
     if let Some(f) = &report.failure {
-        if f.step > opts.steps {
-            // The final solve at the target angle: it has no increment to bisect.
+        if f.step > opts.steps || f.smallest_fraction >= 1.0 {
+            // The final solve at the target angle (or a step of no length): nothing was
+            // bisected.
             return Err(DeployError::StepFailed {
                 step: f.step,
                 steps: opts.steps,

@@ -195,6 +195,7 @@ mod tests {
             step_newton: newton.clone(),
             final_newton: newton,
             prediction: Prediction::None,
+            start_is_equilibrium: true,
         };
         assert!(cont.validate().is_err());
     }
