@@ -203,6 +203,14 @@ impl HessianSink for MaskSink<'_> {
     }
 }
 
+/// What [`Linkage::save_state`] keeps.
+#[derive(Clone, Debug)]
+pub struct LinkageState {
+    joints: Vec<JointState>,
+    segments: Vec<Segment>,
+    dofs: Vec<f64>,
+}
+
 /// A rod linkage in joint-angle variables.
 #[derive(Clone, Debug)]
 pub struct Linkage {
@@ -468,6 +476,32 @@ impl Linkage {
                     }
                 })
             })
+    }
+
+    /// The state that Newton iterations change (joint frames and variables, rod states and
+    /// source frames, the DOF vector), without the fixed pattern and work buffers, for
+    /// [`Linkage::restore_state`].
+    pub fn save_state(&self) -> LinkageState {
+        LinkageState {
+            joints: self.joints.clone(),
+            segments: self.segments.clone(),
+            dofs: self.dofs.clone(),
+        }
+    }
+
+    /// Returns to a state [`Linkage::save_state`] saved from this linkage.
+    pub fn restore_state(&mut self, state: &LinkageState) -> Result<(), LinkageError> {
+        check_len("linkage joints", self.joints.len(), state.joints.len())?;
+        check_len(
+            "linkage segments",
+            self.segments.len(),
+            state.segments.len(),
+        )?;
+        self.joints.clone_from(&state.joints);
+        self.segments.clone_from(&state.segments);
+        // Regenerates the terminal edges and the work buffers from the restored frames (the
+        // same state, recomputed).
+        self.set_dofs(&state.dofs)
     }
 
     /// Start of a Newton iteration (docs/design/MATH.md §2.10, §4.2): fold every joint rotation

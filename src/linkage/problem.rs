@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 
 use super::attraction::Attraction;
 use super::average::AverageAngleSystem;
-use super::model::{Linkage, LinkageError};
+use super::model::{Linkage, LinkageError, LinkageState};
 use crate::solve::{Problem, SavedState, SymmetricPattern};
 
 /// Which variables an equilibrium solve fixes (§7.1).
@@ -211,23 +211,22 @@ impl Problem for LinkageProblem {
         }
     }
 
-    /// The variables and the linkage itself: its joint and rod source frames change at every
+    /// The variables and the linkage's state: its joint and rod source frames change at every
     /// [`Problem::begin_iteration`], and the variables are relative to them.
     fn save_state(&self) -> SavedState {
-        let linkage_and_validity = (self.linkage.clone(), self.invalid);
-        SavedState::new(self.x_avg.clone(), Some(Box::new(linkage_and_validity)))
+        let state_and_validity = (self.linkage.save_state(), self.invalid);
+        SavedState::new(self.x_avg.clone(), Some(Box::new(state_and_validity)))
     }
 
     fn restore_state(&mut self, state: &SavedState) {
-        let Some((linkage, invalid)) = state.extra::<(Linkage, bool)>() else {
+        let Some((saved, invalid)) = state.extra::<(LinkageState, bool)>() else {
             self.set_vars(state.vars());
             return;
         };
-        self.linkage.clone_from(linkage);
+        self.hessian_current = false;
+        self.invalid = *invalid || self.linkage.restore_state(saved).is_err();
         self.x_avg.copy_from_slice(state.vars());
         self.x_ja.copy_from_slice(self.linkage.dofs());
-        self.hessian_current = false;
-        self.invalid = *invalid;
         if !self.invalid {
             self.refresh_attraction();
         }
@@ -408,6 +407,42 @@ mod tests {
             }
         }
         println!("average-angle FD: gradient {worst_g:e}, Hessian {worst_h:e}");
+    }
+
+    /// A saved state survives Newton iterations elsewhere: after a perturbation and several
+    /// `begin_iteration`s (which move the source frames the variables are relative to), restoring
+    /// gives back the very same energy, gradient and joint positions, while setting the saved
+    /// variables alone does not.
+    #[test]
+    fn a_restored_state_is_the_saved_one_after_frame_updates() {
+        let (_, l) = load("dome02", "deployed_initial");
+        let mut p = LinkageProblem::new(l, &[], None).unwrap();
+        p.begin_iteration();
+        let saved = p.save_state();
+        let energy = p.energy();
+        let mut g0 = vec![0.0; p.num_vars()];
+        p.gradient(&mut g0);
+        let joints = p.linkage().joint_positions();
+        // Wander off: perturbed variables and frame updates, as a failing solve does.
+        for k in 0..3 {
+            let mut x = p.vars().to_vec();
+            for (i, v) in x.iter_mut().enumerate() {
+                *v += 1e-3 * (((i * 7 + k * 13) % 11) as f64 - 5.0) / 5.0;
+            }
+            p.set_vars(&x);
+            p.begin_iteration();
+        }
+        p.set_vars(saved.vars());
+        let mixed = p.energy();
+        p.restore_state(&saved);
+        let mut g = vec![0.0; p.num_vars()];
+        p.gradient(&mut g);
+        assert_eq!(p.energy(), energy);
+        assert_eq!(g, g0);
+        assert_eq!(p.linkage().joint_positions(), joints);
+        assert_eq!(p.vars(), saved.vars());
+        // The variables alone land elsewhere (they are relative to the moved frames).
+        assert!(mixed != energy, "{mixed} vs {energy}");
     }
 
     /// `AᵀMA` agrees with `(Av)ᵀ M (Av)` for random v (exact identity up to round-off).
