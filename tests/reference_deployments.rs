@@ -1,7 +1,12 @@
 //! Reproduction of the reference deployments (VALIDATION.md §6) with timings against the
-//! reference solver's runs on the same kind of machine (tests/data/peer_runs). Heavy: run with
+//! reference solver's runs re-measured on this host kind
+//! (tests/data/peer_runs/timings-same-host.json), a profile of where our time goes, and a check
+//! that the results are those of the recorded baseline (tests/data/deploy_baseline: joints and
+//! energies within 1e−9 relative) and bit-identical with one and two threads. Heavy: run with
 //! `scripts/reproduce-deployments.sh` (release build, `--ignored`). dome02 is also checked in the
 //! regular suite (`stages::deploy` tests and `tests/cli.rs`).
+//!
+//! `WRITE_DEPLOY_BASELINE=1` rewrites the baseline from the current build instead of comparing.
 
 use std::path::{Path, PathBuf};
 
@@ -12,7 +17,9 @@ use cshell_batch::geom::mesh::{bbox_diagonal, TriMesh};
 use cshell_batch::import::linkage::read_reference_linkage;
 use cshell_batch::import::read_json;
 use cshell_batch::solve::continuation::Prediction;
-use cshell_batch::stages::deploy::{deploy, DeployOptions, RigidHandling};
+use cshell_batch::stages::deploy::{
+    deploy, DeployOptions, DeployProfile, DeployResult, RigidHandling,
+};
 
 fn data(p: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -25,6 +32,142 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// The reference solver's deployment wall times and Newton iterations re-measured on this host
+/// kind: the median of its runs of `model`.
+fn same_host_reference(model: &str) -> (f64, u64, Vec<String>, String) {
+    let t: serde_json::Value = read_json(&data("peer_runs/timings-same-host.json")).unwrap();
+    let runs: Vec<&serde_json::Value> = t["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| r["model"] == model)
+        .collect();
+    assert!(!runs.is_empty(), "no same-host reference run of {model}");
+    let times: Vec<f64> = runs
+        .iter()
+        .map(|r| r["deploy_wall_s"].as_f64().unwrap())
+        .collect();
+    let iters = runs[0]["newton_iters_total"].as_u64().unwrap();
+    let per_step = runs[0]["newton_iters_per_step"]
+        .as_array()
+        .map(|a| a.iter().map(|v| v.to_string()).collect())
+        .unwrap_or_default();
+    (
+        median_of(times),
+        iters,
+        per_step,
+        t["host"].as_str().unwrap_or("").to_string(),
+    )
+}
+
+/// Median, the mean of the middle two for an even count.
+fn median_of(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// One line of the per-phase profile: milliseconds per Newton iteration of each phase of the
+/// continuation, then the set-up and pre-solve in milliseconds.
+fn print_profile(model: &str, result: &DeployResult) {
+    let DeployProfile {
+        setup,
+        presolve,
+        continuation: c,
+    } = result.profile;
+    let its = result.newton_iterations.max(1) as f64;
+    let per_it = |d: std::time::Duration| d.as_secs_f64() * 1e3 / its;
+    let n = &c.newton;
+    let named = n.total + c.prediction + c.state_saves;
+    let wall = std::time::Duration::from_secs_f64(result.wall_time_s);
+    let outside = wall.saturating_sub(named);
+    println!(
+        "| {model} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} | {:.1} |",
+        result.newton_iterations,
+        per_it(wall),
+        per_it(n.frame_updates),
+        per_it(n.evaluation),
+        per_it(n.assembly),
+        per_it(n.factorization),
+        per_it(n.solve),
+        per_it(n.line_search),
+        per_it(n.norm_estimates + n.symbolic),
+        per_it(c.prediction),
+        per_it(c.state_saves),
+        per_it(n.other() + outside),
+        setup.as_secs_f64() * 1e3,
+        presolve.total.as_secs_f64() * 1e3,
+    );
+}
+
+/// Compares `result` with the recorded baseline of `model` (joints relative to their bounding-box
+/// diagonal, energies relative), or writes the baseline with `WRITE_DEPLOY_BASELINE=1`.
+fn check_baseline(model: &str, result: &DeployResult) {
+    let path = data(&format!("deploy_baseline/{model}.json"));
+    let per_step: Vec<usize> = result.steps.iter().map(|s| s.iterations).collect();
+    if std::env::var_os("WRITE_DEPLOY_BASELINE").is_some() {
+        let record = serde_json::json!({
+            "model": model,
+            "joint_positions": result.joint_positions,
+            "elastic_energy": result.elastic_energy.total(),
+            "attraction_energy": result.attraction_energy,
+            "newton_iterations_per_step": per_step,
+        });
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(&path, serde_json::to_string(&record).unwrap()).unwrap();
+        println!("baseline {model}: written to {}", path.display());
+        return;
+    }
+    let base: serde_json::Value = read_json(&path).unwrap();
+    let joints: Vec<Vector3<f64>> = base["joint_positions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            let c: Vec<f64> = p
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
+            Vector3::new(c[0], c[1], c[2])
+        })
+        .collect();
+    let diag = bbox_diagonal(&joints);
+    let worst = result
+        .joint_positions
+        .iter()
+        .zip(&joints)
+        .map(|(a, b)| (Vector3::new(a[0], a[1], a[2]) - b).norm())
+        .fold(0.0_f64, f64::max);
+    let e0 = base["elastic_energy"].as_f64().unwrap();
+    let a0 = base["attraction_energy"].as_f64().unwrap();
+    let e = result.elastic_energy.total();
+    let de = (e - e0).abs() / e0.abs();
+    let da = (result.attraction_energy - a0).abs() / (e0.abs() + a0.abs());
+    println!(
+        "baseline {model}: joints {:.2e} of the bbox diagonal, elastic energy {de:.2e}, attraction {da:.2e} (relative); per-step iterations then: {}",
+        worst / diag,
+        base["newton_iterations_per_step"]
+    );
+    if std::env::var_os("DEPLOY_BASELINE_REPORT_ONLY").is_some() {
+        return;
+    }
+    assert!(
+        worst / diag < 1e-9,
+        "{model}: joints moved by {:.2e} of the bbox diagonal",
+        worst / diag
+    );
+    assert!(
+        de < 1e-9 && da < 1e-9,
+        "{model}: energies moved: {de:.2e}, {da:.2e}"
+    );
+}
+
 /// Deploys `model` three times, prints accuracy and timing, and checks the bounds:
 /// joints within 0.3 % of the stored deployed joint bbox diagonal (after Kabsch), elastic energy
 /// within 0.5 %.
@@ -32,12 +175,7 @@ fn reproduce(model: &str, attract: bool) {
     let flat = read_reference_linkage(&data(&format!("{model}/flat_initial.json.gz"))).unwrap();
     let stored =
         read_reference_linkage(&data(&format!("{model}/deployed_initial.json.gz"))).unwrap();
-    let peer: serde_json::Value = read_json(&data(&format!("peer_runs/{model}.json.gz"))).unwrap();
-    let mode = if attract { "AASAL" } else { "AAL" };
-    let peer_time = peer["runs"][mode]["deployment_wall_time_s"]
-        .as_f64()
-        .unwrap();
-    let peer_iters = peer["runs"][mode]["newton_iters_total"].as_u64().unwrap();
+    let (peer_time, peer_iters, peer_per_step, host) = same_host_reference(model);
     let target = stored
         .derived
         .as_ref()
@@ -86,7 +224,58 @@ fn reproduce(model: &str, attract: bool) {
         times.push(result.wall_time_s);
         last = Some(result);
     }
+    // Once more with one thread: the result must be bit-identical.
+    let single = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| deploy(flat.to_linkage().unwrap(), &opts, &mut |_| {}))
+        .unwrap();
     let result = last.unwrap();
+    assert_eq!(
+        single.joint_positions, result.joint_positions,
+        "{model}: one and two threads differ"
+    );
+    assert_eq!(
+        single.elastic_energy.total().to_bits(),
+        result.elastic_energy.total().to_bits()
+    );
+    println!("{model}: one thread gives bit-identical joints and energy");
+    check_baseline(model, &result);
+    if !attract {
+        // How far the state is from the exact equilibrium: a tight solve from it.
+        use cshell_batch::linkage::problem::{LinkageProblem, SolveMode};
+        use cshell_batch::solve::{NewtonOptions, NewtonSolver};
+        let mut p = LinkageProblem::new(result.linkage.clone(), &[], None).unwrap();
+        let fixed = p.fixed_vars(SolveMode::Pinned);
+        let r = NewtonSolver::new()
+            .solve(
+                &mut p,
+                &fixed,
+                &NewtonOptions {
+                    grad_tol: 1e-11,
+                    ..NewtonOptions::default()
+                },
+            )
+            .unwrap();
+        let moved = p
+            .linkage()
+            .joint_positions()
+            .iter()
+            .zip(&result.joint_positions)
+            .map(|(a, b)| (a - Vector3::new(b[0], b[1], b[2])).norm())
+            .fold(0.0_f64, f64::max);
+        println!(
+            "{model}: final |g| {:.2e}; a solve to 1e-11 ({:?}, {} its) moves the joints by {:.2e} of the bbox diagonal and the energy by {:.2e} relative",
+            result.final_gradient_norm,
+            r.status,
+            r.iterations,
+            moved / bbox_diagonal(&theirs),
+            (p.linkage().energy() - result.elastic_energy.total()).abs() / result.elastic_energy.total()
+        );
+    }
+    println!("reference host: {host}");
+    print_profile(model, &result);
     let ours: Vec<Vector3<f64>> = result
         .joint_positions
         .iter()
@@ -103,10 +292,6 @@ fn reproduce(model: &str, attract: bool) {
         .iter()
         .map(|s| s.iterations.to_string())
         .collect();
-    let peer_per_step: Vec<String> = peer["runs"][mode]["newton_iters_per_step"]
-        .as_array()
-        .map(|a| a.iter().map(|v| v.to_string()).collect())
-        .unwrap_or_default();
     println!(
         "iterations per step {model}: ours {} | reference {}",
         per_step.join(" "),

@@ -185,8 +185,6 @@ struct SegmentWork {
     thetas: Vec<f64>,
     rod_grad: Vec<f64>,
     local_grad: Vec<f64>,
-    /// Local Hessian values at `SegmentMap::entries` (compact, summed by `reduce`).
-    local_vals: Vec<f64>,
     terminal: [Option<TerminalDerivatives>; 2],
     energy: EnergyBreakdown,
 }
@@ -228,12 +226,18 @@ pub struct Linkage {
     /// Newton iteration share them; `set_dofs` and source-frame updates invalidate them.
     terminal_current: bool,
     pattern: SymmetricPattern,
-    /// For every slot of `pattern`, the per-segment local entries summed into it, as
-    /// `(segment, entry)` in segment order: `slot_sources[slot_source_ptr[q]..slot_source_ptr[q + 1]]`.
-    /// Summing by slot (a gather) runs in parallel and adds in the same order as a sequential
-    /// pass over the segments.
+    /// Every segment's local Hessian values at its `SegmentMap::entries`, one segment after the
+    /// other (segment `s` at `local_offsets[s]..local_offsets[s + 1]`), summed by `reduce`.
+    /// One flat buffer: the slot sums read it by a single index (per-segment buffers cost a
+    /// second, scattered load per value).
+    local_vals: Vec<f64>,
+    local_offsets: Vec<usize>,
+    /// For every slot of `pattern`, the indices into `local_vals` summed into it, in segment
+    /// order: `slot_sources[slot_source_ptr[q]..slot_source_ptr[q + 1]]`. Summing by slot (a
+    /// gather) runs in parallel and adds in the same order as a sequential pass over the
+    /// segments.
     slot_source_ptr: Vec<usize>,
-    slot_sources: Vec<(u32, u32)>,
+    slot_sources: Vec<u32>,
     /// Slots of each joint's 9 × 9 block (upper entries `(a, b)`, `a ≤ b` in joint-local
     /// order), used by the barrier and by attraction terms.
     joint_block_slots: Vec<[[usize; JOINT_DOFS]; JOINT_DOFS]>,
@@ -321,7 +325,7 @@ impl Linkage {
             m.entries = entries;
             m.plan = pull_back_plan(m);
         }
-        let (slot_source_ptr, slot_sources) = slot_sources_of(&maps, pattern.nnz());
+        let (slot_source_ptr, slot_sources, local_offsets) = slot_sources_of(&maps, pattern.nnz())?;
         let mut joint_block_slots = Vec::with_capacity(nj);
         for &o in &layout.joint_offset {
             let mut blk = [[0usize; JOINT_DOFS]; JOINT_DOFS];
@@ -345,7 +349,6 @@ impl Linkage {
                     thetas: s.rod.thetas().to_vec(),
                     rod_grad: vec![0.0; nr],
                     local_grad: vec![0.0; nl],
-                    local_vals: vec![0.0; m.entries.len()],
                     terminal: [None, None],
                     energy: EnergyBreakdown::default(),
                 }
@@ -363,6 +366,8 @@ impl Linkage {
             work,
             joint_duals: joint_duals_v,
             terminal_current: false,
+            local_vals: vec![0.0; local_offsets[local_offsets.len() - 1]],
+            local_offsets,
             slot_source_ptr,
             slot_sources,
             pattern,
@@ -577,11 +582,13 @@ impl Linkage {
     fn evaluate_segments(&mut self, hessian: bool) {
         self.ensure_terminal_derivatives();
         let maps = &self.maps;
+        let mut vals = split_by_offsets(&mut self.local_vals, &self.local_offsets);
         self.segments
             .par_iter()
             .zip(self.work.par_iter_mut())
             .zip(maps.par_iter())
-            .for_each(|((seg, w), m)| evaluate_segment(seg, w, m, hessian));
+            .zip(vals.par_iter_mut())
+            .for_each(|(((seg, w), m), v)| evaluate_segment(seg, w, v, m, hessian));
     }
 
     /// Energy and gradient (joint-angle variables) at the current state; `g` is overwritten.
@@ -610,7 +617,7 @@ impl Linkage {
     /// Overwrites `values` (pattern slots) with the sums of the segments' local values.
     fn sum_local_values(&self, values: &mut [f64]) {
         const CHUNK: usize = 1 << 14;
-        let work = &self.work;
+        let local = &self.local_vals;
         values
             .par_chunks_mut(CHUNK)
             .enumerate()
@@ -618,10 +625,10 @@ impl Linkage {
                 for (i, v) in chunk.iter_mut().enumerate() {
                     let q = c * CHUNK + i;
                     let mut sum = 0.0;
-                    for &(seg, k) in
+                    for &k in
                         &self.slot_sources[self.slot_source_ptr[q]..self.slot_source_ptr[q + 1]]
                     {
-                        sum += work[seg as usize].local_vals[k as usize];
+                        sum += local[k as usize];
                     }
                     *v = sum;
                 }
@@ -661,11 +668,13 @@ impl Linkage {
         self.ensure_terminal_derivatives();
         let maps = &self.maps;
         let sec = self.section;
+        let mut vals = split_by_offsets(&mut self.local_vals, &self.local_offsets);
         self.segments
             .par_iter()
             .zip(self.work.par_iter_mut())
             .zip(maps.par_iter())
-            .for_each(|((seg, w), m)| {
+            .zip(vals.par_iter_mut())
+            .for_each(|(((seg, w), m), vals)| {
                 let nr = seg.rod.num_dofs();
                 // Lumped diagonal into the rod buffer, then the same Jᵀ(·)J as the Hessian.
                 let _ = seg.rod.lumped_mass_into(
@@ -674,12 +683,12 @@ impl Linkage {
                     sec.inertia[1],
                     &mut w.rod_grad,
                 );
-                with_scratch(nr, m.num_local(), |rod, local| {
+                with_scratch(nr, m, |rod, local| {
                     for i in 0..nr {
                         rod[i * nr + i] = w.rod_grad[i];
                     }
                     pull_back_hessian(rod, local, &w.terminal, None, m, nr);
-                    gather_local(local, m, &mut w.local_vals);
+                    gather_local(local, m, vals);
                 });
             });
         self.sum_local_values(values);
@@ -801,9 +810,36 @@ impl Linkage {
     }
 }
 
+/// `buf` cut at `offsets` (ascending, from 0 to `buf.len()`): one slice per segment.
+fn split_by_offsets<'a>(buf: &'a mut [f64], offsets: &[usize]) -> Vec<&'a mut [f64]> {
+    let mut out = Vec::with_capacity(offsets.len().saturating_sub(1));
+    let mut rest = buf;
+    for w in offsets.windows(2) {
+        let (head, tail) = std::mem::take(&mut rest).split_at_mut(w[1] - w[0]);
+        out.push(head);
+        rest = tail;
+    }
+    out
+}
+
 /// The per-slot source lists of [`Linkage::sum_local_values`] (counting sort by slot, stable in
-/// segment and entry order).
-fn slot_sources_of(maps: &[SegmentMap], nnz: usize) -> (Vec<usize>, Vec<(u32, u32)>) {
+/// segment and entry order) as indices into the flat local-value buffer, and that buffer's
+/// per-segment offsets.
+#[allow(clippy::type_complexity)]
+fn slot_sources_of(
+    maps: &[SegmentMap],
+    nnz: usize,
+) -> Result<(Vec<usize>, Vec<u32>, Vec<usize>), LinkageError> {
+    let mut offsets = Vec::with_capacity(maps.len() + 1);
+    offsets.push(0usize);
+    for m in maps {
+        offsets.push(offsets[offsets.len() - 1] + m.entries.len());
+    }
+    if offsets[maps.len()] > u32::MAX as usize {
+        return Err(LinkageError::Invalid(
+            "too many local Hessian entries for 32-bit indices".into(),
+        ));
+    }
     let mut ptr = vec![0usize; nnz + 1];
     for m in maps {
         for &q in &m.slots {
@@ -814,14 +850,14 @@ fn slot_sources_of(maps: &[SegmentMap], nnz: usize) -> (Vec<usize>, Vec<(u32, u3
         ptr[q + 1] += ptr[q];
     }
     let mut next = ptr.clone();
-    let mut sources = vec![(0u32, 0u32); ptr[nnz]];
+    let mut sources = vec![0u32; ptr[nnz]];
     for (si, m) in maps.iter().enumerate() {
         for (k, &q) in m.slots.iter().enumerate() {
-            sources[next[q]] = (si as u32, k as u32);
+            sources[next[q]] = (offsets[si] + k) as u32;
             next[q] += 1;
         }
     }
-    (ptr, sources)
+    Ok((ptr, sources, offsets))
 }
 
 /// Local index map of a segment.

@@ -286,6 +286,27 @@ impl Problem for LinkageProblem {
         }
     }
 
+    /// The gradient pass alone (about a tenth of the pass with the Hessian): the solver expects
+    /// this point to be converged.
+    fn energy_gradient_without_hessian(&mut self, g: &mut [f64]) -> f64 {
+        self.hessian_current = false;
+        let elastic = if self.invalid {
+            Err(())
+        } else {
+            self.linkage.energy_gradient(&mut self.g_ja).map_err(|_| ())
+        };
+        match elastic {
+            Ok(e) => {
+                self.finish_gradient(g);
+                e + self.attraction_energy()
+            }
+            Err(()) => {
+                g.fill(f64::NAN);
+                f64::INFINITY
+            }
+        }
+    }
+
     fn hessian_pattern(&self) -> &SymmetricPattern {
         self.avg.pattern()
     }
@@ -493,6 +514,149 @@ mod tests {
         assert_eq!(report.iterations, 0);
     }
 
+    /// A linkage problem whose gradient-only evaluations can be refused (then the full pass with
+    /// the Hessian runs, as before the skip existed) and are counted.
+    struct Counted {
+        inner: LinkageProblem,
+        allow_skip: bool,
+        skips: usize,
+        /// Whether the last evaluation skipped the Hessian, and how often one was asked for then.
+        skipped_last: bool,
+        wrong_guesses: usize,
+    }
+
+    impl Problem for Counted {
+        fn num_vars(&self) -> usize {
+            self.inner.num_vars()
+        }
+        fn vars(&self) -> &[f64] {
+            self.inner.vars()
+        }
+        fn set_vars(&mut self, x: &[f64]) {
+            self.skipped_last = false;
+            self.inner.set_vars(x)
+        }
+        fn begin_iteration(&mut self) {
+            self.skipped_last = false;
+            self.inner.begin_iteration()
+        }
+        fn energy(&mut self) -> f64 {
+            self.inner.energy()
+        }
+        fn gradient(&mut self, g: &mut [f64]) {
+            self.inner.gradient(g)
+        }
+        fn energy_gradient(&mut self, g: &mut [f64]) -> f64 {
+            self.skipped_last = false;
+            self.inner.energy_gradient(g)
+        }
+        fn energy_gradient_without_hessian(&mut self, g: &mut [f64]) -> f64 {
+            if self.allow_skip {
+                self.skips += 1;
+                self.skipped_last = true;
+                self.inner.energy_gradient_without_hessian(g)
+            } else {
+                self.inner.energy_gradient(g)
+            }
+        }
+        fn hessian_pattern(&self) -> &SymmetricPattern {
+            self.inner.hessian_pattern()
+        }
+        fn hessian_values(&mut self, values: &mut [f64]) {
+            if self.skipped_last {
+                self.wrong_guesses += 1;
+            }
+            self.inner.hessian_values(values)
+        }
+        fn metric_values(&mut self, values: &mut [f64]) {
+            self.inner.metric_values(values)
+        }
+        fn lower_bounds(&self) -> Option<&[f64]> {
+            self.inner.lower_bounds()
+        }
+        fn characteristic_length(&self) -> f64 {
+            self.inner.characteristic_length()
+        }
+        fn save_state(&self) -> SavedState {
+            self.inner.save_state()
+        }
+        fn restore_state(&mut self, state: &SavedState) {
+            self.inner.restore_state(state)
+        }
+        fn displacement_norm(&self, d: &[f64]) -> f64 {
+            self.inner.displacement_norm(d)
+        }
+    }
+
+    /// Skipping the Hessian where the solver expects to stop changes what is computed, never
+    /// the iterates: a dome02 opening through its buckling (8 steps of 0.05 rad, with shifted
+    /// and negative-curvature iterations) ends bit-identical with and without the skip, and the
+    /// skip was taken (including at least one wrong guess, after which the Hessian pass ran).
+    #[test]
+    fn skipping_the_hessian_at_expected_stops_changes_no_iterate() {
+        use crate::solve::continuation::{continue_to, ContinuationOptions, Prediction};
+        let run = |allow_skip: bool| {
+            let (_, l) = load("dome02", "flat_initial");
+            let inner = LinkageProblem::new(l, &[], None).unwrap();
+            let fixed = inner.fixed_vars(SolveMode::Pinned);
+            let control = inner.average_angle_system().average_angle_dof();
+            let mut p = Counted {
+                inner,
+                allow_skip,
+                skips: 0,
+                skipped_last: false,
+                wrong_guesses: 0,
+            };
+            let newton = NewtonOptions {
+                grad_tol: 1e-5,
+                niter: 200,
+                under_constrained_patience: 200,
+                beta_min: 1e-13,
+                ..NewtonOptions::default()
+            };
+            let opts = ContinuationOptions {
+                steps: 8,
+                step_newton: newton.clone(),
+                final_newton: newton,
+                prediction: Prediction::FirstOrder,
+                start_is_equilibrium: true,
+            };
+            let target = p.vars()[control] + 0.4;
+            let mut solver = NewtonSolver::new();
+            let report = continue_to(
+                &mut p,
+                &mut solver,
+                control,
+                target,
+                &fixed,
+                &opts,
+                &mut |_| {},
+            )
+            .unwrap();
+            assert!(report.failure.is_none());
+            let per_step: Vec<usize> = report.steps.iter().map(|s| s.iterations).collect();
+            (p.vars().to_vec(), per_step, p.skips, p.wrong_guesses)
+        };
+        let (with, its_with, skips, wrong) = run(true);
+        let (without, its_without, _, _) = run(false);
+        println!(
+            "iterations per step {its_with:?}, {skips} gradient-only evaluations, {wrong} of them \
+             followed by a Hessian request"
+        );
+        assert!(
+            wrong >= 1,
+            "no wrong guess: the Hessian-after-skip path is untested"
+        );
+        assert_eq!(its_with, its_without);
+        assert!(with
+            .iter()
+            .zip(&without)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        // Every step ends with a stop; the contraction predicts some of them (a wrong guess
+        // costs a gradient pass, about a tenth of the Hessian pass a right one saves).
+        assert!(skips >= 4, "only {skips} gradient-only evaluations");
+    }
+
     /// A small pinned deployment step from the flat dome02 state (ᾱ += 0.05) converges with
     /// Newton to gradTol 1e−8: evidence that Hessian, metric and bounds work together.
     #[test]
@@ -530,7 +694,7 @@ mod tests {
 mod iteration_costs {
     use super::*;
     use crate::linkage::model::tests::load;
-    use crate::solve::sparse::{CholeskyOptions, FactorKind, FillOrdering};
+    use crate::solve::sparse::{CholeskyOptions, FactorKind, FillOrdering, SupernodeRelaxation};
     use crate::solve::SparseCholesky;
     use std::time::Instant;
 
@@ -554,14 +718,10 @@ mod iteration_costs {
         sp: &SymmetricPattern,
         a: &mut [f64],
         m: &[f64],
-        kind: FactorKind,
+        opts: &CholeskyOptions,
         reps: usize,
     ) -> (usize, f64, f64) {
-        let opts = CholeskyOptions {
-            ordering: FillOrdering::Amd,
-            kind,
-        };
-        let mut chol = SparseCholesky::analyze_with(sp, &opts).unwrap();
+        let mut chol = SparseCholesky::analyze_with(sp, opts).unwrap();
         let mut shift = 0.0;
         while chol.factorize(sp, a, 1e-14).is_err() {
             shift = if shift == 0.0 { 1e-8 } else { 4.0 * shift };
@@ -612,13 +772,32 @@ mod iteration_costs {
             let sp = sub.pattern();
             let mut ms = vec![0.0; sp.nnz()];
             sub.gather_values(&m, &mut ms);
-            for (name, kind) in [
-                ("simplicial", FactorKind::Simplicial),
-                ("supernodal", FactorKind::Supernodal),
+            let with = |kind, relaxation| CholeskyOptions {
+                ordering: FillOrdering::Amd,
+                kind,
+                relaxation,
+            };
+            for (name, opts) in [
+                (
+                    "simplicial",
+                    with(FactorKind::Simplicial, SupernodeRelaxation::Default),
+                ),
+                (
+                    "supernodal",
+                    with(FactorKind::Supernodal, SupernodeRelaxation::Default),
+                ),
+                (
+                    "supernodal, no relaxation",
+                    with(FactorKind::Supernodal, SupernodeRelaxation::Off),
+                ),
+                (
+                    "supernodal, wide relaxation",
+                    with(FactorKind::Supernodal, SupernodeRelaxation::Wide),
+                ),
             ] {
                 let mut a = vec![0.0; sp.nnz()];
                 sub.gather_values(&h, &mut a);
-                let (nnz_l, t_factor, t_solve) = factor_costs(sp, &mut a, &ms, kind, reps);
+                let (nnz_l, t_factor, t_solve) = factor_costs(sp, &mut a, &ms, &opts, reps);
                 println!(
                     "  {name}: nnz(L) {nnz_l}, numeric factorisation {t_factor:.2} ms, solve \
                      {t_solve:.2} ms"
@@ -629,6 +808,7 @@ mod iteration_costs {
             let opts = CholeskyOptions {
                 ordering: FillOrdering::Amd,
                 kind: FactorKind::Supernodal,
+                ..Default::default()
             };
             let ja_chol = SparseCholesky::analyze_with(ja_sub.pattern(), &opts).unwrap();
             println!(

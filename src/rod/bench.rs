@@ -306,6 +306,7 @@ pub fn bench_rod(nv: usize, reps: usize) -> Result<RodBench, HarnessError> {
             CholeskyOptions {
                 ordering: FillOrdering::Amd,
                 kind: FactorKind::Supernodal,
+                ..Default::default()
             },
         ),
         (
@@ -313,6 +314,7 @@ pub fn bench_rod(nv: usize, reps: usize) -> Result<RodBench, HarnessError> {
             CholeskyOptions {
                 ordering: FillOrdering::Custom(interleaved_order(nvtx)),
                 kind: FactorKind::Simplicial,
+                ..Default::default()
             },
         ),
         (
@@ -320,6 +322,7 @@ pub fn bench_rod(nv: usize, reps: usize) -> Result<RodBench, HarnessError> {
             CholeskyOptions {
                 ordering: FillOrdering::Custom(interleaved_order(nvtx)),
                 kind: FactorKind::Supernodal,
+                ..Default::default()
             },
         ),
     ];
@@ -340,6 +343,7 @@ pub fn bench_rod(nv: usize, reps: usize) -> Result<RodBench, HarnessError> {
         &CholeskyOptions {
             ordering: FillOrdering::Natural,
             kind: FactorKind::Simplicial,
+            ..Default::default()
         },
         reps,
     )?);

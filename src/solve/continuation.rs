@@ -3,9 +3,11 @@
 //! next equilibrium to first order from the factorisation of the current one, then correcting with
 //! Newton. Generic over [`Problem`]: it knows nothing of linkages.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-use super::newton::{NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, SolveError};
+use super::newton::{
+    NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, NewtonTimings, SolveError,
+};
 use super::problem::{Problem, SavedState};
 
 /// How each step's starting point is chosen.
@@ -13,8 +15,7 @@ use super::problem::{Problem, SavedState};
 pub enum Prediction {
     /// Only shift the control variable (the reference driver's behaviour).
     None,
-    /// `x_f += (∂x_f/∂c)·Δ` with `H_ff ∂x_f/∂c = −H_{f,c}`, kept only if it does not raise the
-    /// energy above the zeroth-order start.
+    /// `x_f += (∂x_f/∂c)·Δ` with `H_ff ∂x_f/∂c = −H_{f,c}`, kept when its energy is finite.
     FirstOrder,
 }
 
@@ -63,13 +64,34 @@ pub struct StepRecord {
     pub predicted: bool,
     /// Numeric factorisations of the step's last Newton solve (failed shift attempts included).
     pub factorizations: usize,
-    /// Time of the last Newton solve by phase: assembly, factorisation, solves, line search,
-    /// norm estimates (seconds).
-    pub phase_times_s: [f64; 5],
+    /// Where the step's time went.
+    pub timings: StepTimings,
     /// Increments the step was done in: 1, or more when its solve failed and the increment was
     /// bisected (see [`continue_to`]).
     pub substeps: usize,
     pub wall_time_s: f64,
+}
+
+/// Where a step's time went.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepTimings {
+    /// The phases of all the step's Newton solves (a second round and bisected increments
+    /// included).
+    pub newton: NewtonTimings,
+    /// First-order predictions: a refactorisation at the last equilibrium when its last
+    /// factorisation was shifted, the sensitivity solve, and the predicted state and its energy.
+    pub prediction: Duration,
+    /// Saving the state to return to, and restoring it for a bisection.
+    pub state_saves: Duration,
+}
+
+impl StepTimings {
+    /// Adds `other`'s phases to these.
+    pub fn accumulate(&mut self, other: &StepTimings) {
+        self.newton.accumulate(&other.newton);
+        self.prediction += other.prediction;
+        self.state_saves += other.state_saves;
+    }
 }
 
 /// Why a continuation stopped early.
@@ -132,6 +154,7 @@ fn record<P: Problem + ?Sized>(
     iterations: usize,
     predicted: bool,
     substeps: usize,
+    timings: StepTimings,
     started: Instant,
 ) -> StepRecord {
     StepRecord {
@@ -144,13 +167,7 @@ fn record<P: Problem + ?Sized>(
         status: rep.status,
         predicted,
         factorizations: rep.factorizations,
-        phase_times_s: [
-            rep.timings.assembly.as_secs_f64(),
-            rep.timings.factorization.as_secs_f64(),
-            rep.timings.solve.as_secs_f64(),
-            rep.timings.line_search.as_secs_f64(),
-            rep.timings.norm_estimates.as_secs_f64(),
-        ],
+        timings,
         substeps,
         wall_time_s: started.elapsed().as_secs_f64(),
     }
@@ -198,6 +215,7 @@ pub fn continue_to<P: Problem + ?Sized>(
 
     for step in 1..=steps {
         let t = Instant::now();
+        let mut timings = StepTimings::default();
         let goal = if step == steps {
             target
         } else {
@@ -214,6 +232,7 @@ pub fn continue_to<P: Problem + ?Sized>(
             &mut x,
             &mut sensitivity,
             step > 1,
+            &mut timings,
         )?;
         let mut iterations = rep.iterations;
         let mut substeps = 1;
@@ -221,6 +240,7 @@ pub fn continue_to<P: Problem + ?Sized>(
         if !final_rep.converged() && step == 1 && !opts.start_is_equilibrium {
             tracing::debug!("first step from a rough start: its solve goes on");
             let more = solver.solve(problem, fixed, &opts.step_newton)?;
+            timings.newton.accumulate(&more.timings);
             iterations += more.iterations;
             final_rep = more;
         }
@@ -236,6 +256,7 @@ pub fn continue_to<P: Problem + ?Sized>(
                 &mut last_good,
                 &mut x,
                 &mut sensitivity,
+                &mut timings,
             )?;
             iterations += bisected.iterations;
             substeps = bisected.substeps;
@@ -244,7 +265,7 @@ pub fn continue_to<P: Problem + ?Sized>(
                 report.total_iterations += iterations;
                 let record = record(
                     problem, solver, control, &mut g, step, &final_rep, iterations, predicted,
-                    substeps, t,
+                    substeps, timings, t,
                 );
                 observer(&record);
                 report.steps.push(record);
@@ -261,12 +282,15 @@ pub fn continue_to<P: Problem + ?Sized>(
             }
         }
         report.total_iterations += iterations;
+        let t_save = Instant::now();
+        last_good = problem.save_state();
+        timings.state_saves += t_save.elapsed();
         let record = record(
-            problem, solver, control, &mut g, step, &final_rep, iterations, predicted, substeps, t,
+            problem, solver, control, &mut g, step, &final_rep, iterations, predicted, substeps,
+            timings, t,
         );
         observer(&record);
         report.steps.push(record);
-        last_good = problem.save_state();
     }
 
     // Final solve at the target.
@@ -283,6 +307,10 @@ pub fn continue_to<P: Problem + ?Sized>(
         rep.iterations,
         false,
         1,
+        StepTimings {
+            newton: rep.timings,
+            ..StepTimings::default()
+        },
         t,
     );
     observer(&record);
@@ -330,6 +358,7 @@ fn bisect_step<P: Problem + ?Sized>(
     last_good: &mut SavedState,
     x: &mut [f64],
     sensitivity: &mut [f64],
+    timings: &mut StepTimings,
 ) -> Result<Bisection, SolveError> {
     let full = goal - last_good.vars()[control];
     let mut out = Bisection {
@@ -345,7 +374,9 @@ fn bisect_step<P: Problem + ?Sized>(
         return Ok(out);
     }
     let mut increment = 0.5 * full;
+    let t_restore = Instant::now();
     problem.restore_state(last_good);
+    timings.state_saves += t_restore.elapsed();
     // After a restore the solver's factorisation is of the failed solve's last iterate.
     let mut reuse_factor = false;
     loop {
@@ -367,6 +398,7 @@ fn bisect_step<P: Problem + ?Sized>(
             x,
             sensitivity,
             reuse_factor,
+            timings,
         )?;
         out.iterations += rep.iterations;
         // An increment lost in round-off makes no progress: a failure like any other.
@@ -374,7 +406,9 @@ fn bisect_step<P: Problem + ?Sized>(
         out.last = rep;
         if converged {
             out.substeps += 1;
+            let t_save = Instant::now();
             *last_good = problem.save_state();
+            timings.state_saves += t_save.elapsed();
             if sub_goal == goal {
                 return Ok(out);
             }
@@ -396,7 +430,9 @@ fn bisect_step<P: Problem + ?Sized>(
             return Ok(out);
         }
         increment *= 0.5;
+        let t_restore = Instant::now();
         problem.restore_state(last_good);
+        timings.state_saves += t_restore.elapsed();
         reuse_factor = false;
     }
 }
@@ -404,6 +440,7 @@ fn bisect_step<P: Problem + ?Sized>(
 /// Sets the control variable to `goal` (zeroth order), optionally applies the first-order
 /// prediction when it lowers the energy, and solves. `reuse_factor`: the solver's current
 /// factorisation comes from a solve with these same fixed variables (so it may be reused).
+/// The prediction's and the solve's times are added to `timings`.
 #[allow(clippy::too_many_arguments)]
 fn advance<P: Problem + ?Sized>(
     problem: &mut P,
@@ -415,7 +452,9 @@ fn advance<P: Problem + ?Sized>(
     x: &mut [f64],
     sensitivity: &mut [f64],
     reuse_factor: bool,
+    timings: &mut StepTimings,
 ) -> Result<(NewtonReport, bool), SolveError> {
+    let t_predict = Instant::now();
     let mut predicted = false;
     let step = goal - problem.vars()[control];
     if opts.prediction == Prediction::FirstOrder {
@@ -453,7 +492,9 @@ fn advance<P: Problem + ?Sized>(
         x[control] = goal;
         problem.set_vars(x);
     }
+    timings.prediction += t_predict.elapsed();
     let rep = solver.solve(problem, fixed, &opts.step_newton)?;
+    timings.newton.accumulate(&rep.timings);
     Ok((rep, predicted))
 }
 

@@ -23,7 +23,8 @@ pub mod sparse;
 pub mod sqp;
 
 pub use newton::{
-    IterationInfo, NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, SolveError,
+    IterationInfo, NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, NewtonTimings,
+    SolveError,
 };
 pub use optimize::{OptProblem, Optimizer, OptimizerOptions, OptimizerStatus};
 pub use problem::{Problem, SavedState};

@@ -69,6 +69,15 @@ pub trait Problem {
         e
     }
 
+    /// [`Problem::energy_gradient`] at a point where the solver expects to stop (its gradient
+    /// predicted below the tolerance), so that it will likely not ask for the Hessian there: a
+    /// problem that prepares its Hessian in the gradient pass can skip that work. If the
+    /// solver does ask, [`Problem::hessian_values`] must still be right. The default calls
+    /// [`Problem::energy_gradient`].
+    fn energy_gradient_without_hessian(&mut self, g: &mut [f64]) -> f64 {
+        self.energy_gradient(g)
+    }
+
     /// Sparsity pattern of the Hessian; must not change during the problem's lifetime.
     fn hessian_pattern(&self) -> &SymmetricPattern;
 

@@ -332,6 +332,32 @@ pub enum FactorKind {
     Supernodal,
 }
 
+/// How eagerly the supernodal analysis merges adjacent supernodes (trading explicit zeros in the
+/// factor for larger dense blocks).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SupernodeRelaxation {
+    /// faer's thresholds: merge up to 4 columns always, 16 at < 80 % zeros, 48 at < 10 %, any
+    /// size at < 5 %.
+    #[default]
+    Default,
+    /// Only fundamental supernodes (no explicit zeros).
+    Off,
+    /// Twice faer's sizes and zero fractions: fewer, larger blocks.
+    Wide,
+}
+
+impl SupernodeRelaxation {
+    fn thresholds(self) -> Option<&'static [(usize, f64)]> {
+        match self {
+            SupernodeRelaxation::Default => {
+                Some(&[(4, 1.0), (16, 0.8), (48, 0.1), (usize::MAX, 0.05)])
+            }
+            SupernodeRelaxation::Off => None,
+            SupernodeRelaxation::Wide => Some(&[(8, 1.0), (32, 0.8), (96, 0.2), (usize::MAX, 0.1)]),
+        }
+    }
+}
+
 /// Options of [`SparseCholesky::analyze_with`].
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct CholeskyOptions {
@@ -339,6 +365,8 @@ pub struct CholeskyOptions {
     pub ordering: FillOrdering,
     /// Factorisation kind.
     pub kind: FactorKind,
+    /// Supernode merging of the supernodal kind.
+    pub relaxation: SupernodeRelaxation,
 }
 
 /// A pattern renumbered in elimination order and stored in the triangle faer's numeric kernel
@@ -492,6 +520,9 @@ impl SparseCholesky {
                 FactorKind::Auto => SupernodalThreshold::AUTO,
                 FactorKind::Simplicial => SupernodalThreshold::FORCE_SIMPLICIAL,
                 FactorKind::Supernodal => SupernodalThreshold::FORCE_SUPERNODAL,
+            },
+            supernodal_params: faer::sparse::linalg::SymbolicSupernodalParams {
+                relax: options.relaxation.thresholds(),
             },
             ..Default::default()
         };

@@ -2,6 +2,8 @@
 //! opening angle of a flat linkage to a target by continuation, removing rigid motions by pinning
 //! the central joint or by a weak attraction to the target surface.
 
+use std::time::{Duration, Instant};
+
 use nalgebra::Vector3;
 use thiserror::Error;
 
@@ -14,8 +16,10 @@ use crate::linkage::model::{EnergyBreakdown, Linkage, LinkageError, SectionData}
 use crate::linkage::problem::{LinkageProblem, SolveMode};
 use crate::rod::der::RodMaterial;
 use crate::rod::material::Material;
-use crate::solve::continuation::{continue_to, ContinuationOptions, Prediction, StepRecord};
-use crate::solve::{NewtonOptions, NewtonSolver, NewtonStatus, Problem, SolveError};
+use crate::solve::continuation::{
+    continue_to, ContinuationOptions, Prediction, StepRecord, StepTimings,
+};
+use crate::solve::{NewtonOptions, NewtonSolver, NewtonStatus, NewtonTimings, Problem, SolveError};
 use crate::stages::options::{count_in, positive, OptionError};
 
 /// How rigid motions are removed.
@@ -167,6 +171,20 @@ pub struct DeployResult {
     pub linkage: Linkage,
     /// With [`DeployOptions::stiffness`]: the stiffness of the deployed state.
     pub stiffness: Option<Stiffness>,
+    /// Where the deployment's time went.
+    pub profile: DeployProfile,
+}
+
+/// Where a deployment's time went, by phase (docs/validation.md, "Where the time goes").
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DeployProfile {
+    /// Building the problem: the average-angle change of variables, its Hessian pattern and the
+    /// attraction.
+    pub setup: Duration,
+    /// The flat pre-solve (the symbolic analysis of the reduced Hessian included).
+    pub presolve: NewtonTimings,
+    /// The opening steps, the final solve and a pop's settle solve, summed.
+    pub continuation: StepTimings,
 }
 
 /// The stiffness of a deployed state (paper Fig. 18c): the smallest generalised eigenvalue `μ`
@@ -304,6 +322,7 @@ pub fn deploy(
             (Some(a), SolveMode::Attracted)
         }
     };
+    let t_setup = Instant::now();
     let mut problem = LinkageProblem::new(linkage, &[], attraction)?;
     // The pinned joint is the central joint of the flat state; fixed once for the whole run.
     let fixed = problem.fixed_vars(mode);
@@ -336,6 +355,10 @@ pub fn deploy(
         ..NewtonOptions::default()
     };
     let mut solver = NewtonSolver::new();
+    let mut profile = DeployProfile {
+        setup: t_setup.elapsed(),
+        ..DeployProfile::default()
+    };
 
     // The flat state is brought to equilibrium first: pinned mode with the central joint fixed
     // at gradTol 1e−7 (a stored flat state takes 0 iterations, a new spline layout a few);
@@ -346,6 +369,7 @@ pub fn deploy(
         (problem.fixed_vars(SolveMode::Flat), flat_newton_options())
     };
     let presolve = solver.solve(&mut problem, &presolve_fixed, &presolve_newton)?;
+    profile.presolve = presolve.timings;
     // The pre-solve only brings the flat state near equilibrium before it opens: when it stops
     // at its cap (the authors' driver goes on the same way), the opening steps start from its
     // last iterate, and only a failing opening step or final solve fails the deployment. Any
@@ -423,7 +447,7 @@ pub fn deploy(
     let mut report = report;
     if let Some((pop, weight)) = pop {
         // The popped state settles at the target angle with the attraction's own weight.
-        let started = std::time::Instant::now();
+        let started = Instant::now();
         problem.scale_attraction(weight / pop);
         let settle = solver.solve(&mut problem, &fixed, &final_newton)?;
         if !settle.converged() {
@@ -451,14 +475,19 @@ pub fn deploy(
                 factorizations: settle.factorizations,
                 substeps: 1,
                 wall_time_s: started.elapsed().as_secs_f64(),
-                // The settle solve's phases are not split out; the field keeps no stale values.
-                phase_times_s: [0.0; 5],
+                timings: StepTimings {
+                    newton: settle.timings,
+                    ..StepTimings::default()
+                },
                 ..last
             });
             if let Some(settled) = report.steps.last() {
                 observer(settled);
             }
         }
+    }
+    for s in &report.steps {
+        profile.continuation.accumulate(&s.timings);
     }
     let final_gradient_norm = report
         .steps
@@ -518,6 +547,7 @@ pub fn deploy(
         final_gradient_norm,
         linkage,
         stiffness,
+        profile,
     })
 }
 
@@ -734,12 +764,12 @@ mod tests {
         let result = deploy(linkage, &opts, &mut |r| {
             records += 1;
             println!(
-                "{model} step {:2}: {:3} its, {:2} factorisations, phases {:?}, {:.1} ms",
+                "{model} step {:2}: {:3} its, {:2} factorisations, {:.1} ms ({:.1} ms in Newton)",
                 r.step,
                 r.iterations,
                 r.factorizations,
-                r.phase_times_s.map(|t| (t * 1e4).round() / 10.0),
-                r.wall_time_s * 1e3
+                r.wall_time_s * 1e3,
+                r.timings.newton.total.as_secs_f64() * 1e3
             );
         })
         .unwrap();

@@ -63,6 +63,12 @@ impl TrackedEquilibrium {
         prediction: bool,
     ) -> Self {
         let n = problem.num_vars();
+        // Every converged re-solve is factorised at its final state for the adjoint: the
+        // Hessian of that state's evaluation is needed.
+        let options = NewtonOptions {
+            hessian_at_stop: true,
+            ..options
+        };
         TrackedEquilibrium {
             accepted: problem.linkage().clone(),
             problem,

@@ -137,11 +137,12 @@ pub fn run_deploy(
             iterations = r.iterations,
             gradient = r.free_gradient_norm,
             factorizations = r.factorizations,
-            assembly_ms = r.phase_times_s[0] * 1e3,
-            factor_ms = r.phase_times_s[1] * 1e3,
-            solve_ms = r.phase_times_s[2] * 1e3,
-            line_search_ms = r.phase_times_s[3] * 1e3,
-            norm_estimate_ms = r.phase_times_s[4] * 1e3,
+            evaluation_ms = r.timings.newton.evaluation.as_secs_f64() * 1e3,
+            assembly_ms = r.timings.newton.assembly.as_secs_f64() * 1e3,
+            factor_ms = r.timings.newton.factorization.as_secs_f64() * 1e3,
+            solve_ms = r.timings.newton.solve.as_secs_f64() * 1e3,
+            line_search_ms = r.timings.newton.line_search.as_secs_f64() * 1e3,
+            prediction_ms = r.timings.prediction.as_secs_f64() * 1e3,
             wall_ms = r.wall_time_s * 1e3,
             "continuation step"
         );

@@ -54,8 +54,15 @@ pub(super) fn compute_terminal(seg: &Segment, w: &mut SegmentWork, duals: &[Join
     }
 }
 
-/// One segment: energy parts, local gradient `Jᵀ g` and optionally local Hessian.
-pub(super) fn evaluate_segment(seg: &Segment, w: &mut SegmentWork, m: &SegmentMap, hessian: bool) {
+/// One segment: energy parts, local gradient `Jᵀ g` and optionally the local Hessian values
+/// (into `vals`, at `m.entries`).
+pub(super) fn evaluate_segment(
+    seg: &Segment,
+    w: &mut SegmentWork,
+    vals: &mut [f64],
+    m: &SegmentMap,
+    hessian: bool,
+) {
     let rod = &seg.rod;
     let nr = rod.num_dofs();
     if rod.has_invalid_rest_lengths() {
@@ -65,12 +72,12 @@ pub(super) fn evaluate_segment(seg: &Segment, w: &mut SegmentWork, m: &SegmentMa
             ..EnergyBreakdown::default()
         };
         w.rod_grad.fill(0.0);
-        w.local_vals.fill(0.0);
+        vals.fill(0.0);
     } else if hessian {
-        with_scratch(nr, m.num_local(), |rod_hess, local| {
+        with_scratch(nr, m, |rod_hess, local| {
             w.energy = rod_stencils(rod, &mut w.rod_grad, Some(rod_hess));
             pull_back_hessian(rod_hess, local, &w.terminal, Some(&w.rod_grad), m, nr);
-            gather_local(local, m, &mut w.local_vals);
+            gather_local(local, m, vals);
         });
     } else {
         w.energy = rod_stencils(rod, &mut w.rod_grad, None);
@@ -136,22 +143,48 @@ pub(super) fn rod_stencils(
 }
 
 thread_local! {
-    /// Dense rod and local Hessian buffers, one pair per thread: small enough to stay in cache
-    /// while a segment is processed, and allocated only once per thread.
+    /// Dense rod and local Hessian buffers, one pair per thread, allocated only once per thread
+    /// and kept all zero between uses (see [`with_scratch`]).
     static SCRATCH: std::cell::RefCell<(Vec<f64>, Vec<f64>)> =
         const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
 }
 
-/// Runs `f` with zeroed dense buffers of sizes `nr²` (rod) and `nl²` (local).
-pub(super) fn with_scratch(nr: usize, nl: usize, f: impl FnOnce(&mut [f64], &mut [f64])) {
+/// Runs `f` with zeroed dense buffers of sizes `nr²` (rod) and `nl²` (local, `nl` =
+/// `m.num_local()`), in which `f` may write only the structural entries of segment map `m`
+/// (the rod's CSR entries, the local entries in both triangles).
+///
+/// Those entries alone are zeroed again afterwards: they are about a third of the two dense
+/// buffers (dome02: nr ≈ 43, nl ≈ 47, 32 KB per segment), so this replaces a memset of both
+/// buffers per segment, which took a tenth of a Hessian evaluation and evicted the level-1
+/// cache the stencils work in.
+pub(super) fn with_scratch(nr: usize, m: &SegmentMap, f: impl FnOnce(&mut [f64], &mut [f64])) {
+    let nl = m.num_local();
     SCRATCH.with(|s| {
         let mut guard = s.borrow_mut();
         let (rod, local) = &mut *guard;
-        rod.clear();
-        rod.resize(nr * nr, 0.0);
-        local.clear();
-        local.resize(nl * nl, 0.0);
+        if rod.len() < nr * nr {
+            rod.resize(nr * nr, 0.0);
+        }
+        if local.len() < nl * nl {
+            local.resize(nl * nl, 0.0);
+        }
+        let (rod, local) = (&mut rod[..nr * nr], &mut local[..nl * nl]);
+        debug_assert!(rod.iter().chain(local.iter()).all(|&v| v == 0.0));
         f(rod, local);
+        for i in 0..nr {
+            for &j in &m.rod_cols[m.rod_row_ptr[i]..m.rod_row_ptr[i + 1]] {
+                rod[i * nr + j as usize] = 0.0;
+            }
+        }
+        for &(a, b) in &m.entries {
+            let (a, b) = (a as usize, b as usize);
+            local[a * nl + b] = 0.0;
+            local[b * nl + a] = 0.0;
+        }
+        debug_assert!(
+            rod.iter().chain(local.iter()).all(|&v| v == 0.0),
+            "a segment kernel wrote outside its structural entries"
+        );
     });
 }
 

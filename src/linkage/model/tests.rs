@@ -416,6 +416,8 @@ fn segment_hessian_costs() {
         work,
         maps,
         joint_duals,
+        local_vals,
+        local_offsets,
         ..
     } = &mut l;
     let t_terminal = time(&mut || {
@@ -449,13 +451,19 @@ fn segment_hessian_costs() {
         }
     });
     let t_pull = time(&mut || {
-        for ((seg, w), m) in segments.iter().zip(work.iter_mut()).zip(maps.iter()) {
+        for (si, ((seg, w), m)) in segments
+            .iter()
+            .zip(work.iter_mut())
+            .zip(maps.iter())
+            .enumerate()
+        {
             let nr = seg.rod.num_dofs();
             let nl = m.num_local();
             local.clear();
             local.resize(nl * nl, 0.0);
             pull_back_hessian(&rod_h, &mut local, &w.terminal, Some(&w.rod_grad), m, nr);
-            gather_local(&local, m, &mut w.local_vals);
+            let range = local_offsets[si]..local_offsets[si + 1];
+            gather_local(&local, m, &mut local_vals[range]);
         }
     });
     let nnz = l.pattern.nnz();

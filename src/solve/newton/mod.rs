@@ -89,7 +89,19 @@ pub struct NewtonSolver {
     norm_scale: Option<(f64, f64)>,
     /// Whether `ws.g` is the gradient at the problem's current state.
     gradient_current: bool,
+    /// The last measured contraction `C = ‖g_{k+1}‖ / ‖g_k‖²` of a full, unshifted Newton
+    /// step, kept across the solves of one problem (a continuation's solves are alike): it
+    /// predicts whether the next iterate will be converged (see [`HESSIAN_SKIP_MARGIN`]).
+    contraction: Option<f64>,
 }
+
+/// An iterate whose gradient norm is predicted (from the last contraction, `C‖g‖²`) below this
+/// fraction of the tolerance is evaluated without the Hessian: the solve will likely stop
+/// there. The prediction only decides what is computed when, never the iterates: a wrong guess
+/// costs one more gradient pass (the Hessian pass then recomputes it), a right one saves the
+/// Hessian (on linkages about 90 % of an evaluation: dome02 0.23 ms for the gradient pass
+/// against 2.0 ms with the Hessian, `linkage::problem::iteration_costs`).
+const HESSIAN_SKIP_MARGIN: f64 = 0.25;
 
 /// Numerical failure inside an iteration that ends the solve with a status.
 enum Stop {
@@ -430,15 +442,33 @@ impl NewtonSolver {
         };
         let mut tiny_with_shift = 0usize;
         let mut consecutive_gd = 0usize;
+        // The gradient norm at which the last accepted step was taken, if that step was a
+        // full, unshifted Newton step (the quadratic regime).
+        let mut last_full_newton_from: Option<f64> = None;
 
         for k in 0..=opts.niter {
             // 1. Callback (source frames, rotation folding, closest points).
+            let t0 = Instant::now();
             problem.begin_iteration();
             self.ws.x.copy_from_slice(problem.vars());
+            report.timings.frame_updates += t0.elapsed();
 
-            // 2. Energy and free gradient.
+            // 2. Energy and free gradient (without the Hessian where the solve will likely stop).
+            let t0 = Instant::now();
             self.ws.g.fill(0.0);
-            let e = problem.energy_gradient(&mut self.ws.g);
+            let expect_stop = !opts.hessian_at_stop
+                && match (last_full_newton_from, self.contraction) {
+                    (Some(g_prev), Some(c)) => {
+                        c * g_prev * g_prev < HESSIAN_SKIP_MARGIN * opts.grad_tol
+                    }
+                    _ => false,
+                };
+            let e = if expect_stop {
+                problem.energy_gradient_without_hessian(&mut self.ws.g)
+            } else {
+                problem.energy_gradient(&mut self.ws.g)
+            };
+            report.timings.evaluation += t0.elapsed();
             self.gradient_current = true;
             report.energy = e;
             if !e.is_finite() || self.ws.g.iter().any(|v| !v.is_finite()) {
@@ -446,6 +476,11 @@ impl NewtonSolver {
                 return Ok(NewtonStatus::InvalidState);
             }
             let mut gn = self.free_gradient();
+            if let Some(g_prev) = last_full_newton_from {
+                if g_prev > 0.0 && gn.is_finite() {
+                    self.contraction = Some(gn / (g_prev * g_prev));
+                }
+            }
 
             // Bound release (our ordering: before the convergence test, so that an active
             // variable violating the KKT sign condition can never be reported as converged).
@@ -553,6 +588,7 @@ impl NewtonSolver {
             if nc {
                 report.nc_steps += 1;
             }
+            last_full_newton_from = (alpha == 1.0 && tau == 0.0 && !nc && !gd_step).then_some(gn);
             report.iterations += 1;
             report.energy = e_new;
             tracing::trace!(
@@ -881,6 +917,7 @@ fn newton_cholesky_options(pattern: &SymmetricPattern) -> CholeskyOptions {
         } else {
             FactorKind::Auto
         },
+        ..CholeskyOptions::default()
     }
 }
 

@@ -93,6 +93,11 @@ pub struct NewtonOptions {
     /// at most 6 times, while the energy keeps decreasing: along negative curvature the
     /// quadratic model gives the step no natural length (our choice, not the reference's).
     pub grow_indefinite_steps: bool,
+    /// The caller needs the Hessian at the state where the solve stops (e.g. an adjoint
+    /// factorises it there): the evaluation at a predicted stop then prepares the Hessian as
+    /// every other one does, instead of the gradient alone
+    /// ([`crate::solve::Problem::energy_gradient_without_hessian`]).
+    pub hessian_at_stop: bool,
 }
 
 impl Default for NewtonOptions {
@@ -118,6 +123,7 @@ impl Default for NewtonOptions {
             under_constrained_patience: 5,
             min_pivot_rel: 1e-13,
             grow_indefinite_steps: true,
+            hessian_at_stop: false,
         }
     }
 }

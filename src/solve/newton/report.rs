@@ -25,7 +25,14 @@ pub enum NewtonStatus {
 /// Wall-clock time spent in the phases of a solve.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct NewtonTimings {
-    /// Hessian and metric evaluation, reduction and active-set decoupling.
+    /// [`crate::solve::Problem::begin_iteration`] (a linkage: source-frame updates and the
+    /// rotation folding).
+    pub frame_updates: Duration,
+    /// Energy and gradient at each iterate ([`crate::solve::Problem::energy_gradient`]; a
+    /// linkage also computes its Hessian in that pass).
+    pub evaluation: Duration,
+    /// Hessian and metric values ([`crate::solve::Problem::hessian_values`]), reduction to the
+    /// free variables and active-set decoupling.
     pub assembly: Duration,
     /// Numeric factorisations (including failed attempts).
     pub factorization: Duration,
@@ -39,6 +46,36 @@ pub struct NewtonTimings {
     pub symbolic: Duration,
     /// Whole solve.
     pub total: Duration,
+}
+
+impl NewtonTimings {
+    /// Adds `other`'s phases to these (the timings of several solves).
+    pub fn accumulate(&mut self, other: &NewtonTimings) {
+        self.frame_updates += other.frame_updates;
+        self.evaluation += other.evaluation;
+        self.assembly += other.assembly;
+        self.factorization += other.factorization;
+        self.solve += other.solve;
+        self.line_search += other.line_search;
+        self.norm_estimates += other.norm_estimates;
+        self.symbolic += other.symbolic;
+        self.total += other.total;
+    }
+
+    /// The time of the solve outside the named phases (convergence tests, bound handling, the
+    /// solver's own bookkeeping).
+    pub fn other(&self) -> Duration {
+        self.total.saturating_sub(
+            self.frame_updates
+                + self.evaluation
+                + self.assembly
+                + self.factorization
+                + self.solve
+                + self.line_search
+                + self.norm_estimates
+                + self.symbolic,
+        )
+    }
 }
 
 /// Result of [`NewtonSolver::solve`].
