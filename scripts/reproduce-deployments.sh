@@ -29,7 +29,8 @@ echo "| model | Newton its | ms/it | frames | evaluation | assembly | factorisat
 echo "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
 grep -oE '^\| [a-z0-9_]+ \| [0-9]+ \| .*\|$' <<<"$out" || true
 echo
-grep -E '^(reference host|baseline |[a-z0-9_]+: (one thread|final))' <<<"$out" || true
+# Not anchored: the test binary prints a progress dot before a test's first line.
+grep -oE '(reference host|baseline [a-z0-9_]+:|[a-z0-9_]+: (one thread|final)).*' <<<"$out" | awk '!seen[$0]++' || true
 if [ "$status" -ne 0 ]; then
   grep -E 'panicked|FAILED' <<<"$out" || true
 fi

@@ -6,7 +6,9 @@
 //! `scripts/reproduce-deployments.sh` (release build, `--ignored`). dome02 is also checked in the
 //! regular suite (`stages::deploy` tests and `tests/cli.rs`).
 //!
-//! `WRITE_DEPLOY_BASELINE=1` rewrites the baseline from the current build instead of comparing.
+//! `WRITE_DEPLOY_BASELINE=1` rewrites the baseline from the current build instead of comparing
+//! (`DEPLOY_BASELINE_SOURCE` names that build in the files). The stored one was written from
+//! c736872, the last build before the work of issue 16, with only its timing instrumentation.
 
 use std::path::{Path, PathBuf};
 
@@ -111,6 +113,8 @@ fn check_baseline(model: &str, result: &DeployResult) {
     let per_step: Vec<usize> = result.steps.iter().map(|s| s.iterations).collect();
     if std::env::var_os("WRITE_DEPLOY_BASELINE").is_some() {
         let record = serde_json::json!({
+            // Which build wrote it (e.g. the commit), from `DEPLOY_BASELINE_SOURCE`.
+            "source": std::env::var("DEPLOY_BASELINE_SOURCE").unwrap_or_else(|_| "unrecorded".into()),
             "model": model,
             "joint_positions": result.joint_positions,
             "elastic_energy": result.elastic_energy.total(),
@@ -144,6 +148,12 @@ fn check_baseline(model: &str, result: &DeployResult) {
         .zip(&joints)
         .map(|(a, b)| (Vector3::new(a[0], a[1], a[2]) - b).norm())
         .fold(0.0_f64, f64::max);
+    let base_steps: Vec<usize> = base["newton_iterations_per_step"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap() as usize)
+        .collect();
     let e0 = base["elastic_energy"].as_f64().unwrap();
     let a0 = base["attraction_energy"].as_f64().unwrap();
     let e = result.elastic_energy.total();
@@ -165,6 +175,10 @@ fn check_baseline(model: &str, result: &DeployResult) {
     assert!(
         de < 1e-9 && da < 1e-9,
         "{model}: energies moved: {de:.2e}, {da:.2e}"
+    );
+    assert_eq!(
+        per_step, base_steps,
+        "{model}: Newton iterations per step differ from the baseline"
     );
 }
 
@@ -232,8 +246,15 @@ fn reproduce(model: &str, attract: bool) {
         .install(|| deploy(flat.to_linkage().unwrap(), &opts, &mut |_| {}))
         .unwrap();
     let result = last.unwrap();
+    let bits = |r: &DeployResult| -> Vec<u64> {
+        r.joint_positions
+            .iter()
+            .flat_map(|p| p.iter().map(|v| v.to_bits()))
+            .collect()
+    };
     assert_eq!(
-        single.joint_positions, result.joint_positions,
+        bits(&single),
+        bits(&result),
         "{model}: one and two threads differ"
     );
     assert_eq!(

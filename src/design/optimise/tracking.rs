@@ -63,8 +63,9 @@ impl TrackedEquilibrium {
         prediction: bool,
     ) -> Self {
         let n = problem.num_vars();
-        // Every converged re-solve is factorised at its final state for the adjoint: the
-        // Hessian of that state's evaluation is needed.
+        // Every converged re-solve is factorised at its final state for the adjoint, so the
+        // Hessian of that state's evaluation is always used: skipping it at a predicted stop
+        // would only add a gradient pass when the Hessian is computed for the factorisation.
         let options = NewtonOptions {
             hessian_at_stop: true,
             ..options

@@ -142,11 +142,24 @@ pub(super) fn rod_stencils(
     e
 }
 
+/// Dense rod and local Hessian buffers, one pair per thread, allocated only once per thread
+/// and kept all zero between uses (see [`with_scratch`]).
+struct Scratch {
+    rod: Vec<f64>,
+    local: Vec<f64>,
+    /// Set while a kernel uses the buffers: still set at the next use means that use unwound
+    /// (a panic caught by the job guard) before its clean-up, so the buffers are zeroed whole.
+    in_use: bool,
+}
+
 thread_local! {
-    /// Dense rod and local Hessian buffers, one pair per thread, allocated only once per thread
-    /// and kept all zero between uses (see [`with_scratch`]).
-    static SCRATCH: std::cell::RefCell<(Vec<f64>, Vec<f64>)> =
-        const { std::cell::RefCell::new((Vec::new(), Vec::new())) };
+    static SCRATCH: std::cell::RefCell<Scratch> = const {
+        std::cell::RefCell::new(Scratch {
+            rod: Vec::new(),
+            local: Vec::new(),
+            in_use: false,
+        })
+    };
 }
 
 /// Runs `f` with zeroed dense buffers of sizes `nr²` (rod) and `nl²` (local, `nl` =
@@ -161,13 +174,18 @@ pub(super) fn with_scratch(nr: usize, m: &SegmentMap, f: impl FnOnce(&mut [f64],
     let nl = m.num_local();
     SCRATCH.with(|s| {
         let mut guard = s.borrow_mut();
-        let (rod, local) = &mut *guard;
+        let Scratch { rod, local, in_use } = &mut *guard;
+        if *in_use {
+            rod.fill(0.0);
+            local.fill(0.0);
+        }
         if rod.len() < nr * nr {
             rod.resize(nr * nr, 0.0);
         }
         if local.len() < nl * nl {
             local.resize(nl * nl, 0.0);
         }
+        *in_use = true;
         let (rod, local) = (&mut rod[..nr * nr], &mut local[..nl * nl]);
         debug_assert!(rod.iter().chain(local.iter()).all(|&v| v == 0.0));
         f(rod, local);
@@ -185,6 +203,7 @@ pub(super) fn with_scratch(nr: usize, m: &SegmentMap, f: impl FnOnce(&mut [f64],
             rod.iter().chain(local.iter()).all(|&v| v == 0.0),
             "a segment kernel wrote outside its structural entries"
         );
+        *in_use = false;
     });
 }
 
