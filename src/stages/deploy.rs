@@ -178,8 +178,8 @@ pub struct DeployResult {
 /// Where a deployment's time went, by phase (docs/validation.md, "Where the time goes").
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct DeployProfile {
-    /// Building the problem: the average-angle change of variables, its Hessian pattern and the
-    /// attraction.
+    /// Building the problem: the average-angle change of variables and its Hessian pattern, and
+    /// the first closest points of an attraction (the attraction itself is built before).
     pub setup: Duration,
     /// The flat pre-solve (the symbolic analysis of the reduced Hessian included).
     pub presolve: NewtonTimings,
