@@ -29,11 +29,6 @@ fn data(p: &str) -> PathBuf {
         .join(p)
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
-
 /// The reference solver's deployment wall times and Newton iterations re-measured on this host
 /// kind: the median of its runs of `model`.
 fn same_host_reference(model: &str) -> (f64, u64, Vec<String>, String) {
@@ -55,7 +50,7 @@ fn same_host_reference(model: &str) -> (f64, u64, Vec<String>, String) {
         .map(|a| a.iter().map(|v| v.to_string()).collect())
         .unwrap_or_default();
     (
-        median_of(times),
+        median(times),
         iters,
         per_step,
         t["host"].as_str().unwrap_or("").to_string(),
@@ -63,7 +58,7 @@ fn same_host_reference(model: &str) -> (f64, u64, Vec<String>, String) {
 }
 
 /// Median, the mean of the middle two for an even count.
-fn median_of(mut v: Vec<f64>) -> f64 {
+fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
     if n % 2 == 1 {

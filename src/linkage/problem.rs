@@ -176,6 +176,34 @@ impl LinkageProblem {
             .map_or(0.0, |a| a.energy(&self.positions))
     }
 
+    /// The linkage's gradient pass at the current state, with its Hessian into `h_ja` when
+    /// `with_hessian`: writes the full gradient (attraction included, in average-angle
+    /// variables) to `g` and returns the elastic energy, or fills `g` with NaN and returns
+    /// `None` at an invalid state. A pass without the Hessian leaves `h_ja` as it was (still
+    /// the Hessian of this state if `hessian_current` says so).
+    fn gradient_pass(&mut self, g: &mut [f64], with_hessian: bool) -> Option<f64> {
+        let elastic = if self.invalid {
+            None
+        } else if with_hessian {
+            self.linkage
+                .energy_gradient_hessian(&mut self.g_ja, &mut self.h_ja)
+                .ok()
+        } else {
+            self.linkage.energy_gradient(&mut self.g_ja).ok()
+        };
+        match elastic {
+            Some(e) => {
+                self.hessian_current |= with_hessian;
+                self.finish_gradient(g);
+                Some(e)
+            }
+            None => {
+                g.fill(f64::NAN);
+                None
+            }
+        }
+    }
+
     /// Adds the attraction gradient to `g_ja`, pulls it back to average-angle variables and
     /// writes it to `g`.
     fn finish_gradient(&mut self, g: &mut [f64]) {
@@ -255,56 +283,22 @@ impl Problem for LinkageProblem {
     }
 
     fn gradient(&mut self, g: &mut [f64]) {
-        if self.invalid || self.linkage.energy_gradient(&mut self.g_ja).is_err() {
-            g.fill(f64::NAN);
-            return;
-        }
-        self.finish_gradient(g);
+        self.gradient_pass(g, false);
     }
 
     /// One pass for energy, gradient and the linkage Hessian: the rod stencils give all three
     /// at once, and the solver asks for the Hessian next unless this point is converged (once
     /// per solve), so this costs less than separate gradient and Hessian passes.
     fn energy_gradient(&mut self, g: &mut [f64]) -> f64 {
-        let elastic = if self.invalid {
-            Err(())
-        } else {
-            self.linkage
-                .energy_gradient_hessian(&mut self.g_ja, &mut self.h_ja)
-                .map_err(|_| ())
-        };
-        match elastic {
-            Ok(e) => {
-                self.hessian_current = true;
-                self.finish_gradient(g);
-                e + self.attraction_energy()
-            }
-            Err(()) => {
-                g.fill(f64::NAN);
-                f64::INFINITY
-            }
-        }
+        self.gradient_pass(g, true)
+            .map_or(f64::INFINITY, |e| e + self.attraction_energy())
     }
 
     /// The gradient pass alone (about a tenth of the pass with the Hessian): the solver expects
     /// this point to be converged.
     fn energy_gradient_without_hessian(&mut self, g: &mut [f64]) -> f64 {
-        self.hessian_current = false;
-        let elastic = if self.invalid {
-            Err(())
-        } else {
-            self.linkage.energy_gradient(&mut self.g_ja).map_err(|_| ())
-        };
-        match elastic {
-            Ok(e) => {
-                self.finish_gradient(g);
-                e + self.attraction_energy()
-            }
-            Err(()) => {
-                g.fill(f64::NAN);
-                f64::INFINITY
-            }
-        }
+        self.gradient_pass(g, false)
+            .map_or(f64::INFINITY, |e| e + self.attraction_energy())
     }
 
     fn hessian_pattern(&self) -> &SymmetricPattern {
