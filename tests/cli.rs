@@ -62,6 +62,20 @@ fn default_job_runs_and_writes_complete_results() {
         "plot_von_mises.svg",
         "report.html",
         "log.txt",
+        "view_deployed_stress.svg",
+        "view_deployed_deviation.svg",
+        "view_flat.svg",
+        "view_optimisation_stress.svg",
+        "view_optimisation_deviation.svg",
+        "beams_deployed.glb",
+        "beams_initial_deployed.glb",
+        "beams_flat.glb",
+        "viewer_models.js",
+        "viewer/three.min.js",
+        "viewer/GLTFLoader.js",
+        "viewer/OrbitControls.js",
+        "viewer/LICENSE-three.txt",
+        "viewer/cshell-viewer.js",
     ] {
         assert!(dir.join(f).is_file(), "missing {f}");
     }
@@ -75,7 +89,20 @@ fn default_job_runs_and_writes_complete_results() {
         assert_eq!(ply.payload["vertex"].len(), 96 * 11 * 4);
         assert_eq!(ply.payload["face"].len(), 96 * 84);
         let props: Vec<&String> = ply.header.elements["vertex"].properties.keys().collect();
-        assert_eq!(props, ["x", "y", "z", "von_mises", "rod_id", "family"]);
+        let mut want = vec!["x", "y", "z", "von_mises", "rod_id", "family"];
+        if state == "deployed" {
+            want.push("target_distance");
+        }
+        assert_eq!(props, want);
+        // The glTF model of the state: the same beams (plus the target surface when deployed).
+        let bytes = std::fs::read(dir.join(format!("beams_{state}.glb"))).unwrap();
+        let glb = gltf::Glb::from_slice(&bytes).unwrap();
+        let doc = gltf::json::Root::from_slice(&glb.json).unwrap();
+        let beams = &doc.meshes[0].primitives[0];
+        let count = |i: gltf::json::Index<gltf::json::Accessor>| doc.accessors[i.value()].count.0;
+        assert_eq!(count(beams.indices.unwrap()), 3 * 96 * 84);
+        assert!(beams.attributes.values().all(|&a| count(a) == 96 * 11 * 4));
+        assert_eq!(doc.meshes.len(), if state == "deployed" { 2 } else { 1 });
     }
     let metrics: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();
@@ -138,6 +165,11 @@ fn default_job_runs_and_writes_complete_results() {
         "plot_optimisation",
         "plot_target_deviation",
         "plot_von_mises",
+        "view_deployed_stress",
+        "view_deployed_deviation",
+        "view_flat",
+        "view_optimisation_stress",
+        "view_optimisation_deviation",
     ] {
         let text = std::fs::read_to_string(dir.join(format!("{plot}.svg"))).unwrap();
         roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{plot}: {e}"));
@@ -145,6 +177,7 @@ fn default_job_runs_and_writes_complete_results() {
     let report = std::fs::read_to_string(dir.join("report.html")).unwrap();
     let links: Vec<&str> = report
         .split("href=\"")
+        .chain(report.split("src=\"").skip(1))
         .skip(1)
         .map(|s| s.split('"').next().unwrap())
         .collect();
@@ -153,6 +186,10 @@ fn default_job_runs_and_writes_complete_results() {
         "stress.json",
         "cut_sheet_01.svg",
         "metrics.json",
+        "view_deployed_stress.svg",
+        "view_optimisation_deviation.svg",
+        "viewer_models.js",
+        "viewer/three.min.js",
     ] {
         assert!(
             links.contains(&needed),
@@ -619,6 +656,19 @@ fn flatten_job_planarises_deploys_and_records_the_figures() {
     let report = std::fs::read_to_string(dir.join("report.html")).unwrap();
     assert!(report.contains("Flatten (planarisation)"));
     assert!(report.contains("plot_flatten.svg"));
+    // The flatten view: the surface with its 16 target joints, the planarised layout with its
+    // 16 joints and 24 beam segments by family, and the deployed result.
+    assert!(report.contains("view_flatten.svg"));
+    let view = std::fs::read_to_string(dir.join("view_flatten.svg")).unwrap();
+    let doc = roxmltree::Document::parse(&view).unwrap();
+    assert_eq!(
+        doc.descendants()
+            .filter(|n| n.has_tag_name("circle"))
+            .count(),
+        16 + 16 + 1,
+        "target joints, flat joints and the legend's marker"
+    );
+    assert!(view.contains("planarised layout, top"));
 }
 
 /// The flatten job exactly as issue 12 writes it (checks outside the suite write such jobs),

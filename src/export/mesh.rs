@@ -21,6 +21,9 @@ pub struct PropertyMesh {
     /// Per vertex: a displacement, e.g. the stiffness mode's (PLY properties `mode_x`, `mode_y`,
     /// `mode_z`, float; ParaView's "Warp By Vector" shows the mode).
     pub mode: Option<Vec<[f64; 3]>>,
+    /// Per vertex: the distance of its centreline vertex to the target surface (PLY property
+    /// `target_distance`, float, job units).
+    pub target_distance: Option<Vec<f64>>,
 }
 
 /// PLY encoding.
@@ -43,6 +46,10 @@ pub fn write_ply(
         ("rod_id", mesh.rod_id.as_ref().map(Vec::len)),
         ("family", mesh.family.as_ref().map(Vec::len)),
         ("mode", mesh.mode.as_ref().map(Vec::len)),
+        (
+            "target_distance",
+            mesh.target_distance.as_ref().map(Vec::len),
+        ),
     ] {
         if let Some(len) = len {
             if len != nv {
@@ -72,6 +79,9 @@ pub fn write_ply(
     if mesh.mode.is_some() {
         header.push_str("property float mode_x\nproperty float mode_y\nproperty float mode_z\n");
     }
+    if mesh.target_distance.is_some() {
+        header.push_str("property float target_distance\n");
+    }
     let _ = writeln!(header, "element face {}", mesh.faces.len());
     header.push_str("property list uchar int vertex_indices\nend_header\n");
     let mut bytes = header.into_bytes();
@@ -94,6 +104,9 @@ pub fn write_ply(
                     for c in m[i] {
                         bytes.extend_from_slice(&(c as f32).to_le_bytes());
                     }
+                }
+                if let Some(d) = &mesh.target_distance {
+                    bytes.extend_from_slice(&(d[i] as f32).to_le_bytes());
                 }
             }
             for f in &mesh.faces {
@@ -122,6 +135,9 @@ pub fn write_ply(
                         " {} {} {}",
                         m[i][0] as f32, m[i][1] as f32, m[i][2] as f32
                     );
+                }
+                if let Some(d) = &mesh.target_distance {
+                    let _ = write!(text, " {}", d[i] as f32);
                 }
                 text.push('\n');
             }
@@ -182,21 +198,37 @@ pub fn write_obj_polylines(path: &Path, lines: &[Vec<[f64; 3]>]) -> Result<(), E
     Ok(())
 }
 
+/// Per-centreline-vertex fields carried onto the swept beams by [`beam_mesh`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct BeamFields<'a> {
+    /// The state's stresses: per vertex the von Mises stress of its centreline vertex.
+    pub stress: Option<&'a crate::stages::stress::LinkageStress>,
+    /// Per segment, per centreline vertex: a displacement (the section moves with it,
+    /// unrotated).
+    pub mode: Option<&'a [Vec<[f64; 3]>]>,
+    /// Per segment, per centreline vertex: the distance to the target surface.
+    pub target_distance: Option<&'a [Vec<f64>]>,
+}
+
 /// The solid beams of a linkage state: every segment's rod swept with `outline` (section
-/// coordinates) along its centreline and material frame; per vertex the von Mises stress of its
-/// centreline vertex (`stress`, when given), the segment's rod id (`rods`) and family (B when
-/// the segment hangs on its joints as rod B), and with `mode` (per segment, per centreline
-/// vertex) the displacement of its centreline vertex (the section moves with it, unrotated).
+/// coordinates) along its centreline and material frame; per vertex the segment's rod id
+/// (`rods`) and family (B when the segment hangs on its joints as rod B), and the `fields` of
+/// its centreline vertex that are given.
 pub fn beam_mesh(
     linkage: &crate::linkage::Linkage,
     outline: &[nalgebra::Vector2<f64>],
     rods: &[usize],
-    stress: Option<&crate::stages::stress::LinkageStress>,
-    mode: Option<&[Vec<[f64; 3]>]>,
+    fields: &BeamFields,
 ) -> Option<PropertyMesh> {
+    let BeamFields {
+        stress,
+        mode,
+        target_distance,
+    } = *fields;
     let mut mesh = PropertyMesh {
         von_mises: stress.map(|_| Vec::new()),
         mode: mode.map(|_| Vec::new()),
+        target_distance: target_distance.map(|_| Vec::new()),
         rod_id: Some(Vec::new()),
         family: Some(Vec::new()),
         ..PropertyMesh::default()
@@ -221,6 +253,9 @@ pub fn beam_mesh(
             }
             if let (Some(out), Some(m)) = (mesh.mode.as_mut(), mode) {
                 out.push(*m.get(s)?.get(cv)?);
+            }
+            if let (Some(out), Some(d)) = (mesh.target_distance.as_mut(), target_distance) {
+                out.push(*d.get(s)?.get(cv)?);
             }
             mesh.rod_id.as_mut()?.push(rod);
             mesh.family.as_mut()?.push(family);
@@ -263,6 +298,7 @@ mod tests {
                 [0.0, -1.0, 0.0],
                 [0.0, 0.0, 0.25],
             ]),
+            target_distance: Some(vec![0.0, 0.1, 0.2, 0.5]),
         }
     }
 
@@ -293,9 +329,11 @@ mod tests {
                     "family",
                     "mode_x",
                     "mode_y",
-                    "mode_z"
+                    "mode_z",
+                    "target_distance"
                 ]
             );
+            assert_eq!(verts[3]["target_distance"], Property::Float(0.5));
             assert_eq!(verts[2]["mode_y"], Property::Float(-1.0));
             assert_eq!(verts[3]["mode_z"], Property::Float(0.25));
             assert_eq!(verts[3]["von_mises"], Property::Float(3.0));

@@ -5,10 +5,12 @@
 use std::path::PathBuf;
 
 pub mod atomic;
+pub mod colour;
 pub mod compare;
 pub mod cshell;
 pub mod cut_svg;
 pub mod design_json;
+pub mod glb;
 pub mod mesh;
 pub mod metrics;
 pub mod paper_table;
@@ -17,6 +19,8 @@ pub mod plot;
 pub mod records;
 pub mod report;
 pub mod table;
+pub mod viewer;
+pub mod views;
 
 /// Why an export failed.
 #[derive(Debug, thiserror::Error)]

@@ -56,6 +56,21 @@ pub fn target_deviation(linkage: &Linkage, tree: &ClosestPointTree) -> Option<Ta
     })
 }
 
+/// Distance to the mesh of `tree` of every centreline vertex of every segment (joint-edge
+/// vertices included), per segment: the per-vertex field of the design views and meshes.
+pub fn centerline_vertex_distances(linkage: &Linkage, tree: &ClosestPointTree) -> Vec<Vec<f64>> {
+    linkage
+        .segments()
+        .iter()
+        .map(|seg| {
+            tree.closest_points(seg.rod.positions())
+                .iter()
+                .map(|c| c.distance())
+                .collect()
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -119,5 +134,26 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The per-vertex field agrees with the deviation's own samples: the same distances at the
+    /// same vertices, in the same order, with the joint-edge vertices added.
+    #[test]
+    fn per_vertex_distances_agree_with_the_deviation_samples() {
+        let (r, linkage) = load("dome02", "deployed_initial");
+        let mesh =
+            TriMesh::from_arrays(&r.target_surface.vertices, &r.target_surface.faces).unwrap();
+        let tree = ClosestPointTree::new(mesh);
+        let d = target_deviation(&linkage, &tree).unwrap();
+        let per_vertex = centerline_vertex_distances(&linkage, &tree);
+        assert_eq!(per_vertex.len(), linkage.segments().len());
+        let mut samples = Vec::new();
+        for (seg, dist) in linkage.segments().iter().zip(&per_vertex) {
+            assert_eq!(dist.len(), seg.rod.positions().len());
+            let start = if seg.ends[0].is_some() { 2 } else { 0 };
+            let end = dist.len() - if seg.ends[1].is_some() { 2 } else { 0 };
+            samples.extend_from_slice(&dist[start.min(end)..end]);
+        }
+        assert_eq!(samples, d.centerline_distances);
     }
 }

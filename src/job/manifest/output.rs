@@ -14,6 +14,7 @@ pub struct RawOutput {
     pub cut_sheets: Option<bool>,
     pub plots: Option<bool>,
     pub report: Option<bool>,
+    pub viewer: Option<bool>,
     pub ply: Option<String>,
 }
 
@@ -31,6 +32,9 @@ pub struct OutputSpec {
     pub plots: bool,
     /// Write `report.html`.
     pub report: bool,
+    /// Give the report its interactive 3D view (`viewer/`, `viewer_models.js`, ≈ 0.8 MB of
+    /// scripts plus the models); needs `meshes` and `report`.
+    pub viewer: bool,
 }
 
 /// `has_cut`: whether the job has a `[cut]` section (which turns the cut sheets on by default).
@@ -48,6 +52,7 @@ pub(super) fn validate_output(
         cut_sheets: output.and_then(|o| o.cut_sheets).unwrap_or(has_cut),
         plots: output.and_then(|o| o.plots).unwrap_or(true),
         report: output.and_then(|o| o.report).unwrap_or(true),
+        viewer: output.and_then(|o| o.viewer).unwrap_or(true),
         ply_ascii: match output.and_then(|o| o.ply.as_deref()) {
             None | Some("binary") => false,
             Some("ascii") => true,

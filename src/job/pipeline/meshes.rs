@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use crate::export::mesh::{
-    beam_mesh, write_obj, write_obj_polylines, write_ply, PlyEncoding, PropertyMesh,
+    beam_mesh, write_obj, write_obj_polylines, write_ply, BeamFields, PlyEncoding, PropertyMesh,
 };
 use crate::geom::mesh::TriMesh;
 use crate::job::manifest::{Job, StressState};
@@ -13,7 +13,8 @@ use crate::linkage::model::Linkage;
 use crate::rod::material::Material;
 use crate::stages::stress::LinkageStress;
 
-/// Writes `beams_<state>.{ply,obj}` and `centerlines_<state>.obj` for every state,
+/// Writes `beams_<state>.{ply,obj}` (with `target_distances[state]`, the PLY carries the
+/// distance to the target surface) and `centerlines_<state>.obj` for every state,
 /// `stiffness_mode.ply` (the beams of the state whose stiffness was computed, with its lowest
 /// mode as per-vertex `mode_x/y/z`) and `target_surface.ply` when there is a target surface.
 #[allow(clippy::too_many_arguments)]
@@ -23,6 +24,7 @@ pub fn write_meshes(
     rods: &[usize],
     states: &[(StressState, Linkage)],
     stresses: &[LinkageStress],
+    target_distances: &[Option<Vec<Vec<f64>>>],
     target: Option<&TriMesh>,
     stiffness_mode: Option<(&Linkage, &[Vec<[f64; 3]>])>,
     dir: &Path,
@@ -32,10 +34,15 @@ pub fn write_meshes(
     } else {
         PlyEncoding::BinaryLittleEndian
     };
-    for ((state, linkage), st) in states.iter().zip(stresses) {
+    for (((state, linkage), st), distance) in states.iter().zip(stresses).zip(target_distances) {
         let name = state.name();
-        let mesh = beam_mesh(linkage, &material.boundary_points, rods, Some(st), None).ok_or_else(
-            || {
+        let fields = BeamFields {
+            stress: Some(st),
+            target_distance: distance.as_deref(),
+            ..BeamFields::default()
+        };
+        let mesh =
+            beam_mesh(linkage, &material.boundary_points, rods, &fields).ok_or_else(|| {
                 JobFailure::stage_bare(
                     Stage::Meshes,
                     StageError::Invalid(format!(
@@ -43,8 +50,7 @@ pub fn write_meshes(
                         job.file.display()
                     )),
                 )
-            },
-        )?;
+            })?;
         write_ply(&dir.join(format!("beams_{name}.ply")), &mesh, encoding)
             .in_stage_bare(Stage::Meshes)?;
         write_obj(&dir.join(format!("beams_{name}.obj")), &mesh).in_stage_bare(Stage::Meshes)?;
@@ -57,8 +63,12 @@ pub fn write_meshes(
             .in_stage_bare(Stage::Meshes)?;
     }
     if let Some((linkage, mode)) = stiffness_mode {
-        let mesh = beam_mesh(linkage, &material.boundary_points, rods, None, Some(mode))
-            .ok_or_else(|| {
+        let fields = BeamFields {
+            mode: Some(mode),
+            ..BeamFields::default()
+        };
+        let mesh =
+            beam_mesh(linkage, &material.boundary_points, rods, &fields).ok_or_else(|| {
                 JobFailure::stage_bare(
                     Stage::Meshes,
                     StageError::Invalid(format!(

@@ -16,6 +16,7 @@ pub(crate) mod optimise;
 mod report;
 mod stress;
 mod surface;
+mod views;
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -123,6 +124,8 @@ pub struct JobResults {
     pub stiffness: Option<StiffnessMetrics>,
     /// What a stage warned about and went on (e.g. a flat pre-solve that stopped at its cap).
     pub warnings: Vec<String>,
+    /// The design views and the interactive view's models, for the report.
+    pub design_views: views::DesignViews,
 }
 
 /// Writes `bytes` as `file` into the results folder `dir` (atomically); a failure names the
@@ -246,10 +249,11 @@ pub fn execute(
             )
         })?;
     }
+    let design_views = std::mem::take(&mut results.design_views);
     let metrics = job_metrics(job, job_hash, &flat, results, clock, started);
     report::write_tables(&metrics, dir)?;
     if job.output.report {
-        report::write_report(job, &metrics, &plots, dir)?;
+        report::write_report(job, &metrics, &design_views, &plots, dir)?;
     }
     let path = dir.join("metrics.json");
     write_json_atomic(&path, &metrics, true)
@@ -300,6 +304,8 @@ fn mechanics(
     let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
 
     let mut states: Vec<(StressState, Linkage)> = Vec::new();
+    // With [optimise]: the initial design's deployed state, for the views' comparison.
+    let mut initial_deployed: Option<Linkage> = None;
     // The state whose stiffness was computed and its lowest mode, for stiffness_mode.ply.
     let mut stiffness_mode: Option<(Linkage, Vec<Vec<[f64; 3]>>)> = None;
     if let (Some(spec), Some(deploy_spec)) = (&job.optimise, &job.deploy) {
@@ -359,10 +365,15 @@ fn mechanics(
             results.initial_target_deviation =
                 deploy::deployed_deviation(&chain.initial.linkage, mesh);
         }
+        initial_deployed = Some(chain.initial.linkage.clone());
         states.push((StressState::Flat, chain.flat_state));
         states.push((StressState::Deployed, chain.result.deployed));
     } else {
-        if wants(StressState::Flat) || job.output.meshes || job.output.cut_sheets {
+        if wants(StressState::Flat)
+            || job.output.meshes
+            || job.output.cut_sheets
+            || job.output.plots
+        {
             states.push((StressState::Flat, flat::relaxed_flat_state(job, &linkage)?));
         }
         if let Some(spec) = &job.deploy {
@@ -407,7 +418,7 @@ fn mechanics(
             })?);
         }
     }
-    if states.is_empty() || (job.stress.is_none() && !job.output.meshes) {
+    if states.is_empty() || (job.stress.is_none() && !job.output.meshes && !job.output.plots) {
         return Ok(());
     }
     observer.stage("stress");
@@ -426,6 +437,22 @@ fn mechanics(
         }
         Ok(stresses)
     })?;
+    // Per segment, per centreline vertex: the deployed states' distances to the target.
+    let tree = target_mesh
+        .as_ref()
+        .filter(|_| job.output.meshes || job.output.plots)
+        .map(|m| crate::geom::mesh::ClosestPointTree::new(m.clone()));
+    let distances_of = |linkage: &Linkage| {
+        tree.as_ref()
+            .map(|t| crate::stages::deviation::centerline_vertex_distances(linkage, t))
+    };
+    let distances: Vec<Option<Vec<Vec<f64>>>> = states
+        .iter()
+        .map(|(state, linkage)| match state {
+            StressState::Deployed => distances_of(linkage),
+            StressState::Flat => None,
+        })
+        .collect();
     if job.output.meshes {
         observer.stage("meshes");
         clock.time("meshes", || {
@@ -435,8 +462,61 @@ fn mechanics(
                 &rods,
                 &states,
                 &stresses,
+                &distances,
                 target_mesh.as_ref(),
                 stiffness_mode.as_ref().map(|(l, m)| (l, m.as_slice())),
+                dir,
+            )
+        })?;
+    }
+    if job.output.meshes || job.output.plots {
+        observer.stage("views");
+        results.design_views = clock.time("views", || {
+            let initial = match &initial_deployed {
+                Some(linkage) => {
+                    let st = stress::state_stresses(
+                        job,
+                        material,
+                        &rods,
+                        &[(StressState::Deployed, linkage.clone())],
+                    )?;
+                    Some((linkage, st.into_iter().next(), distances_of(linkage)))
+                }
+                None => None,
+            };
+            let mut views: Vec<views::StateView> = states
+                .iter()
+                .zip(&stresses)
+                .zip(distances.iter().cloned())
+                .map(
+                    |(((state, linkage), stress), target_distance)| views::StateView {
+                        state: match state {
+                            StressState::Flat => views::ViewState::Flat,
+                            StressState::Deployed => views::ViewState::Deployed,
+                        },
+                        linkage,
+                        stress,
+                        target_distance,
+                    },
+                )
+                .collect();
+            if let Some((linkage, Some(stress), target_distance)) = &initial {
+                views.push(views::StateView {
+                    state: views::ViewState::InitialDeployed,
+                    linkage,
+                    stress,
+                    target_distance: target_distance.clone(),
+                });
+            }
+            views::write_design_views(
+                job,
+                material,
+                &rods,
+                &views,
+                &views::ViewContext {
+                    target: target_mesh.as_ref(),
+                    flatten_targets: flatten_targets.as_deref(),
+                },
                 dir,
             )
         })?;

@@ -6,6 +6,7 @@ use crate::export::metrics::Metrics;
 use crate::export::plot::{convergence_plot, deployment_plot, histogram_plot};
 use crate::job::manifest::{Job, StressState};
 use crate::job::outcome::{InStage, IoContext, JobFailure, Stage};
+use crate::job::pipeline::views::DesignViews;
 use crate::job::pipeline::write_file;
 use crate::stages::deviation::TargetDeviation;
 
@@ -109,10 +110,11 @@ pub fn write_tables(metrics: &Metrics, dir: &Path) -> Result<(), JobFailure> {
 pub fn write_report(
     job: &Job,
     metrics: &Metrics,
+    design: &DesignViews,
     plots: &[(String, String)],
     dir: &Path,
 ) -> Result<(), JobFailure> {
-    use crate::export::report::{report_html, PlotRef};
+    use crate::export::report::{report_html, DesignSection, PlotRef};
     let mut files: Vec<String> = std::fs::read_dir(dir)
         .io_context(|| format!("cannot list {}", dir.display()))?
         .filter_map(|e| e.ok())
@@ -128,6 +130,21 @@ pub fn write_report(
         .iter()
         .map(|(file, caption)| PlotRef { file, caption })
         .collect();
-    let html = report_html(metrics, job.description.as_deref(), &plot_refs, &files);
+    let view_refs: Vec<PlotRef> = design
+        .figures
+        .iter()
+        .map(|(file, caption)| PlotRef { file, caption })
+        .collect();
+    let section = DesignSection {
+        views: &view_refs,
+        viewer_models: design.viewer_models.as_deref(),
+    };
+    let html = report_html(
+        metrics,
+        job.description.as_deref(),
+        &section,
+        &plot_refs,
+        &files,
+    );
     write_file(dir, "report.html", html.as_bytes())
 }
