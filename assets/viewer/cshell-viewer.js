@@ -5,7 +5,7 @@
 //
 // window.cshellView exposes the state for the browser test: `ready` (a promise), `setColour`,
 // `setModel` and `nonBlankPixels` (renders, counts the pixels that differ from the background
-// and returns a checksum of the picture).
+// and the strongly coloured ones, and returns a checksum of the picture).
 (function () {
   "use strict";
   const data = window.CSHELL_VIEWER;
@@ -51,6 +51,9 @@
 
   const loaded = {}; // key → { root, beams: [Mesh], surfaces: [Mesh], model }
   let current = null;
+  // The colouring the user asked for; a model without that field shows stress until the user
+  // switches to a model that has it again.
+  let requested = "stress";
 
   function resize() {
     const width = canvas.clientWidth || 900;
@@ -98,7 +101,13 @@
           gltf.scene.traverse((o) => {
             if (!o.isMesh) return;
             if (o.geometry.attributes.color) {
-              o.material = new THREE.MeshStandardMaterial({ vertexColors: true, roughness: 0.8, metalness: 0 });
+              // Flat shading: the files carry no normals (a rectangular beam has sharp edges).
+              o.material = new THREE.MeshStandardMaterial({
+                vertexColors: true,
+                roughness: 0.8,
+                metalness: 0,
+                flatShading: true,
+              });
               entry.beams.push(o);
             } else {
               entry.surfaces.push(o);
@@ -117,7 +126,12 @@
 
   function setColour(key) {
     if (!current) return;
-    const field = fieldOf(current.model, key) || current.model.fields[0];
+    requested = key;
+    showColour();
+  }
+
+  function showColour() {
+    const field = fieldOf(current.model, requested) || current.model.fields[0];
     colourSelect.value = field.key;
     for (const mesh of current.beams) {
       const values = mesh.geometry.attributes[field.attribute];
@@ -168,8 +182,9 @@
     const r = sphere.radius > 0 ? sphere.radius : 1;
     // The bounding sphere is loose around a flat-ish shell: come a fifth closer than it needs.
     const d = (0.8 * r) / Math.sin(THREE.MathUtils.degToRad(camera.fov / 2));
-    // From the front-right and above, as the static oblique view.
-    const dir = new THREE.Vector3(0.55, 0.5, 0.8).normalize();
+    // From where the static oblique view looks (35° azimuth, 30° elevation): the project's
+    // (−0.497, −0.709, 0.5), i.e. glTF's y-up (x, z, −y).
+    const dir = new THREE.Vector3(-0.497, 0.5, 0.709).normalize();
     camera.position.copy(sphere.center).addScaledVector(dir, d);
     camera.near = d / 100;
     camera.far = d * 100;
@@ -181,8 +196,10 @@
   function setModel(key) {
     const entry = loaded[key];
     if (!entry) return;
+    // Keep the user's camera between two deployed states (to compare them); frame anew for the
+    // flat one, which lies elsewhere.
+    const reframe = !current || (current.model.key === "flat") !== (key === "flat");
     if (current) scene.remove(current.root);
-    const colour = colourSelect.value;
     current = entry;
     modelSelect.value = key;
     scene.add(entry.root);
@@ -191,8 +208,8 @@
     for (const option of colourSelect.options) {
       option.disabled = !fieldOf(entry.model, option.value);
     }
-    frame(entry.root);
-    setColour(colour);
+    if (reframe) frame(entry.root);
+    showColour();
   }
 
   function nonBlankPixels() {
@@ -203,13 +220,19 @@
     const pixels = new Uint8Array(w * h * 4);
     gl.readPixels(0, 0, w, h, gl.RGBA, gl.UNSIGNED_BYTE, pixels);
     let count = 0;
+    // Strongly coloured pixels: the beams' colour maps, not the pale translucent surface.
+    let coloured = 0;
     // A checksum of the picture, to tell colourings apart.
     let signature = 0;
     for (let i = 0; i < pixels.length; i += 4) {
-      if (pixels[i] < 250 || pixels[i + 1] < 250 || pixels[i + 2] < 250) count++;
-      signature = (Math.imul(signature, 31) + pixels[i] + 7 * pixels[i + 1] + 13 * pixels[i + 2]) | 0;
+      const r = pixels[i];
+      const g = pixels[i + 1];
+      const b = pixels[i + 2];
+      if (r < 250 || g < 250 || b < 250) count++;
+      if (Math.max(r, g, b) - Math.min(r, g, b) > 40) coloured++;
+      signature = (Math.imul(signature, 31) + r + 7 * g + 13 * b) | 0;
     }
-    return { nonBlank: count, total: w * h, signature: signature };
+    return { nonBlank: count, coloured: coloured, total: w * h, signature: signature };
   }
 
   for (const m of data.models) {

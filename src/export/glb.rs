@@ -3,20 +3,25 @@
 //! with the `gltf` crate's JSON types and written with its GLB container.
 //!
 //! Conventions: one node per mesh under a root node that turns the project's z-up
-//! coordinates into glTF's y-up ones and scales the job's length unit to metres; positions,
-//! normals and scalars as 32-bit floats, indices as 32-bit integers; custom attributes are
-//! named with the leading underscore glTF requires of application-specific semantics
-//! (`_VON_MISES`, `_TARGET_DISTANCE`, `_FAMILY`).
+//! coordinates into glTF's y-up ones and scales the job's length unit to metres; positions and
+//! scalars as 32-bit floats, indices as 32-bit integers; custom attributes are named with the
+//! leading underscore glTF requires of application-specific semantics (`_VON_MISES`,
+//! `_TARGET_DISTANCE`, `_FAMILY`). No normals: the beams are prisms whose vertices are shared
+//! by faces at right angles, so averaged normals would round them; without `NORMAL`, glTF
+//! viewers must shade flat, which is what a rectangular beam looks like.
 
 use std::borrow::Cow;
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use gltf::json;
 use json::validation::{Checked::Valid, USize64};
 
-use super::atomic::write_atomic;
 use super::ExportError;
+
+/// The custom vertex attributes of the beam meshes (without the leading underscore).
+pub const VON_MISES: &str = "VON_MISES";
+pub const TARGET_DISTANCE: &str = "TARGET_DISTANCE";
+pub const FAMILY: &str = "FAMILY";
 
 /// How a mesh is shaded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -82,6 +87,13 @@ pub fn glb_bytes(
         }
         for (name, v) in &m.scalars {
             check(name, v.len())?;
+            // The validator rejects non-finite floats in vertex data.
+            if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
+                return Err(ExportError::Invalid(format!(
+                    "glTF mesh {}: attribute {name} holds {bad}",
+                    m.name
+                )));
+            }
         }
         if let Some(f) = m.faces.iter().flatten().find(|&&i| i >= nv) {
             return Err(ExportError::Invalid(format!(
@@ -119,15 +131,6 @@ pub fn glb_bytes(
         root.accessors[pos.value()].min = Some(serde_json::json!(lo));
         root.accessors[pos.value()].max = Some(serde_json::json!(hi));
         attributes.insert(Valid(json::mesh::Semantic::Positions), pos);
-        let normals = vertex_normals(&positions, m.faces);
-        let nrm = push_floats(
-            &mut root,
-            &mut bin,
-            buffer,
-            &normals,
-            json::accessor::Type::Vec3,
-        );
-        attributes.insert(Valid(json::mesh::Semantic::Normals), nrm);
         if let Some(c) = &m.colours {
             let col = push_floats(&mut root, &mut bin, buffer, c, json::accessor::Type::Vec3);
             attributes.insert(Valid(json::mesh::Semantic::Colors(0)), col);
@@ -183,6 +186,11 @@ pub fn glb_bytes(
             ..node()
         }));
     }
+    if children.is_empty() {
+        return Err(ExportError::Invalid(
+            "glTF: no mesh with vertices and faces to write".to_string(),
+        ));
+    }
     let s = std::f32::consts::FRAC_1_SQRT_2;
     let unit = metres_per_unit as f32;
     let top = root.push(json::Node {
@@ -222,17 +230,6 @@ pub fn glb_bytes(
     };
     glb.to_vec()
         .map_err(|e| ExportError::Invalid(format!("glTF container: {e}")))
-}
-
-/// Writes [`glb_bytes`] to `path` atomically.
-pub fn write_glb(
-    path: &Path,
-    meshes: &[GlbMesh],
-    metres_per_unit: f64,
-    extras: &serde_json::Value,
-) -> Result<(), ExportError> {
-    let bytes = glb_bytes(meshes, metres_per_unit, extras)?;
-    write_atomic(path, &bytes).map_err(ExportError::write(path))
 }
 
 fn node() -> json::Node {
@@ -361,40 +358,6 @@ fn accessor(
     }
 }
 
-/// Area-weighted vertex normals (unit length; +z for a vertex of only degenerate faces).
-fn vertex_normals(positions: &[[f32; 3]], faces: &[[usize; 3]]) -> Vec<[f32; 3]> {
-    let mut acc = vec![[0.0f64; 3]; positions.len()];
-    for f in faces {
-        let p = f.map(|i| positions[i].map(f64::from));
-        let a = [p[1][0] - p[0][0], p[1][1] - p[0][1], p[1][2] - p[0][2]];
-        let b = [p[2][0] - p[0][0], p[2][1] - p[0][1], p[2][2] - p[0][2]];
-        let n = [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ];
-        for &i in f {
-            for c in 0..3 {
-                acc[i][c] += n[c];
-            }
-        }
-    }
-    acc.iter()
-        .map(|n| {
-            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-            if len > 0.0 && len.is_finite() {
-                [
-                    (n[0] / len) as f32,
-                    (n[1] / len) as f32,
-                    (n[2] / len) as f32,
-                ]
-            } else {
-                [0.0, 0.0, 1.0]
-            }
-        })
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -464,7 +427,7 @@ mod tests {
                 _ => String::from("?"),
             })
             .collect();
-        for want in ["POSITION", "NORMAL", "COLOR_0", "_VON_MISES", "_FAMILY"] {
+        for want in ["POSITION", "COLOR_0", "_VON_MISES", "_FAMILY"] {
             assert!(
                 names.iter().any(|n| n == want),
                 "{want} missing in {names:?}"
@@ -522,18 +485,17 @@ mod tests {
             material: GlbMaterial::Beams,
         }];
         assert!(glb_bytes(&bad, 1.0, &serde_json::Value::Null).is_err());
-    }
-
-    #[test]
-    fn normals_point_out_of_a_closed_mesh() {
-        let (v, f) = tetra();
-        let p: Vec<[f32; 3]> = v.iter().map(|p| p.map(|c| c as f32)).collect();
-        let n = vertex_normals(&p, &f);
-        // The vertex at the origin: its normal points away from the centroid.
-        assert!(n[0].iter().all(|&c| c < 0.0), "{:?}", n[0]);
-        for m in &n {
-            let len = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
-            assert!((len - 1.0).abs() < 1e-6);
-        }
+        let nan = [GlbMesh {
+            name: "beams",
+            positions: &v,
+            faces: &f,
+            colours: None,
+            scalars: vec![(VON_MISES, vec![0.0, f32::NAN, 1.0, 2.0])],
+            material: GlbMaterial::Beams,
+        }];
+        let e = glb_bytes(&nan, 1.0, &serde_json::Value::Null).unwrap_err();
+        assert!(e.to_string().contains("VON_MISES holds NaN"), "{e}");
+        let e = glb_bytes(&[], 1.0, &serde_json::Value::Null).unwrap_err();
+        assert!(e.to_string().contains("no mesh"), "{e}");
     }
 }

@@ -5,6 +5,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::atomic::write_atomic;
+use super::colour::ColourMap;
 use super::ExportError;
 
 /// A triangle mesh with the per-vertex properties of the beam meshes.
@@ -152,7 +153,8 @@ pub fn write_ply(
 }
 
 /// Writes `mesh` as OBJ; with `von_mises`, each vertex carries an RGB colour (the `v x y z r g
-/// b` extension Blender and MeshLab read) from a blue–white–red map over `[0, max]`.
+/// b` extension Blender and MeshLab read) on the design views' stress map (viridis) over
+/// `[0, max]`.
 pub fn write_obj(path: &Path, mesh: &PropertyMesh) -> Result<(), ExportError> {
     let mut text = String::from("# written by cshell-batch\n");
     let max = mesh
@@ -162,7 +164,7 @@ pub fn write_obj(path: &Path, mesh: &PropertyMesh) -> Result<(), ExportError> {
     for (i, v) in mesh.vertices.iter().enumerate() {
         match (&mesh.von_mises, max) {
             (Some(s), Some(m)) if m > 0.0 => {
-                let [r, g, b] = colormap(s[i] / m);
+                let [r, g, b] = ColourMap::Viridis.at(s[i] / m).map(|c| c as f64 / 255.0);
                 let _ = writeln!(text, "v {} {} {} {r:.4} {g:.4} {b:.4}", v[0], v[1], v[2]);
             }
             _ => {
@@ -237,7 +239,7 @@ pub fn beam_mesh(
         let (d1, d2) = seg.rod.material_directors();
         let swept = crate::geom::sweep::sweep_section(seg.rod.positions(), d1, d2, outline)?;
         let base = mesh.vertices.len();
-        let family = u8::from(seg.ends.iter().flatten().any(|e| e.rod_b));
+        let family = u8::from(seg.is_family_b());
         mesh.vertices
             .extend(swept.vertices.iter().map(|v| [v.x, v.y, v.z]));
         mesh.faces.extend(
@@ -262,18 +264,6 @@ pub fn beam_mesh(
         }
     }
     Some(mesh)
-}
-
-/// Blue (0) → white (½) → red (1).
-fn colormap(t: f64) -> [f64; 3] {
-    let t = t.clamp(0.0, 1.0);
-    if t < 0.5 {
-        let s = 2.0 * t;
-        [s, s, 1.0]
-    } else {
-        let s = 2.0 * (1.0 - t);
-        [1.0, s, s]
-    }
 }
 
 #[cfg(test)]
@@ -350,7 +340,8 @@ mod tests {
         write_obj(&path, &tetra()).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         assert_eq!(text.lines().filter(|l| l.starts_with("v ")).count(), 4);
-        assert!(text.contains("v 0 0 1 1.0000 0.0000 0.0000"), "{text}");
+        // The largest stress at viridis' top, (253, 231, 37) / 255.
+        assert!(text.contains("v 0 0 1 0.9922 0.9059 0.1451"), "{text}");
         assert!(text.contains("f 2 3 4"));
         let lines = dir.path().join("l.obj");
         write_obj_polylines(&lines, &[vec![[0.0; 3], [1.0, 0.0, 0.0]], vec![[0.0; 3]]]).unwrap();

@@ -48,9 +48,8 @@ pub const VIEWER_ASSETS: [(&str, &[u8]); 5] = [
 pub struct ViewerField {
     /// `stress`, `deviation` or `family` (the colour switch's values).
     pub key: &'static str,
-    /// The attribute's name as three.js's glTF loader exposes it (lower case, with the
-    /// underscore), e.g. `_von_mises`.
-    pub attribute: &'static str,
+    /// The attribute's name as three.js's glTF loader exposes it ([`loader_attribute`]).
+    pub attribute: String,
     pub label: String,
     pub unit: String,
     /// `None` for the categorical family field.
@@ -68,6 +67,12 @@ pub struct ViewerModel {
     pub file: String,
     pub glb: Vec<u8>,
     pub fields: Vec<ViewerField>,
+}
+
+/// The name under which three.js's glTF loader exposes the custom attribute `_<name>`: it
+/// lower-cases the names it does not know (`VON_MISES` → `_von_mises`).
+pub fn loader_attribute(name: &str) -> String {
+    format!("_{}", name.to_lowercase())
 }
 
 fn map_name(map: ColourMap) -> &'static str {
@@ -127,7 +132,12 @@ pub fn viewer_section(files: &[String]) -> String {
     ] {
         let _ = write!(s, "<option value=\"{key}\">{label}</option>");
     }
-    s.push_str("</select></label> <label><input type=\"checkbox\" id=\"cshell-surface\" checked> target surface</label></div>\n");
+    s.push_str("</select></label> <label><input type=\"checkbox\" id=\"cshell-surface\" checked> target surface</label>");
+    let _ = writeln!(
+        s,
+        " <small>three.js 0.147.0, <a href=\"{}\">MIT licence</a></small></div>",
+        VIEWER_ASSETS[3].0
+    );
     s.push_str("<canvas id=\"cshell-canvas\"></canvas>\n<div id=\"cshell-legend\"></div>\n<p id=\"cshell-status\">Loading the 3D view (it needs JavaScript and WebGL).</p>\n");
     let files: Vec<String> = files.iter().map(|f| escape_markup(f)).collect();
     let _ = writeln!(
@@ -202,7 +212,7 @@ mod tests {
             glb: b"glTF".to_vec(),
             fields: vec![ViewerField {
                 key: "stress",
-                attribute: "_von_mises",
+                attribute: loader_attribute("VON_MISES"),
                 label: "von Mises stress".into(),
                 unit: "MPa".into(),
                 map: Some(ColourMap::Viridis),

@@ -283,17 +283,19 @@ fn draw_panel(s: &mut String, panel: &Panel, legend: &Legend, frame: Frame, x0: 
         }
     }
     runs.sort_by(|a, b| b.depth.total_cmp(&a.depth));
+    // The shared stroke attributes once per panel: a large shell has tens of thousands of runs.
+    let _ = writeln!(
+        s,
+        "<g fill=\"none\" stroke-width=\"{LINE_WIDTH}\" stroke-linecap=\"round\" stroke-linejoin=\"round\">"
+    );
     for Run { colour, points, .. } in &runs {
         let mut d = String::new();
         for (i, (x, y)) in points.iter().enumerate() {
             let _ = write!(d, "{}{x:.1} {y:.1}", if i == 0 { "M" } else { "L" });
         }
-        let _ = writeln!(
-            s,
-            "<path d=\"{d}\" fill=\"none\" stroke=\"{}\" stroke-width=\"{LINE_WIDTH}\" stroke-linecap=\"round\" stroke-linejoin=\"round\"/>",
-            hex(*colour)
-        );
+        let _ = writeln!(s, "<path d=\"{d}\" stroke=\"{}\"/>", hex(*colour));
     }
+    s.push_str("</g>\n");
     for &j in &scene.joints {
         let (x, y) = to_screen(panel.projection.project(j));
         if x.is_finite() && y.is_finite() {

@@ -126,6 +126,13 @@ pub struct Segment {
     pub rest_length: f64,
 }
 
+impl Segment {
+    /// Whether the segment belongs to family B: it hangs on its joints as their rod B.
+    pub fn is_family_b(&self) -> bool {
+        self.ends.iter().flatten().any(|e| e.rod_b)
+    }
+}
+
 /// Where a rod DOF goes in the segment's local linkage variables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum RodDof {

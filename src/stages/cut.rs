@@ -284,7 +284,7 @@ fn rod_chains(
         let mut points: Vec<P2> = Vec::new();
         let mut joints = Vec::new();
         let mut visited = 0;
-        let family_b = segments[s].ends.iter().flatten().any(|e| e.rod_b);
+        let family_b = segments[s].is_family_b();
         loop {
             visited += 1;
             let mut pts: Vec<P2> = segments[s]

@@ -3,7 +3,7 @@
 // same states' PLY files (beams_<state>.ply, plus target_surface.ply for a deployed state, whose
 // model carries the target surface; the initial design's deployed state counts as the deployed
 // one); and the beam mesh has the attributes the viewer and other
-// tools rely on (POSITION, NORMAL, COLOR_0, _VON_MISES, _FAMILY, and _TARGET_DISTANCE for a
+// tools rely on (POSITION, COLOR_0, _VON_MISES, _FAMILY, and _TARGET_DISTANCE for a
 // deployed state with a target surface).
 //
 // Usage: node tests/browser/check-glb.mjs RESULTS_DIR [RESULTS_DIR …]
@@ -93,7 +93,7 @@ async function checkGlb(file) {
   }
   const json = glbJson(bytes);
   const beams = json.meshes.find((m) => m.name.endsWith("beams"));
-  const want = ["POSITION", "NORMAL", "COLOR_0", "_VON_MISES", "_FAMILY"];
+  const want = ["POSITION", "COLOR_0", "_VON_MISES", "_FAMILY"];
   if (withSurface) want.push("_TARGET_DISTANCE");
   if (!beams) {
     problems.push("no beam mesh");

@@ -3,22 +3,30 @@
 //   - the page logs no console error, throws no uncaught exception and no request fails;
 //   - every link and every image, script and style sheet it references resolves to a file, and
 //     every image decoded;
-//   - the interactive 3D view rendered: the WebGL canvas has non-background pixels in every
-//     colour mode, and switching the mode changes the picture;
+//   - the interactive 3D view rendered, driven through its own controls: for every model
+//     (deployed, initial, flat) and every colour mode it offers, with the target surface
+//     hidden, the WebGL canvas shows strongly coloured beam pixels, and within a model each
+//     mode draws a different picture; the modes offered are at least stress and family, and
+//     distance to the target on deployed models when the folder has target_surface.ply;
 // then writes the page's screenshot beside it (report.png).
 //
-// Usage: node tests/browser/check-report.mjs path/to/report.html [more reports…]
+// Usage: node tests/browser/check-report.mjs [--require-viewer] path/to/report.html [more…]
+// --require-viewer fails a report without the 3D view (a job with meshes, report and viewer on).
 // CHROMIUM overrides the browser (default /usr/bin/chromium).
 import fs from "node:fs";
 import path from "node:path";
 import { pathToFileURL, fileURLToPath } from "node:url";
 import { chromium } from "playwright-core";
 
-const reports = process.argv.slice(2);
+const args = process.argv.slice(2);
+const requireViewer = args.includes("--require-viewer");
+const reports = args.filter((a) => a !== "--require-viewer");
 if (reports.length === 0) {
-  console.error("usage: node check-report.mjs REPORT.html [REPORT.html …]");
+  console.error("usage: node check-report.mjs [--require-viewer] REPORT.html [REPORT.html …]");
   process.exit(2);
 }
+/** How long the 3D view may take to load its models (software WebGL on a busy 2-core host). */
+const LOAD_TIMEOUT_MS = 120000;
 
 const browser = await chromium.launch({
   executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
@@ -83,31 +91,57 @@ async function checkReport(file) {
 
   // The 3D view: rendered, non-blank in every colour mode, and the modes differ.
   const hasViewer = await page.evaluate(() => !!document.getElementById("cshell-canvas"));
+  if (!hasViewer && requireViewer) problems.push("no 3D view");
   let rendered = 0;
   if (hasViewer) {
     try {
-      await page.evaluate(() => window.cshellView.ready);
-      const modes = await page.evaluate(() =>
-        [...document.querySelectorAll("#cshell-colour option")].filter((o) => !o.disabled).map((o) => o.value)
+      await page.evaluate(
+        (ms) =>
+          Promise.race([
+            window.cshellView.ready,
+            new Promise((_, reject) => setTimeout(() => reject(new Error(`not ready after ${ms} ms`)), ms)),
+          ]),
+        LOAD_TIMEOUT_MS
       );
-      const pictures = [];
-      for (const mode of modes) {
-        const shot = await page.evaluate((m) => {
-          window.cshellView.setColour(m);
-          return window.cshellView.nonBlankPixels();
-        }, mode);
-        if (shot.nonBlank < 0.01 * shot.total) {
-          problems.push(`the 3D view is blank in colour mode ${mode}: ${shot.nonBlank} of ${shot.total} pixels drawn`);
+      const hasTarget = fs.existsSync(path.join(path.dirname(file), "target_surface.ply"));
+      const models = await page.$$eval("#cshell-model option", (os) => os.map((o) => o.value));
+      if (models.length === 0) problems.push("the 3D view offers no model");
+      const surface = await page.$("#cshell-surface");
+      for (const model of models) {
+        await page.selectOption("#cshell-model", model);
+        if (!(await surface.isDisabled())) await surface.uncheck();
+        const modes = await page.$$eval("#cshell-colour option", (os) =>
+          os.filter((o) => !o.disabled).map((o) => o.value)
+        );
+        const needed = ["stress", "family"];
+        if (hasTarget && model !== "flat") needed.push("deviation");
+        for (const m of needed) {
+          if (!modes.includes(m)) problems.push(`model ${model}: no colour mode ${m} (offers ${modes.join(", ")})`);
         }
-        pictures.push([mode, shot.signature]);
-        rendered++;
-      }
-      for (let i = 1; i < pictures.length; i++) {
-        if (pictures[i][1] === pictures[0][1]) {
-          problems.push(`colour modes ${pictures[0][0]} and ${pictures[i][0]} draw the same picture`);
+        const pictures = [];
+        for (const mode of modes) {
+          await page.selectOption("#cshell-colour", mode);
+          const shot = await page.evaluate(() => window.cshellView.nonBlankPixels());
+          if (shot.coloured < 0.005 * shot.total) {
+            problems.push(
+              `model ${model}, colour ${mode}: the beams are not drawn (${shot.coloured} coloured pixels of ${shot.total})`
+            );
+          }
+          pictures.push([mode, shot.signature]);
+          rendered++;
         }
+        for (let i = 1; i < pictures.length; i++) {
+          if (pictures[i][1] === pictures[0][1]) {
+            problems.push(`model ${model}: colour modes ${pictures[0][0]} and ${pictures[i][0]} draw the same picture`);
+          }
+        }
+        if (!(await surface.isDisabled())) await surface.check();
       }
-      await page.evaluate((m) => window.cshellView.setColour(m), modes[0]);
+      // The screenshot shows the first model as the page opens it.
+      if (models.length > 0) {
+        await page.selectOption("#cshell-model", models[0]);
+        await page.selectOption("#cshell-colour", "stress");
+      }
     } catch (e) {
       problems.push(`the 3D view did not load: ${e.message}`);
     }
@@ -116,7 +150,7 @@ async function checkReport(file) {
   await page.screenshot({ path: png, fullPage: true });
   await page.close();
   console.log(
-    `${path.relative(process.cwd(), file)}: ${refs.length} references, 3D view ${hasViewer ? `rendered in ${rendered} colour modes` : "absent"}, screenshot ${path.relative(process.cwd(), png)}`
+    `${path.relative(process.cwd(), file)}: ${refs.length} references, 3D view ${hasViewer ? `drawn in ${rendered} model × colour combinations` : "absent"}, screenshot ${path.relative(process.cwd(), png)}`
   );
   return problems;
 }

@@ -369,11 +369,8 @@ fn mechanics(
         states.push((StressState::Flat, chain.flat_state));
         states.push((StressState::Deployed, chain.result.deployed));
     } else {
-        if wants(StressState::Flat)
-            || job.output.meshes
-            || job.output.cut_sheets
-            || job.output.plots
-        {
+        // The flat equilibrium is solved for what needs it; the views show it when it exists.
+        if wants(StressState::Flat) || job.output.meshes || job.output.cut_sheets {
             states.push((StressState::Flat, flat::relaxed_flat_state(job, &linkage)?));
         }
         if let Some(spec) = &job.deploy {

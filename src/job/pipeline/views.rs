@@ -8,10 +8,10 @@ use std::path::Path;
 use nalgebra::Vector3;
 
 use crate::export::colour::{linear, ColourMap, ColourScale};
-use crate::export::glb::{glb_bytes, GlbMaterial, GlbMesh};
+use crate::export::glb::{glb_bytes, GlbMaterial, GlbMesh, FAMILY, TARGET_DISTANCE, VON_MISES};
 use crate::export::mesh::{beam_mesh, BeamFields};
 use crate::export::viewer::{
-    models_script, ViewerField, ViewerModel, MODELS_SCRIPT, VIEWER_ASSETS,
+    loader_attribute, models_script, ViewerField, ViewerModel, MODELS_SCRIPT, VIEWER_ASSETS,
 };
 use crate::export::views::{figure_svg, BeamColouring, Figure, Legend, Panel, Projection, Scene};
 use crate::geom::mesh::TriMesh;
@@ -95,6 +95,17 @@ pub fn write_design_views(
         return Ok(out);
     }
     let optimised = states.iter().any(|s| s.state == ViewState::InitialDeployed);
+    // The deployed states (initial and optimised) share their colour scales, so that switching
+    // between them in the viewer compares like with like; the flat state, whose stresses are
+    // orders of magnitude smaller, has its own.
+    let deployed: Vec<&StateView> = states
+        .iter()
+        .filter(|s| s.state != ViewState::Flat)
+        .collect();
+    let deployed_scales = (
+        stress_scale(deployed.iter().copied()),
+        distance_scale(job, deployed.iter().copied()),
+    );
     let mut models = Vec::new();
     // The viewer's order: the result first.
     for state in [
@@ -105,7 +116,19 @@ pub fn write_design_views(
         let Some(view) = states.iter().find(|s| s.state == state) else {
             continue;
         };
-        let model = state_model(job, material, rods, view, context.target, optimised)?;
+        let scales = match state {
+            ViewState::Flat => (stress_scale([view]), distance_scale(job, [view])),
+            _ => deployed_scales.clone(),
+        };
+        let model = state_model(
+            job,
+            material,
+            rods,
+            view,
+            &scales,
+            context.target,
+            optimised,
+        )?;
         write_file(dir, &model.file, &model.glb)?;
         models.push(model);
     }
@@ -138,7 +161,7 @@ fn families(linkage: &Linkage) -> Vec<u8> {
     linkage
         .segments()
         .iter()
-        .map(|s| u8::from(s.ends.iter().flatten().any(|e| e.rod_b)))
+        .map(|s| u8::from(s.is_family_b()))
         .collect()
 }
 
@@ -391,12 +414,14 @@ fn figures(
 }
 
 /// The `.glb` model of one state: its beams (stress colours, the fields as custom attributes)
-/// and, for a deployed state, the target surface.
+/// and, for a deployed state, the target surface; `scales` are the (stress, distance) colour
+/// scales.
 fn state_model(
     job: &Job,
     material: &Material,
     rods: &[usize],
     view: &StateView,
+    scales: &(ColourScale, ColourScale),
     target: Option<&TriMesh>,
     optimised: bool,
 ) -> Result<ViewerModel, JobFailure> {
@@ -414,16 +439,21 @@ fn state_model(
                 view.state.key()
             ))
         })?;
-    let stress_scale = stress_scale([view]);
+    let (stress_scale, distance_scale) = scales;
     let von_mises = mesh.von_mises.clone().unwrap_or_default();
     let colours = von_mises
         .iter()
         .map(|&v| linear(stress_scale.colour(v)))
         .collect();
-    let mut scalars = vec![("VON_MISES", von_mises.iter().map(|&v| v as f32).collect())];
+    let mut scalars = vec![(VON_MISES, von_mises.iter().map(|&v| v as f32).collect())];
+    let mut described = serde_json::Map::new();
+    described.insert(
+        format!("_{VON_MISES}"),
+        "von Mises stress of the centreline vertex, MPa".into(),
+    );
     let mut viewer_fields = vec![ViewerField {
         key: "stress",
-        attribute: "_von_mises",
+        attribute: loader_attribute(VON_MISES),
         label: "von Mises stress".to_string(),
         unit: "MPa".to_string(),
         map: Some(stress_scale.map),
@@ -431,11 +461,19 @@ fn state_model(
         max: stress_scale.max,
     }];
     if let Some(d) = &mesh.target_distance {
-        let scale = distance_scale(job, [view]);
-        scalars.push(("TARGET_DISTANCE", d.iter().map(|&v| v as f32).collect()));
+        let scale = distance_scale;
+        scalars.push((TARGET_DISTANCE, d.iter().map(|&v| v as f32).collect()));
+        described.insert(
+            format!("_{TARGET_DISTANCE}"),
+            format!(
+                "distance of the centreline vertex to the target surface, {}",
+                job.units.name()
+            )
+            .into(),
+        );
         viewer_fields.push(ViewerField {
             key: "deviation",
-            attribute: "_target_distance",
+            attribute: loader_attribute(TARGET_DISTANCE),
             label: "distance to the target surface".to_string(),
             unit: job.units.name().to_string(),
             map: Some(scale.map),
@@ -448,10 +486,11 @@ fn state_model(
         .as_ref()
         .map(|f| f.iter().map(|&v| f32::from(v)).collect())
         .unwrap_or_default();
-    scalars.push(("FAMILY", family));
+    scalars.push((FAMILY, family));
+    described.insert(format!("_{FAMILY}"), "0 = family A, 1 = family B".into());
     viewer_fields.push(ViewerField {
         key: "family",
-        attribute: "_family",
+        attribute: loader_attribute(FAMILY),
         label: "family".to_string(),
         unit: String::new(),
         map: None,
@@ -483,11 +522,7 @@ fn state_model(
         "job": job.name,
         "state": view.state.key(),
         "units": job.units.name(),
-        "attributes": {
-            "_VON_MISES": "von Mises stress of the centreline vertex, MPa",
-            "_TARGET_DISTANCE": format!("distance of the centreline vertex to the target surface, {}", job.units.name()),
-            "_FAMILY": "0 = family A, 1 = family B",
-        },
+        "attributes": described,
         "von_mises_range_MPa": [stress_scale.min, stress_scale.max],
     });
     let glb =
