@@ -729,6 +729,62 @@ mod iteration_costs {
         (chol.factor_nnz(), t_factor, t_solve)
     }
 
+    /// Reverse Cuthill–McKee ordering of a symmetric pattern (upper-triangle CSC): breadth-first
+    /// from a pseudo-peripheral vertex of each component, neighbours by increasing degree,
+    /// reversed. A profile-reducing alternative to AMD, for the ordering comparison.
+    fn reverse_cuthill_mckee(sp: &SymmetricPattern) -> Vec<usize> {
+        let n = sp.n();
+        let mut adj: Vec<Vec<usize>> = vec![Vec::new(); n];
+        for c in 0..n {
+            for &r in &sp.row_idx()[sp.col_ptr()[c]..sp.col_ptr()[c + 1]] {
+                if r != c {
+                    adj[r].push(c);
+                    adj[c].push(r);
+                }
+            }
+        }
+        let degree: Vec<usize> = adj.iter().map(Vec::len).collect();
+        for a in &mut adj {
+            a.sort_by_key(|&v| (degree[v], v));
+        }
+        // Breadth-first levels from `start`: (order, last vertex of the deepest level).
+        let bfs = |start: usize, seen: &mut Vec<bool>| {
+            let mut order = vec![start];
+            seen[start] = true;
+            let mut head = 0;
+            while head < order.len() {
+                let v = order[head];
+                head += 1;
+                for &w in &adj[v] {
+                    if !seen[w] {
+                        seen[w] = true;
+                        order.push(w);
+                    }
+                }
+            }
+            order
+        };
+        let mut placed = vec![false; n];
+        let mut order = Vec::with_capacity(n);
+        while order.len() < n {
+            let first = (0..n)
+                .filter(|&v| !placed[v])
+                .min_by_key(|&v| degree[v])
+                .expect("a vertex left");
+            // Two sweeps towards a pseudo-peripheral start.
+            let mut start = first;
+            for _ in 0..2 {
+                let mut seen = placed.clone();
+                let reach = bfs(start, &mut seen);
+                start = *reach.last().expect("non-empty");
+            }
+            let component = bfs(start, &mut placed);
+            order.extend(component);
+        }
+        order.reverse();
+        order
+    }
+
     #[test]
     #[ignore = "timing report"]
     fn iteration_costs_on_deployed_states() {
@@ -787,6 +843,14 @@ mod iteration_costs {
                 (
                     "supernodal, wide relaxation",
                     with(FactorKind::Supernodal, SupernodeRelaxation::Wide),
+                ),
+                (
+                    "reverse Cuthill-McKee ordering, supernodal",
+                    CholeskyOptions {
+                        ordering: FillOrdering::Custom(reverse_cuthill_mckee(sp)),
+                        kind: FactorKind::Supernodal,
+                        relaxation: SupernodeRelaxation::Default,
+                    },
                 ),
             ] {
                 let mut a = vec![0.0; sp.nnz()];
