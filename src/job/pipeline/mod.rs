@@ -469,47 +469,16 @@ fn mechanics(
     if job.output.meshes || job.output.plots {
         observer.stage("views");
         results.design_views = clock.time("views", || {
-            let initial = match &initial_deployed {
-                Some(linkage) => {
-                    let st = stress::state_stresses(
-                        job,
-                        material,
-                        &rods,
-                        &[(StressState::Deployed, linkage.clone())],
-                    )?;
-                    Some((linkage, st.into_iter().next(), distances_of(linkage)))
-                }
-                None => None,
-            };
-            let mut views: Vec<views::StateView> = states
-                .iter()
-                .zip(&stresses)
-                .zip(distances.iter().cloned())
-                .map(
-                    |(((state, linkage), stress), target_distance)| views::StateView {
-                        state: match state {
-                            StressState::Flat => views::ViewState::Flat,
-                            StressState::Deployed => views::ViewState::Deployed,
-                        },
-                        linkage,
-                        stress,
-                        target_distance,
-                    },
-                )
-                .collect();
-            if let Some((linkage, Some(stress), target_distance)) = &initial {
-                views.push(views::StateView {
-                    state: views::ViewState::InitialDeployed,
-                    linkage,
-                    stress,
-                    target_distance: target_distance.clone(),
-                });
-            }
-            views::write_design_views(
+            views::write_state_views(
                 job,
                 material,
                 &rods,
-                &views,
+                views::StateInputs {
+                    states: &states,
+                    stresses: &stresses,
+                    distances: &distances,
+                    initial_deployed: initial_deployed.as_ref().map(|l| (l, distances_of(l))),
+                },
                 &views::ViewContext {
                     target: target_mesh.as_ref(),
                     flatten_targets: flatten_targets.as_deref(),

@@ -15,7 +15,7 @@ use crate::export::viewer::{
 };
 use crate::export::views::{figure_svg, BeamColouring, Figure, Legend, Panel, Projection, Scene};
 use crate::geom::mesh::TriMesh;
-use crate::job::manifest::Job;
+use crate::job::manifest::{Job, StressState};
 use crate::job::outcome::{InStage, IoContext, JobFailure, Stage, StageError};
 use crate::job::pipeline::write_file;
 use crate::linkage::model::Linkage;
@@ -75,8 +75,67 @@ pub struct ViewContext<'a> {
     pub flatten_targets: Option<&'a [Vector3<f64>]>,
 }
 
+/// The mechanics' states with their fields, as the pipeline holds them.
+pub struct StateInputs<'a> {
+    pub states: &'a [(StressState, Linkage)],
+    /// Per state.
+    pub stresses: &'a [LinkageStress],
+    /// Per state: per segment, per centreline vertex, the distance to the target.
+    pub distances: &'a [Option<Vec<Vec<f64>>>],
+    /// With `[optimise]`: the initial design's deployed state and its distances.
+    pub initial_deployed: Option<(&'a Linkage, Option<Vec<Vec<f64>>>)>,
+}
+
+/// Evaluates the initial design's stresses (with `[optimise]`) and writes the design views of
+/// all states ([`write_design_views`]).
+pub fn write_state_views(
+    job: &Job,
+    material: &Material,
+    rods: &[usize],
+    inputs: StateInputs,
+    context: &ViewContext,
+    dir: &Path,
+) -> Result<DesignViews, JobFailure> {
+    let initial = match inputs.initial_deployed {
+        Some((linkage, distances)) => {
+            let stresses = crate::job::pipeline::stress::state_stresses(
+                job,
+                material,
+                rods,
+                &[(StressState::Deployed, linkage.clone())],
+            )?;
+            stresses.into_iter().next().map(|s| (linkage, s, distances))
+        }
+        None => None,
+    };
+    let mut views: Vec<StateView> = inputs
+        .states
+        .iter()
+        .zip(inputs.stresses)
+        .zip(inputs.distances)
+        .map(|(((state, linkage), stress), distances)| StateView {
+            state: match state {
+                StressState::Flat => ViewState::Flat,
+                StressState::Deployed => ViewState::Deployed,
+            },
+            linkage,
+            stress,
+            target_distance: distances.clone(),
+        })
+        .collect();
+    if let Some((linkage, stress, distances)) = &initial {
+        views.push(StateView {
+            state: ViewState::InitialDeployed,
+            linkage,
+            stress,
+            target_distance: distances.clone(),
+        });
+    }
+    write_design_views(job, material, rods, &views, context, dir)
+}
+
 /// Writes the job's design views; see the module docs.
-pub fn write_design_views(
+fn write_design_views(
     job: &Job,
     material: &Material,
     rods: &[usize],
