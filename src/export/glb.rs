@@ -290,16 +290,12 @@ fn push_floats<const N: usize>(
     for v in data.iter().flatten() {
         bin.extend_from_slice(&v.to_le_bytes());
     }
-    let view = root.push(json::buffer::View {
+    let view = push_view(
+        root,
         buffer,
-        byte_length: USize64((bin.len() - offset) as u64),
-        byte_offset: Some(USize64(offset as u64)),
-        byte_stride: None,
-        name: None,
-        target: Some(Valid(json::buffer::Target::ArrayBuffer)),
-        extensions: None,
-        extras: None,
-    });
+        offset..bin.len(),
+        json::buffer::Target::ArrayBuffer,
+    );
     root.push(accessor(
         view,
         data.len(),
@@ -308,6 +304,26 @@ fn push_floats<const N: usize>(
     ))
 }
 
+/// A tightly packed buffer view over `bytes` of the binary chunk.
+fn push_view(
+    root: &mut json::Root,
+    buffer: json::Index<json::Buffer>,
+    bytes: std::ops::Range<usize>,
+    target: json::buffer::Target,
+) -> json::Index<json::buffer::View> {
+    root.push(json::buffer::View {
+        buffer,
+        byte_length: USize64(bytes.len() as u64),
+        byte_offset: Some(USize64(bytes.start as u64)),
+        byte_stride: None,
+        name: None,
+        target: Some(Valid(target)),
+        extensions: None,
+        extras: None,
+    })
+}
+
+/// Appends `indices` as a buffer view with an unsigned-int accessor.
 fn push_indices(
     root: &mut json::Root,
     bin: &mut Vec<u8>,
@@ -318,16 +334,12 @@ fn push_indices(
     for i in indices {
         bin.extend_from_slice(&i.to_le_bytes());
     }
-    let view = root.push(json::buffer::View {
+    let view = push_view(
+        root,
         buffer,
-        byte_length: USize64((bin.len() - offset) as u64),
-        byte_offset: Some(USize64(offset as u64)),
-        byte_stride: None,
-        name: None,
-        target: Some(Valid(json::buffer::Target::ElementArrayBuffer)),
-        extensions: None,
-        extras: None,
-    });
+        offset..bin.len(),
+        json::buffer::Target::ElementArrayBuffer,
+    );
     root.push(accessor(
         view,
         indices.len(),
