@@ -329,6 +329,7 @@ fn run_one(
             return r;
         }
     };
+    remove_invalid_file_record(&opts.out_dir, file, &job.name);
     observer.job_started(&job.name);
     let result = run_job(job, opts, observer, started);
     let r = match result {
@@ -393,6 +394,31 @@ fn write_failure_status(out_dir: &Path, report: &JobReport) {
         if let Err(e) = write_record(&path, &record, true) {
             tracing::warn!("{e}");
         }
+    }
+}
+
+/// A job file that did not validate left `<stem>.status.json` (its job's name was unknown);
+/// once the file validates, that record no longer describes it. Removed only when it records
+/// this very file, so that another job named like the stem keeps its own record.
+fn remove_invalid_file_record(out_dir: &Path, file: &Path, name: &str) {
+    let stem = stem(file);
+    if stem == name {
+        // The job's own record, which `run_job` replaces or removes.
+        return;
+    }
+    let path = out_dir.join(format!("{stem}.status.json"));
+    let Ok(bytes) = std::fs::read(&path) else {
+        return;
+    };
+    let record: Option<serde_json::Value> = serde_json::from_slice(&bytes).ok();
+    let this_file = file.display().to_string();
+    if record
+        .as_ref()
+        .and_then(|r| r.get("file"))
+        .and_then(|f| f.as_str())
+        == Some(this_file.as_str())
+    {
+        let _ = std::fs::remove_file(&path);
     }
 }
 

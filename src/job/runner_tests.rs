@@ -132,3 +132,37 @@ fn a_job_past_its_time_limit_fails_without_results() {
     assert!(matches!(reports[0].outcome, Outcome::Done(_)));
     assert_eq!(listing(tmp.path()), ["slow"]);
 }
+
+/// A job file that did not validate records its failure under its file stem (its name is
+/// unknown); once fixed, its job runs under its own name and the stem's record goes, while a
+/// record of another file under the same stem stays.
+#[test]
+fn a_fixed_job_file_removes_the_record_of_its_invalid_version() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = PathBuf::from("draft.toml");
+    let invalid = parse_jobs(&file, "name = \"renamed\"\n[layout]\nsource = 3\n");
+    let invalid = (file.clone(), Err(invalid.expect_err("an invalid job")));
+    let reports = run_batch(
+        vec![invalid],
+        &options(tmp.path(), 1, None),
+        &PanicIn("none"),
+    );
+    assert!(matches!(reports[0].outcome, Outcome::Failed(_)));
+    assert_eq!(listing(tmp.path()), ["draft.status.json"]);
+    let mut fixed = parse_jobs(&file, &flat_job("renamed")).unwrap();
+    let reports = run_batch(
+        vec![(file.clone(), Ok(fixed.remove(0)))],
+        &options(tmp.path(), 1, None),
+        &PanicIn("none"),
+    );
+    assert!(matches!(reports[0].outcome, Outcome::Done(_)));
+    assert_eq!(listing(tmp.path()), ["renamed"]);
+    // Another file's record under that stem is not this file's to remove.
+    let other = serde_json::json!({"format": "x", "job": "draft", "file": "elsewhere/draft.toml", "status": "failed"});
+    std::fs::write(tmp.path().join("draft.status.json"), other.to_string()).unwrap();
+    let mut again = parse_jobs(&file, &flat_job("renamed")).unwrap();
+    let mut o = options(tmp.path(), 1, None);
+    o.force = true;
+    run_batch(vec![(file, Ok(again.remove(0)))], &o, &PanicIn("none"));
+    assert_eq!(listing(tmp.path()), ["draft.status.json", "renamed"]);
+}
