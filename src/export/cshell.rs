@@ -49,7 +49,7 @@ pub fn write_cshell_design(
         subdivision: extras.subdivision,
         init_e0: extras.init_e0,
         target_mesh: extras.target.map(|(mesh, joints)| RawMesh {
-            v: mesh.vertices().iter().map(|v| [v.x, v.y, v.z]).collect(),
+            v: mesh.vertex_arrays(),
             f: mesh.faces().to_vec(),
             target_jp: joints.iter().flatten().copied().collect(),
         }),

@@ -174,12 +174,7 @@ fn frame_boxes(fig: &Figure) -> Vec<((usize, Projection), Frame)> {
         };
         let b = &mut boxes[idx].1;
         let scene = panel.scene;
-        let surface_points = scene.surface.into_iter().flat_map(|m| {
-            m.vertices()
-                .iter()
-                .map(|v| [v.x, v.y, v.z])
-                .collect::<Vec<_>>()
-        });
+        let surface_points = scene.surface.into_iter().flat_map(TriMesh::vertex_arrays);
         for p in scene
             .polylines
             .iter()

@@ -111,6 +111,11 @@ impl TriMesh {
         &self.vertices
     }
 
+    /// Vertex positions as coordinate arrays (the form the writers take).
+    pub fn vertex_arrays(&self) -> Vec<[f64; 3]> {
+        self.vertices.iter().map(|v| [v.x, v.y, v.z]).collect()
+    }
+
     /// Faces as vertex-index triples.
     pub fn faces(&self) -> &[[usize; 3]] {
         &self.faces

@@ -438,6 +438,15 @@ impl Linkage {
         &self.segments
     }
 
+    /// Every segment's centreline vertices as coordinate arrays (the form the records,
+    /// meshes and views write).
+    pub fn centerline_polylines(&self) -> Vec<Vec<[f64; 3]>> {
+        self.segments
+            .iter()
+            .map(|s| s.rod.positions().iter().map(|p| [p.x, p.y, p.z]).collect())
+            .collect()
+    }
+
     /// Section data.
     pub fn section(&self) -> &SectionData {
         &self.section

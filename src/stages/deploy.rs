@@ -534,11 +534,7 @@ pub fn deploy(
         elastic_energy,
         newton_iterations: report.total_iterations,
         wall_time_s: report.wall_time_s,
-        centerlines: linkage
-            .segments()
-            .iter()
-            .map(|s| s.rod.positions().iter().map(|p| [p.x, p.y, p.z]).collect())
-            .collect(),
+        centerlines: linkage.centerline_polylines(),
         steps: report.steps,
         initial_average_angle,
         flat_presolve_iterations,

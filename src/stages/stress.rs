@@ -35,6 +35,16 @@ pub struct LinkageStress {
     pub per_rod: Vec<(usize, StressSummary)>,
 }
 
+impl LinkageStress {
+    /// The von Mises stresses of the reported vertices (joint-edge vertices left out: the set
+    /// the summary is over), segment by segment.
+    pub fn reported_von_mises(&self) -> impl Iterator<Item = f64> + '_ {
+        self.segments
+            .iter()
+            .flat_map(|s| s.reported.iter().map(move |&v| s.vertices[v].von_mises))
+    }
+}
+
 /// Stresses of `linkage` in its current state, with `rod_of_segment[s]` the rod (curve) id of
 /// segment `s` (per-rod summaries); `None` for a linkage without vertices or a wrong-length
 /// rod map.

@@ -214,11 +214,7 @@ pub fn write_deployed_state(
         .iter()
         .map(|p| [p.x, p.y, p.z])
         .collect();
-    let centerlines: Vec<Vec<[f64; 3]>> = linkage
-        .segments()
-        .iter()
-        .map(|s| s.rod.positions().iter().map(|p| [p.x, p.y, p.z]).collect())
-        .collect();
+    let centerlines = linkage.centerline_polylines();
     let energy = linkage.energy_breakdown();
     let record = DeployedRecord {
         format: DEPLOYED_FORMAT,

@@ -54,13 +54,11 @@ pub fn write_meshes(
         write_ply(&dir.join(format!("beams_{name}.ply")), &mesh, encoding)
             .in_stage_bare(Stage::Meshes)?;
         write_obj(&dir.join(format!("beams_{name}.obj")), &mesh).in_stage_bare(Stage::Meshes)?;
-        let lines: Vec<Vec<[f64; 3]>> = linkage
-            .segments()
-            .iter()
-            .map(|s| s.rod.positions().iter().map(|p| [p.x, p.y, p.z]).collect())
-            .collect();
-        write_obj_polylines(&dir.join(format!("centerlines_{name}.obj")), &lines)
-            .in_stage_bare(Stage::Meshes)?;
+        write_obj_polylines(
+            &dir.join(format!("centerlines_{name}.obj")),
+            &linkage.centerline_polylines(),
+        )
+        .in_stage_bare(Stage::Meshes)?;
     }
     if let Some((linkage, mode)) = stiffness_mode {
         let fields = BeamFields {
@@ -81,7 +79,7 @@ pub fn write_meshes(
     }
     if let Some(t) = target {
         let mesh = PropertyMesh {
-            vertices: t.vertices().iter().map(|v| [v.x, v.y, v.z]).collect(),
+            vertices: t.vertex_arrays(),
             faces: t.faces().to_vec(),
             ..PropertyMesh::default()
         };

@@ -422,11 +422,7 @@ fn mechanics(
     let stresses = clock.time("stress", || {
         let stresses = stress::state_stresses(job, material, &rods, &states)?;
         if let (Some((state, _)), Some(st)) = (states.last(), stresses.last()) {
-            let values = st
-                .segments
-                .iter()
-                .flat_map(|seg| seg.reported.iter().map(|&v| seg.vertices[v].von_mises))
-                .collect();
+            let values = st.reported_von_mises().collect();
             results.stress_values = Some((*state, values));
         }
         if job.stress.is_some() {

@@ -148,7 +148,7 @@ pub fn run_surface(
     );
     let record = MeshRecord {
         format: MESH_FORMAT,
-        vertices: mesh.vertices().iter().map(|v| [v.x, v.y, v.z]).collect(),
+        vertices: mesh.vertex_arrays(),
         faces: mesh.faces().to_vec(),
     };
     write_record(&dir.join("target_surface.json"), &record, job.output.pretty)

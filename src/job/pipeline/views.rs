@@ -206,15 +206,6 @@ fn write_design_views(
     Ok(out)
 }
 
-/// Centreline vertices of every segment.
-fn polylines(linkage: &Linkage) -> Vec<Vec<[f64; 3]>> {
-    linkage
-        .segments()
-        .iter()
-        .map(|s| s.rod.positions().iter().map(|p| [p.x, p.y, p.z]).collect())
-        .collect()
-}
-
 /// Family of every segment (B when it hangs on its joints as rod B).
 fn families(linkage: &Linkage) -> Vec<u8> {
     linkage
@@ -241,19 +232,10 @@ fn stress_values(stress: &LinkageStress) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// The stresses of the reported vertices (the summary's set: joint-edge vertices left out),
-/// which set the colour range.
-fn reported_stresses(stress: &LinkageStress) -> impl Iterator<Item = &f64> {
-    stress
-        .segments
-        .iter()
-        .flat_map(|s| s.reported.iter().map(move |&v| &s.vertices[v].von_mises))
-}
-
 fn stress_scale<'a>(views: impl IntoIterator<Item = &'a StateView<'a>>) -> ColourScale {
     let values: Vec<f64> = views
         .into_iter()
-        .flat_map(|v| reported_stresses(v.stress).copied())
+        .flat_map(|v| v.stress.reported_von_mises())
         .collect();
     ColourScale::covering(ColourMap::Viridis, &values, "von Mises stress (MPa)")
 }
@@ -322,7 +304,7 @@ fn figures(
         })
     };
     let stress_scene = |v: &StateView| Scene {
-        polylines: polylines(v.linkage),
+        polylines: v.linkage.centerline_polylines(),
         colouring: BeamColouring::Values(stress_values(v.stress)),
         joints: Vec::new(),
         surface: None,
@@ -330,7 +312,7 @@ fn figures(
     };
     let distance_scene = |v: &StateView| {
         v.target_distance.as_ref().map(|d| Scene {
-            polylines: polylines(v.linkage),
+            polylines: v.linkage.centerline_polylines(),
             colouring: BeamColouring::Values(d.clone()),
             joints: Vec::new(),
             surface: context.target,
@@ -369,7 +351,7 @@ fn figures(
     }
     if let Some(f) = flat {
         let scene = Scene {
-            polylines: polylines(f.linkage),
+            polylines: f.linkage.centerline_polylines(),
             colouring: BeamColouring::Families(families(f.linkage)),
             joints: joints(f.linkage),
             surface: None,
@@ -426,14 +408,14 @@ fn figures(
             surface_opacity: 0.35,
         };
         let flat_scene = Scene {
-            polylines: polylines(f.linkage),
+            polylines: f.linkage.centerline_polylines(),
             colouring: BeamColouring::Families(families(f.linkage)),
             joints: joints(f.linkage),
             surface: None,
             surface_opacity: 0.0,
         };
         let deployed_scene = Scene {
-            polylines: polylines(d.linkage),
+            polylines: d.linkage.centerline_polylines(),
             colouring: BeamColouring::Families(families(d.linkage)),
             joints: Vec::new(),
             surface: Some(surface),
@@ -567,7 +549,7 @@ fn state_model(
     }];
     let surface_vertices: Vec<[f64; 3]>;
     if let (Some(t), true) = (target, view.state != ViewState::Flat) {
-        surface_vertices = t.vertices().iter().map(|v| [v.x, v.y, v.z]).collect();
+        surface_vertices = t.vertex_arrays();
         meshes.push(GlbMesh {
             name: "target surface",
             positions: &surface_vertices,
