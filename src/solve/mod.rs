@@ -18,6 +18,7 @@ mod bench;
 pub mod continuation;
 pub mod newton;
 pub mod optimize;
+pub mod options;
 pub mod problem;
 pub mod sparse;
 pub mod sqp;

@@ -16,7 +16,7 @@ use crate::geom::outline::{
     OutlineOptions, P2,
 };
 use crate::linkage::Linkage;
-use crate::stages::options::{positive, OptionError};
+use crate::solve::options::{positive, OptionError};
 
 /// Cutting parameters, lengths in millimetres.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -19,8 +19,8 @@ use crate::rod::material::Material;
 use crate::solve::continuation::{
     continue_to, ContinuationOptions, Prediction, StepRecord, StepTimings,
 };
+use crate::solve::options::{count_in, positive, OptionError};
 use crate::solve::{NewtonOptions, NewtonSolver, NewtonStatus, NewtonTimings, Problem, SolveError};
-use crate::stages::options::{count_in, positive, OptionError};
 
 /// How rigid motions are removed.
 #[derive(Clone, Debug)]

@@ -24,7 +24,7 @@ use crate::geom::network::{CurveNetwork, NetworkError, PlanarDesign};
 use crate::rod::der::RodMaterial;
 use crate::rod::material::Material;
 use crate::solve::optimize::OptimizerOptions;
-use crate::stages::options::{count_in, OptionError};
+use crate::solve::options::{count_in, OptionError};
 
 /// The curve network laid over the surface (paper Fig. 13).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]

@@ -7,7 +7,7 @@ use crate::design::spline_map::{SplineMap, SplineMapOptions};
 use crate::geom::intersect::{design_segments, first_crossing};
 use crate::geom::network::{NetworkError, PlanarDesign};
 use crate::linkage::flat_design::{DesignSegment, FlatDesign};
-use crate::stages::options::{count_in, OptionError};
+use crate::solve::options::{count_in, OptionError};
 
 #[derive(Debug, Error)]
 pub enum LayoutError {

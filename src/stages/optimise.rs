@@ -13,25 +13,31 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+use nalgebra::Vector3;
+
 use crate::design::optimise::{
     AcceptedIterate, DesignCheckpoint, DesignError, DesignProblem, DesignSettings, Normalisation,
-    ObjectiveTerms,
+    ObjectiveTerms, TargetTerm,
 };
 use crate::design::spline_map::SplineMapOptions;
-use crate::geom::mesh::ClosestPointTree;
+use crate::geom::mesh::{ClosestPointTree, TriMesh};
 use crate::geom::network::PlanarDesign;
+use crate::linkage::flat_design::FlatDesign;
 use crate::linkage::model::Linkage;
 use crate::solve::optimize::{
     Control, IterationRecord, OptimizeError, Optimizer, OptimizerOptions, OptimizerState,
     OptimizerStatus, Start,
 };
+use crate::solve::options::{count_in, non_negative, positive, OptionError};
 use crate::stages::deviation::target_deviation;
 
 /// Format tag of [`OptimiseCheckpoint`].
 pub const CHECKPOINT_FORMAT: &str = "cshell-batch-optimise-checkpoint/1";
 
-/// Options of the stage.
-#[derive(Clone, Debug)]
+/// Options of the stage: the one home of the design optimisation's defaults and ranges. A job
+/// file's `[optimise]` keys are these fields (docs/jobs.md), and [`Default`] gives a library
+/// caller the optimiser a job file gets.
+#[derive(Clone, Debug, PartialEq)]
 pub struct OptimiseOptions {
     pub settings: DesignSettings,
     pub optimizer: OptimizerOptions,
@@ -39,13 +45,164 @@ pub struct OptimiseOptions {
     pub checkpoint_every: usize,
 }
 
-/// The design to optimise and its equilibria (both built from the design, rest state `p(q)`).
+impl OptimiseOptions {
+    pub const DEFAULT_MAX_ITERATIONS: usize = 5000;
+    /// 1e−3 of the initial projected gradient (MATH.md §8.9 suggests 1e−2). Measured: with 1e−2
+    /// the torus stops after 141 iterations at Tgt. Fit. 21.6 % and dome02 at J = 57.7 %, both
+    /// while J still falls; 1e−3 gives 12.7 % (559 iterations) and 48.5 % (with an L-BFGS
+    /// memory of 10; with the default 60 the torus converges by 1e−3 after 283–287 iterations).
+    pub const DEFAULT_PGTOL: f64 = 1e-3;
+    /// Measured (docs/validation.md): 10 → 30 → 60 pairs take the torus from 559 to 396 to 287
+    /// iterations and dome02 from 157 to 84 to 62, to the same optimum; the memory's O(m·n) cost
+    /// per iteration is nothing beside one equilibrium re-solve.
+    pub const DEFAULT_LBFGS_MEMORY: usize = 60;
+    pub const DEFAULT_CHECKPOINT_EVERY: usize = 10;
+    /// Largest outer iteration cap, L-BFGS memory and count a job may ask for.
+    pub const MAX_ITERATIONS: usize = 10_000_000;
+    pub const MAX_LBFGS_MEMORY: usize = 1000;
+    pub const MAX_COUNT: usize = 1_000_000;
+
+    /// The outer optimiser's settings for design optimisation: the generic defaults of
+    /// `solve::optimize` (MATH.md §8.9) with the iteration cap, tolerance and memory measured
+    /// for this problem.
+    pub fn default_optimizer() -> OptimizerOptions {
+        OptimizerOptions {
+            max_iterations: Self::DEFAULT_MAX_ITERATIONS,
+            pgtol_relative: Self::DEFAULT_PGTOL,
+            memory: Self::DEFAULT_LBFGS_MEMORY,
+            ..OptimizerOptions::default()
+        }
+    }
+
+    /// Checks every option; the option names are the job keys (`[optimise]`'s, or `[deploy]`'s
+    /// for the optimiser's attraction: `attraction_weight`, `joint_weight`, `grad_tol`).
+    pub fn validate(&self) -> Result<(), OptionError> {
+        self.settings.validate()?;
+        let o = &self.optimizer;
+        count_in("max_iterations", o.max_iterations, 0, Self::MAX_ITERATIONS)?;
+        non_negative("ftol", o.ftol)?;
+        count_in("ftol_iters", o.ftol_iters, 1, Self::MAX_COUNT)?;
+        if !(0.0..1.0).contains(&o.pgtol_relative) {
+            return Err(OptionError::new(
+                "pgtol",
+                format!(
+                    "expected a fraction of the initial projected gradient in [0, 1), found {}",
+                    o.pgtol_relative
+                ),
+            ));
+        }
+        count_in("lbfgs_memory", o.memory, 1, Self::MAX_LBFGS_MEMORY)?;
+        if o.max_step != f64::INFINITY {
+            positive("max_step", o.max_step)?;
+        }
+        count_in(
+            "checkpoint_every",
+            self.checkpoint_every,
+            1,
+            Self::MAX_COUNT,
+        )?;
+        // The outer optimiser's own checks cover the options no job key sets.
+        o.validate().map_err(|e| match e {
+            OptimizeError::InvalidOption { name, reason } => OptionError::new(
+                match name {
+                    "memory" => "lbfgs_memory",
+                    "pgtol_relative" => "pgtol",
+                    other => other,
+                },
+                reason,
+            ),
+            other => OptionError::new("optimise", other.to_string()),
+        })
+    }
+}
+
+impl Default for OptimiseOptions {
+    fn default() -> Self {
+        OptimiseOptions {
+            settings: DesignSettings::default(),
+            optimizer: Self::default_optimizer(),
+            checkpoint_every: Self::DEFAULT_CHECKPOINT_EVERY,
+        }
+    }
+}
+
+/// Which joints the target term weighs by `feature_multiplier`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum FeatureJoints {
+    None,
+    /// Joints of valence ≤ 3 (the boundary of a grid-like layout).
+    Boundary,
+    List(Vec<usize>),
+}
+
+impl FeatureJoints {
+    /// Per joint of `flat`: whether it is a feature joint. A listed joint that does not exist
+    /// is refused with its position in the list.
+    pub fn flags(&self, flat: &FlatDesign) -> Result<Vec<bool>, (usize, String)> {
+        let n = flat.num_joints;
+        Ok(match self {
+            FeatureJoints::None => vec![false; n],
+            FeatureJoints::Boundary => {
+                let mut valence = vec![0usize; n];
+                for s in &flat.segments {
+                    valence[s.start_joint] += 1;
+                    valence[s.end_joint] += 1;
+                }
+                valence.iter().map(|&v| v <= 3).collect()
+            }
+            FeatureJoints::List(list) => {
+                let mut flags = vec![false; n];
+                for (i, &j) in list.iter().enumerate() {
+                    if j >= n {
+                        return Err((
+                            i,
+                            format!("joint {j} does not exist (the layout has {n} joints)"),
+                        ));
+                    }
+                    flags[j] = true;
+                }
+                flags
+            }
+        })
+    }
+}
+
+/// The target joints when no file names them: the closest points on the target surface of the
+/// initial design's deployed joints (MATH.md §8.2).
+pub fn closest_target_joints(mesh: &TriMesh, deployed: &Linkage) -> Vec<Vector3<f64>> {
+    let tree = ClosestPointTree::new(mesh.clone());
+    tree.closest_points(&deployed.joint_positions())
+        .iter()
+        .map(|c| c.point)
+        .collect()
+}
+
+/// A redeployment whose joints lie farther than this from the optimiser's state (% of its
+/// bounding-box diagonal) has reached another equilibrium.
+pub const REDEPLOYMENT_TOLERANCE_PERCENT: f64 = 1.0;
+
+/// Largest joint distance between two states of the same linkage, in % of the first one's
+/// bounding-box diagonal: how far the optimised design's redeployment lands from the
+/// optimiser's equilibrium.
+pub fn redeployment_difference_percent(optimised: &Linkage, redeployed: &Linkage) -> f64 {
+    let max = optimised
+        .joint_positions()
+        .iter()
+        .zip(redeployed.joint_positions())
+        .map(|(p, q)| (p - q).norm())
+        .fold(0.0f64, f64::max);
+    100.0 * max / optimised.bbox_diagonal()
+}
+
+/// The design to optimise, its equilibria (both built from the design, rest state `p(q)`) and
+/// the target.
 pub struct OptimiseInput<'a> {
     pub design: &'a PlanarDesign,
     pub spline: SplineMapOptions,
     pub flat: Linkage,
     pub deployed: Linkage,
     pub target_angle: f64,
+    pub target: TargetTerm,
 }
 
 /// One outer iteration, as `optimisation.csv` records it.
@@ -139,8 +296,8 @@ pub enum OptimiseStageError {
     Optimizer(#[from] OptimizeError),
     #[error("the initial design could not be evaluated: {0}")]
     InitialEvaluation(String),
-    #[error("checkpoint_every must be at least 1")]
-    CheckpointEvery,
+    #[error("invalid option {}: {}", .0.option, .0.reason)]
+    Options(#[from] OptionError),
     #[error("the checkpoint does not belong to this optimisation: {0}")]
     Checkpoint(String),
 }
@@ -180,12 +337,9 @@ pub fn optimise(
     checkpoint: &mut dyn FnMut(&OptimiseCheckpoint),
     progress: &mut dyn FnMut(&IterationRow),
 ) -> Result<OptimiseResult, OptimiseStageError> {
-    if options.checkpoint_every == 0 {
-        return Err(OptimiseStageError::CheckpointEvery);
-    }
-    options.optimizer.validate()?;
+    options.validate()?;
     let started = Instant::now();
-    let tree = ClosestPointTree::new(options.settings.target.mesh.clone());
+    let tree = ClosestPointTree::new(input.target.mesh.clone());
     let mut problem = DesignProblem::new(
         input.design,
         input.spline,
@@ -193,6 +347,7 @@ pub fn optimise(
         input.deployed,
         input.target_angle,
         options.settings.clone(),
+        &input.target,
     )?;
     let metric_tree = tree.clone();
     problem.set_accept_metric(Box::new(move |linkage: &Linkage| {
@@ -349,6 +504,7 @@ mod tests {
             flat: d.flat,
             deployed: d.deployed,
             target_angle: d.target_angle,
+            target: d.target,
         };
         optimise(
             input,

@@ -23,5 +23,5 @@ pub use problem::{
     AcceptMetric, AcceptedIterate, DesignCheckpoint, DesignError, DesignProblem, Normalisation,
     ObjectiveTerms, PhaseTimes,
 };
-pub use settings::{DesignSettings, ObjectiveWeights, SettingsError, TargetTerm};
+pub use settings::{DesignSettings, ObjectiveWeights, TargetTerm};
 pub use tracking::SolveInfo;

@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use nalgebra::Vector3;
 use thiserror::Error;
 
-use super::settings::{DesignSettings, SettingsError};
+use super::settings::{DesignSettings, TargetTerm};
 use super::tracking::{SolveInfo, TrackedEquilibrium};
 use crate::design::reduce::{ReduceError, SymmetryReducer};
 use crate::design::regularise::{
@@ -30,7 +30,7 @@ type V3 = Vector3<f64>;
 #[derive(Debug, Error)]
 pub enum DesignError {
     #[error(transparent)]
-    Settings(#[from] SettingsError),
+    Settings(#[from] crate::solve::options::OptionError),
     #[error("spline map: {0}")]
     Spline(#[from] SplineMapError),
     #[error("symmetry: {0}")]
@@ -213,9 +213,11 @@ impl DesignProblem {
         deployed: Linkage,
         target_angle: f64,
         settings: DesignSettings,
+        target: &TargetTerm,
     ) -> Result<Self, DesignError> {
         let nj = design.network.num_joints;
-        settings.validate(nj)?;
+        settings.validate()?;
+        target.validate(nj)?;
         if deployed.joints().len() != nj || flat.joints().len() != nj {
             return Err(DesignError::Invalid(format!(
                 "the linkages have {} and {} joints, the design {nj}",
@@ -250,8 +252,8 @@ impl DesignProblem {
         // The optimiser's weak attraction on the deployed state.
         let sec = *deployed.section();
         let attraction = Attraction::new(
-            settings.target.mesh.clone(),
-            settings.target.joints.clone(),
+            target.mesh.clone(),
+            target.joints.clone(),
             &vec![false; nj],
             AttractionParams {
                 weight: settings.attraction_weight,
@@ -345,13 +347,13 @@ impl DesignProblem {
             rl0: p0[num_kappa..].iter().sum(),
         };
         let target = Attraction::new(
-            settings.target.mesh.clone(),
-            settings.target.joints.clone(),
-            &settings.target.features,
+            target.mesh.clone(),
+            target.joints.clone(),
+            &target.features,
             AttractionParams {
                 weight: settings.weights.target,
-                joint_weight: settings.target.joint_weight,
-                feature_multiplier: settings.target.feature_multiplier,
+                joint_weight: settings.target_joint_weight,
+                feature_multiplier: settings.feature_multiplier,
                 l0,
                 prefactor: 1.0,
             },

@@ -6,23 +6,7 @@ use nalgebra::Vector3;
 
 use crate::design::reduce::Symmetry;
 use crate::geom::mesh::TriMesh;
-
-/// Why settings were refused: the option's name and what was expected.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("option `{name}`: {message}")]
-pub struct SettingsError {
-    pub name: &'static str,
-    pub message: String,
-}
-
-impl SettingsError {
-    fn new(name: &'static str, message: impl Into<String>) -> Self {
-        SettingsError {
-            name,
-            message: message.into(),
-        }
-    }
-}
+use crate::solve::options::{count_in, non_negative, positive, unit_weight, OptionError};
 
 /// Weights of `J` in the reference form (MATH.md §8.2).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -50,26 +34,68 @@ impl ObjectiveWeights {
     };
 }
 
-/// The target-fitting term `T` of the objective (MATH.md §6.1, §8.2): its own `ω_J`, `μ` and
-/// feature joints, the target mesh and the target joint positions.
+impl Default for ObjectiveWeights {
+    /// The torus example's weights: the authors' set-up object's own defaults when none are
+    /// given (w_κ = w_rl = 1) are not what a user wants.
+    fn default() -> Self {
+        ObjectiveWeights::TORUS
+    }
+}
+
+/// The data of the target-fitting term `T` (MATH.md §6.1, §8.2): the target mesh, the target
+/// joint positions and which joints are feature joints. Its weights `ω_J` and `μ` are
+/// [`DesignSettings`] (`target_joint_weight`, `feature_multiplier`).
 #[derive(Clone, Debug)]
 pub struct TargetTerm {
     pub mesh: TriMesh,
     /// `x̂_j` for every joint.
     pub joints: Vec<Vector3<f64>>,
-    /// `ω_J ∈ [0, 1]` (the authors' constructor default 0.1).
-    pub joint_weight: f64,
-    /// `μ ≥ 0`: multiplier of the feature joints.
-    pub feature_multiplier: f64,
     /// Per joint: whether it is a feature joint.
     pub features: Vec<bool>,
 }
 
-/// Everything the design optimisation needs besides the design and its equilibria.
-#[derive(Clone, Debug)]
+impl TargetTerm {
+    /// Checks the term against a design of `num_joints` joints. The option names are the job
+    /// keys the data come from.
+    pub fn validate(&self, num_joints: usize) -> Result<(), OptionError> {
+        if self.joints.len() != num_joints {
+            return Err(OptionError::new(
+                "target_joints",
+                format!(
+                    "{} target joints for {num_joints} joints",
+                    self.joints.len()
+                ),
+            ));
+        }
+        if self.features.len() != num_joints {
+            return Err(OptionError::new(
+                "feature_joints",
+                format!(
+                    "{} feature flags for {num_joints} joints",
+                    self.features.len()
+                ),
+            ));
+        }
+        if self.mesh.faces().is_empty() {
+            return Err(OptionError::new(
+                "target surface",
+                "the target mesh has no faces",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Everything the design optimisation needs besides the design, its equilibria and the target
+/// data: the one home of these settings' defaults and ranges (a job file's `[optimise]` keys map
+/// onto them, and a library caller gets the same defaults from [`Default`]).
+#[derive(Clone, Debug, PartialEq)]
 pub struct DesignSettings {
     pub weights: ObjectiveWeights,
-    pub target: TargetTerm,
+    /// `ω_J ∈ [0, 1]` of the target term (the authors' constructor default 0.1).
+    pub target_joint_weight: f64,
+    /// `μ ≥ 0`: multiplier of the feature joints in the target term.
+    pub feature_multiplier: f64,
     /// Weak attraction of the deployed state inside the optimiser: `w_a` (MATH.md §6.2, 1e−4).
     pub attraction_weight: f64,
     /// `ω_J` of that attraction (0.1).
@@ -106,15 +132,71 @@ impl DesignSettings {
     pub const DEFAULT_TARGET_JOINT_WEIGHT: f64 = 0.1;
     pub const DEFAULT_SOFT_MIN_SMOOTHING: f64 = 0.01;
     pub const DEFAULT_NEWTON_ITERATIONS: usize = 50;
+    /// Largest Newton iteration cap of a re-solve a job may ask for.
+    pub const MAX_NEWTON_ITERATIONS: usize = 1_000_000;
     /// ᾱ_t stays inside (0, π) with a margin: a mean opening angle outside it is no scissor
     /// linkage, and the deploy stage refuses it (our choice; the reference bounds it by ±2π).
     pub const DEFAULT_ANGLE_BOUNDS: [f64; 2] = [0.05, std::f64::consts::PI - 0.05];
 
-    /// Settings with the defaults of MATH.md §8 for the given weights and target term.
-    pub fn new(weights: ObjectiveWeights, target: TargetTerm) -> Self {
+    /// Whether the flat equilibrium must be tracked (constraint or `γ > 0`).
+    pub fn needs_flat_state(&self) -> bool {
+        self.min_flat_angle.is_some() || self.weights.flat_energy > 0.0
+    }
+
+    /// Checks every value against its range; the option names are the job keys (the
+    /// attraction's are `[deploy]`'s: `attraction_weight`, `joint_weight`, `grad_tol`).
+    pub fn validate(&self) -> Result<(), OptionError> {
+        let w = &self.weights;
+        non_negative("w_T", w.target)?;
+        non_negative("w_ip", w.laplacian)?;
+        non_negative("w_kappa", w.curvature)?;
+        unit_weight("gamma", w.flat_energy)?;
+        non_negative("w_rl", w.rest_length)?;
+        unit_weight("target_joint_weight", self.target_joint_weight)?;
+        non_negative("feature_multiplier", self.feature_multiplier)?;
+        positive("attraction_weight", self.attraction_weight)?;
+        unit_weight("joint_weight", self.attraction_joint_weight)?;
+        if let Some(e) = self.min_flat_angle {
+            if !(e.is_finite() && e < std::f64::consts::PI) {
+                return Err(OptionError::new(
+                    "epsilon",
+                    format!("expected an angle below π (rad), found {e}"),
+                ));
+            }
+        }
+        positive("soft_min_smoothing", self.soft_min_smoothing)?;
+        let [lo, hi] = self.angle_bounds;
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(OptionError::new(
+                "angle_bounds",
+                format!("expected finite bounds lo < hi, found [{lo}, {hi}]"),
+            ));
+        }
+        positive("grad_tol", self.grad_tol)?;
+        positive("flat_grad_tol", self.flat_grad_tol)?;
+        count_in(
+            "newton_iterations",
+            self.newton_iterations,
+            1,
+            Self::MAX_NEWTON_ITERATIONS,
+        )?;
+        count_in(
+            "setup_newton_iterations",
+            self.setup_newton_iterations,
+            1,
+            Self::MAX_NEWTON_ITERATIONS,
+        )?;
+        Ok(())
+    }
+}
+
+impl Default for DesignSettings {
+    /// The defaults of MATH.md §8 with the torus example's weights.
+    fn default() -> Self {
         DesignSettings {
-            weights,
-            target,
+            weights: ObjectiveWeights::default(),
+            target_joint_weight: Self::DEFAULT_TARGET_JOINT_WEIGHT,
+            feature_multiplier: 1.0,
             attraction_weight: Self::DEFAULT_ATTRACTION_WEIGHT,
             attraction_joint_weight: Self::DEFAULT_ATTRACTION_JOINT_WEIGHT,
             min_flat_angle: None,
@@ -128,103 +210,5 @@ impl DesignSettings {
             setup_newton_iterations: 1000,
             prediction: true,
         }
-    }
-
-    /// Whether the flat equilibrium must be tracked (constraint or `γ > 0`).
-    pub fn needs_flat_state(&self) -> bool {
-        self.min_flat_angle.is_some() || self.weights.flat_energy > 0.0
-    }
-
-    /// Checks every value against its range.
-    pub fn validate(&self, num_joints: usize) -> Result<(), SettingsError> {
-        let non_negative = |name: &'static str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(SettingsError::new(
-                    name,
-                    format!("expected a finite number ≥ 0, found {v}"),
-                ))
-            }
-        };
-        let positive = |name: &'static str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(SettingsError::new(
-                    name,
-                    format!("expected a finite number > 0, found {v}"),
-                ))
-            }
-        };
-        let unit = |name: &'static str, v: f64| {
-            if (0.0..=1.0).contains(&v) {
-                Ok(())
-            } else {
-                Err(SettingsError::new(
-                    name,
-                    format!("expected a weight in [0, 1], found {v}"),
-                ))
-            }
-        };
-        let w = &self.weights;
-        non_negative("w_T", w.target)?;
-        non_negative("w_ip", w.laplacian)?;
-        non_negative("w_kappa", w.curvature)?;
-        unit("gamma", w.flat_energy)?;
-        non_negative("w_rl", w.rest_length)?;
-        unit("target_joint_weight", self.target.joint_weight)?;
-        non_negative("feature_multiplier", self.target.feature_multiplier)?;
-        if self.target.joints.len() != num_joints {
-            return Err(SettingsError::new(
-                "target_joints",
-                format!(
-                    "{} target joints for {num_joints} joints",
-                    self.target.joints.len()
-                ),
-            ));
-        }
-        if self.target.features.len() != num_joints {
-            return Err(SettingsError::new(
-                "feature_joints",
-                format!(
-                    "{} feature flags for {num_joints} joints",
-                    self.target.features.len()
-                ),
-            ));
-        }
-        if self.target.mesh.faces().is_empty() {
-            return Err(SettingsError::new(
-                "target surface",
-                "the target mesh has no faces",
-            ));
-        }
-        positive("attraction_weight", self.attraction_weight)?;
-        unit("joint_weight", self.attraction_joint_weight)?;
-        if let Some(e) = self.min_flat_angle {
-            if !(e.is_finite() && e < std::f64::consts::PI) {
-                return Err(SettingsError::new(
-                    "epsilon",
-                    format!("expected an angle below π (rad), found {e}"),
-                ));
-            }
-        }
-        positive("soft_min_smoothing", self.soft_min_smoothing)?;
-        let [lo, hi] = self.angle_bounds;
-        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return Err(SettingsError::new(
-                "angle_bounds",
-                format!("expected finite bounds lo < hi, found [{lo}, {hi}]"),
-            ));
-        }
-        positive("grad_tol", self.grad_tol)?;
-        positive("flat_grad_tol", self.flat_grad_tol)?;
-        if self.newton_iterations == 0 || self.setup_newton_iterations == 0 {
-            return Err(SettingsError::new(
-                "newton_iterations",
-                "expected at least one Newton iteration per re-solve",
-            ));
-        }
-        Ok(())
     }
 }

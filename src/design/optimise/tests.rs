@@ -26,6 +26,7 @@ pub(crate) struct Dome02 {
     pub deployed: crate::linkage::model::Linkage,
     pub target_angle: f64,
     pub settings: DesignSettings,
+    pub target: TargetTerm,
 }
 
 pub(crate) fn dome02_inputs() -> Dome02 {
@@ -80,8 +81,6 @@ pub(crate) fn dome02_inputs() -> Dome02 {
             .iter()
             .map(|p| Vector3::new(p[0], p[1], p[2]))
             .collect(),
-        joint_weight: 0.1,
-        feature_multiplier: 1.0,
         features: vec![false; file.design.network.num_joints],
     };
     Dome02 {
@@ -90,7 +89,13 @@ pub(crate) fn dome02_inputs() -> Dome02 {
         flat: flat_linkage,
         deployed: deployed.linkage,
         target_angle: file.alpha_target,
-        settings: DesignSettings::new(ObjectiveWeights::TORUS, target),
+        settings: DesignSettings {
+            weights: ObjectiveWeights::TORUS,
+            target_joint_weight: 0.1,
+            feature_multiplier: 1.0,
+            ..DesignSettings::default()
+        },
+        target,
     }
 }
 
@@ -104,6 +109,7 @@ pub(crate) fn dome02_problem(tune: impl FnOnce(&mut DesignSettings)) -> DesignPr
         d.deployed,
         d.target_angle,
         d.settings,
+        &d.target,
     )
     .unwrap()
 }

@@ -4,8 +4,8 @@ use serde::Deserialize;
 
 use super::check::{positive, Ctx};
 use crate::job::error::JobError;
+use crate::solve::options::OptionError;
 use crate::stages::cut::{check_joint_widening, check_margin, CutOptions};
-use crate::stages::options::OptionError;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]

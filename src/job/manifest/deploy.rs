@@ -7,8 +7,8 @@ use serde::Deserialize;
 
 use super::check::{count, finite, forbid, positive, required, Ctx};
 use crate::job::error::JobError;
+use crate::solve::options::OptionError;
 use crate::stages::deploy::{check_joint_weight, check_target_angle, DeployOptions};
-use crate::stages::options::OptionError;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -43,7 +43,7 @@ pub use self::deploy::{DeploySpec, PredictionMode, RawDeploy, RigidMode};
 pub use self::flatten::RawFlatten;
 pub use self::layout::{LayoutSource, LayoutSpec, MobiusSpec, RawLayout, RawMobius};
 pub use self::material::{RawCrossSection, RawMaterial};
-pub use self::optimise::{FeatureJoints, OptimiseSpec, RawOptimise, SymmetrySpec};
+pub use self::optimise::{option_key, symmetry_name, OptimiseSpec, RawOptimise};
 pub use self::output::{OutputSpec, RawOutput};
 pub use self::overrides::{parse_jobs_with, KeyOverride};
 pub use self::stress::{RawStress, StressSpec, StressState};
@@ -254,7 +254,7 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
     let optimise = raw
         .optimise
         .as_ref()
-        .map(|o| validate_optimise(ctx, o, deploy.is_some(), &mut inputs))
+        .map(|o| validate_optimise(ctx, o, deploy.as_ref(), &mut inputs))
         .transpose()?;
     if optimise.is_some() {
         check_optimisable_layout(ctx, &layout)?;

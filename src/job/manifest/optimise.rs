@@ -1,14 +1,18 @@
 //! The `[optimise]` section: the design optimisation's weights, target term, constraint,
-//! design variables and stopping rules (docs/design/MATH.md §8, docs/jobs.md).
+//! design variables and stopping rules (docs/design/MATH.md §8, docs/jobs.md). The defaults and
+//! ranges are the stage's own ([`OptimiseOptions`]); this file reads the keys, fills the stage's
+//! options and maps the stage's refusal onto the key.
 
 use std::path::PathBuf;
 
 use serde::Deserialize;
 
-use super::check::{count, finite, positive, Ctx};
-use crate::design::optimise::DesignSettings;
+use super::check::Ctx;
+use super::deploy::{DeploySpec, RigidMode};
+use crate::design::reduce::Symmetry;
 use crate::job::error::JobError;
-use crate::solve::optimize::OptimizerOptions;
+use crate::solve::options::OptionError;
+use crate::stages::optimise::{FeatureJoints, OptimiseOptions};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -37,140 +41,50 @@ pub struct RawOptimise {
     pub checkpoint_every: Option<i64>,
 }
 
-/// Which joints the target term weighs by `feature_multiplier`.
-#[derive(Clone, Debug, PartialEq)]
-pub enum FeatureJoints {
-    None,
-    /// Joints of valence ≤ 3 (the boundary of a grid-like layout).
-    Boundary,
-    List(Vec<usize>),
-}
-
-/// The symmetry imposed on the design.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum SymmetrySpec {
-    None,
-    /// N-fold rotation about the joints' centroid.
-    Radial(usize),
-    /// Reflection about the horizontal line through the joints' centroid.
-    Mirror,
-}
-
 /// The `[optimise]` section.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OptimiseSpec {
-    pub w_t: f64,
-    pub w_ip: f64,
-    pub w_kappa: f64,
-    pub w_rl: f64,
-    pub gamma: f64,
-    /// `ω_J` of the target term.
-    pub target_joint_weight: f64,
-    /// `μ`.
-    pub feature_multiplier: f64,
+    /// Every key of the section on the stage's options (the stage's defaults for the keys not
+    /// given), with the `[deploy]` settings the optimiser's attraction and re-solves take.
+    pub options: OptimiseOptions,
     pub feature_joints: FeatureJoints,
     /// A linkage JSON whose joints are the target joints; `None` = the closest points on the
     /// target surface of the initial deployed joints.
     pub target_joints: Option<PathBuf>,
-    /// Flat soft-minimum angle bound (rad); `None` = no constraint.
-    pub epsilon: Option<f64>,
-    pub symmetry: SymmetrySpec,
-    pub optimise_angle: bool,
-    pub max_iterations: usize,
-    pub ftol: f64,
-    pub ftol_iters: usize,
-    /// Projected-gradient tolerance relative to the initial one.
-    pub pgtol: f64,
-    /// Newton iteration cap of every equilibrium re-solve.
-    pub newton_iterations: usize,
-    /// Curvature pairs the outer L-BFGS keeps.
-    pub lbfgs_memory: usize,
-    /// Largest length of a search direction in the design variables (∞: none).
-    pub max_step: f64,
-    /// Outer iterations between checkpoints.
-    pub checkpoint_every: usize,
 }
 
-impl OptimiseSpec {
-    /// Weights of the authors' set-up object when none are given are not what a user wants
-    /// (w_κ = w_rl = 1); our defaults are the torus example's (MATH.md §8.10).
-    pub const DEFAULT_W_T: f64 = 1e4;
-    pub const DEFAULT_W_IP: f64 = 1e3;
-    pub const DEFAULT_W_KAPPA: f64 = 9e-3;
-    pub const DEFAULT_MAX_ITERATIONS: i64 = 5000;
-    pub const DEFAULT_FTOL: f64 = 1e-5;
-    pub const DEFAULT_FTOL_ITERS: i64 = 3;
-    /// 1e−3 of the initial projected gradient (MATH.md §8.9 suggests 1e−2). Measured: with 1e−2
-    /// the torus stops after 141 iterations at Tgt. Fit. 21.6 % and dome02 at J = 57.7 %, both
-    /// while J still falls; 1e−3 gives 12.7 % (559 iterations) and 48.5 % (with an L-BFGS
-    /// memory of 10; with the default 60 the torus converges by 1e−3 after 283–287 iterations).
-    pub const DEFAULT_PGTOL: f64 = 1e-3;
-    pub const DEFAULT_CHECKPOINT_EVERY: i64 = 10;
-    /// Measured (docs/validation.md): 10 → 30 → 60 pairs take the torus from 559 to 396 to 287
-    /// iterations and dome02 from 157 to 84 to 62, to the same optimum; the memory's O(m·n) cost
-    /// per iteration is nothing beside one equilibrium re-solve.
-    pub const DEFAULT_LBFGS_MEMORY: i64 = 60;
-}
-
-fn non_negative(ctx: &Ctx, key: &str, v: f64) -> Result<f64, JobError> {
-    let v = finite(ctx, key, v)?;
-    if v >= 0.0 {
-        Ok(v)
-    } else {
-        Err(ctx.err(key, format!("expected a number ≥ 0, found {v}")))
+/// The job key of a design-optimisation option the stage refused: the optimiser's attraction
+/// and re-solve tolerance come from `[deploy]`, the target mesh from the layout or surface,
+/// everything else from `[optimise]`.
+pub fn option_key(option: &str) -> String {
+    match option {
+        "attraction_weight" | "joint_weight" | "grad_tol" => format!("deploy.{option}"),
+        "target surface" => "layout.path".into(),
+        "optimise" => "optimise".into(),
+        name => format!("optimise.{name}"),
     }
 }
 
-fn unit(ctx: &Ctx, key: &str, v: f64) -> Result<f64, JobError> {
-    let v = finite(ctx, key, v)?;
-    if (0.0..=1.0).contains(&v) {
-        Ok(v)
-    } else {
-        Err(ctx.err(key, format!("expected a weight in [0, 1], found {v}")))
+/// The job file's spelling of a symmetry (`"none"`, `"radial:N"`, `"mirror"`).
+pub fn symmetry_name(symmetry: &Symmetry) -> String {
+    match symmetry {
+        Symmetry::None => "none".into(),
+        Symmetry::Radial { order, .. } => format!("radial:{order}"),
+        Symmetry::Mirror { .. } => "mirror".into(),
     }
 }
 
-pub(super) fn validate_optimise(
-    ctx: &Ctx,
-    o: &RawOptimise,
-    has_deploy: bool,
-    inputs: &mut Vec<PathBuf>,
-) -> Result<OptimiseSpec, JobError> {
-    if !has_deploy {
-        return Err(ctx.err(
-            "optimise",
-            "the design optimisation needs a [deploy] section (the initial target angle and the deployment settings)",
-        ));
+/// A count as the stage's `usize`; the stage checks its range.
+fn count(ctx: &Ctx, key: &str, v: Option<i64>, default: usize) -> Result<usize, JobError> {
+    match v {
+        None => Ok(default),
+        Some(v) => usize::try_from(v)
+            .map_err(|_| ctx.err(key, format!("expected an integer ≥ 0, found {v}"))),
     }
-    let w_t = non_negative(
-        ctx,
-        "optimise.w_T",
-        o.w_t.unwrap_or(OptimiseSpec::DEFAULT_W_T),
-    )?;
-    let w_ip = non_negative(
-        ctx,
-        "optimise.w_ip",
-        o.w_ip.unwrap_or(OptimiseSpec::DEFAULT_W_IP),
-    )?;
-    let w_kappa = non_negative(
-        ctx,
-        "optimise.w_kappa",
-        o.w_kappa.unwrap_or(OptimiseSpec::DEFAULT_W_KAPPA),
-    )?;
-    let w_rl = non_negative(ctx, "optimise.w_rl", o.w_rl.unwrap_or(0.0))?;
-    let gamma = unit(ctx, "optimise.gamma", o.gamma.unwrap_or(0.0))?;
-    let target_joint_weight = unit(
-        ctx,
-        "optimise.target_joint_weight",
-        o.target_joint_weight
-            .unwrap_or(DesignSettings::DEFAULT_TARGET_JOINT_WEIGHT),
-    )?;
-    let feature_multiplier = non_negative(
-        ctx,
-        "optimise.feature_multiplier",
-        o.feature_multiplier.unwrap_or(1.0),
-    )?;
-    let feature_joints = match &o.feature_joints {
+}
+
+fn feature_joints(ctx: &Ctx, value: Option<&toml::Value>) -> Result<FeatureJoints, JobError> {
+    Ok(match value {
         None => FeatureJoints::None,
         Some(toml::Value::String(s)) if s == "none" => FeatureJoints::None,
         Some(toml::Value::String(s)) if s == "boundary" => FeatureJoints::Boundary,
@@ -197,34 +111,21 @@ pub(super) fn validate_optimise(
                 ),
             ))
         }
-    };
-    let target_joints = o
-        .target_joints
-        .as_deref()
-        .map(|p| ctx.resolve_path("optimise.target_joints", p))
-        .transpose()?;
-    if let Some(p) = &target_joints {
-        inputs.push(p.clone());
-    }
-    let epsilon = o
-        .epsilon
-        .map(|e| {
-            let e = finite(ctx, "optimise.epsilon", e)?;
-            if e < std::f64::consts::PI {
-                Ok(e)
-            } else {
-                Err(ctx.err(
-                    "optimise.epsilon",
-                    format!("expected an angle below π (rad), found {e}"),
-                ))
-            }
-        })
-        .transpose()?;
-    let symmetry = match o.symmetry.as_deref() {
-        None | Some("none") => SymmetrySpec::None,
-        Some("mirror") => SymmetrySpec::Mirror,
+    })
+}
+
+fn symmetry(ctx: &Ctx, value: Option<&str>) -> Result<Symmetry, JobError> {
+    Ok(match value {
+        None | Some("none") => Symmetry::None,
+        Some("mirror") => Symmetry::Mirror {
+            centre: None,
+            direction: None,
+        },
         Some(s) if s.starts_with("radial:") => match s["radial:".len()..].parse::<usize>() {
-            Ok(n) if (2..=1000).contains(&n) => SymmetrySpec::Radial(n),
+            Ok(order) if (2..=1000).contains(&order) => Symmetry::Radial {
+                order,
+                centre: None,
+            },
             _ => {
                 return Err(ctx.err(
                     "optimise.symmetry",
@@ -238,101 +139,233 @@ pub(super) fn validate_optimise(
                 format!("expected \"none\", \"radial:N\" or \"mirror\", found \"{other}\""),
             ))
         }
-    };
-    let max_iterations = count(
-        ctx,
-        "optimise.max_iterations",
-        o.max_iterations
-            .unwrap_or(OptimiseSpec::DEFAULT_MAX_ITERATIONS),
-        0,
-        10_000_000,
-    )?;
-    let ftol = non_negative(
-        ctx,
-        "optimise.ftol",
-        o.ftol.unwrap_or(OptimiseSpec::DEFAULT_FTOL),
-    )?;
-    let ftol_iters = count(
-        ctx,
-        "optimise.ftol_iters",
-        o.ftol_iters.unwrap_or(OptimiseSpec::DEFAULT_FTOL_ITERS),
-        1,
-        1_000_000,
-    )?;
-    let pgtol = finite(
-        ctx,
-        "optimise.pgtol",
-        o.pgtol.unwrap_or(OptimiseSpec::DEFAULT_PGTOL),
-    )?;
-    if !(0.0..1.0).contains(&pgtol) {
+    })
+}
+
+pub(super) fn validate_optimise(
+    ctx: &Ctx,
+    o: &RawOptimise,
+    deploy: Option<&DeploySpec>,
+    inputs: &mut Vec<PathBuf>,
+) -> Result<OptimiseSpec, JobError> {
+    let Some(deploy) = deploy else {
         return Err(ctx.err(
-            "optimise.pgtol",
-            format!(
-                "expected a fraction of the initial projected gradient in [0, 1), found {pgtol}"
-            ),
+            "optimise",
+            "the design optimisation needs a [deploy] section (the initial target angle and the deployment settings)",
         ));
-    }
-    let newton_iterations = count(
+    };
+    let mut options = OptimiseOptions::default();
+    let settings = &mut options.settings;
+    let weights = &mut settings.weights;
+    weights.target = o.w_t.unwrap_or(weights.target);
+    weights.laplacian = o.w_ip.unwrap_or(weights.laplacian);
+    weights.curvature = o.w_kappa.unwrap_or(weights.curvature);
+    weights.rest_length = o.w_rl.unwrap_or(weights.rest_length);
+    weights.flat_energy = o.gamma.unwrap_or(weights.flat_energy);
+    settings.target_joint_weight = o
+        .target_joint_weight
+        .unwrap_or(settings.target_joint_weight);
+    settings.feature_multiplier = o.feature_multiplier.unwrap_or(settings.feature_multiplier);
+    settings.min_flat_angle = o.epsilon;
+    settings.symmetry = symmetry(ctx, o.symmetry.as_deref())?;
+    settings.optimise_angle = o.optimise_angle.unwrap_or(settings.optimise_angle);
+    settings.newton_iterations = count(
         ctx,
         "optimise.newton_iterations",
-        o.newton_iterations
-            .unwrap_or(DesignSettings::DEFAULT_NEWTON_ITERATIONS as i64),
-        1,
-        1_000_000,
+        o.newton_iterations,
+        settings.newton_iterations,
     )?;
-    let lbfgs_memory = count(
+    // The optimiser's re-solves keep the deployment's tolerance and, for an attracted
+    // deployment, its attraction (MATH.md §6.2, §8.8).
+    settings.grad_tol = deploy.grad_tol;
+    if deploy.rigid == RigidMode::Attract {
+        settings.attraction_weight = deploy.attraction_weight;
+        settings.attraction_joint_weight = deploy.joint_weight;
+    }
+    let optimizer = &mut options.optimizer;
+    optimizer.max_iterations = count(
+        ctx,
+        "optimise.max_iterations",
+        o.max_iterations,
+        optimizer.max_iterations,
+    )?;
+    optimizer.ftol = o.ftol.unwrap_or(optimizer.ftol);
+    optimizer.ftol_iters = count(
+        ctx,
+        "optimise.ftol_iters",
+        o.ftol_iters,
+        optimizer.ftol_iters,
+    )?;
+    optimizer.pgtol_relative = o.pgtol.unwrap_or(optimizer.pgtol_relative);
+    optimizer.memory = count(
         ctx,
         "optimise.lbfgs_memory",
-        o.lbfgs_memory.unwrap_or(OptimiseSpec::DEFAULT_LBFGS_MEMORY),
-        1,
-        1000,
+        o.lbfgs_memory,
+        optimizer.memory,
     )?;
-    let max_step = match o.max_step {
-        None => f64::INFINITY,
-        Some(v) => positive(ctx, "optimise.max_step", v)?,
-    };
-    let checkpoint_every = count(
+    optimizer.max_step = o.max_step.unwrap_or(optimizer.max_step);
+    options.checkpoint_every = count(
         ctx,
         "optimise.checkpoint_every",
-        o.checkpoint_every
-            .unwrap_or(OptimiseSpec::DEFAULT_CHECKPOINT_EVERY),
-        1,
-        1_000_000,
+        o.checkpoint_every,
+        options.checkpoint_every,
     )?;
-    // The outer optimiser's own checks; the values above are already in range, so this only
-    // guards against a future option the manifest does not check itself.
-    let options = OptimizerOptions {
-        max_iterations,
-        ftol,
-        ftol_iters,
-        pgtol_relative: pgtol,
-        memory: lbfgs_memory,
-        max_step,
-        ..OptimizerOptions::default()
-    };
     options
         .validate()
-        .map_err(|e| ctx.err("optimise", e.to_string()))?;
+        .map_err(|e: OptionError| ctx.err(&option_key(e.option), e.reason))?;
+
+    let target_joints = o
+        .target_joints
+        .as_deref()
+        .map(|p| ctx.resolve_path("optimise.target_joints", p))
+        .transpose()?;
+    if let Some(p) = &target_joints {
+        inputs.push(p.clone());
+    }
     Ok(OptimiseSpec {
-        w_t,
-        w_ip,
-        w_kappa,
-        w_rl,
-        gamma,
-        target_joint_weight,
-        feature_multiplier,
-        feature_joints,
+        options,
+        feature_joints: feature_joints(ctx, o.feature_joints.as_ref())?,
         target_joints,
-        epsilon,
-        symmetry,
-        optimise_angle: o.optimise_angle.unwrap_or(true),
-        max_iterations,
-        ftol,
-        ftol_iters,
-        pgtol,
-        newton_iterations,
-        lbfgs_memory,
-        max_step,
-        checkpoint_every,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use crate::job::manifest::parse_job;
+    use crate::stages::optimise::OptimiseOptions;
+
+    /// An inline curve network deployed to an angle, with `[optimise]` and `extra` keys.
+    fn job(deploy: &str, optimise: &str) -> Result<super::OptimiseSpec, String> {
+        let text = format!(
+            r#"name = "small"
+[material]
+young_modulus = 2100.0
+poisson_ratio = 0.35
+cross_section = {{ shape = "rectangle", width = 1.0, thickness = 0.2 }}
+[layout]
+source = "curves"
+joints = [[0.0, 0.0], [10.0, 0.0], [3.0, 8.0], [13.0, 8.0]]
+curves = [[0, 1], [2, 3], [0, 2], [1, 3]]
+families = ["A", "A", "B", "B"]
+interior_control_points = 1
+[deploy]
+target_angle = 1.2
+{deploy}
+[optimise]
+{optimise}
+"#
+        );
+        parse_job(Path::new("small.toml"), &text)
+            .map(|j| j.optimise.expect("an [optimise] section"))
+            .map_err(|e| e.to_string())
+    }
+
+    /// A job file without optimise keys and a library caller of `stages::optimise` get the same
+    /// optimiser: the stage's defaults are the manifest's.
+    #[test]
+    fn an_empty_section_gives_the_stage_defaults() {
+        let spec = job("", "").unwrap();
+        assert_eq!(spec.options, OptimiseOptions::default());
+        assert_eq!(spec.options.optimizer.memory, 60);
+        assert_eq!(spec.options.optimizer.pgtol_relative, 1e-3);
+        assert_eq!(spec.options.optimizer.max_iterations, 5000);
+    }
+
+    /// Every key lands on its field of the stage's options; the attracted deployment's weights
+    /// and tolerance become the optimiser's.
+    #[test]
+    fn keys_land_on_the_stage_options() {
+        let spec = job(
+            "rigid = \"attract\"\nattraction_weight = 2e-3\njoint_weight = 0.25\ngrad_tol = 3e-6",
+            "w_T = 5.0\nw_ip = 6.0\nw_kappa = 7.0\nw_rl = 8.0\ngamma = 0.5\n\
+             target_joint_weight = 0.3\nfeature_multiplier = 2.0\nepsilon = 0.2\n\
+             symmetry = \"radial:3\"\noptimise_angle = false\nmax_iterations = 11\nftol = 1e-7\n\
+             ftol_iters = 4\npgtol = 0.01\nnewton_iterations = 12\nlbfgs_memory = 13\n\
+             max_step = 0.5\ncheckpoint_every = 14",
+        )
+        .unwrap();
+        let o = &spec.options;
+        let w = &o.settings.weights;
+        assert_eq!(
+            [
+                w.target,
+                w.laplacian,
+                w.curvature,
+                w.rest_length,
+                w.flat_energy
+            ],
+            [5.0, 6.0, 7.0, 8.0, 0.5]
+        );
+        assert_eq!(o.settings.target_joint_weight, 0.3);
+        assert_eq!(o.settings.feature_multiplier, 2.0);
+        assert_eq!(o.settings.min_flat_angle, Some(0.2));
+        assert_eq!(super::symmetry_name(&o.settings.symmetry), "radial:3");
+        assert!(!o.settings.optimise_angle);
+        assert_eq!(o.settings.newton_iterations, 12);
+        assert_eq!(o.settings.attraction_weight, 2e-3);
+        assert_eq!(o.settings.attraction_joint_weight, 0.25);
+        assert_eq!(o.settings.grad_tol, 3e-6);
+        let opt = &o.optimizer;
+        assert_eq!(
+            (opt.max_iterations, opt.ftol_iters, opt.memory),
+            (11, 4, 13)
+        );
+        assert_eq!(
+            (opt.ftol, opt.pgtol_relative, opt.max_step),
+            (1e-7, 0.01, 0.5)
+        );
+        assert_eq!(o.checkpoint_every, 14);
+    }
+
+    /// The stage's ranges are the manifest's, reported on the key (once, in the stage's words).
+    #[test]
+    fn the_stage_ranges_are_reported_on_the_key() {
+        for (keys, key, message) in [
+            (
+                "lbfgs_memory = 0",
+                "optimise.lbfgs_memory",
+                "expected an integer from 1 to 1000, found 0",
+            ),
+            (
+                "lbfgs_memory = -2",
+                "optimise.lbfgs_memory",
+                "expected an integer ≥ 0, found -2",
+            ),
+            (
+                "gamma = 2.0",
+                "optimise.gamma",
+                "expected a weight in [0, 1], found 2",
+            ),
+            (
+                "w_T = -1.0",
+                "optimise.w_T",
+                "expected a number ≥ 0, found -1",
+            ),
+            (
+                "newton_iterations = 0",
+                "optimise.newton_iterations",
+                "expected an integer from 1 to 1000000, found 0",
+            ),
+            (
+                "checkpoint_every = 0",
+                "optimise.checkpoint_every",
+                "expected an integer from 1 to 1000000, found 0",
+            ),
+            (
+                "max_iterations = 20000000",
+                "optimise.max_iterations",
+                "expected an integer from 0 to 10000000, found 20000000",
+            ),
+        ] {
+            let e = job("", keys).unwrap_err();
+            assert!(
+                e.contains(&format!("key `{key}`: {message}")),
+                "{keys}: {e}"
+            );
+        }
+        let e = job("grad_tol = -1.0", "").unwrap_err();
+        assert!(e.contains("key `deploy.grad_tol`"), "{e}");
+    }
 }

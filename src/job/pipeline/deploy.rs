@@ -13,18 +13,48 @@ use crate::solve::continuation::Prediction;
 use crate::stages::deploy::{deploy, DeployOptions, DeployResult, RigidHandling};
 use crate::stages::deviation::{target_deviation, TargetDeviation};
 
-/// What a deployment run of a job changes from its `[deploy]` section: the file-name prefix of
-/// its outputs and, for the design optimisation, the target joints and the target angle.
-#[derive(Clone, Debug, Default)]
+/// What a deployment run of a job takes besides its `[deploy]` section: the target angle, the
+/// file-name prefix of its outputs and, for the design optimisation and a flattened layout, the
+/// target joints.
+#[derive(Clone, Debug)]
 pub struct DeployRun<'a> {
+    /// The average opening angle to reach, resolved once per job (`[deploy] target_angle`, or
+    /// the planarisation's after flattening), or the optimised design's.
+    pub target_angle: f64,
     /// Prefix of `deployed.json` and `deployment.csv` (e.g. `initial_`).
     pub prefix: &'a str,
     /// Target joints instead of `[deploy] target_joints`.
     pub target_joints: Option<Vec<nalgebra::Vector3<f64>>>,
-    /// Target angle instead of `[deploy] target_angle`.
-    pub target_angle: Option<f64>,
     /// `ω_J` instead of `[deploy] joint_weight` (0 while the optimisation's targets are unknown).
     pub joint_weight: Option<f64>,
+}
+
+impl DeployRun<'_> {
+    /// A run to `target_angle` with the `[deploy]` section as it is.
+    pub fn to_angle(target_angle: f64) -> Self {
+        DeployRun {
+            target_angle,
+            prefix: "",
+            target_joints: None,
+            joint_weight: None,
+        }
+    }
+}
+
+/// The optimiser's deployed equilibrium of the optimised design, as `deployed.json` records it.
+pub struct TrackedState<'a> {
+    pub linkage: &'a Linkage,
+    pub average_angle: f64,
+    /// Mean opening angle of the optimised design's flat equilibrium.
+    pub flat_average_angle: f64,
+    pub flat_energy: f64,
+    /// With the optimiser's weak attraction.
+    pub total_energy: f64,
+    pub gradient_norm: f64,
+    /// Newton iterations of all the optimisation's deployed re-solves.
+    pub newton_iterations: usize,
+    /// The optimisation's wall time.
+    pub wall_time_s: f64,
 }
 
 /// The joint positions of a stored linkage (a target-joint file named by the job's `key`).
@@ -80,20 +110,12 @@ fn deploy_options(
             }
         }
     };
-    let target_angle = run.target_angle.or(spec.target_angle).ok_or_else(|| {
-        JobFailure::stage_bare(
-            Stage::Deploy,
-            StageError::Invalid(format!(
-                "{file}: key `deploy.target_angle`: missing; expected the average opening angle to reach, in radians"
-            )),
-        )
-    })?;
     let pop_weight = match spec.rigid {
         RigidMode::Attract => spec.pop_weight,
         RigidMode::PinCentralJoint => None,
     };
     Ok(DeployOptions {
-        target_angle,
+        target_angle: run.target_angle,
         pop_weight,
         stiffness: spec.stiffness,
         steps: spec.steps,
@@ -205,7 +227,7 @@ pub fn run_deploy(
 /// design optimisation's tracked equilibrium of the optimised design).
 pub fn write_deployed_state(
     job: &Job,
-    state: &crate::job::pipeline::optimise::TrackedState<'_>,
+    state: &TrackedState<'_>,
     dir: &Path,
 ) -> Result<(), JobFailure> {
     let linkage = state.linkage;

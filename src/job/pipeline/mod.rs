@@ -33,7 +33,7 @@ use crate::export::metrics::{
 use crate::geom::mesh::TriMesh;
 use crate::import::linkage::ReferenceLinkage;
 use crate::job::manifest::{Job, LayoutSource, StressState, SweepPoint};
-use crate::job::outcome::{IoContext, JobFailure, Stage};
+use crate::job::outcome::{IoContext, JobFailure, Stage, StageError};
 use crate::linkage::flat_design::FlatDesign;
 use crate::linkage::model::Linkage;
 use crate::rod::material::Material;
@@ -168,18 +168,23 @@ pub fn execute(
     } else {
         None
     };
-    // After flattening the deployment's target angle may come from the planarisation (§9.8).
-    let resolved;
-    let job = match (&flattened, &job.deploy) {
-        (Some(f), Some(d)) if d.target_angle.is_none() => {
-            let mut with_angle = job.clone();
-            if let Some(d) = &mut with_angle.deploy {
-                d.target_angle = Some(f.target_angle);
-            }
-            resolved = with_angle;
-            &resolved
-        }
-        _ => job,
+    // The deployment's target angle, resolved once: the job's, or after flattening the
+    // planarisation's (MATH.md §9.8) when the job gives none.
+    let target_angle = match &job.deploy {
+        None => None,
+        Some(d) => Some(
+            d.target_angle
+                .or(flattened.as_ref().map(|f| f.target_angle))
+                .ok_or_else(|| {
+                    JobFailure::stage_bare(
+                        Stage::Deploy,
+                        StageError::Invalid(format!(
+                            "{}: key `deploy.target_angle`: missing; expected the average opening angle to reach, in radians",
+                            job.file.display()
+                        )),
+                    )
+                })?,
+        ),
     };
 
     observer.stage("layout");
@@ -231,6 +236,7 @@ pub fn execute(
             checkpoint,
             job_hash,
             flatten_targets: flattened.as_ref().map(|f| f.target_joints.clone()),
+            target_angle,
         };
         mechanics(job, inputs, dir, observer, &mut clock, &mut results)?;
     }
@@ -274,6 +280,8 @@ struct MechanicsInputs<'a> {
     job_hash: &'a str,
     /// The flatten stage's target joints (a flatten layout).
     flatten_targets: Option<Vec<nalgebra::Vector3<f64>>>,
+    /// The deployment's target angle (with `[deploy]`).
+    target_angle: Option<f64>,
 }
 
 /// The stages that act on the linkage: flat equilibrium, deploy (with the target deviation),
@@ -295,6 +303,7 @@ fn mechanics(
         checkpoint,
         job_hash,
         flatten_targets,
+        target_angle,
     } = inputs;
     let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
     let stored = if fitted { None } else { reference };
@@ -308,7 +317,9 @@ fn mechanics(
     let mut initial_deployed: Option<Linkage> = None;
     // The state whose stiffness was computed and its lowest mode, for stiffness_mode.ply.
     let mut stiffness_mode: Option<(Linkage, Vec<Vec<[f64; 3]>>)> = None;
-    if let (Some(spec), Some(deploy_spec)) = (&job.optimise, &job.deploy) {
+    if let (Some(spec), Some(deploy_spec), Some(target_angle)) =
+        (&job.optimise, &job.deploy, target_angle)
+    {
         observer.stage("optimise");
         let chain = clock.time("optimise", || {
             optimise::run_optimise_chain(
@@ -317,13 +328,14 @@ fn mechanics(
                     spec,
                     deploy: deploy_spec,
                     flat,
-                    linkage,
                     material,
                     target_mesh: target_mesh.clone(),
                     checkpoint,
                     job_hash,
                     flatten_targets: flatten_targets.clone(),
+                    target_angle,
                 },
+                linkage,
                 dir,
                 observer,
             )
@@ -373,7 +385,7 @@ fn mechanics(
         if wants(StressState::Flat) || job.output.meshes || job.output.cut_sheets {
             states.push((StressState::Flat, flat::relaxed_flat_state(job, &linkage)?));
         }
-        if let Some(spec) = &job.deploy {
+        if let (Some(spec), Some(target_angle)) = (&job.deploy, target_angle) {
             observer.stage("deploy");
             let result = clock.time("deploy", || {
                 deploy::run_deploy(
@@ -383,7 +395,7 @@ fn mechanics(
                     target_mesh.clone(),
                     &deploy::DeployRun {
                         target_joints: flatten_targets.clone(),
-                        ..deploy::DeployRun::default()
+                        ..deploy::DeployRun::to_angle(target_angle)
                     },
                     dir,
                     observer,

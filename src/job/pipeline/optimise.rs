@@ -7,26 +7,24 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::Vector3;
 
-use crate::design::optimise::{DesignSettings, ObjectiveWeights, TargetTerm};
-use crate::design::reduce::Symmetry;
+use crate::design::optimise::TargetTerm;
 use crate::design::spline_map::SplineMapOptions;
 use crate::export::atomic::write_json_atomic;
 use crate::export::cshell::{write_cshell_design, CShellExtras};
 use crate::export::metrics::OptimisationMetrics;
-use crate::geom::mesh::{ClosestPointTree, TriMesh};
-use crate::job::manifest::{DeploySpec, FeatureJoints, Job, OptimiseSpec, RigidMode, SymmetrySpec};
+use crate::geom::mesh::TriMesh;
+use crate::job::manifest::{option_key, symmetry_name, DeploySpec, Job, OptimiseSpec};
 use crate::job::outcome::{InStage, JobFailure, Stage, StageError};
-use crate::job::pipeline::deploy::{run_deploy, DeployRun};
+use crate::job::pipeline::deploy::{run_deploy, write_deployed_state, DeployRun, TrackedState};
 use crate::job::pipeline::{flat, write_file, StageObserver};
 use crate::linkage::flat_design::FlatDesign;
 use crate::linkage::model::Linkage;
 use crate::rod::material::Material;
-use crate::solve::optimize::OptimizerOptions;
 use crate::stages::deploy::{flat_equilibrium, linkage_from_design, DeployResult};
 use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
 use crate::stages::optimise::{
-    optimise, OptimiseCheckpoint, OptimiseInput, OptimiseOptions, OptimiseResult,
-    OptimiseStageError,
+    closest_target_joints, optimise, redeployment_difference_percent, OptimiseCheckpoint,
+    OptimiseInput, OptimiseResult, OptimiseStageError, REDEPLOYMENT_TOLERANCE_PERCENT,
 };
 
 /// A checkpoint on disk: the job hash it belongs to and the stage's checkpoint.
@@ -34,22 +32,6 @@ use crate::stages::optimise::{
 struct CheckpointFile {
     job_hash: String,
     checkpoint: OptimiseCheckpoint,
-}
-
-/// The optimiser's deployed equilibrium of the optimised design, as `deployed.json` records it.
-pub struct TrackedState<'a> {
-    pub linkage: &'a Linkage,
-    pub average_angle: f64,
-    /// Mean opening angle of the optimised design's flat equilibrium.
-    pub flat_average_angle: f64,
-    pub flat_energy: f64,
-    /// With the optimiser's weak attraction.
-    pub total_energy: f64,
-    pub gradient_norm: f64,
-    /// Newton iterations of all the optimisation's deployed re-solves.
-    pub newton_iterations: usize,
-    /// The optimisation's wall time.
-    pub wall_time_s: f64,
 }
 
 /// What the optimise chain hands back to the pipeline.
@@ -71,13 +53,14 @@ pub struct ChainInputs<'a> {
     pub spec: &'a OptimiseSpec,
     pub deploy: &'a DeploySpec,
     pub flat: &'a FlatDesign,
-    pub linkage: Linkage,
     pub material: &'a Material,
     pub target_mesh: Option<TriMesh>,
     pub checkpoint: Option<&'a Path>,
     pub job_hash: &'a str,
     /// The flatten stage's target joints (a flatten layout).
     pub flatten_targets: Option<Vec<Vector3<f64>>>,
+    /// The initial design's target angle (the job's, or the planarisation's).
+    pub target_angle: f64,
 }
 
 fn invalid(job: &Job, key: &str, message: impl std::fmt::Display) -> JobFailure {
@@ -87,74 +70,28 @@ fn invalid(job: &Job, key: &str, message: impl std::fmt::Display) -> JobFailure 
     )
 }
 
-/// The target joints of the optimisation: the named file's joints, or the closest points on the
-/// target surface of the initial deployed joints.
-fn target_joints(
+/// The target joints the job names (`optimise.target_joints`), checked against the layout.
+fn file_target_joints(
     job: &Job,
     spec: &OptimiseSpec,
-    mesh: &TriMesh,
     num_joints: usize,
-    initial: Option<&Linkage>,
 ) -> Result<Option<Vec<Vector3<f64>>>, JobFailure> {
-    if let Some(path) = &spec.target_joints {
-        let joints = super::deploy::read_joint_positions(
+    let Some(path) = &spec.target_joints else {
+        return Ok(None);
+    };
+    let joints =
+        super::deploy::read_joint_positions(job, "optimise.target_joints", path, Stage::Optimise)?;
+    if joints.len() != num_joints {
+        return Err(invalid(
             job,
             "optimise.target_joints",
-            path,
-            Stage::Optimise,
-        )?;
-        if joints.len() != num_joints {
-            return Err(invalid(
-                job,
-                "optimise.target_joints",
-                format!(
-                    "{} joints in the file, the layout has {num_joints}",
-                    joints.len()
-                ),
-            ));
-        }
-        return Ok(Some(joints));
+            format!(
+                "{} joints in the file, the layout has {num_joints}",
+                joints.len()
+            ),
+        ));
     }
-    Ok(initial.map(|l| {
-        let tree = ClosestPointTree::new(mesh.clone());
-        tree.closest_points(&l.joint_positions())
-            .iter()
-            .map(|c| c.point)
-            .collect()
-    }))
-}
-
-fn feature_flags(
-    job: &Job,
-    spec: &OptimiseSpec,
-    flat: &FlatDesign,
-) -> Result<Vec<bool>, JobFailure> {
-    let n = flat.num_joints;
-    Ok(match &spec.feature_joints {
-        FeatureJoints::None => vec![false; n],
-        FeatureJoints::Boundary => {
-            let mut valence = vec![0usize; n];
-            for s in &flat.segments {
-                valence[s.start_joint] += 1;
-                valence[s.end_joint] += 1;
-            }
-            valence.iter().map(|&v| v <= 3).collect()
-        }
-        FeatureJoints::List(list) => {
-            let mut flags = vec![false; n];
-            for (i, &j) in list.iter().enumerate() {
-                if j >= n {
-                    return Err(invalid(
-                        job,
-                        &format!("optimise.feature_joints[{i}]"),
-                        format!("joint {j} does not exist (the layout has {n} joints)"),
-                    ));
-                }
-                flags[j] = true;
-            }
-            flags
-        }
-    })
+    Ok(Some(joints))
 }
 
 fn read_checkpoint(path: Option<&Path>, job_hash: &str) -> Option<OptimiseCheckpoint> {
@@ -180,11 +117,12 @@ fn read_checkpoint(path: Option<&Path>, job_hash: &str) -> Option<OptimiseCheckp
     }
 }
 
-/// The whole chain: initial deployment → optimisation → optimised design's flat state and
-/// deployment.
+/// The whole chain: initial deployment of `linkage` (built from the layout) → optimisation →
+/// optimised design's flat state and deployment.
 pub fn run_optimise_chain(
     job: &Job,
     inputs: ChainInputs<'_>,
+    linkage: Linkage,
     dir: &Path,
     observer: &dyn StageObserver,
 ) -> Result<OptimisedDesign, JobFailure> {
@@ -192,12 +130,12 @@ pub fn run_optimise_chain(
         spec,
         deploy,
         flat,
-        linkage,
         material,
-        target_mesh,
+        ref target_mesh,
         checkpoint,
         job_hash,
-        flatten_targets,
+        target_angle,
+        ..
     } = inputs;
     let design = flat.design.as_ref().ok_or_else(|| {
         invalid(
@@ -218,133 +156,18 @@ pub fn run_optimise_chain(
         mult: flat.mult.unwrap_or(SplineMapOptions::default().mult),
     };
 
-    // The initial design's deployment. Without a target-joint file the joint term of the
-    // attraction waits for the optimisation's targets (the closest points of this state), which
-    // coincide with the surface term here, so the state is the same.
-    let file_targets = match target_joints(job, spec, &mesh, flat.num_joints, None)? {
-        Some(t) => Some(t),
-        None => flatten_targets,
-    };
-    // The flat equilibrium the optimiser tracks (and constrains) starts from the same linkage.
-    let flat_state = flat::relaxed_flat_state(job, &linkage)?;
-    observer.stage("initial deploy");
-    let initial = run_deploy(
-        job,
-        deploy,
-        linkage,
-        target_mesh.clone(),
-        &DeployRun {
-            prefix: "initial_",
-            target_joints: file_targets.clone(),
-            target_angle: None,
-            joint_weight: file_targets.is_none().then_some(0.0),
-        },
-        dir,
-        observer,
-    )?;
-    let joints = match file_targets {
-        Some(t) => t,
-        None => target_joints(job, spec, &mesh, flat.num_joints, Some(&initial.linkage))?
-            .unwrap_or_default(),
-    };
-
-    let mut settings = DesignSettings::new(
-        ObjectiveWeights {
-            target: spec.w_t,
-            laplacian: spec.w_ip,
-            curvature: spec.w_kappa,
-            flat_energy: spec.gamma,
-            rest_length: spec.w_rl,
-        },
-        TargetTerm {
-            mesh: mesh.clone(),
-            joints: joints.clone(),
-            joint_weight: spec.target_joint_weight,
-            feature_multiplier: spec.feature_multiplier,
-            features: feature_flags(job, spec, flat)?,
-        },
-    );
-    if deploy.rigid == RigidMode::Attract {
-        settings.attraction_weight = deploy.attraction_weight;
-        settings.attraction_joint_weight = deploy.joint_weight;
-    }
-    settings.min_flat_angle = spec.epsilon;
-    settings.optimise_angle = spec.optimise_angle;
-    settings.symmetry = match spec.symmetry {
-        SymmetrySpec::None => Symmetry::None,
-        SymmetrySpec::Radial(order) => Symmetry::Radial {
-            order,
-            centre: None,
-        },
-        SymmetrySpec::Mirror => Symmetry::Mirror {
-            centre: None,
-            direction: None,
-        },
-    };
-    settings.grad_tol = deploy.grad_tol;
-    settings.newton_iterations = spec.newton_iterations;
-    let options = OptimiseOptions {
-        settings,
-        optimizer: OptimizerOptions {
-            max_iterations: spec.max_iterations,
-            ftol: spec.ftol,
-            ftol_iters: spec.ftol_iters,
-            pgtol_relative: spec.pgtol,
-            memory: spec.lbfgs_memory,
-            max_step: spec.max_step,
-            ..OptimizerOptions::default()
-        },
-        checkpoint_every: spec.checkpoint_every,
-    };
-
-    observer.stage("optimise: set-up");
-    let resume = read_checkpoint(checkpoint, job_hash);
-    let mut save = |c: &OptimiseCheckpoint| {
-        if let Some(path) = checkpoint {
-            let file = CheckpointFile {
-                job_hash: job_hash.to_string(),
-                checkpoint: c.clone(),
-            };
-            if let Err(e) = write_json_atomic(path, &file, false) {
-                tracing::warn!(file = %path.display(), "cannot write the optimisation checkpoint: {e}");
-            }
-        }
-    };
-    let mut progress = |r: &crate::stages::optimise::IterationRow| {
-        observer.stage(&format!(
-            "optimise: it {} J {:.5} Tgt. Fit. {:.1}%",
-            r.iteration, r.terms.objective, r.target_fit_percent
-        ));
-        tracing::debug!(
-            iteration = r.iteration,
-            objective = r.terms.objective,
-            target_fit_percent = r.target_fit_percent,
-            energy = r.terms.deployed_energy,
-            newton = r.terms.deployed_newton_iterations,
-            "outer iteration"
-        );
-    };
+    let (flat_state, initial, target) =
+        initial_deployment(job, &inputs, linkage, &mesh, dir, observer)?;
+    let joints = target.joints.clone();
     let input = OptimiseInput {
         design,
         spline,
         flat: flat_state,
         deployed: initial.linkage.clone(),
-        target_angle: deploy.target_angle.ok_or_else(|| {
-            invalid(
-                job,
-                "deploy.target_angle",
-                "missing; expected the average opening angle to reach, in radians",
-            )
-        })?,
+        target_angle,
+        target,
     };
-    let result = optimise(input, &options, resume, &mut save, &mut progress).map_err(|e| {
-        let key = error_key(&e);
-        JobFailure::StageFailed {
-            stage: Stage::Optimise,
-            context: Some(format!("{}: key `{key}`", job.file.display())),
-            source: e.into(),
-        }
-    })?;
+    let result = run_optimisation(job, spec, input, checkpoint, job_hash, observer)?;
     tracing::info!(
         status = ?result.status,
         iterations = result.iterations,
@@ -376,32 +199,8 @@ pub fn run_optimise_chain(
     )
     .in_stage_bare(Stage::Optimise)?;
 
-    // The optimised design as it will be fabricated: its flat layout (refused if it overlaps
-    // itself), flat equilibrium and deployment with the job's settings.
-    let optimised_flat = flat_design_from_planar(
-        result.design.clone(),
-        &LayoutOptions {
-            spline,
-            check_intersections: job.layout.check_intersections,
-        },
-    )
-    .in_stage(Stage::Optimise, || {
-        format!(
-            "{}: the optimised design's flat layout is not fabricable",
-            job.file.display()
-        )
-    })?;
-    let optimised_linkage = linkage_from_design(&optimised_flat, material)
-        .in_stage(Stage::Optimise, || {
-            format!("{}: key `optimise`", job.file.display())
-        })?;
-    let (flat_state, _) =
-        flat_equilibrium(optimised_linkage.clone()).in_stage(Stage::FlatEquilibrium, || {
-            format!(
-                "{}: the optimised design's flat equilibrium did not converge",
-                job.file.display()
-            )
-        })?;
+    let (optimised_flat, optimised_linkage, flat_state) =
+        fabricated_design(job, &result, spline, material)?;
     // The optimiser's equilibrium of the optimised design is the state the outputs describe:
     // it is the one the objective, Tgt. Fit. and Final En. were measured on, reached by tracking
     // the initial deployed state through the design changes. The deployment of the optimised
@@ -414,18 +213,18 @@ pub fn run_optimise_chain(
         job,
         deploy,
         optimised_linkage,
-        target_mesh,
+        target_mesh.clone(),
         &DeployRun {
             prefix: "re",
             target_joints: Some(joints),
-            target_angle: Some(result.target_angle),
             joint_weight: None,
+            ..DeployRun::to_angle(result.target_angle)
         },
         dir,
         observer,
     )?;
-    let difference = max_joint_difference_percent(&result.deployed, &redeployed.linkage);
-    if difference > 1.0 {
+    let difference = redeployment_difference_percent(&result.deployed, &redeployed.linkage);
+    if difference > REDEPLOYMENT_TOLERANCE_PERCENT {
         tracing::warn!(
             difference_percent = difference,
             optimised_energy = last.terms.deployed_energy,
@@ -433,7 +232,7 @@ pub fn run_optimise_chain(
             "the optimised design deployed from its flat state reaches another equilibrium than the optimiser's (joints differ by more than 1 % of the bounding box); the outputs describe the optimiser's, redeployed.json the other"
         );
     }
-    super::deploy::write_deployed_state(
+    write_deployed_state(
         job,
         &TrackedState {
             linkage: &result.deployed,
@@ -458,31 +257,146 @@ pub fn run_optimise_chain(
     })
 }
 
+/// The initial design's deployment (`initial_deployed.json`), its flat equilibrium (which the
+/// optimiser tracks and constrains, from the same linkage) and the target term: the job's target
+/// joints (a file, or the flattening's), else the closest points on the target surface of the
+/// initial deployed joints.
+fn initial_deployment(
+    job: &Job,
+    inputs: &ChainInputs<'_>,
+    linkage: Linkage,
+    mesh: &TriMesh,
+    dir: &Path,
+    observer: &dyn StageObserver,
+) -> Result<(Linkage, DeployResult, TargetTerm), JobFailure> {
+    let (spec, deploy, flat) = (inputs.spec, inputs.deploy, inputs.flat);
+    // The initial design's deployment. Without a target-joint file the joint term of the
+    // attraction waits for the optimisation's targets (the closest points of this state), which
+    // coincide with the surface term here, so the state is the same.
+    let known_targets =
+        file_target_joints(job, spec, flat.num_joints)?.or_else(|| inputs.flatten_targets.clone());
+    // The flat equilibrium the optimiser tracks (and constrains) starts from the same linkage.
+    let flat_state = flat::relaxed_flat_state(job, &linkage)?;
+    observer.stage("initial deploy");
+    let initial = run_deploy(
+        job,
+        deploy,
+        linkage,
+        inputs.target_mesh.clone(),
+        &DeployRun {
+            prefix: "initial_",
+            target_joints: known_targets.clone(),
+            joint_weight: known_targets.is_none().then_some(0.0),
+            ..DeployRun::to_angle(inputs.target_angle)
+        },
+        dir,
+        observer,
+    )?;
+    let joints = known_targets.unwrap_or_else(|| closest_target_joints(mesh, &initial.linkage));
+    let features = spec
+        .feature_joints
+        .flags(flat)
+        .map_err(|(i, message)| invalid(job, &format!("optimise.feature_joints[{i}]"), message))?;
+    let target = TargetTerm {
+        mesh: mesh.clone(),
+        joints,
+        features,
+    };
+
+    Ok((flat_state, initial, target))
+}
+
+/// The optimisation with its progress and checkpoint file.
+fn run_optimisation(
+    job: &Job,
+    spec: &OptimiseSpec,
+    input: OptimiseInput<'_>,
+    checkpoint: Option<&Path>,
+    job_hash: &str,
+    observer: &dyn StageObserver,
+) -> Result<OptimiseResult, JobFailure> {
+    observer.stage("optimise: set-up");
+    let resume = read_checkpoint(checkpoint, job_hash);
+    let mut save = |c: &OptimiseCheckpoint| {
+        if let Some(path) = checkpoint {
+            let file = CheckpointFile {
+                job_hash: job_hash.to_string(),
+                checkpoint: c.clone(),
+            };
+            if let Err(e) = write_json_atomic(path, &file, false) {
+                tracing::warn!(file = %path.display(), "cannot write the optimisation checkpoint: {e}");
+            }
+        }
+    };
+    let mut progress = |r: &crate::stages::optimise::IterationRow| {
+        observer.stage(&format!(
+            "optimise: it {} J {:.5} Tgt. Fit. {:.1}%",
+            r.iteration, r.terms.objective, r.target_fit_percent
+        ));
+        tracing::debug!(
+            iteration = r.iteration,
+            objective = r.terms.objective,
+            target_fit_percent = r.target_fit_percent,
+            energy = r.terms.deployed_energy,
+            newton = r.terms.deployed_newton_iterations,
+            "outer iteration"
+        );
+    };
+    optimise(input, &spec.options, resume, &mut save, &mut progress).map_err(|e| {
+        let key = error_key(&e);
+        JobFailure::StageFailed {
+            stage: Stage::Optimise,
+            context: Some(format!("{}: key `{key}`", job.file.display())),
+            source: e.into(),
+        }
+    })
+}
+
+/// The optimised design as it will be fabricated: its flat layout (refused if it overlaps
+/// itself), its linkage and that linkage's flat equilibrium.
+fn fabricated_design(
+    job: &Job,
+    result: &OptimiseResult,
+    spline: SplineMapOptions,
+    material: &Material,
+) -> Result<(FlatDesign, Linkage, Linkage), JobFailure> {
+    let flat = flat_design_from_planar(
+        result.design.clone(),
+        &LayoutOptions {
+            spline,
+            check_intersections: job.layout.check_intersections,
+        },
+    )
+    .in_stage(Stage::Optimise, || {
+        format!(
+            "{}: the optimised design's flat layout is not fabricable",
+            job.file.display()
+        )
+    })?;
+    let linkage = linkage_from_design(&flat, material).in_stage(Stage::Optimise, || {
+        format!("{}: key `optimise`", job.file.display())
+    })?;
+    let (flat_state, _) =
+        flat_equilibrium(linkage.clone()).in_stage(Stage::FlatEquilibrium, || {
+            format!(
+                "{}: the optimised design's flat equilibrium did not converge",
+                job.file.display()
+            )
+        })?;
+    Ok((flat, linkage, flat_state))
+}
+
 /// The job key an optimisation failure is about.
 fn error_key(e: &OptimiseStageError) -> String {
     use crate::design::optimise::DesignError;
     match e {
         OptimiseStageError::Setup(DesignError::Symmetry(_)) => "optimise.symmetry".into(),
-        OptimiseStageError::Setup(DesignError::Settings(s)) => match s.name {
-            "attraction_weight" | "joint_weight" => format!("deploy.{}", s.name),
-            "target surface" => "layout.path".into(),
-            name => format!("optimise.{name}"),
-        },
+        OptimiseStageError::Setup(DesignError::Settings(o)) | OptimiseStageError::Options(o) => {
+            option_key(o.option)
+        }
         OptimiseStageError::Setup(DesignError::Setup { .. }) => "deploy".into(),
         _ => "optimise".into(),
     }
-}
-
-/// Largest joint distance between two states of the same linkage, in % of the first one's
-/// bounding-box diagonal.
-fn max_joint_difference_percent(a: &Linkage, b: &Linkage) -> f64 {
-    let max = a
-        .joint_positions()
-        .iter()
-        .zip(b.joint_positions())
-        .map(|(p, q)| (p - q).norm())
-        .fold(0.0f64, f64::max);
-    100.0 * max / a.bbox_diagonal()
 }
 
 fn optimisation_metrics(
@@ -500,12 +414,8 @@ fn optimisation_metrics(
         failed_evaluations: r.failed_evaluations,
         n_q: r.num_design_vars,
         n_q_full,
-        symmetry: match spec.symmetry {
-            SymmetrySpec::None => "none".into(),
-            SymmetrySpec::Radial(n) => format!("radial:{n}"),
-            SymmetrySpec::Mirror => "mirror".into(),
-        },
-        optimise_angle: spec.optimise_angle,
+        symmetry: symmetry_name(&spec.options.settings.symmetry),
+        optimise_angle: spec.options.settings.optimise_angle,
         initial_objective: first.terms.objective,
         final_objective: last.terms.objective,
         initial_energy: first.terms.deployed_energy,
