@@ -29,7 +29,7 @@ use crate::geom::network::{CurveNetwork, NetworkCurve, NetworkError, PlanarDesig
 use crate::linkage::flat_design::{FlatDesign, FlatDesignError};
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
 
 /// Where the (fixed) joints of the fitted design are placed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]

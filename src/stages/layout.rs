@@ -145,3 +145,34 @@ pub fn flat_design_from_planar(
         mult: Some(options.spline.mult),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::design::fit::tests::{control_point_distance, data, fit_and_report};
+    use crate::design::fit::{FitOptions, JointPlacement};
+    use crate::import::cshell::read_cshell_design;
+
+    /// A flat design made by the layout stage from a spline design carries the design's joints
+    /// and family labels; fitting it with those joints recovers the design. (A test of the fit,
+    /// kept here because `design` may not use `stages`, not even in test code.)
+    #[test]
+    fn own_layout_round_trips_with_stored_joints() {
+        let file = read_cshell_design(&data("dome02/cshell_initial.json.gz")).unwrap();
+        let layout = LayoutOptions {
+            spline: file.spline_map_options(),
+            check_intersections: false,
+        };
+        let flat = flat_design_from_planar(file.design.clone(), &layout).unwrap();
+        let options = FitOptions {
+            joints: JointPlacement::Stored,
+            ..FitOptions::default()
+        };
+        let fit = fit_and_report("dome02 layout", &flat, &options);
+        assert!(fit.converged);
+        assert!(fit.kappa_max_abs < 3e-13 && fit.length_max_abs < 1e-13);
+        assert_eq!(fit.design.network, file.design.network);
+        let dc = control_point_distance(&fit.design, &file.design, options.spline);
+        assert!(dc < 1e-12, "{dc}");
+    }
+}

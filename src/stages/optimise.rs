@@ -316,9 +316,12 @@ pub fn optimise(
 }
 
 #[cfg(test)]
+mod design_problem_tests;
+
+#[cfg(test)]
 mod tests {
+    use super::design_problem_tests::dome02_inputs;
     use super::*;
-    use crate::design::optimise::tests::dome02_inputs;
 
     fn run(
         weights: Option<crate::design::optimise::ObjectiveWeights>,

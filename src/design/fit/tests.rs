@@ -8,7 +8,7 @@ use crate::geom::network::Family;
 use crate::import::cshell::read_cshell_design;
 use crate::import::linkage::{read_reference_linkage, ReferenceLinkage};
 
-fn data(rel: &str) -> PathBuf {
+pub(crate) fn data(rel: &str) -> PathBuf {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data")).join(rel)
 }
 
@@ -17,7 +17,7 @@ fn reference(model: &str) -> ReferenceLinkage {
 }
 
 /// Fits and prints what the tests assert on (run with `--nocapture` to see it).
-fn fit_and_report(label: &str, flat: &FlatDesign, options: &FitOptions) -> DesignFit {
+pub(crate) fn fit_and_report(label: &str, flat: &FlatDesign, options: &FitOptions) -> DesignFit {
     let t = Instant::now();
     let fit = fit_design(flat, options).expect("fit succeeds");
     eprintln!(
@@ -57,7 +57,11 @@ fn assert_map_and_families(fit: &DesignFit, labels: &[Option<Family>]) {
 /// Largest distance between corresponding control points of two designs on the same joints,
 /// matching curves by their joint sequence (either direction). Panics if a curve of `a` has no
 /// counterpart in `b`.
-fn control_point_distance(a: &PlanarDesign, b: &PlanarDesign, spline: SplineMapOptions) -> f64 {
+pub(crate) fn control_point_distance(
+    a: &PlanarDesign,
+    b: &PlanarDesign,
+    spline: SplineMapOptions,
+) -> f64 {
     let (ma, mb) = (
         SplineMap::for_design(a, spline).unwrap(),
         SplineMap::for_design(b, spline).unwrap(),
@@ -193,29 +197,6 @@ fn torus_fit_reproduces_the_stored_rest_state() {
     let off = fit_and_report("torus_symmetric, stored joints", &flat, &stored);
     assert!(off.converged);
     assert!(off.kappa_max_abs > 1e-5 && off.length_max_abs > 1e-4);
-}
-
-/// A flat design made by the layout stage from a spline design carries the design's joints and
-/// family labels; fitting it with those joints recovers the design.
-#[test]
-fn own_layout_round_trips_with_stored_joints() {
-    use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
-    let file = read_cshell_design(&data("dome02/cshell_initial.json.gz")).unwrap();
-    let layout = LayoutOptions {
-        spline: file.spline_map_options(),
-        check_intersections: false,
-    };
-    let flat = flat_design_from_planar(file.design.clone(), &layout).unwrap();
-    let options = FitOptions {
-        joints: JointPlacement::Stored,
-        ..FitOptions::default()
-    };
-    let fit = fit_and_report("dome02 layout", &flat, &options);
-    assert!(fit.converged);
-    assert!(fit.kappa_max_abs < 3e-13 && fit.length_max_abs < 1e-13);
-    assert_eq!(fit.design.network, file.design.network);
-    let dc = control_point_distance(&fit.design, &file.design, options.spline);
-    assert!(dc < 1e-12, "{dc}");
 }
 
 /// Without labels the families are derived by alternation and agree with the reference's; a

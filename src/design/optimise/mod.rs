@@ -16,9 +16,6 @@ pub mod problem;
 pub mod settings;
 mod tracking;
 
-#[cfg(test)]
-pub(crate) mod tests;
-
 pub use problem::{
     AcceptMetric, AcceptedIterate, DesignCheckpoint, DesignError, DesignProblem, Normalisation,
     ObjectiveTerms, PhaseTimes,

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use nalgebra::Vector3;
 
-use super::*;
+use crate::design::optimise::*;
 use crate::geom::mesh::TriMesh;
 use crate::solve::optimize::OptProblem;
 
@@ -227,7 +227,7 @@ fn dome02_adjoint_gradients_match_finite_differences_in_every_component() {
 }
 
 /// A spread sample of 32 components, for quick runs while working on the objective
-/// (`cargo test --lib design::optimise -- --ignored`).
+/// (`cargo test --lib design_problem_tests -- --ignored`).
 #[test]
 #[ignore]
 fn dome02_adjoint_gradients_match_finite_differences() {
