@@ -284,8 +284,8 @@ struct MechanicsInputs<'a> {
     target_angle: Option<f64>,
 }
 
-/// The stages that act on the linkage: flat equilibrium, deploy (with the target deviation),
-/// cut sheets, stresses and meshes.
+/// The stages that act on the linkage: flat equilibrium, deploy (with the target deviation) or
+/// the design optimisation, cut sheets, stresses and meshes.
 fn mechanics(
     job: &Job,
     inputs: MechanicsInputs<'_>,
@@ -294,131 +294,229 @@ fn mechanics(
     clock: &mut StageClock,
     results: &mut JobResults,
 ) -> Result<(), JobFailure> {
-    let MechanicsInputs {
-        flat,
-        reference,
-        fitted,
-        material,
-        surface,
-        checkpoint,
-        job_hash,
-        flatten_targets,
-        target_angle,
-    } = inputs;
-    let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
-    let stored = if fitted { None } else { reference };
-    let linkage = flat::build_linkage(job, flat, stored, material)?;
-    let target_mesh = flat::target_mesh(job, surface, reference)?;
-    // Rod (curve) id of every segment, for per-rod summaries, meshes and cut pieces.
-    let rods: Vec<usize> = flat.segments.iter().map(|s| s.rod).collect();
+    let stored = if inputs.fitted {
+        None
+    } else {
+        inputs.reference
+    };
+    let linkage = flat::build_linkage(job, inputs.flat, stored, inputs.material)?;
+    let target_mesh = flat::target_mesh(job, inputs.surface.clone(), inputs.reference)?;
+    let mut run = StageRun {
+        job,
+        dir,
+        observer,
+        clock,
+        results,
+    };
+    let states = match (&job.optimise, &job.deploy, inputs.target_angle) {
+        (Some(spec), Some(deploy_spec), Some(target_angle)) => optimised_states(
+            &mut run,
+            &inputs,
+            OptimiseJob {
+                spec,
+                deploy_spec,
+                target_angle,
+            },
+            linkage,
+            &target_mesh,
+        )?,
+        _ => deployed_states(&mut run, &inputs, linkage, &target_mesh)?,
+    };
+    state_outputs(&mut run, &inputs, states, target_mesh.as_ref())
+}
 
-    let mut states: Vec<(StressState, Linkage)> = Vec::new();
-    // With [optimise]: the initial design's deployed state, for the views' comparison.
-    let mut initial_deployed: Option<Linkage> = None;
-    // The state whose stiffness was computed and its lowest mode, for stiffness_mode.ply.
-    let mut stiffness_mode: Option<(Linkage, Vec<Vec<[f64; 3]>>)> = None;
-    if let (Some(spec), Some(deploy_spec), Some(target_angle)) =
-        (&job.optimise, &job.deploy, target_angle)
-    {
-        observer.stage("optimise");
-        let chain = clock.time("optimise", || {
-            optimise::run_optimise_chain(
+/// Where a job's stages write, report and record.
+struct StageRun<'a> {
+    job: &'a Job,
+    dir: &'a Path,
+    observer: &'a dyn StageObserver,
+    clock: &'a mut StageClock,
+    results: &'a mut JobResults,
+}
+
+/// The design optimisation's sections of a job, with the resolved target angle.
+struct OptimiseJob<'a> {
+    spec: &'a crate::job::manifest::OptimiseSpec,
+    deploy_spec: &'a crate::job::manifest::DeploySpec,
+    target_angle: f64,
+}
+
+/// The states the linkage stages leave for the outputs.
+#[derive(Default)]
+struct MechanicsStates {
+    states: Vec<(StressState, Linkage)>,
+    /// With [optimise]: the initial design's deployed state, for the views' comparison.
+    initial_deployed: Option<Linkage>,
+    /// The state whose stiffness was computed and its lowest mode, for stiffness_mode.ply.
+    stiffness_mode: Option<(Linkage, Vec<Vec<[f64; 3]>>)>,
+}
+
+/// With `[optimise]`: the optimise chain and its results; the states are the optimised
+/// design's flat equilibrium and the optimiser's deployed equilibrium.
+fn optimised_states(
+    run: &mut StageRun<'_>,
+    inputs: &MechanicsInputs<'_>,
+    sections: OptimiseJob<'_>,
+    linkage: Linkage,
+    target_mesh: &Option<TriMesh>,
+) -> Result<MechanicsStates, JobFailure> {
+    let StageRun {
+        job,
+        dir,
+        observer,
+        ref mut clock,
+        ref mut results,
+    } = *run;
+    let OptimiseJob {
+        spec,
+        deploy_spec,
+        target_angle,
+    } = sections;
+    let (flat, material) = (inputs.flat, inputs.material);
+    let mut out = MechanicsStates::default();
+    observer.stage("optimise");
+    let chain = clock.time("optimise", || {
+        optimise::run_optimise_chain(
+            job,
+            optimise::ChainInputs {
+                spec,
+                deploy: deploy_spec,
+                flat,
+                material,
+                target_mesh: target_mesh.clone(),
+                checkpoint: inputs.checkpoint,
+                job_hash: inputs.job_hash,
+                flatten_targets: inputs.flatten_targets.clone(),
+                target_angle,
+            },
+            linkage,
+            dir,
+            observer,
+        )
+    })?;
+    if job.output.flat_json {
+        flat::write_flat_json(job, &chain.flat, material, dir, "flat.json")?;
+    }
+    results.sim_time_s = Some(chain.initial.wall_time_s);
+    results.deployment_series = Some(series(&chain.redeployed));
+    results.stiffness = stiffness_metrics("redeployed", &chain.redeployed);
+    push_presolve_warning(&mut results.warnings, "initial deployment", &chain.initial);
+    push_presolve_warning(&mut results.warnings, "re-deployment", &chain.redeployed);
+    if job.output.meshes {
+        out.stiffness_mode = chain
+            .redeployed
+            .stiffness
+            .as_ref()
+            .map(|k| (chain.redeployed.linkage.clone(), k.mode.clone()));
+    }
+    results.opt_time_s = Some(chain.result.wall_time_s);
+    results.ratios = Some([
+        chain.result.target_fit_percent(),
+        chain.result.final_energy_percent(),
+        chain.result.final_objective_percent(),
+    ]);
+    results.optimisation_series = Some(
+        chain
+            .result
+            .rows
+            .iter()
+            .map(|r| (r.iteration as f64, r.terms.objective, r.target_fit_percent))
+            .collect(),
+    );
+    results.optimisation = Some(chain.metrics);
+    if let Some(mesh) = &target_mesh {
+        results.target_deviation = clock.time("target deviation", || {
+            Ok(deploy::deployed_deviation(&chain.result.deployed, mesh))
+        })?;
+        results.initial_target_deviation = deploy::deployed_deviation(&chain.initial.linkage, mesh);
+    }
+    out.initial_deployed = Some(chain.initial.linkage.clone());
+    out.states.push((StressState::Flat, chain.flat_state));
+    out.states
+        .push((StressState::Deployed, chain.result.deployed));
+    Ok(out)
+}
+
+/// Without `[optimise]`: the flat equilibrium where something needs it, and the deployment.
+fn deployed_states(
+    run: &mut StageRun<'_>,
+    inputs: &MechanicsInputs<'_>,
+    linkage: Linkage,
+    target_mesh: &Option<TriMesh>,
+) -> Result<MechanicsStates, JobFailure> {
+    let StageRun {
+        job,
+        dir,
+        observer,
+        ref mut clock,
+        ref mut results,
+    } = *run;
+    let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
+    let mut out = MechanicsStates::default();
+    // The flat equilibrium is solved for what needs it; the views show it when it exists.
+    if wants(StressState::Flat) || job.output.meshes || job.output.cut_sheets {
+        out.states
+            .push((StressState::Flat, flat::relaxed_flat_state(job, &linkage)?));
+    }
+    if let (Some(spec), Some(target_angle)) = (&job.deploy, inputs.target_angle) {
+        observer.stage("deploy");
+        let result = clock.time("deploy", || {
+            deploy::run_deploy(
                 job,
-                optimise::ChainInputs {
-                    spec,
-                    deploy: deploy_spec,
-                    flat,
-                    material,
-                    target_mesh: target_mesh.clone(),
-                    checkpoint,
-                    job_hash,
-                    flatten_targets: flatten_targets.clone(),
-                    target_angle,
-                },
+                spec,
                 linkage,
+                target_mesh.clone(),
+                &deploy::DeployRun {
+                    target_joints: inputs.flatten_targets.clone(),
+                    ..deploy::DeployRun::to_angle(target_angle)
+                },
                 dir,
                 observer,
             )
         })?;
-        if job.output.flat_json {
-            flat::write_flat_json(job, &chain.flat, material, dir, "flat.json")?;
-        }
-        results.sim_time_s = Some(chain.initial.wall_time_s);
-        results.deployment_series = Some(series(&chain.redeployed));
-        results.stiffness = stiffness_metrics("redeployed", &chain.redeployed);
-        push_presolve_warning(&mut results.warnings, "initial deployment", &chain.initial);
-        push_presolve_warning(&mut results.warnings, "re-deployment", &chain.redeployed);
+        results.sim_time_s = Some(result.wall_time_s);
+        results.deployment_series = Some(series(&result));
+        results.stiffness = stiffness_metrics("deployed", &result);
+        push_presolve_warning(&mut results.warnings, "deployment", &result);
         if job.output.meshes {
-            stiffness_mode = chain
-                .redeployed
+            out.stiffness_mode = result
                 .stiffness
                 .as_ref()
-                .map(|k| (chain.redeployed.linkage.clone(), k.mode.clone()));
+                .map(|k| (result.linkage.clone(), k.mode.clone()));
         }
-        results.opt_time_s = Some(chain.result.wall_time_s);
-        results.ratios = Some([
-            chain.result.target_fit_percent(),
-            chain.result.final_energy_percent(),
-            chain.result.final_objective_percent(),
-        ]);
-        results.optimisation_series = Some(
-            chain
-                .result
-                .rows
-                .iter()
-                .map(|r| (r.iteration as f64, r.terms.objective, r.target_fit_percent))
-                .collect(),
-        );
-        results.optimisation = Some(chain.metrics);
         if let Some(mesh) = &target_mesh {
             results.target_deviation = clock.time("target deviation", || {
-                Ok(deploy::deployed_deviation(&chain.result.deployed, mesh))
+                Ok(deploy::deployed_deviation(&result.linkage, mesh))
             })?;
-            results.initial_target_deviation =
-                deploy::deployed_deviation(&chain.initial.linkage, mesh);
         }
-        initial_deployed = Some(chain.initial.linkage.clone());
-        states.push((StressState::Flat, chain.flat_state));
-        states.push((StressState::Deployed, chain.result.deployed));
-    } else {
-        // The flat equilibrium is solved for what needs it; the views show it when it exists.
-        if wants(StressState::Flat) || job.output.meshes || job.output.cut_sheets {
-            states.push((StressState::Flat, flat::relaxed_flat_state(job, &linkage)?));
-        }
-        if let (Some(spec), Some(target_angle)) = (&job.deploy, target_angle) {
-            observer.stage("deploy");
-            let result = clock.time("deploy", || {
-                deploy::run_deploy(
-                    job,
-                    spec,
-                    linkage,
-                    target_mesh.clone(),
-                    &deploy::DeployRun {
-                        target_joints: flatten_targets.clone(),
-                        ..deploy::DeployRun::to_angle(target_angle)
-                    },
-                    dir,
-                    observer,
-                )
-            })?;
-            results.sim_time_s = Some(result.wall_time_s);
-            results.deployment_series = Some(series(&result));
-            results.stiffness = stiffness_metrics("deployed", &result);
-            push_presolve_warning(&mut results.warnings, "deployment", &result);
-            if job.output.meshes {
-                stiffness_mode = result
-                    .stiffness
-                    .as_ref()
-                    .map(|k| (result.linkage.clone(), k.mode.clone()));
-            }
-            if let Some(mesh) = &target_mesh {
-                results.target_deviation = clock.time("target deviation", || {
-                    Ok(deploy::deployed_deviation(&result.linkage, mesh))
-                })?;
-            }
-            states.push((StressState::Deployed, result.linkage));
-        }
+        out.states.push((StressState::Deployed, result.linkage));
     }
+    Ok(out)
+}
+
+/// The outputs of the states: cut sheets, stresses, meshes and views.
+fn state_outputs(
+    run: &mut StageRun<'_>,
+    inputs: &MechanicsInputs<'_>,
+    mechanics: MechanicsStates,
+    target_mesh: Option<&TriMesh>,
+) -> Result<(), JobFailure> {
+    let StageRun {
+        job,
+        dir,
+        observer,
+        ref mut clock,
+        ref mut results,
+    } = *run;
+    let MechanicsStates {
+        states,
+        initial_deployed,
+        stiffness_mode,
+    } = mechanics;
+    let material = inputs.material;
+    let wants = |s: StressState| job.stress.as_ref().is_some_and(|st| st.states.contains(&s));
+    // Rod (curve) id of every segment, for per-rod summaries, meshes and cut pieces.
+    let rods: Vec<usize> = inputs.flat.segments.iter().map(|s| s.rod).collect();
     if job.output.cut_sheets {
         if let Some((_, linkage)) = states.iter().find(|(s, _)| *s == StressState::Flat) {
             observer.stage("cut sheets");
@@ -444,7 +542,6 @@ fn mechanics(
     })?;
     // Per segment, per centreline vertex: the deployed states' distances to the target.
     let tree = target_mesh
-        .as_ref()
         .filter(|_| job.output.meshes || job.output.plots)
         .map(|m| crate::geom::mesh::ClosestPointTree::new(m.clone()));
     let distances_of = |linkage: &Linkage| {
@@ -468,7 +565,7 @@ fn mechanics(
                 &states,
                 &stresses,
                 &distances,
-                target_mesh.as_ref(),
+                target_mesh,
                 stiffness_mode.as_ref().map(|(l, m)| (l, m.as_slice())),
                 dir,
             )
@@ -488,8 +585,8 @@ fn mechanics(
                     initial_deployed: initial_deployed.as_ref().map(|l| (l, distances_of(l))),
                 },
                 &views::ViewContext {
-                    target: target_mesh.as_ref(),
-                    flatten_targets: flatten_targets.as_deref(),
+                    target: target_mesh,
+                    flatten_targets: inputs.flatten_targets.as_deref(),
                 },
                 dir,
             )
