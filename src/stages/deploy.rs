@@ -17,8 +17,9 @@ use crate::linkage::problem::{LinkageProblem, SolveMode};
 use crate::rod::der::RodMaterial;
 use crate::rod::material::Material;
 use crate::solve::continuation::{
-    continue_to, ContinuationOptions, Prediction, StepRecord, StepTimings,
+    continue_to, ContinuationOptions, ContinuationReport, Prediction, StepRecord, StepTimings,
 };
+use crate::solve::newton::Eigenpair;
 use crate::solve::{NewtonOptions, NewtonSolver, NewtonStatus, NewtonTimings, Problem, SolveError};
 use crate::stages::options::{count_in, positive, OptionError};
 
@@ -268,7 +269,7 @@ pub enum DeployError {
     },
 }
 
-/// Floor of the persistent Hessian shift `β` in deployment solves (see [`deploy`]).
+/// Floor of the persistent Hessian shift `β` in deployment solves (see [`deploy_newton_options`]).
 const DEPLOY_SHIFT_FLOOR: f64 = 1e-13;
 
 /// Deploys `linkage` (normally a flat state) to `opts.target_angle`. `observer` sees every
@@ -279,7 +280,31 @@ pub fn deploy(
     observer: &mut dyn FnMut(&StepRecord),
 ) -> Result<DeployResult, DeployError> {
     opts.validate()?;
-    let (attraction, mode) = match &opts.rigid {
+    let mut deployment = Deployment::new(linkage, opts)?;
+    let start = deployment.flat_presolve()?;
+    // A pop deployment opens with the strong attraction (the flat state above was relaxed with
+    // the weak one: pulled hard toward a curved surface, a flat state has no equilibrium near it).
+    let pop = match (opts.pop_weight, &opts.rigid) {
+        (Some(pop), RigidHandling::Attract { weight, .. }) => Some((pop, *weight)),
+        _ => None,
+    };
+    if let Some((pop, weight)) = pop {
+        deployment.problem.scale_attraction(pop / weight);
+    }
+    let mut report = deployment.open(start.stop.is_none(), observer)?;
+    if let Some((pop, weight)) = pop {
+        deployment.settle(pop, weight, &mut report, observer)?;
+    }
+    deployment.into_result(report, start)
+}
+
+/// The attraction that removes the rigid motions in attracted mode (built on the flat state,
+/// docs/design/MATH.md §6.2), and the solve mode of `opts.rigid`.
+fn rigid_handling(
+    linkage: &Linkage,
+    opts: &DeployOptions,
+) -> Result<(Option<Attraction>, SolveMode), DeployError> {
+    Ok(match &opts.rigid {
         RigidHandling::PinCentralJoint => (None, SolveMode::Pinned),
         RigidHandling::Attract {
             mesh,
@@ -321,13 +346,11 @@ pub fn deploy(
             })?;
             (Some(a), SolveMode::Attracted)
         }
-    };
-    let t_setup = Instant::now();
-    let mut problem = LinkageProblem::new(linkage, &[], attraction)?;
-    // The pinned joint is the central joint of the flat state; fixed once for the whole run.
-    let fixed = problem.fixed_vars(mode);
-    let control = problem.average_angle_system().average_angle_dof();
+    })
+}
 
+/// Newton settings of the opening steps and of the final solve (a pop's settle solve too).
+fn deploy_newton_options(opts: &DeployOptions) -> (NewtonOptions, NewtonOptions) {
     // At the onset of buckling the reduced Hessian is singular or slightly indefinite while the
     // gradient is already tiny; the solver must keep taking (negative-curvature) steps until the
     // Hessian is positive definite, as the reference does, instead of declaring the problem
@@ -354,106 +377,173 @@ pub fn deploy(
         under_constrained_patience: patience(opts.newton_iters_final),
         ..NewtonOptions::default()
     };
-    let mut solver = NewtonSolver::new();
-    let mut profile = DeployProfile {
-        setup: t_setup.elapsed(),
-        ..DeployProfile::default()
-    };
+    (step_newton, final_newton)
+}
 
-    // The flat state is brought to equilibrium first: pinned mode with the central joint fixed
-    // at gradTol 1e−7 (a stored flat state takes 0 iterations, a new spline layout a few);
-    // attracted mode with the attraction on, as the reference does.
-    let (presolve_fixed, presolve_newton) = if mode == SolveMode::Attracted {
-        (fixed.clone(), step_newton.clone())
-    } else {
-        (problem.fixed_vars(SolveMode::Flat), flat_newton_options())
-    };
-    let presolve = solver.solve(&mut problem, &presolve_fixed, &presolve_newton)?;
-    profile.presolve = presolve.timings;
-    // The pre-solve only brings the flat state near equilibrium before it opens: when it stops
-    // at its cap (the authors' driver goes on the same way), the opening steps start from its
-    // last iterate, and only a failing opening step or final solve fails the deployment. Any
-    // other stop (a failed line search, a non-finite state, a hopeless indefiniteness) says the
-    // state is no starting point.
-    let presolve_stop = match presolve.status {
-        _ if presolve.converged() => None,
-        NewtonStatus::IterationLimit => {
-            let stop = PresolveStop {
-                iterations: presolve.iterations,
-                free_gradient_norm: presolve.free_gradient_norm,
-            };
-            tracing::warn!("{stop}");
-            Some(stop)
-        }
-        status => {
-            return Err(DeployError::StepFailed {
-                step: 0,
-                steps: opts.steps,
-                status,
-                residual: presolve.free_gradient_norm,
-            })
-        }
-    };
-    let flat_presolve_iterations = presolve.iterations;
-    let flat_energy = problem.linkage().energy_breakdown().total();
-    let initial_average_angle = problem.vars()[control];
+/// The flat state a deployment opens from, after its pre-solve.
+struct FlatStart {
+    iterations: usize,
+    stop: Option<PresolveStop>,
+    /// Elastic energy after the pre-solve.
+    energy: f64,
+    average_angle: f64,
+}
 
-    // A pop deployment opens with the strong attraction (the flat state above was relaxed with
-    // the weak one: pulled hard toward a curved surface, a flat state has no equilibrium near it).
-    let pop = match (opts.pop_weight, &opts.rigid) {
-        (Some(pop), RigidHandling::Attract { weight, .. }) => Some((pop, *weight)),
-        _ => None,
-    };
-    if let Some((pop, weight)) = pop {
-        problem.scale_attraction(pop / weight);
+/// One deployment between its phases: the problem, its solver (the symbolic analysis kept
+/// from phase to phase), the variables fixed for the whole run and the Newton settings.
+struct Deployment<'a> {
+    opts: &'a DeployOptions,
+    problem: LinkageProblem,
+    solver: NewtonSolver,
+    mode: SolveMode,
+    fixed: Vec<usize>,
+    control: usize,
+    step_newton: NewtonOptions,
+    final_newton: NewtonOptions,
+    profile: DeployProfile,
+}
+
+impl<'a> Deployment<'a> {
+    /// Sets up the problem: the attraction (in attracted mode), the fixed variables, the
+    /// average-angle variable and the Newton settings.
+    fn new(linkage: Linkage, opts: &'a DeployOptions) -> Result<Self, DeployError> {
+        let (attraction, mode) = rigid_handling(&linkage, opts)?;
+        let t_setup = Instant::now();
+        let problem = LinkageProblem::new(linkage, &[], attraction)?;
+        // The pinned joint is the central joint of the flat state; fixed once for the whole run.
+        let fixed = problem.fixed_vars(mode);
+        let control = problem.average_angle_system().average_angle_dof();
+        let (step_newton, final_newton) = deploy_newton_options(opts);
+        let solver = NewtonSolver::new();
+        let profile = DeployProfile {
+            setup: t_setup.elapsed(),
+            ..DeployProfile::default()
+        };
+        Ok(Deployment {
+            opts,
+            problem,
+            solver,
+            mode,
+            fixed,
+            control,
+            step_newton,
+            final_newton,
+            profile,
+        })
     }
-    let cont = ContinuationOptions {
-        steps: opts.steps,
-        step_newton,
-        final_newton: final_newton.clone(),
-        prediction: opts.prediction,
-        start_is_equilibrium: presolve_stop.is_none(),
-    };
-    let report = continue_to(
-        &mut problem,
-        &mut solver,
-        control,
-        opts.target_angle,
-        &fixed,
-        &cont,
-        observer,
-    )?;
-    if let Some(f) = &report.failure {
-        if f.step > opts.steps || f.smallest_fraction >= 1.0 {
-            // The final solve at the target angle (or a step of no length): nothing was
-            // bisected.
-            return Err(DeployError::StepFailed {
+
+    /// The flat state is brought to equilibrium first: pinned mode with the central joint fixed
+    /// at gradTol 1e−7 (a stored flat state takes 0 iterations, a new spline layout a few);
+    /// attracted mode with the attraction on, as the reference does.
+    fn flat_presolve(&mut self) -> Result<FlatStart, DeployError> {
+        let problem = &mut self.problem;
+        let (presolve_fixed, presolve_newton) = if self.mode == SolveMode::Attracted {
+            (self.fixed.clone(), self.step_newton.clone())
+        } else {
+            (problem.fixed_vars(SolveMode::Flat), flat_newton_options())
+        };
+        let presolve = self
+            .solver
+            .solve(problem, &presolve_fixed, &presolve_newton)?;
+        self.profile.presolve = presolve.timings;
+        // The pre-solve only brings the flat state near equilibrium before it opens: when it
+        // stops at its cap (the authors' driver goes on the same way), the opening steps start
+        // from its last iterate, and only a failing opening step or final solve fails the
+        // deployment. Any other stop (a failed line search, a non-finite state, a hopeless
+        // indefiniteness) says the state is no starting point.
+        let stop = match presolve.status {
+            _ if presolve.converged() => None,
+            NewtonStatus::IterationLimit => {
+                let stop = PresolveStop {
+                    iterations: presolve.iterations,
+                    free_gradient_norm: presolve.free_gradient_norm,
+                };
+                tracing::warn!("{stop}");
+                Some(stop)
+            }
+            status => {
+                return Err(DeployError::StepFailed {
+                    step: 0,
+                    steps: self.opts.steps,
+                    status,
+                    residual: presolve.free_gradient_norm,
+                })
+            }
+        };
+        Ok(FlatStart {
+            iterations: presolve.iterations,
+            stop,
+            energy: problem.linkage().energy_breakdown().total(),
+            average_angle: problem.vars()[self.control],
+        })
+    }
+
+    /// The continuation to the target angle: the opening steps and the final solve.
+    fn open(
+        &mut self,
+        start_is_equilibrium: bool,
+        observer: &mut dyn FnMut(&StepRecord),
+    ) -> Result<ContinuationReport, DeployError> {
+        let opts = self.opts;
+        let cont = ContinuationOptions {
+            steps: opts.steps,
+            step_newton: self.step_newton.clone(),
+            final_newton: self.final_newton.clone(),
+            prediction: opts.prediction,
+            start_is_equilibrium,
+        };
+        let report = continue_to(
+            &mut self.problem,
+            &mut self.solver,
+            self.control,
+            opts.target_angle,
+            &self.fixed,
+            &cont,
+            observer,
+        )?;
+        if let Some(f) = &report.failure {
+            if f.step > opts.steps || f.smallest_fraction >= 1.0 {
+                // The final solve at the target angle (or a step of no length): nothing was
+                // bisected.
+                return Err(DeployError::StepFailed {
+                    step: f.step,
+                    steps: opts.steps,
+                    status: f.status,
+                    residual: f.residual,
+                });
+            }
+            return Err(DeployError::OpeningFailed {
                 step: f.step,
                 steps: opts.steps,
+                angle: f.control_reached,
+                target: opts.target_angle,
                 status: f.status,
                 residual: f.residual,
+                subdivision: (1.0 / f.smallest_fraction).round() as u32,
             });
         }
-        return Err(DeployError::OpeningFailed {
-            step: f.step,
-            steps: opts.steps,
-            angle: f.control_reached,
-            target: opts.target_angle,
-            status: f.status,
-            residual: f.residual,
-            subdivision: (1.0 / f.smallest_fraction).round() as u32,
-        });
+        Ok(report)
     }
-    let mut report = report;
-    if let Some((pop, weight)) = pop {
-        // The popped state settles at the target angle with the attraction's own weight.
+
+    /// After a pop: the popped state settles at the target angle with the attraction's own
+    /// weight; the settle solve becomes one more record of `report`.
+    fn settle(
+        &mut self,
+        pop: f64,
+        weight: f64,
+        report: &mut ContinuationReport,
+        observer: &mut dyn FnMut(&StepRecord),
+    ) -> Result<(), DeployError> {
+        let problem = &mut self.problem;
         let started = Instant::now();
         problem.scale_attraction(weight / pop);
-        let settle = solver.solve(&mut problem, &fixed, &final_newton)?;
+        let settle = self
+            .solver
+            .solve(problem, &self.fixed, &self.final_newton)?;
         if !settle.converged() {
             return Err(DeployError::StepFailed {
-                step: opts.steps + 2,
-                steps: opts.steps,
+                step: self.opts.steps + 2,
+                steps: self.opts.steps,
                 status: settle.status,
                 residual: settle.free_gradient_norm,
             });
@@ -466,7 +556,7 @@ pub fn deploy(
             problem.gradient(&mut g);
             report.steps.push(StepRecord {
                 step: last.step + 1,
-                torque: g[control],
+                torque: g[self.control],
                 energy: settle.energy,
                 iterations: settle.iterations,
                 free_gradient_norm: settle.free_gradient_norm,
@@ -485,66 +575,83 @@ pub fn deploy(
                 observer(settled);
             }
         }
+        Ok(())
     }
-    for s in &report.steps {
-        profile.continuation.accumulate(&s.timings);
-    }
-    let final_gradient_norm = report
-        .steps
-        .last()
-        .map_or(f64::NAN, |s| s.free_gradient_norm);
-    let average_angle = problem.vars()[control];
-    let total = problem.energy();
-    let stiffness = if opts.stiffness {
+
+    /// The lowest mode of `H v = μ M v` of the deployed state without attraction and with the
+    /// central joint pinned (see [`Stiffness`]), its direction in joint-angle variables.
+    fn stiffness_mode(&mut self) -> Result<(Eigenpair, Vec<f64>), DeployError> {
+        let problem = &mut self.problem;
         problem.scale_attraction(0.0);
         let fixed = problem.fixed_vars(SolveMode::Pinned);
-        let pair = solver.smallest_generalised_eigenpair(
-            &mut problem,
+        let pair = self.solver.smallest_generalised_eigenpair(
+            problem,
             &fixed,
-            &final_newton,
+            &self.final_newton,
             Stiffness::MAX_ITERATIONS,
             Stiffness::TOLERANCE,
         )?;
         let mut direction = vec![0.0; pair.vector.len()];
         problem.to_joint_angle_direction(&pair.vector, &mut direction);
-        Some((pair, direction))
-    } else {
-        None
-    };
-    let linkage = problem.into_linkage();
-    let stiffness = match stiffness {
-        Some((pair, direction)) => Some(Stiffness {
-            mu: pair.value,
-            mode: mode_displacements(&linkage, &direction)?,
-            iterations: pair.iterations,
-            residual: pair.residual,
-            converged: pair.converged,
-        }),
-        None => None,
-    };
-    let elastic_energy = linkage.energy_breakdown();
-    Ok(DeployResult {
-        joint_positions: linkage
-            .joint_positions()
-            .iter()
-            .map(|p| [p.x, p.y, p.z])
-            .collect(),
-        average_angle,
-        attraction_energy: total - elastic_energy.total(),
-        elastic_energy,
-        newton_iterations: report.total_iterations,
-        wall_time_s: report.wall_time_s,
-        centerlines: linkage.centerline_polylines(),
-        steps: report.steps,
-        initial_average_angle,
-        flat_presolve_iterations,
-        flat_energy,
-        presolve_stop,
-        final_gradient_norm,
-        linkage,
-        stiffness,
-        profile,
-    })
+        Ok((pair, direction))
+    }
+
+    /// The deployed state, with its stiffness if asked for, and the path that led there.
+    fn into_result(
+        mut self,
+        report: ContinuationReport,
+        start: FlatStart,
+    ) -> Result<DeployResult, DeployError> {
+        let mut profile = self.profile;
+        for s in &report.steps {
+            profile.continuation.accumulate(&s.timings);
+        }
+        let final_gradient_norm = report
+            .steps
+            .last()
+            .map_or(f64::NAN, |s| s.free_gradient_norm);
+        let average_angle = self.problem.vars()[self.control];
+        let total = self.problem.energy();
+        let stiffness = if self.opts.stiffness {
+            Some(self.stiffness_mode()?)
+        } else {
+            None
+        };
+        let linkage = self.problem.into_linkage();
+        let stiffness = match stiffness {
+            Some((pair, direction)) => Some(Stiffness {
+                mu: pair.value,
+                mode: mode_displacements(&linkage, &direction)?,
+                iterations: pair.iterations,
+                residual: pair.residual,
+                converged: pair.converged,
+            }),
+            None => None,
+        };
+        let elastic_energy = linkage.energy_breakdown();
+        Ok(DeployResult {
+            joint_positions: linkage
+                .joint_positions()
+                .iter()
+                .map(|p| [p.x, p.y, p.z])
+                .collect(),
+            average_angle,
+            attraction_energy: total - elastic_energy.total(),
+            elastic_energy,
+            newton_iterations: report.total_iterations,
+            wall_time_s: report.wall_time_s,
+            centerlines: linkage.centerline_polylines(),
+            steps: report.steps,
+            initial_average_angle: start.average_angle,
+            flat_presolve_iterations: start.iterations,
+            flat_energy: start.energy,
+            presolve_stop: start.stop,
+            final_gradient_norm,
+            linkage,
+            stiffness,
+            profile,
+        })
+    }
 }
 
 /// The centreline displacements of a variable direction (joint-angle variables) at `linkage`:

@@ -5,13 +5,17 @@
 //!
 //! * [`settings`] — weights, the target term, the inner attraction, constraint and re-solve
 //!   settings with their defaults and validation;
-//! * [`problem`] — [`DesignProblem`]: set-up (normalisations `E0`, `l0`, `rk0`), evaluation,
-//!   adjoint gradients, the accept hook (warm starts, `R_ip` anchors, history);
+//! * `objective` — the terms of `J` (where every weight enters), the flat soft-minimum angle
+//!   constraint and their adjoint gradients, one part each;
+//! * [`problem`] — [`DesignProblem`]: set-up (normalisations `E0`, `l0`, `rk0`), the evaluation
+//!   that solves both equilibria and calls the parts of `objective`, the accept hook (warm
+//!   starts, `R_ip` anchors, history), checkpoints;
 //! * `tracking` — one equilibrium followed from accepted iterate to accepted iterate, with the
 //!   first-order prediction.
 //!
 //! [`OptProblem`]: crate::solve::optimize::OptProblem
 
+mod objective;
 pub mod problem;
 pub mod settings;
 mod tracking;

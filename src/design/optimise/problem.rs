@@ -1,20 +1,19 @@
 //! The design optimisation problem (docs/design/MATH.md §8): variables `[r ; ᾱ_t]` with
-//! `q = S·r + b`, objective `J` of the reference form (§8.2), the flat soft-minimum angle
-//! constraint (§8.5), adjoint gradients (§8.6) chained through `p(q)` and `S` (§8.7), and
-//! equilibrium tracking (§8.8). It implements [`OptProblem`], so any outer method of
-//! `solve::optimize` drives it.
+//! `q = S·r + b`, objective `J` of the reference form (§8.2) and the flat soft-minimum angle
+//! constraint (§8.5) with their adjoint gradients (§8.6, term by term in `objective`),
+//! chained through `p(q)` and `S` (§8.7), and equilibrium tracking (§8.8). It implements
+//! [`OptProblem`], so any outer method of `solve::optimize` drives it.
 
 use std::sync::{Arc, Mutex};
 
-use nalgebra::Vector3;
 use thiserror::Error;
 
+pub use super::objective::ObjectiveTerms;
+use super::objective::{self, LaplacianTerm};
 use super::settings::{DesignSettings, SettingsError};
 use super::tracking::{SolveInfo, TrackedEquilibrium};
 use crate::design::reduce::{ReduceError, SymmetryReducer};
-use crate::design::regularise::{
-    soft_min, ControlPointLaplacian, RegulariserError, RestCurvatureSmoothing,
-};
+use crate::design::regularise::{ControlPointLaplacian, RegulariserError, RestCurvatureSmoothing};
 use crate::design::spline_map::{SplineMap, SplineMapError, SplineMapOptions};
 use crate::geom::network::PlanarDesign;
 use crate::linkage::attraction::{Attraction, AttractionParams};
@@ -23,8 +22,6 @@ use crate::linkage::model::{Linkage, LinkageError, LinkageSnapshot};
 use crate::linkage::problem::{LinkageProblem, SolveMode};
 use crate::solve::optimize::{EvalFailure, OptProblem};
 use crate::solve::{NewtonOptions, Problem, SolveError};
-
-type V3 = Vector3<f64>;
 
 /// Why the design problem could not be set up.
 #[derive(Debug, Error)]
@@ -47,40 +44,6 @@ pub enum DesignError {
         "the {state} equilibrium of the initial design could not be re-solved for the optimiser ({detail})"
     )]
     Setup { state: &'static str, detail: String },
-}
-
-/// The values of every term of `J` at one design (MATH.md §8.2), and the state it led to.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct ObjectiveTerms {
-    /// `J`.
-    pub objective: f64,
-    /// `(1−γ)/E0 · E_total(x_3D)`.
-    pub energy_term: f64,
-    /// `T(x_3D)`.
-    pub target_term: f64,
-    /// `(w_ip/l0²)·R_ip`.
-    pub laplacian_term: f64,
-    /// `(w_κ/rk0²)·R_κ`.
-    pub curvature_term: f64,
-    /// `γ/E0 · E(x_2D)`.
-    pub flat_energy_term: f64,
-    /// `(w_rl/rl0)·Σ L_s`.
-    pub rest_length_term: f64,
-    /// Elastic energy of the deployed state (DER + barrier, attraction excluded).
-    pub deployed_energy: f64,
-    /// The same with the optimiser's weak attraction (`E_total`).
-    pub deployed_total_energy: f64,
-    /// Flat soft-minimum joint angle (when the flat state is tracked).
-    pub flat_soft_min_angle: Option<f64>,
-    /// Target average angle ᾱ_t.
-    pub average_angle: f64,
-    /// Newton iterations of the deployed and the flat re-solve of this evaluation.
-    pub deployed_newton_iterations: usize,
-    pub flat_newton_iterations: usize,
-    /// Whether the deployed re-solve kept the first-order prediction.
-    pub predicted: bool,
-    /// Free-gradient norm of the deployed equilibrium.
-    pub deployed_gradient_norm: f64,
 }
 
 /// Wall time spent in each phase of the evaluations so far (seconds).
@@ -192,10 +155,6 @@ fn newton(grad_tol: f64, niter: usize) -> NewtonOptions {
         under_constrained_patience: niter,
         ..NewtonOptions::default()
     }
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 impl DesignProblem {
@@ -519,7 +478,7 @@ impl DesignProblem {
     }
 
     /// Solves both equilibria at `x` and computes `J` (without `R_ip`), its gradient and the
-    /// constraint (MATH.md §8.6).
+    /// constraint (MATH.md §8.6), term by term with the parts of [`objective`].
     fn evaluate_equilibria(&mut self, x: &[f64]) -> Result<Evaluation, EvalFailure> {
         let (q, angle) = self.split(x)?;
         let mut clock = std::time::Instant::now();
@@ -542,8 +501,8 @@ impl DesignProblem {
         let np = p.len();
         let mut grad_p = vec![0.0; np];
 
-        // Deployed state: value, ∂J/∂x (target term only: ∇E_total = 0 at equilibrium).
-        // Failed re-solves are timed too: they cost the most.
+        // Deployed state: energy and target terms, their adjoint gradient. Failed re-solves
+        // are timed too: they cost the most.
         let solved = self.deployed.solve(&self.map, &p, Some(angle));
         lap(&mut self.times.deployed_solve);
         let SolveInfo {
@@ -554,72 +513,21 @@ impl DesignProblem {
         terms.deployed_newton_iterations = iterations;
         terms.predicted = predicted;
         terms.deployed_gradient_norm = gradient_norm;
-        let problem = &mut self.deployed.problem;
-        let e_total = problem.energy();
-        let n = problem.num_vars();
-        let mut g_avg = vec![0.0; n];
-        problem.gradient(&mut g_avg);
-        let linkage = problem.linkage();
-        terms.deployed_energy = linkage.energy_breakdown().total();
-        terms.deployed_total_energy = e_total;
-        let positions: Vec<V3> = linkage.joint_positions();
-        self.target.update(&positions);
-        terms.target_term = self.target.energy(&positions);
-        let mut rhs = vec![0.0; n];
-        for (j, &o) in linkage.layout().joint_offset.iter().enumerate() {
-            let g = self.target.gradient(j, &positions[j]);
-            rhs[o..o + 3].copy_from_slice(g.as_slice());
-        }
-        let energy_scale = (1.0 - w.flat_energy) / norm.e0;
-        terms.energy_term = energy_scale * e_total;
-
-        // dJ/dᾱ_t = ∂J/∂ᾱ + ∂J/∂x_f · dx_f/dᾱ with dx_f/dᾱ = −H_ff⁻¹ H_{f,ᾱ}.
-        let mut sensitivity = vec![0.0; n];
-        self.deployed
-            .solver
-            .first_order_sensitivity(self.control, &mut sensitivity)
-            .map_err(|_| EvalFailure::InnerSolveFailed)?;
-        let grad_angle = energy_scale * g_avg[self.control] + dot(&rhs, &sensitivity);
-
-        // Adjoint: H_ff w = ∂J/∂x_f; dJ/dp = ∂J/∂p − (∂²E/∂p∂x_f)ᵀ w.
-        let mut adjoint = rhs;
-        self.deployed
-            .solver
-            .solve_with_last_factor(&mut adjoint)
-            .map_err(|_| EvalFailure::InnerSolveFailed)?;
-        let problem = &mut self.deployed.problem;
-        let mut adjoint_ja = vec![0.0; n];
-        problem.to_joint_angle_direction(&adjoint, &mut adjoint_ja);
-        let linkage = problem.linkage();
-        let mut mixed = vec![0.0; np];
-        linkage
-            .rest_mixed_vjp(&self.map, &adjoint_ja, &mut mixed)
-            .map_err(|_| EvalFailure::NonFinite)?;
-        linkage
-            .rest_gradient(&self.map, &mut grad_p)
-            .map_err(|_| EvalFailure::NonFinite)?;
-        for (g, m) in grad_p.iter_mut().zip(&mixed) {
-            *g = energy_scale * *g - m;
-        }
+        let grad_angle = objective::deployed_terms(
+            &mut self.deployed,
+            &mut self.target,
+            &self.map,
+            self.control,
+            objective::energy_scale(&w, &norm),
+            &mut terms,
+            &mut grad_p,
+        )?;
         lap(&mut self.times.deployed_adjoint);
 
         // R_κ on p; w_rl on the segment lengths.
-        let mut g_kappa = vec![0.0; np];
-        let r_kappa = self
-            .smoothing
-            .value_and_gradient(&p, &mut g_kappa)
-            .map_err(|_| EvalFailure::NonFinite)?;
-        let kappa_scale = w.curvature / (norm.rk0 * norm.rk0);
-        terms.curvature_term = kappa_scale * r_kappa;
-        for (g, k) in grad_p.iter_mut().zip(&g_kappa) {
-            *g += kappa_scale * k;
-        }
-        let num_kappa = np - self.spline.num_segments();
-        if w.rest_length > 0.0 {
-            let scale = w.rest_length / norm.rl0;
-            terms.rest_length_term = scale * p[num_kappa..].iter().sum::<f64>();
-            grad_p[num_kappa..].iter_mut().for_each(|g| *g += scale);
-        }
+        objective::curvature_term(&self.smoothing, &p, &w, &norm, &mut terms, &mut grad_p)?;
+        let num_segments = self.spline.num_segments();
+        objective::rest_length_term(&p, num_segments, &w, &norm, &mut terms, &mut grad_p);
 
         lap(&mut self.times.regularisers);
         // Flat state: γ term (envelope theorem) and the soft-minimum angle constraint.
@@ -631,55 +539,24 @@ impl DesignProblem {
             }
             let info = solved?;
             terms.flat_newton_iterations = info.iterations;
-            let problem = &mut flat.problem;
-            let linkage = problem.linkage();
-            if w.flat_energy > 0.0 {
-                let scale = w.flat_energy / norm.e0;
-                terms.flat_energy_term = scale * linkage.energy_breakdown().total();
-                let mut g_flat = vec![0.0; np];
-                linkage
-                    .rest_gradient(&self.map, &mut g_flat)
-                    .map_err(|_| EvalFailure::NonFinite)?;
-                for (g, f) in grad_p.iter_mut().zip(&g_flat) {
-                    *g += scale * f;
-                }
-            }
+            let linkage = flat.problem.linkage();
+            objective::flat_energy_term(linkage, &self.map, &w, &norm, &mut terms, &mut grad_p)?;
             if let Some(eps) = self.settings.min_flat_angle {
-                let angles: Vec<f64> = linkage.joints().iter().map(|j| j.alpha).collect();
-                let (value, weights) = soft_min(&angles, self.settings.soft_min_smoothing)
-                    .ok_or(EvalFailure::NonFinite)?;
-                terms.flat_soft_min_angle = Some(value);
-                let n = problem.num_vars();
-                let mut rhs = vec![0.0; n];
-                for (j, wj) in weights.iter().enumerate() {
-                    rhs[linkage.layout().alpha_dof(j)] = *wj;
-                }
-                problem.pull_back_gradient(&mut rhs);
-                flat.solver
-                    .solve_with_last_factor(&mut rhs)
-                    .map_err(|_| EvalFailure::InnerSolveFailed)?;
-                let problem = &mut flat.problem;
-                let mut sigma_ja = vec![0.0; n];
-                problem.to_joint_angle_direction(&rhs, &mut sigma_ja);
-                let mut d = vec![0.0; np];
-                problem
-                    .linkage()
-                    .rest_mixed_vjp(&self.map, &sigma_ja, &mut d)
-                    .map_err(|_| EvalFailure::NonFinite)?;
-                d.iter_mut().for_each(|v| *v = -*v);
-                constraint_p = Some((value - eps, d));
+                constraint_p = Some(objective::flat_angle_constraint(
+                    flat,
+                    &self.map,
+                    eps,
+                    self.settings.soft_min_smoothing,
+                    np,
+                    &mut terms,
+                )?);
             }
         }
 
         lap(&mut self.times.flat);
-        let grad_q = jac.transpose_mul_vec(&grad_p);
-        let constraint = constraint_p.map(|(c, d)| (c, jac.transpose_mul_vec(&d)));
+        let (grad_q, constraint) = objective::pull_back_to_q(&jac, &grad_p, constraint_p);
         lap(&mut self.times.regularisers);
-        let value = terms.energy_term
-            + terms.target_term
-            + terms.curvature_term
-            + terms.flat_energy_term
-            + terms.rest_length_term;
+        let value = terms.value_without_laplacian();
         Ok(Evaluation {
             x: x.to_vec(),
             q,
@@ -694,18 +571,15 @@ impl DesignProblem {
     /// `J` and its gradient from the last evaluation plus `R_ip` with the current anchors.
     fn finish(&mut self, grad: &mut [f64]) -> Result<f64, EvalFailure> {
         let eval = self.last.as_mut().ok_or(EvalFailure::OutOfDomain)?;
-        let mut g_ip = vec![0.0; eval.q.len()];
-        let r_ip = self
-            .laplacian
-            .value_and_gradient(&eval.q, &self.anchors, &mut g_ip)
-            .map_err(|_| EvalFailure::OutOfDomain)?;
-        let scale = self.settings.weights.laplacian / (self.norm.l0 * self.norm.l0);
-        let grad_q: Vec<f64> = eval
-            .grad_q
-            .iter()
-            .zip(&g_ip)
-            .map(|(g, l)| g + scale * l)
-            .collect();
+        let laplacian = LaplacianTerm::new(
+            &self.laplacian,
+            &eval.q,
+            &self.anchors,
+            &self.settings.weights,
+            &self.norm,
+        )
+        .map_err(|_| EvalFailure::OutOfDomain)?;
+        let grad_q = laplacian.add_gradient(&eval.grad_q);
         let grad_r = self
             .reducer
             .pull_back(&grad_q)
@@ -715,7 +589,7 @@ impl DesignProblem {
         if self.settings.optimise_angle {
             grad[nr] = eval.grad_angle;
         }
-        eval.terms.laplacian_term = scale * r_ip;
+        eval.terms.laplacian_term = laplacian.term();
         eval.terms.objective = eval.value + eval.terms.laplacian_term;
         Ok(eval.terms.objective)
     }
@@ -794,16 +668,17 @@ impl OptProblem for DesignProblem {
         };
         // The terms as the optimiser carries them on: R_ip with the refreshed anchors.
         let mut terms = eval.terms.clone();
-        let mut scratch = vec![0.0; eval.q.len()];
-        let Ok(r_ip) = self
-            .laplacian
-            .value_and_gradient(&eval.q, &anchors, &mut scratch)
-        else {
+        let Ok(laplacian) = LaplacianTerm::new(
+            &self.laplacian,
+            &eval.q,
+            &anchors,
+            &self.settings.weights,
+            &self.norm,
+        ) else {
             return false;
         };
-        let scale = self.settings.weights.laplacian / (self.norm.l0 * self.norm.l0);
-        terms.objective += scale * r_ip - terms.laplacian_term;
-        terms.laplacian_term = scale * r_ip;
+        terms.objective += laplacian.term() - terms.laplacian_term;
+        terms.laplacian_term = laplacian.term();
         self.deployed.accept();
         if let Some(f) = &mut self.flat {
             f.accept();
