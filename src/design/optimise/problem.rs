@@ -157,6 +157,123 @@ fn newton(grad_tol: f64, niter: usize) -> NewtonOptions {
     }
 }
 
+/// Checks the settings, the target and the two linkages against the design, and builds the
+/// design's spline map.
+fn checked_spline_map(
+    design: &PlanarDesign,
+    spline_options: SplineMapOptions,
+    [flat, deployed]: [&Linkage; 2],
+    settings: &DesignSettings,
+    target: &TargetTerm,
+) -> Result<SplineMap, DesignError> {
+    let nj = design.network.num_joints;
+    settings.validate()?;
+    target.validate(nj)?;
+    if deployed.joints().len() != nj || flat.joints().len() != nj {
+        return Err(DesignError::Invalid(format!(
+            "the linkages have {} and {} joints, the design {nj}",
+            flat.joints().len(),
+            deployed.joints().len()
+        )));
+    }
+    let spline = SplineMap::for_design(design, spline_options)?;
+    if spline.num_params() != deployed.num_rest_params() {
+        return Err(DesignError::Invalid(format!(
+            "the design has {} rest parameters, the linkage {} (was it built from this design?)",
+            spline.num_params(),
+            deployed.num_rest_params()
+        )));
+    }
+    Ok(spline)
+}
+
+/// The optimiser's weak attraction of the deployed state to the target (MATH.md §6.2): surface
+/// and joint terms, no feature joints, l0 = the deployed bounding-box diagonal.
+fn optimiser_attraction(
+    deployed: &Linkage,
+    target: &TargetTerm,
+    settings: &DesignSettings,
+) -> Result<Attraction, DesignError> {
+    let sec = *deployed.section();
+    Attraction::new(
+        target.mesh.clone(),
+        target.joints.clone(),
+        &vec![false; deployed.joints().len()],
+        AttractionParams {
+            weight: settings.attraction_weight,
+            joint_weight: settings.attraction_joint_weight,
+            feature_multiplier: 1.0,
+            l0: deployed.bbox_diagonal(),
+            prefactor: sec.young_modulus * sec.area * deployed.total_segment_rest_length(),
+        },
+    )
+    .ok_or_else(|| DesignError::Invalid("empty linkage or zero bounding box".into()))
+}
+
+/// The target term `T` of J (MATH.md §8.2): the attraction form with weight `w_T`, the target
+/// joint weight `ω_J`, the feature multiplier `μ`, length scale `l0` and prefactor 1.
+fn target_attraction(
+    target: &TargetTerm,
+    settings: &DesignSettings,
+    l0: f64,
+) -> Result<Attraction, DesignError> {
+    Attraction::new(
+        target.mesh.clone(),
+        target.joints.clone(),
+        &target.features,
+        AttractionParams {
+            weight: settings.weights.target,
+            joint_weight: settings.target_joint_weight,
+            feature_multiplier: settings.feature_multiplier,
+            l0,
+            prefactor: 1.0,
+        },
+    )
+    .ok_or_else(|| DesignError::Invalid("target term: empty linkage".into()))
+}
+
+/// A set-up solve of one of the initial design's equilibria (moving the given state to the
+/// optimiser's attraction and rest state); a solve that does not converge refuses the set-up.
+fn setup_solve(
+    mut problem: LinkageProblem,
+    fixed: &[usize],
+    options: &NewtonOptions,
+    state: &'static str,
+) -> Result<LinkageProblem, DesignError> {
+    let report = crate::solve::NewtonSolver::new()
+        .solve(&mut problem, fixed, options)
+        .map_err(|e| DesignError::Setup {
+            state,
+            detail: e.to_string(),
+        })?;
+    if !report.converged() {
+        return Err(DesignError::Setup {
+            state,
+            detail: format!(
+                "Newton ended with {:?} after {} iterations, free-gradient norm {:.3e}",
+                report.status, report.iterations, report.free_gradient_norm
+            ),
+        });
+    }
+    problem.begin_iteration();
+    Ok(problem)
+}
+
+impl Normalisation {
+    /// The normalisations of the start (MATH.md §8.2): `E0` and `l0` as given, `rk0` the mean
+    /// absolute rest curvature of `p0` (1 for a straight design), `rl0` its total rest length.
+    fn of_start(e0: f64, l0: f64, p0: &[f64], num_kappa: usize) -> Self {
+        let mean_kappa =
+            p0[..num_kappa].iter().map(|k| k.abs()).sum::<f64>() / num_kappa.max(1) as f64;
+        Normalisation {
+            e0,
+            l0,
+            rk0: if mean_kappa < 1e-10 { 1.0 } else { mean_kappa },
+            rl0: p0[num_kappa..].iter().sum(),
+        }
+    }
+}
+
 impl DesignProblem {
     /// Sets up the optimisation of `design` (evaluated with `spline_options`) from its flat
     /// equilibrium `flat` and its deployed state `deployed` at the mean angle `target_angle`,
@@ -174,24 +291,13 @@ impl DesignProblem {
         settings: DesignSettings,
         target: &TargetTerm,
     ) -> Result<Self, DesignError> {
-        let nj = design.network.num_joints;
-        settings.validate()?;
-        target.validate(nj)?;
-        if deployed.joints().len() != nj || flat.joints().len() != nj {
-            return Err(DesignError::Invalid(format!(
-                "the linkages have {} and {} joints, the design {nj}",
-                flat.joints().len(),
-                deployed.joints().len()
-            )));
-        }
-        let mut spline = SplineMap::for_design(design, spline_options)?;
-        if spline.num_params() != deployed.num_rest_params() {
-            return Err(DesignError::Invalid(format!(
-                "the design has {} rest parameters, the linkage {} (was it built from this design?)",
-                spline.num_params(),
-                deployed.num_rest_params()
-            )));
-        }
+        let mut spline = checked_spline_map(
+            design,
+            spline_options,
+            [&flat, &deployed],
+            &settings,
+            target,
+        )?;
         let reducer = SymmetryReducer::new(design, &settings.symmetry)?;
         let r0 = reducer.reduce(&design.q)?;
         let q0 = reducer.expand(&r0)?;
@@ -208,21 +314,7 @@ impl DesignProblem {
             DesignError::Invalid("the flat linkage has no rest-length map".into())
         })?;
 
-        // The optimiser's weak attraction on the deployed state.
-        let sec = *deployed.section();
-        let attraction = Attraction::new(
-            target.mesh.clone(),
-            target.joints.clone(),
-            &vec![false; nj],
-            AttractionParams {
-                weight: settings.attraction_weight,
-                joint_weight: settings.attraction_joint_weight,
-                feature_multiplier: 1.0,
-                l0: deployed.bbox_diagonal(),
-                prefactor: sec.young_modulus * sec.area * deployed.total_segment_rest_length(),
-            },
-        )
-        .ok_or_else(|| DesignError::Invalid("empty linkage or zero bounding box".into()))?;
+        let attraction = optimiser_attraction(&deployed, target, &settings)?;
         let l0 = deployed.bbox_diagonal();
 
         // The start must lie inside the angle bounds, and E0 belongs to the start.
@@ -238,32 +330,13 @@ impl DesignProblem {
         let mut x = deployed_problem.vars().to_vec();
         x[control] = target_angle;
         deployed_problem.set_vars(&x);
-        let setup = |mut problem: LinkageProblem,
-                     fixed: &[usize],
-                     grad_tol: f64,
-                     state: &'static str|
-         -> Result<LinkageProblem, DesignError> {
-            let report = crate::solve::NewtonSolver::new()
-                .solve(
-                    &mut problem,
-                    fixed,
-                    &newton(grad_tol, settings.setup_newton_iterations),
-                )
-                .map_err(|e| DesignError::Setup {
-                    state,
-                    detail: e.to_string(),
-                })?;
-            if !report.converged() {
-                return Err(DesignError::Setup {
-                    state,
-                    detail: format!(
-                        "Newton ended with {:?} after {} iterations, free-gradient norm {:.3e}",
-                        report.status, report.iterations, report.free_gradient_norm
-                    ),
-                });
-            }
-            problem.begin_iteration();
-            Ok(problem)
+        let setup = |problem, fixed: &[usize], grad_tol, state| {
+            setup_solve(
+                problem,
+                fixed,
+                &newton(grad_tol, settings.setup_newton_iterations),
+                state,
+            )
         };
         let mut deployed_problem = setup(deployed_problem, &fixed, settings.grad_tol, "deployed")?;
         let e0 = deployed_problem.energy();
@@ -297,27 +370,8 @@ impl DesignProblem {
 
         let s = spline_options.subdivision;
         let num_kappa = spline.num_segments() * (s - 1);
-        let mean_kappa =
-            p0[..num_kappa].iter().map(|k| k.abs()).sum::<f64>() / num_kappa.max(1) as f64;
-        let norm = Normalisation {
-            e0,
-            l0,
-            rk0: if mean_kappa < 1e-10 { 1.0 } else { mean_kappa },
-            rl0: p0[num_kappa..].iter().sum(),
-        };
-        let target = Attraction::new(
-            target.mesh.clone(),
-            target.joints.clone(),
-            &target.features,
-            AttractionParams {
-                weight: settings.weights.target,
-                joint_weight: settings.target_joint_weight,
-                feature_multiplier: settings.feature_multiplier,
-                l0,
-                prefactor: 1.0,
-            },
-        )
-        .ok_or_else(|| DesignError::Invalid("target term: empty linkage".into()))?;
+        let norm = Normalisation::of_start(e0, l0, &p0, num_kappa);
+        let target = target_attraction(target, &settings, l0)?;
         let laplacian = ControlPointLaplacian::new(&design.network);
         let anchors = laplacian.control_points(&q0)?;
         let smoothing = RestCurvatureSmoothing::new(&design.network, s);
