@@ -72,7 +72,7 @@ pub enum StageError {
     #[error(transparent)]
     Generator(#[from] crate::geom::layout::LayoutError),
     #[error(transparent)]
-    Layout(#[from] crate::stages::layout::LayoutError),
+    Layout(#[from] crate::stages::layout::LayoutStageError),
     #[error(transparent)]
     Material(#[from] MaterialError),
     #[error(transparent)]

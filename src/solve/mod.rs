@@ -10,6 +10,9 @@
 //! * [`optimize`] — the outer optimiser of design optimisation (MATH.md §8.9): bound-constrained
 //!   L-BFGS inside an augmented-Lagrangian loop for inequality constraints, over the
 //!   [`OptProblem`] trait, with resumable state;
+//! * [`options`] — range checks of options with one wording, and [`options::OptionError`],
+//!   which names the option (the job manifest maps it onto `<section>.<option>`);
+//! * [`vector`] — `dot` and `norm2` on slices, the one copy every layer uses;
 //! * `bench` (test builds only) — timing of the factorisation on DER-rod-like patterns, run by
 //!   an ignored test.
 
@@ -22,6 +25,7 @@ pub mod options;
 pub mod problem;
 pub mod sparse;
 pub mod sqp;
+pub mod vector;
 
 pub use newton::{
     IterationInfo, NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, NewtonTimings,

@@ -10,7 +10,7 @@ use crate::linkage::flat_design::{DesignSegment, FlatDesign};
 use crate::solve::options::{count_in, OptionError};
 
 #[derive(Debug, Error)]
-pub enum LayoutError {
+pub enum LayoutStageError {
     #[error(transparent)]
     InvalidOption(#[from] OptionError),
     #[error("invalid layout: {0}")]
@@ -61,11 +61,11 @@ impl LayoutOptions {
 pub fn flat_design_from_planar(
     design: PlanarDesign,
     options: &LayoutOptions,
-) -> Result<FlatDesign, LayoutError> {
+) -> Result<FlatDesign, LayoutStageError> {
     options.validate()?;
     let map = SplineMap::for_design(&design, options.spline)
         .and_then(|m| m.evaluate(&design.q))
-        .map_err(|e| LayoutError::Spline(e.to_string()))?;
+        .map_err(|e| LayoutStageError::Spline(e.to_string()))?;
     let segs = design.network.segments();
     let rods = design.network.rod_of_segment();
     let s = options.spline.subdivision;
@@ -108,12 +108,12 @@ pub fn flat_design_from_planar(
                 .copied()
                 .filter(|e| e.is_finite())
                 .fold(0.0, f64::max);
-        let polys =
-            design_segments(&design, &polylines).map_err(|e| LayoutError::Spline(e.to_string()))?;
-        let hit =
-            first_crossing(&polys, joint_radius).map_err(|e| LayoutError::Spline(e.to_string()))?;
+        let polys = design_segments(&design, &polylines)
+            .map_err(|e| LayoutStageError::Spline(e.to_string()))?;
+        let hit = first_crossing(&polys, joint_radius)
+            .map_err(|e| LayoutStageError::Spline(e.to_string()))?;
         if let Some(hit) = hit {
-            return Err(LayoutError::SelfIntersection {
+            return Err(LayoutStageError::SelfIntersection {
                 a: hit.segment_a,
                 b: hit.segment_b,
                 a_joints: (

@@ -39,6 +39,7 @@ use crate::linkage::construct::RestLengthMap;
 use crate::linkage::model::Linkage;
 use crate::linkage::problem::LinkageProblem;
 use crate::solve::optimize::EvalFailure;
+use crate::solve::vector::dot;
 use crate::solve::{NewtonSolver, Problem};
 
 type V3 = Vector3<f64>;
@@ -87,10 +88,6 @@ impl ObjectiveTerms {
             + self.flat_energy_term
             + self.rest_length_term
     }
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// `(1−γ)/E0`, the factor of the deployed energy in `J` (MATH.md §8.2): here `γ`

@@ -52,6 +52,7 @@ use thiserror::Error;
 
 use crate::rod::der::frame::rest_directors;
 use crate::rod::der::{DenseSink, DerError, ElasticRod, RodMaterial, Stiffness};
+use crate::solve::vector::dot;
 
 pub(super) mod angles;
 #[cfg(test)]
@@ -490,10 +491,6 @@ fn check_options(options: &EquilibriumOptions) -> Result<(), EquilibriumError> {
         ));
     }
     Ok(())
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 fn surface_point(surface: &[[f64; 3]], j: usize) -> V3 {

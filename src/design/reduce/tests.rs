@@ -2,6 +2,7 @@ use super::*;
 use crate::geom::layout::{radial_grid, regular_grid, RadialGrid, RegularGrid};
 use crate::geom::network::{CurveNetwork, Family, NetworkCurve};
 
+use crate::solve::vector::dot;
 use crate::testing::SplitMix64 as Rng;
 
 fn radial(n: usize, rings: usize, cp: usize) -> PlanarDesign {
@@ -34,10 +35,6 @@ fn max_diff(a: &[f64], b: &[f64]) -> f64 {
         .zip(b)
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f64::max)
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 fn rotation(phi: f64) -> [[f64; 2]; 2] {

@@ -7,13 +7,11 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::solve::vector::dot;
+
 /// A pair is stored only when `sᵀy > CURVATURE_EPS·yᵀy` (with Armijo-only line searches `sᵀy`
 /// may be negative or tiny; such a pair would make the inverse Hessian indefinite).
 const CURVATURE_EPS: f64 = 2.2e-16;
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
 
 /// The L-BFGS memory: the last curvature pairs `s = x⁺ − x`, `y = g⁺ − g` (oldest first) and the
 /// scaling `γ = sᵀy / yᵀy` of the initial inverse Hessian `γI`, kept across [`LbfgsMemory::clear`].
