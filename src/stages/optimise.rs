@@ -34,9 +34,10 @@ use crate::stages::deviation::target_deviation;
 /// Format tag of [`OptimiseCheckpoint`].
 pub const CHECKPOINT_FORMAT: &str = "cshell-batch-optimise-checkpoint/1";
 
-/// Options of the stage: the one home of the design optimisation's defaults and ranges. A job
-/// file's `[optimise]` keys are these fields (docs/jobs.md), and [`Default`] gives a library
-/// caller the optimiser a job file gets.
+/// Options of the stage: the design settings (their defaults and ranges are
+/// [`DesignSettings`]'s, the outer optimiser's settings with the defaults measured for this
+/// problem (here) and the checkpoint interval. A job file's `[optimise]` keys are these fields
+/// (docs/jobs.md), and [`Default`] gives a library caller the optimiser a job file gets.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OptimiseOptions {
     pub settings: DesignSettings,
