@@ -36,7 +36,7 @@ use std::collections::HashMap;
 
 use thiserror::Error;
 
-use crate::geom::network::{NetworkError, PlanarDesign};
+use crate::geom::network::{CurveNetwork, NetworkError, PlanarDesign};
 
 /// Which symmetry to impose on a design.
 #[derive(Clone, Debug, PartialEq, Default)]
@@ -316,227 +316,19 @@ impl SymmetryReducer {
         }
         let nj = net.num_joints;
         let xy: Vec<[f64; 2]> = (0..nj).map(|j| design.joint_xy(j)).collect();
-        let Group {
-            centre,
-            elements,
-            names,
-        } = group(symmetry, &xy)?;
-
-        // Bounding-box diagonal sets the absolute tolerance.
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for p in &xy {
-            for a in 0..2 {
-                lo[a] = lo[a].min(p[a]);
-                hi[a] = hi[a].max(p[a]);
-            }
-        }
-        let diag = if nj > 0 { dist(lo, hi) } else { 0.0 };
-        let tol = options.tolerance * diag;
-
-        // Joint permutation of every group element.
-        let locator = Locator::new(&xy);
-        let mut perms: Vec<Vec<usize>> = vec![(0..nj).collect()];
-        for (k, g) in elements.iter().enumerate().skip(1) {
-            let mut perm = Vec::with_capacity(nj);
-            for (j, &p) in xy.iter().enumerate() {
-                let img = g.apply(centre, p);
-                let hits = locator.within(&xy, img, tol);
-                match hits.as_slice() {
-                    [] => {
-                        let (distance, nearest) = xy
-                            .iter()
-                            .enumerate()
-                            .map(|(i, &c)| (dist(c, img), i))
-                            .min_by(|a, b| a.0.total_cmp(&b.0))
-                            .unwrap_or((f64::INFINITY, j));
-                        return Err(ReduceError::NoImage {
-                            joint: j,
-                            element: names[k].clone(),
-                            x: img[0],
-                            y: img[1],
-                            nearest,
-                            distance,
-                            tolerance: tol,
-                        });
-                    }
-                    [(_, i)] => perm.push(*i),
-                    [(_, a), (_, b), ..] => {
-                        return Err(ReduceError::AmbiguousImage {
-                            joint: j,
-                            element: names[k].clone(),
-                            first: *a,
-                            second: *b,
-                            tolerance: tol,
-                        })
-                    }
-                }
-            }
-            perms.push(perm);
-        }
-        check_group(&perms, &names)?;
-
-        // Joint orbits: representative, group element reaching each member, stabiliser.
-        let order = elements.len();
-        let mut joint_rep = vec![usize::MAX; nj];
-        let mut joint_elem = vec![0usize; nj];
-        for j in 0..nj {
-            if joint_rep[j] != usize::MAX {
-                continue;
-            }
-            for (k, perm) in perms.iter().enumerate() {
-                let i = perm[j];
-                if joint_rep[i] == usize::MAX {
-                    joint_rep[i] = j;
-                    joint_elem[i] = k;
-                }
-            }
-        }
-        // Basis of the fixed directions of each representative, and its reduced columns.
-        let mut basis: Vec<Vec<[f64; 2]>> = vec![Vec::new(); nj];
-        let mut first_col = vec![0usize; nj];
-        let mut n_r = 0;
-        for j in 0..nj {
-            if joint_rep[j] != j {
-                continue;
-            }
-            let stab: Vec<&Element> = (0..order)
-                .filter(|&k| perms[k][j] == j)
-                .map(|k| &elements[k])
-                .collect();
-            basis[j] = fixed_basis(&stab);
-            first_col[j] = n_r;
-            n_r += basis[j].len();
-        }
-
-        // Offset classes.
-        let segs = net.segments();
-        let mut by_pair: HashMap<(usize, usize), Vec<usize>> = HashMap::new();
-        for (s, seg) in segs.iter().enumerate() {
-            let key = (
-                seg.start_joint.min(seg.end_joint),
-                seg.start_joint.max(seg.end_joint),
-            );
-            by_pair.entry(key).or_default().push(s);
-        }
-        let n_off = net.num_offsets();
-        let mut classes = SignedUnion::new(n_off);
-        for (k, g) in elements.iter().enumerate().skip(1) {
-            let d = g.det().signum();
-            for (s, seg) in segs.iter().enumerate() {
-                let family = net.curves[seg.curve].family;
-                let (pa, pb) = (perms[k][seg.start_joint], perms[k][seg.end_joint]);
-                let images: Vec<usize> = by_pair
-                    .get(&(pa.min(pb), pa.max(pb)))
-                    .map(|v| {
-                        v.iter()
-                            .copied()
-                            .filter(|&t| net.curves[segs[t].curve].family == family)
-                            .collect()
-                    })
-                    .unwrap_or_default();
-                let t = match images.as_slice() {
-                    [t] => *t,
-                    [] => {
-                        return Err(ReduceError::SegmentNoImage {
-                            segment: s,
-                            element: names[k].clone(),
-                            start: seg.start_joint,
-                            end: seg.end_joint,
-                            image_start: pa,
-                            image_end: pb,
-                        })
-                    }
-                    _ => {
-                        return Err(ReduceError::AmbiguousSegment {
-                            segment: s,
-                            element: names[k].clone(),
-                            count: images.len(),
-                        })
-                    }
-                };
-                let n = seg.num_offsets;
-                if segs[t].num_offsets != n {
-                    return Err(ReduceError::ControlPointMismatch {
-                        segment: s,
-                        image: t,
-                        element: names[k].clone(),
-                        count: n,
-                        image_count: segs[t].num_offsets,
-                    });
-                }
-                let same_direction = segs[t].start_joint == pa;
-                for m in 0..n {
-                    let from = seg.first_offset + m;
-                    if same_direction {
-                        classes.relate(segs[t].first_offset + m, from, d);
-                    } else {
-                        classes.relate(segs[t].first_offset + n - 1 - m, from, -d);
-                    }
-                }
-            }
-        }
-        let mut class_col = vec![usize::MAX; n_off];
-        for (i, col) in class_col.iter_mut().enumerate() {
-            let (root, _) = classes.find(i);
-            if root == i && !classes.zero[i] {
-                *col = n_r;
-                n_r += 1;
-            }
-        }
-
-        // Assemble S (CSR) and b.
-        let mut row_ptr = Vec::with_capacity(n_q + 1);
-        let mut col_idx = Vec::new();
-        let mut values = Vec::new();
-        let mut b = vec![0.0; n_q];
-        row_ptr.push(0);
-        for j in 0..nj {
-            let rep = joint_rep[j];
-            let g = &elements[joint_elem[j]];
-            let bas = &basis[rep];
-            // Fixed point of the representative: (I − BBᵀ)o, then c_j = o + M(c_rep − o).
-            let mut fixed = centre;
-            for u in bas {
-                let dot = u[0] * centre[0] + u[1] * centre[1];
-                fixed[0] -= dot * u[0];
-                fixed[1] -= dot * u[1];
-            }
-            let shift = g.apply(centre, fixed);
-            for a in 0..2 {
-                for (c, u) in bas.iter().enumerate() {
-                    let v = g.m[a][0] * u[0] + g.m[a][1] * u[1];
-                    if v != 0.0 {
-                        col_idx.push(first_col[rep] + c);
-                        values.push(v);
-                    }
-                }
-                b[2 * j + a] = shift[a];
-                row_ptr.push(col_idx.len());
-            }
-        }
-        for i in 0..n_off {
-            let (root, sign) = classes.find(i);
-            if class_col[root] != usize::MAX {
-                col_idx.push(class_col[root]);
-                values.push(sign);
-            }
-            row_ptr.push(col_idx.len());
-        }
-        let mut col_norm2 = vec![0.0; n_r];
-        for (&c, &v) in col_idx.iter().zip(&values) {
-            col_norm2[c] += v * v;
-        }
-        Ok(SymmetryReducer {
-            num_joints: nj,
-            n_r,
-            row_ptr,
-            col_idx,
-            values,
-            b,
-            col_norm2,
-            centre,
-            joint_rep,
-        })
+        let group = group(symmetry, &xy)?;
+        let tol = options.tolerance * bounding_box_diagonal(&xy);
+        let perms = joint_permutations(&xy, &group, tol)?;
+        check_group(&perms, &group.names)?;
+        let mut orbits = joint_orbits(&group.elements, &perms, nj);
+        let offsets = offset_classes(net, &group, &perms, &mut orbits.n_r)?;
+        Ok(assemble(
+            group.centre,
+            &group.elements,
+            orbits,
+            offsets,
+            n_q,
+        ))
     }
 
     /// Number of reduced variables.
@@ -639,6 +431,296 @@ impl SymmetryReducer {
             joints: max_dev(0..nj2),
             offsets: max_dev(nj2..q.len()),
         })
+    }
+}
+
+/// Joint orbits: for every joint its representative and the group element reaching it from
+/// there; for every representative the basis of its fixed directions and its first reduced
+/// column.
+struct JointOrbits {
+    rep: Vec<usize>,
+    elem: Vec<usize>,
+    basis: Vec<Vec<[f64; 2]>>,
+    first_col: Vec<usize>,
+    /// Reduced columns allotted so far (joints, then offset classes).
+    n_r: usize,
+}
+
+/// The offset classes (union–find with parity) and the reduced column of every class root
+/// (`usize::MAX` for non-roots and classes forced to zero).
+struct OffsetClasses {
+    classes: SignedUnion,
+    col: Vec<usize>,
+}
+
+/// The bounding-box diagonal of the joints, which sets the absolute tolerance (0 without
+/// joints).
+fn bounding_box_diagonal(xy: &[[f64; 2]]) -> f64 {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in xy {
+        for a in 0..2 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    if !xy.is_empty() {
+        dist(lo, hi)
+    } else {
+        0.0
+    }
+}
+
+/// The joint permutation of every group element (the identity first): the image of each
+/// joint must lie within `tol` of exactly one joint.
+fn joint_permutations(
+    xy: &[[f64; 2]],
+    group: &Group,
+    tol: f64,
+) -> Result<Vec<Vec<usize>>, ReduceError> {
+    let (centre, elements, names) = (group.centre, &group.elements, &group.names);
+    let nj = xy.len();
+    let locator = Locator::new(xy);
+    let mut perms: Vec<Vec<usize>> = vec![(0..nj).collect()];
+    for (k, g) in elements.iter().enumerate().skip(1) {
+        let mut perm = Vec::with_capacity(nj);
+        for (j, &p) in xy.iter().enumerate() {
+            let img = g.apply(centre, p);
+            let hits = locator.within(xy, img, tol);
+            match hits.as_slice() {
+                [] => {
+                    let (distance, nearest) = xy
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &c)| (dist(c, img), i))
+                        .min_by(|a, b| a.0.total_cmp(&b.0))
+                        .unwrap_or((f64::INFINITY, j));
+                    return Err(ReduceError::NoImage {
+                        joint: j,
+                        element: names[k].clone(),
+                        x: img[0],
+                        y: img[1],
+                        nearest,
+                        distance,
+                        tolerance: tol,
+                    });
+                }
+                [(_, i)] => perm.push(*i),
+                [(_, a), (_, b), ..] => {
+                    return Err(ReduceError::AmbiguousImage {
+                        joint: j,
+                        element: names[k].clone(),
+                        first: *a,
+                        second: *b,
+                        tolerance: tol,
+                    })
+                }
+            }
+        }
+        perms.push(perm);
+    }
+    Ok(perms)
+}
+
+/// Joint orbits: representative (lowest index), group element reaching each member,
+/// and the fixed-direction basis of each representative's stabiliser with its reduced columns.
+fn joint_orbits(elements: &[Element], perms: &[Vec<usize>], nj: usize) -> JointOrbits {
+    let order = elements.len();
+    let mut joint_rep = vec![usize::MAX; nj];
+    let mut joint_elem = vec![0usize; nj];
+    for j in 0..nj {
+        if joint_rep[j] != usize::MAX {
+            continue;
+        }
+        for (k, perm) in perms.iter().enumerate() {
+            let i = perm[j];
+            if joint_rep[i] == usize::MAX {
+                joint_rep[i] = j;
+                joint_elem[i] = k;
+            }
+        }
+    }
+    // Basis of the fixed directions of each representative, and its reduced columns.
+    let mut basis: Vec<Vec<[f64; 2]>> = vec![Vec::new(); nj];
+    let mut first_col = vec![0usize; nj];
+    let mut n_r = 0;
+    for j in 0..nj {
+        if joint_rep[j] != j {
+            continue;
+        }
+        let stab: Vec<&Element> = (0..order)
+            .filter(|&k| perms[k][j] == j)
+            .map(|k| &elements[k])
+            .collect();
+        basis[j] = fixed_basis(&stab);
+        first_col[j] = n_r;
+        n_r += basis[j].len();
+    }
+    JointOrbits {
+        rep: joint_rep,
+        elem: joint_elem,
+        basis,
+        first_col,
+        n_r,
+    }
+}
+
+/// Offset classes: every group element maps each segment onto the segment of the same family
+/// joining the image joints, relating their offsets with the sign of §8.7; each class not
+/// forced to zero gets the next reduced column (counted on in `n_r`).
+fn offset_classes(
+    net: &CurveNetwork,
+    group: &Group,
+    perms: &[Vec<usize>],
+    n_r: &mut usize,
+) -> Result<OffsetClasses, ReduceError> {
+    let (elements, names) = (&group.elements, &group.names);
+    let segs = net.segments();
+    let mut by_pair: HashMap<(usize, usize), Vec<usize>> = HashMap::new();
+    for (s, seg) in segs.iter().enumerate() {
+        let key = (
+            seg.start_joint.min(seg.end_joint),
+            seg.start_joint.max(seg.end_joint),
+        );
+        by_pair.entry(key).or_default().push(s);
+    }
+    let n_off = net.num_offsets();
+    let mut classes = SignedUnion::new(n_off);
+    for (k, g) in elements.iter().enumerate().skip(1) {
+        let d = g.det().signum();
+        for (s, seg) in segs.iter().enumerate() {
+            let family = net.curves[seg.curve].family;
+            let (pa, pb) = (perms[k][seg.start_joint], perms[k][seg.end_joint]);
+            let images: Vec<usize> = by_pair
+                .get(&(pa.min(pb), pa.max(pb)))
+                .map(|v| {
+                    v.iter()
+                        .copied()
+                        .filter(|&t| net.curves[segs[t].curve].family == family)
+                        .collect()
+                })
+                .unwrap_or_default();
+            let t = match images.as_slice() {
+                [t] => *t,
+                [] => {
+                    return Err(ReduceError::SegmentNoImage {
+                        segment: s,
+                        element: names[k].clone(),
+                        start: seg.start_joint,
+                        end: seg.end_joint,
+                        image_start: pa,
+                        image_end: pb,
+                    })
+                }
+                _ => {
+                    return Err(ReduceError::AmbiguousSegment {
+                        segment: s,
+                        element: names[k].clone(),
+                        count: images.len(),
+                    })
+                }
+            };
+            let n = seg.num_offsets;
+            if segs[t].num_offsets != n {
+                return Err(ReduceError::ControlPointMismatch {
+                    segment: s,
+                    image: t,
+                    element: names[k].clone(),
+                    count: n,
+                    image_count: segs[t].num_offsets,
+                });
+            }
+            let same_direction = segs[t].start_joint == pa;
+            for m in 0..n {
+                let from = seg.first_offset + m;
+                if same_direction {
+                    classes.relate(segs[t].first_offset + m, from, d);
+                } else {
+                    classes.relate(segs[t].first_offset + n - 1 - m, from, -d);
+                }
+            }
+        }
+    }
+    let mut class_col = vec![usize::MAX; n_off];
+    for (i, col) in class_col.iter_mut().enumerate() {
+        let (root, _) = classes.find(i);
+        if root == i && !classes.zero[i] {
+            *col = *n_r;
+            *n_r += 1;
+        }
+    }
+    Ok(OffsetClasses {
+        classes,
+        col: class_col,
+    })
+}
+
+/// Assembles `S` (CSR) and `b`: joint rows `c_j = o + M(c_rep − o)` with the representative's
+/// fixed point, then one ±1 entry per offset row in its class column.
+fn assemble(
+    centre: [f64; 2],
+    elements: &[Element],
+    orbits: JointOrbits,
+    offsets: OffsetClasses,
+    n_q: usize,
+) -> SymmetryReducer {
+    let nj = orbits.rep.len();
+    let n_r = orbits.n_r;
+    let OffsetClasses {
+        mut classes,
+        col: class_col,
+    } = offsets;
+    let n_off = class_col.len();
+    let mut row_ptr = Vec::with_capacity(n_q + 1);
+    let mut col_idx = Vec::new();
+    let mut values = Vec::new();
+    let mut b = vec![0.0; n_q];
+    row_ptr.push(0);
+    for j in 0..nj {
+        let rep = orbits.rep[j];
+        let g = &elements[orbits.elem[j]];
+        let bas = &orbits.basis[rep];
+        // Fixed point of the representative: (I − BBᵀ)o, then c_j = o + M(c_rep − o).
+        let mut fixed = centre;
+        for u in bas {
+            let dot = u[0] * centre[0] + u[1] * centre[1];
+            fixed[0] -= dot * u[0];
+            fixed[1] -= dot * u[1];
+        }
+        let shift = g.apply(centre, fixed);
+        for a in 0..2 {
+            for (c, u) in bas.iter().enumerate() {
+                let v = g.m[a][0] * u[0] + g.m[a][1] * u[1];
+                if v != 0.0 {
+                    col_idx.push(orbits.first_col[rep] + c);
+                    values.push(v);
+                }
+            }
+            b[2 * j + a] = shift[a];
+            row_ptr.push(col_idx.len());
+        }
+    }
+    for i in 0..n_off {
+        let (root, sign) = classes.find(i);
+        if class_col[root] != usize::MAX {
+            col_idx.push(class_col[root]);
+            values.push(sign);
+        }
+        row_ptr.push(col_idx.len());
+    }
+    let mut col_norm2 = vec![0.0; n_r];
+    for (&c, &v) in col_idx.iter().zip(&values) {
+        col_norm2[c] += v * v;
+    }
+    SymmetryReducer {
+        num_joints: nj,
+        n_r,
+        row_ptr,
+        col_idx,
+        values,
+        b,
+        col_norm2,
+        centre,
+        joint_rep: orbits.rep,
     }
 }
 

@@ -5,7 +5,7 @@
 
 use nalgebra::{Vector2, Vector3};
 
-use super::flat_design::FlatDesign;
+use super::flat_design::{DesignSegment, FlatDesign};
 use super::joint::JointState;
 use super::model::{Linkage, LinkageError, SectionData, Segment};
 use super::terminal::SegmentEnd;
@@ -199,19 +199,80 @@ pub fn linkage_from_flat_design(
     section: SectionData,
 ) -> Result<(Linkage, RestLengthMap), LinkageError> {
     let nj = design.num_joints;
-    let ns = design.segments.len();
-    let bad = |m: String| LinkageError::Invalid(m);
     if design.joint_positions.len() != nj {
-        return Err(bad("joint position count differs from num_joints".into()));
+        return Err(invalid(
+            "joint position count differs from num_joints".into(),
+        ));
     }
+    let incident = incident_segments(design, rod_is_b)?;
+    let (directions, labelled) = label_joint_ends(design, &incident)?;
+    let frames = flat_joint_frames(&directions);
+    let ends = segment_ends(&labelled, &frames, section.height, design.segments.len());
+    let num_edges: Vec<usize> = design
+        .segments
+        .iter()
+        .map(|s| s.rest_polyline.len().saturating_sub(1))
+        .collect();
+    let lengths: Vec<f64> = design.segments.iter().map(|s| s.rest_length).collect();
+    let map = RestLengthMap::new(&ends, &num_edges, nj, &lengths)
+        .ok_or_else(|| invalid("inconsistent segment data for the rest-length map".into()))?;
+    let edge_rest = map.apply(&lengths);
+    let inputs = SegmentInputs {
+        material,
+        incident: &incident,
+        ends: &ends,
+        frames: &frames,
+        edge_rest: &edge_rest,
+        lengths: &lengths,
+    };
+    let segments = design
+        .segments
+        .iter()
+        .enumerate()
+        .map(|(s, seg)| build_segment(s, seg, &inputs))
+        .collect::<Result<Vec<_>, _>>()?;
+    let joints = joint_states(design, &frames, &map, &lengths, &num_edges);
+    // `initial_min_rest_length` of the reference = the shortest edge of the rest polylines
+    // (verified on dome02 and shell02), not of the mapped rest lengths.
+    let min_rest = design
+        .segments
+        .iter()
+        .flat_map(|seg| seg.rest_polyline.windows(2))
+        .map(|w| (to_v(&w[1]) - to_v(&w[0])).norm())
+        .fold(f64::INFINITY, f64::min);
+    let mut linkage = Linkage::assemble(joints, segments, section, min_rest)?;
+    linkage.begin_iteration()?;
+    Ok((linkage, map))
+}
+
+/// Incident segments of every joint, per family: `(segment, is_start)`.
+type Incident = Vec<[Vec<(usize, bool)>; 2]>;
+
+/// The segment ends labelled at one joint, per family: `(segment, k, is_start)` with `k = 0`
+/// for X0 and 1 for X1.
+type JointLabels = [Vec<(usize, usize, bool)>; 2];
+
+/// The rod directions `(t_A, t_B)` at one joint, from X0 into X1.
+type JointDirections = (V3, V3);
+
+fn invalid(m: String) -> LinkageError {
+    LinkageError::Invalid(m)
+}
+
+fn to_v(a: &[f64; 3]) -> V3 {
+    V3::new(a[0], a[1], a[2])
+}
+
+/// Incident segments per joint and family (family 1 = B from `rod_is_b`).
+fn incident_segments(design: &FlatDesign, rod_is_b: &[bool]) -> Result<Incident, LinkageError> {
+    let nj = design.num_joints;
     let family = |s: usize| -> Result<bool, LinkageError> {
         rod_is_b
             .get(design.segments[s].rod)
             .copied()
-            .ok_or_else(|| bad(format!("segment {s}: rod without a family")))
+            .ok_or_else(|| invalid(format!("segment {s}: rod without a family")))
     };
-    // Incident segments per joint and family: (segment, is_start).
-    let mut incident: Vec<[Vec<(usize, bool)>; 2]> = vec![[Vec::new(), Vec::new()]; nj];
+    let mut incident: Incident = vec![[Vec::new(), Vec::new()]; nj];
     for (s, seg) in design.segments.iter().enumerate() {
         let x = usize::from(family(s)?);
         for (j, is_start) in [(seg.start_joint, true), (seg.end_joint, false)] {
@@ -220,22 +281,29 @@ pub fn linkage_from_flat_design(
             }
             let inc = incident
                 .get_mut(j)
-                .ok_or_else(|| bad(format!("segment {s} names joint {j} of {nj}")))?;
+                .ok_or_else(|| invalid(format!("segment {s} names joint {j} of {nj}")))?;
             inc[x].push((s, is_start));
         }
     }
-    let to_v = |a: &[f64; 3]| V3::new(a[0], a[1], a[2]);
-    let mut ends: Vec<[Option<SegmentEnd>; 2]> = vec![[None, None]; ns];
+    Ok(incident)
+}
+
+/// Labels the segment ends X0/X1 at every joint and returns, per joint, the rod directions
+/// `(t_A, t_B)` from the joint edges (oriented from X0 into X1) and the labels.
+fn label_joint_ends(
+    design: &FlatDesign,
+    incident: &Incident,
+) -> Result<(Vec<JointDirections>, Vec<JointLabels>), LinkageError> {
+    let nj = incident.len();
     let mut directions = Vec::with_capacity(nj);
-    // (segment, k = 0 for X0 / 1 for X1) per joint and family, for the σ and offsets below.
-    let mut labelled: Vec<[Vec<(usize, usize, bool)>; 2]> = Vec::with_capacity(nj);
+    let mut labelled: Vec<JointLabels> = Vec::with_capacity(nj);
     for (j, inc) in incident.iter().enumerate() {
         let mut dir = [V3::zeros(); 2];
-        let mut lab: [Vec<(usize, usize, bool)>; 2] = [Vec::new(), Vec::new()];
+        let mut lab: JointLabels = [Vec::new(), Vec::new()];
         for x in 0..2 {
             let mut segs = inc[x].clone();
             if segs.is_empty() || segs.len() > 2 {
-                return Err(bad(format!(
+                return Err(invalid(format!(
                     "joint {j}: {} segments of rod {} (need 1 or 2)",
                     segs.len(),
                     if x == 0 { "A" } else { "B" }
@@ -248,7 +316,9 @@ pub fn linkage_from_flat_design(
                 let pts = &design.segments[s].rest_polyline;
                 let n = pts.len();
                 if n < 4 {
-                    return Err(bad(format!("segment {s}: needs at least 4 rest points")));
+                    return Err(invalid(format!(
+                        "segment {s}: needs at least 4 rest points"
+                    )));
                 }
                 let e = if is_start {
                     to_v(&pts[1]) - to_v(&pts[0])
@@ -273,7 +343,18 @@ pub fn linkage_from_flat_design(
         directions.push((dir[0], dir[1]));
         labelled.push(lab);
     }
-    let frames = flat_joint_frames(&directions);
+    Ok((directions, labelled))
+}
+
+/// The ends `[start, end]` of every segment from the joint labels: joint, family, sign, layer
+/// offset (`±h/2`, A above) and σ of the joint's frame.
+fn segment_ends(
+    labelled: &[JointLabels],
+    frames: &[JointFrame],
+    height: f64,
+    ns: usize,
+) -> Vec<[Option<SegmentEnd>; 2]> {
+    let mut ends: Vec<[Option<SegmentEnd>; 2]> = vec![[None, None]; ns];
     for (j, lab) in labelled.iter().enumerate() {
         for (x, segs) in lab.iter().enumerate() {
             for &(s, k, is_start) in segs {
@@ -281,63 +362,85 @@ pub fn linkage_from_flat_design(
                     joint: j,
                     rod_b: x == 1,
                     sign: if is_start == (k == 1) { 1.0 } else { -1.0 },
-                    offset: if x == 0 { 0.5 } else { -0.5 } * section.height,
+                    offset: if x == 0 { 0.5 } else { -0.5 } * height,
                     sigma: frames[j].sigma,
                 });
             }
         }
     }
-    let num_edges: Vec<usize> = design
-        .segments
-        .iter()
-        .map(|s| s.rest_polyline.len().saturating_sub(1))
-        .collect();
-    let lengths: Vec<f64> = design.segments.iter().map(|s| s.rest_length).collect();
-    let map = RestLengthMap::new(&ends, &num_edges, nj, &lengths)
-        .ok_or_else(|| bad("inconsistent segment data for the rest-length map".into()))?;
-    let edge_rest = map.apply(&lengths);
-    let mut segments = Vec::with_capacity(ns);
-    for (s, seg) in design.segments.iter().enumerate() {
-        let rest: Vec<V3> = seg.rest_polyline.iter().map(to_v).collect();
-        let rod_err = |source| LinkageError::Rod { segment: s, source };
-        let mut rod = ElasticRod::new(&rest, Stiffness::Homogeneous(material)).map_err(rod_err)?;
-        rod.set_rest_lengths(&edge_rest[s]).map_err(rod_err)?;
-        let nv = rest.len();
-        if seg.rest_kappa.len() + 2 != nv {
-            return Err(bad(format!(
-                "segment {s}: rest_kappa needs {} values",
-                nv - 2
-            )));
-        }
-        let mut kappa = vec![Vector2::zeros(); nv];
-        for (i, k) in seg.rest_kappa.iter().enumerate() {
-            kappa[i + 1] = Vector2::new(*k, 0.0);
-        }
-        rod.set_rest_kappas(&kappa).map_err(rod_err)?;
-        let mut density = vec![1.0; nv - 1];
-        for (k, end) in ends[s].iter().enumerate() {
-            if let Some(e) = end {
-                if incident[e.joint][usize::from(e.rod_b)].len() == 2 {
-                    density[if k == 0 { 0 } else { nv - 2 }] = 0.5;
-                }
+    ends
+}
+
+/// What every segment's rod is built from, beyond its own design data.
+struct SegmentInputs<'a> {
+    material: RodMaterial,
+    incident: &'a Incident,
+    ends: &'a [[Option<SegmentEnd>; 2]],
+    frames: &'a [JointFrame],
+    /// Mapped edge rest lengths per segment.
+    edge_rest: &'a [Vec<f64>],
+    lengths: &'a [f64],
+}
+
+/// The rod of segment `s`: rest polyline, mapped rest lengths, rest curvatures `(κ̄1, 0)`,
+/// densities 0.5 on joint edges shared with the continuing segment, and the seed state.
+fn build_segment(
+    s: usize,
+    seg: &DesignSegment,
+    inputs: &SegmentInputs,
+) -> Result<Segment, LinkageError> {
+    let rest: Vec<V3> = seg.rest_polyline.iter().map(to_v).collect();
+    let rod_err = |source| LinkageError::Rod { segment: s, source };
+    let mut rod =
+        ElasticRod::new(&rest, Stiffness::Homogeneous(inputs.material)).map_err(rod_err)?;
+    rod.set_rest_lengths(&inputs.edge_rest[s])
+        .map_err(rod_err)?;
+    let nv = rest.len();
+    if seg.rest_kappa.len() + 2 != nv {
+        return Err(invalid(format!(
+            "segment {s}: rest_kappa needs {} values",
+            nv - 2
+        )));
+    }
+    let mut kappa = vec![Vector2::zeros(); nv];
+    for (i, k) in seg.rest_kappa.iter().enumerate() {
+        kappa[i + 1] = Vector2::new(*k, 0.0);
+    }
+    rod.set_rest_kappas(&kappa).map_err(rod_err)?;
+    let mut density = vec![1.0; nv - 1];
+    for (k, end) in inputs.ends[s].iter().enumerate() {
+        if let Some(e) = end {
+            if inputs.incident[e.joint][usize::from(e.rod_b)].len() == 2 {
+                density[if k == 0 { 0 } else { nv - 2 }] = 0.5;
             }
         }
-        rod.set_densities(&density).map_err(rod_err)?;
-        // Seed: the rest polyline lifted to the rod's layer (±h/2 along the common normal), so
-        // that it meets the terminal edges placed by the joints without a vertical kink.
-        if let Some(e) = ends[s].iter().flatten().next() {
-            let lift = frames[e.joint].normal * e.offset;
-            let lifted: Vec<V3> = rest.iter().map(|p| p + lift).collect();
-            rod.set_state(&lifted, &vec![0.0; nv - 1])
-                .map_err(rod_err)?;
-        }
-        segments.push(Segment {
-            rod,
-            ends: ends[s],
-            rest_length: lengths[s],
-        });
     }
-    let joints: Vec<JointState> = (0..nj)
+    rod.set_densities(&density).map_err(rod_err)?;
+    // Seed: the rest polyline lifted to the rod's layer (±h/2 along the common normal), so
+    // that it meets the terminal edges placed by the joints without a vertical kink.
+    if let Some(e) = inputs.ends[s].iter().flatten().next() {
+        let lift = inputs.frames[e.joint].normal * e.offset;
+        let lifted: Vec<V3> = rest.iter().map(|p| p + lift).collect();
+        rod.set_state(&lifted, &vec![0.0; nv - 1])
+            .map_err(rod_err)?;
+    }
+    Ok(Segment {
+        rod,
+        ends: inputs.ends[s],
+        rest_length: inputs.lengths[s],
+    })
+}
+
+/// The joint states: positions from the design, the frames' angle, source frame and sign_B,
+/// and `len_X` = the joint-edge rest length of the controlling segment (0 without one).
+fn joint_states(
+    design: &FlatDesign,
+    frames: &[JointFrame],
+    map: &RestLengthMap,
+    lengths: &[f64],
+    num_edges: &[usize],
+) -> Vec<JointState> {
+    (0..design.num_joints)
         .map(|j| {
             let f = &frames[j];
             let joint_len = |x: usize| {
@@ -356,18 +459,7 @@ pub fn linkage_from_flat_design(
                 sign_b: f.sign_b,
             }
         })
-        .collect();
-    // `initial_min_rest_length` of the reference = the shortest edge of the rest polylines
-    // (verified on dome02 and shell02), not of the mapped rest lengths.
-    let min_rest = design
-        .segments
-        .iter()
-        .flat_map(|seg| seg.rest_polyline.windows(2))
-        .map(|w| (to_v(&w[1]) - to_v(&w[0])).norm())
-        .fold(f64::INFINITY, f64::min);
-    let mut linkage = Linkage::assemble(joints, segments, section, min_rest)?;
-    linkage.begin_iteration()?;
-    Ok((linkage, map))
+        .collect()
 }
 
 #[cfg(test)]

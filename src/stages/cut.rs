@@ -398,98 +398,159 @@ pub fn cut_layout(
         .map(|p| to_svg([p.x, p.y]))
         .collect();
     let chains = rod_chains(linkage, rod_of_segment, &to_svg)?;
-    let h = options.label_height;
     let mut assembled = Vec::with_capacity(chains.len());
     for chain in chains {
-        let mut points = chain.points;
-        let s_of = |pts: &[P2], j: usize| closest_arclength(pts, chain.closed, joint_positions[j]);
-        if !chain.closed {
-            // A rod ending at a joint ends at the joint centre, so its round end cap is
-            // concentric with the hole.
-            let total = *arclengths(&points, false).last().unwrap_or(&0.0);
-            let from = chain.end_joints[0].map_or(0.0, |j| s_of(&points, j));
-            let to = chain.end_joints[1].map_or(total, |j| s_of(&points, j));
-            if to > from {
-                points = trim(&points, from, to);
-            }
+        assembled.push(cut_piece(chain, &joint_positions, &outline, options)?);
+    }
+    let sheets = nest(&assembled, options)?;
+    check_spacing(&sheets, options.spacing)?;
+    Ok(CutLayout {
+        assembled,
+        sheets,
+        options: *options,
+    })
+}
+
+/// The piece of one rod chain in assembled position: the centreline trimmed to the joint
+/// centres at rod ends, the beam outline with its widened joints, the holes and the labels.
+fn cut_piece(
+    chain: RodChain,
+    joint_positions: &[P2],
+    outline: &OutlineOptions,
+    options: &CutOptions,
+) -> Result<CutPiece, CutError> {
+    let mut points = chain.points;
+    let s_of = |pts: &[P2], j: usize| closest_arclength(pts, chain.closed, joint_positions[j]);
+    if !chain.closed {
+        // A rod ending at a joint ends at the joint centre, so its round end cap is
+        // concentric with the hole.
+        let total = *arclengths(&points, false).last().unwrap_or(&0.0);
+        let from = chain.end_joints[0].map_or(0.0, |j| s_of(&points, j));
+        let to = chain.end_joints[1].map_or(total, |j| s_of(&points, j));
+        if to > from {
+            points = trim(&points, from, to);
         }
-        let joint_s: Vec<f64> = chain.joints.iter().map(|&j| s_of(&points, j)).collect();
-        let loops = beam_outline(&points, chain.closed, &joint_s, &outline).map_err(|source| {
-            CutError::Outline {
-                rod: chain.rod,
-                source,
-            }
-        })?;
-        if loops.iter().any(|l| self_intersects(l)) {
-            return Err(CutError::SelfOverlap { rod: chain.rod });
+    }
+    let joint_s: Vec<f64> = chain.joints.iter().map(|&j| s_of(&points, j)).collect();
+    let loops = beam_outline(&points, chain.closed, &joint_s, outline).map_err(|source| {
+        CutError::Outline {
+            rod: chain.rod,
+            source,
         }
-        let s = arclengths(&points, chain.closed);
-        let total = *s.last().unwrap_or(&0.0);
-        let closed = chain.closed;
-        // Point and baseline direction (degrees) at arclength t.
-        let at = |t: f64| -> (P2, f64) {
-            let eps = (0.25 * options.beam_width).min(0.25 * total);
-            let a = point_at_arclength(&points, closed, t - eps);
-            let b = point_at_arclength(&points, closed, t + eps);
-            (
-                point_at_arclength(&points, closed, t),
-                (b[1] - a[1]).atan2(b[0] - a[0]).to_degrees(),
-            )
+    })?;
+    if loops.iter().any(|l| self_intersects(l)) {
+        return Err(CutError::SelfOverlap { rod: chain.rod });
+    }
+    let s = arclengths(&points, chain.closed);
+    let baseline = Baseline {
+        points: &points,
+        closed: chain.closed,
+        total: *s.last().unwrap_or(&0.0),
+        beam_width: options.beam_width,
+    };
+    let family = if chain.family_b { 'B' } else { 'A' };
+    let labels = piece_labels(
+        &baseline,
+        chain.rod,
+        family,
+        &chain.joints,
+        &joint_s,
+        options,
+    );
+    let holes = chain
+        .joints
+        .iter()
+        .zip(&joint_s)
+        .map(|(&j, &sj)| (baseline.at(sj).0, j))
+        .collect();
+    Ok(CutPiece {
+        rod: chain.rod,
+        family,
+        loops,
+        holes,
+        hole_radius: 0.5 * options.hole_diameter,
+        labels,
+    })
+}
+
+/// A piece's centreline as the labels and holes are placed along it.
+struct Baseline<'a> {
+    points: &'a [P2],
+    closed: bool,
+    /// Total arclength.
+    total: f64,
+    beam_width: f64,
+}
+
+impl Baseline<'_> {
+    /// Point and baseline direction (degrees) at arclength `t`.
+    fn at(&self, t: f64) -> (P2, f64) {
+        let (points, closed, total) = (self.points, self.closed, self.total);
+        let eps = (0.25 * self.beam_width).min(0.25 * total);
+        let a = point_at_arclength(points, closed, t - eps);
+        let b = point_at_arclength(points, closed, t + eps);
+        (
+            point_at_arclength(points, closed, t),
+            (b[1] - a[1]).atan2(b[0] - a[0]).to_degrees(),
+        )
+    }
+}
+
+/// The labels of a piece: the beam label (`R<rod> <family>`) in the middle of the longest
+/// stretch between joints, and a `J<joint>` label beside every hole, towards the longer side
+/// of the beam.
+fn piece_labels(
+    baseline: &Baseline,
+    rod: usize,
+    family: char,
+    joints: &[usize],
+    joint_s: &[f64],
+    options: &CutOptions,
+) -> Vec<Label> {
+    let (closed, total) = (baseline.closed, baseline.total);
+    let h = options.label_height;
+    // The beam label sits in the middle of the longest stretch between joints.
+    let mut stops: Vec<f64> = joint_s.to_vec();
+    stops.push(0.0);
+    stops.push(total);
+    stops.sort_by(f64::total_cmp);
+    let (mid, _) = stops
+        .windows(2)
+        .map(|w| (0.5 * (w[0] + w[1]), w[1] - w[0]))
+        .fold(
+            (0.5 * total, 0.0),
+            |best, c| if c.1 > best.1 { c } else { best },
+        );
+    let (p, angle) = baseline.at(mid);
+    let mut labels = vec![Label {
+        at: p,
+        angle_deg: upright(angle),
+        text: format!("R{rod} {family}"),
+    }];
+    for (&j, &sj) in joints.iter().zip(joint_s) {
+        // Beside the hole, towards the longer side of the beam.
+        let dir = if !closed && sj > 0.5 * total {
+            -1.0
+        } else {
+            1.0
         };
-        let family = if chain.family_b { 'B' } else { 'A' };
-        // The beam label sits in the middle of the longest stretch between joints.
-        let mut stops: Vec<f64> = joint_s.clone();
-        stops.push(0.0);
-        stops.push(total);
-        stops.sort_by(f64::total_cmp);
-        let (mid, _) = stops
-            .windows(2)
-            .map(|w| (0.5 * (w[0] + w[1]), w[1] - w[0]))
-            .fold(
-                (0.5 * total, 0.0),
-                |best, c| if c.1 > best.1 { c } else { best },
-            );
-        let (p, angle) = at(mid);
-        let mut labels = vec![Label {
+        let offset = 0.5 * options.hole_diameter + 0.3 * h;
+        let (p, angle) = baseline.at(sj + dir * (offset + 0.9 * h));
+        labels.push(Label {
             at: p,
             angle_deg: upright(angle),
-            text: format!("R{} {family}", chain.rod),
-        }];
-        for (&j, &sj) in chain.joints.iter().zip(&joint_s) {
-            // Beside the hole, towards the longer side of the beam.
-            let dir = if !closed && sj > 0.5 * total {
-                -1.0
-            } else {
-                1.0
-            };
-            let offset = 0.5 * options.hole_diameter + 0.3 * h;
-            let (p, angle) = at(sj + dir * (offset + 0.9 * h));
-            labels.push(Label {
-                at: p,
-                angle_deg: upright(angle),
-                text: format!("J{j}"),
-            });
-        }
-        let holes = chain
-            .joints
-            .iter()
-            .zip(&joint_s)
-            .map(|(&j, &sj)| (at(sj).0, j))
-            .collect();
-        assembled.push(CutPiece {
-            rod: chain.rod,
-            family,
-            loops,
-            holes,
-            hole_radius: 0.5 * options.hole_diameter,
-            labels,
+            text: format!("J{j}"),
         });
     }
+    labels
+}
 
-    // Nesting: each piece turned to its minimum-area rectangle, longer side along x.
+/// Nesting: each piece turned to its minimum-area rectangle, longer side along x, then packed
+/// onto sheets by the chosen nesting. Returns the pieces per sheet.
+fn nest(assembled: &[CutPiece], options: &CutOptions) -> Result<Vec<Vec<CutPiece>>, CutError> {
     let mut normalised = Vec::with_capacity(assembled.len());
     let mut sizes = Vec::with_capacity(assembled.len());
-    for piece in &assembled {
+    for piece in assembled {
         let pts: Vec<P2> = piece.points().collect();
         let (angle, _) = min_area_rotation(&pts);
         let turned = rotate_to_origin(piece, angle);
@@ -530,9 +591,13 @@ pub fn cut_layout(
         let turned = quarter_turn_to_origin(piece, turns);
         sheets[s].push(turned.map(&|p| [p[0] + c[0], p[1] + c[1]], 0.0));
     }
-    // Both nestings keep the pieces `spacing` apart by construction; the outer outlines are
-    // checked anyway (a piece inside another's ring counts as too close), because a cut file
-    // with touching beams ruins a sheet. The tolerance absorbs the round-off of the moves.
+    Ok(sheets)
+}
+
+/// Both nestings keep the pieces `spacing` apart by construction; the outer outlines are
+/// checked anyway (a piece inside another's ring counts as too close), because a cut file
+/// with touching beams ruins a sheet. The tolerance absorbs the round-off of the moves.
+fn check_spacing(sheets: &[Vec<CutPiece>], spacing: f64) -> Result<(), CutError> {
     let gap = spacing * (1.0 - 1e-9);
     for (k, sheet) in sheets.iter().enumerate() {
         for (i, a) in sheet.iter().enumerate() {
@@ -547,11 +612,7 @@ pub fn cut_layout(
             }
         }
     }
-    Ok(CutLayout {
-        assembled,
-        sheets,
-        options: *options,
-    })
+    Ok(())
 }
 
 /// `piece` turned by `k` exact quarter turns and moved so that its bounding box starts at the

@@ -657,6 +657,14 @@ impl Mesher<'_> {
 /// Triangulates a valid, counter-clockwise simple polygon (see
 /// [`super::polygon::validate_simple_polygon`]) with the given quality bounds.
 pub fn triangulate(poly: &[V2], params: &MeshParams) -> Result<TriMesh, MeshError> {
+    check_params(poly, params)?;
+    let (mut m, ids) = Mesher::conforming(poly, params)?;
+    m.refine(params)?;
+    m.extract(ids[0])
+}
+
+/// Refuses mesh parameters outside their ranges and polygons with fewer than 3 vertices.
+fn check_params(poly: &[V2], params: &MeshParams) -> Result<(), MeshError> {
     if !(params.max_area.is_finite() && params.max_area > 0.0) {
         return Err(MeshError::Params(format!(
             "max_area must be positive, got {}",
@@ -669,60 +677,28 @@ pub fn triangulate(poly: &[V2], params: &MeshParams) -> Result<TriMesh, MeshErro
             params.min_angle_deg
         )));
     }
-    let n = poly.len();
-    if n < 3 {
+    if poly.len() < 3 {
         return Err(MeshError::Params(
             "polygon has fewer than 3 vertices".into(),
         ));
     }
-    let (mut lo, mut hi) = (poly[0], poly[0]);
-    for p in poly {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
-    let mut m = Mesher {
-        dt: Delaunay::new(lo, hi),
-        segs: Segments {
-            list: Vec::new(),
-            index: HashMap::default(),
-        },
-        inside: PolyIndex::new(poly),
-        corner_angle: HashMap::default(),
-        seg_queue: VecDeque::new(),
-        max_vertices: params.max_vertices.max(n + 3),
-        recent: Vec::new(),
-    };
-    let mut ids = Vec::with_capacity(n);
-    for &p in poly {
-        let ins =
-            m.dt.insert(p)
-                .ok_or_else(|| MeshError::Degenerate("duplicate polygon vertex".into()))?;
-        ids.push(ins.vertex);
-    }
-    for i in 0..n {
-        let (prev, cur, next) = (poly[(i + n - 1) % n], poly[i], poly[(i + 1) % n]);
-        // Interior angle at a CCW corner.
-        let (u, w) = (next - cur, prev - cur);
-        let mut ang = w.y.atan2(w.x) - u.y.atan2(u.x);
-        if ang < 0.0 {
-            ang += std::f64::consts::TAU;
-        }
-        m.corner_angle.insert(ids[i], ang.to_degrees());
-    }
-    for i in 0..n {
-        let s = m.segs.add(ids[i], ids[(i + 1) % n]);
-        m.seg_queue.push_back(s);
-    }
-    m.drain_segments()?;
-    m.recent.clear();
+    Ok(())
+}
 
-    // Ruppert refinement.
-    let sin_min = params.min_angle_deg.to_radians().sin();
-    let bad = |dt: &Delaunay, t: &Tri, quality: bool| -> bool {
+/// The refinement criteria of Ruppert's algorithm: the area bound and the smallest angle.
+struct QualityBounds {
+    max_area: f64,
+    /// `sin` of the smallest allowed angle.
+    sin_min: f64,
+}
+
+impl QualityBounds {
+    /// Is `t` too large, or (with `quality`) too skinny?
+    fn bad(&self, dt: &Delaunay, t: &Tri, quality: bool) -> bool {
         let [a, b, c] = t.v;
         let (pa, pb, pc) = (dt.pts[a], dt.pts[b], dt.pts[c]);
         let area = 0.5 * orient(pa, pb, pc);
-        if area > params.max_area {
+        if area > self.max_area {
             return true;
         }
         if !quality {
@@ -733,142 +709,231 @@ pub fn triangulate(poly: &[V2], params: &MeshParams) -> Result<TriMesh, MeshErro
             .min((pc - pb).norm_squared())
             .min((pa - pc).norm_squared());
         // Smallest angle θ satisfies sin θ = l_min / (2R).
-        lmin2 < 4.0 * t.r2 * sin_min * sin_min * (1.0 - 1e-12)
-    };
-    let mut queue: VecDeque<[usize; 3]> = VecDeque::new();
-    for t in m.dt.tris.iter().filter(|t| t.alive) {
-        if m.is_interior(t.v) && bad(&m.dt, t, true) {
-            queue.push_back(t.v);
-        }
+        lmin2 < 4.0 * t.r2 * self.sin_min * self.sin_min * (1.0 - 1e-12)
     }
-    // Quality refinement stops at half the cap (acute inputs may never satisfy the angle bound);
-    // the area bound is always enforced.
-    let quality_cap = m.max_vertices / 2;
-    let mut warned = false;
-    while let Some(v) = queue.pop_front() {
-        if !warned && m.dt.pts.len() >= quality_cap {
-            warned = true;
-            tracing::warn!(
-                "section mesh: angle refinement stopped at {} vertices; only the area bound is enforced",
-                m.dt.pts.len()
-            );
+}
+
+impl<'a> Mesher<'a> {
+    /// The conforming Delaunay triangulation of the polygon: its vertices (ids returned in
+    /// polygon order), their interior corner angles, and its edges as segments, split until
+    /// none is encroached.
+    fn conforming(poly: &'a [V2], params: &MeshParams) -> Result<(Self, Vec<usize>), MeshError> {
+        let n = poly.len();
+        let (mut lo, mut hi) = (poly[0], poly[0]);
+        for p in poly {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
         }
-        let Some(id) = m.dt.find_tri(v) else {
-            continue;
+        let mut m = Mesher {
+            dt: Delaunay::new(lo, hi),
+            segs: Segments {
+                list: Vec::new(),
+                index: HashMap::default(),
+            },
+            inside: PolyIndex::new(poly),
+            corner_angle: HashMap::default(),
+            seg_queue: VecDeque::new(),
+            max_vertices: params.max_vertices.max(n + 3),
+            recent: Vec::new(),
         };
-        let quality = m.dt.pts.len() < quality_cap;
-        let t = m.dt.tris[id];
-        if !bad(&m.dt, &t, quality) {
-            continue;
+        let mut ids = Vec::with_capacity(n);
+        for &p in poly {
+            let ins =
+                m.dt.insert(p)
+                    .ok_or_else(|| MeshError::Degenerate("duplicate polygon vertex".into()))?;
+            ids.push(ins.vertex);
         }
-        let area_bad = bad(&m.dt, &t, false);
-        if !area_bad && m.skinny_at_segment_corner(&t) {
-            // A small angle between two boundary segments is an input feature (an acute polygon
-            // corner, after splitting): refining it would cascade into the corner forever.
-            continue;
+        for i in 0..n {
+            let (prev, cur, next) = (poly[(i + n - 1) % n], poly[i], poly[(i + 1) % n]);
+            // Interior angle at a CCW corner.
+            let (u, w) = (next - cur, prev - cur);
+            let mut ang = w.y.atan2(w.x) - u.y.atan2(u.x);
+            if ang < 0.0 {
+                ang += std::f64::consts::TAU;
+            }
+            m.corner_angle.insert(ids[i], ang.to_degrees());
         }
+        for i in 0..n {
+            let s = m.segs.add(ids[i], ids[(i + 1) % n]);
+            m.seg_queue.push_back(s);
+        }
+        m.drain_segments()?;
+        m.recent.clear();
+        Ok((m, ids))
+    }
+}
+
+impl Mesher<'_> {
+    /// Ruppert refinement: bad interior triangles are queued and refined (circumcentre
+    /// insertion or segment splits) until none is left.
+    fn refine(&mut self, params: &MeshParams) -> Result<(), MeshError> {
+        let bounds = QualityBounds {
+            max_area: params.max_area,
+            sin_min: params.min_angle_deg.to_radians().sin(),
+        };
+        let mut queue: VecDeque<[usize; 3]> = VecDeque::new();
+        for t in self.dt.tris.iter().filter(|t| t.alive) {
+            if self.is_interior(t.v) && bounds.bad(&self.dt, t, true) {
+                queue.push_back(t.v);
+            }
+        }
+        // Quality refinement stops at half the cap (acute inputs may never satisfy the angle
+        // bound); the area bound is always enforced.
+        let quality_cap = self.max_vertices / 2;
+        let mut warned = false;
+        while let Some(v) = queue.pop_front() {
+            if !warned && self.dt.pts.len() >= quality_cap {
+                warned = true;
+                tracing::warn!(
+                    "section mesh: angle refinement stopped at {} vertices; only the area bound is enforced",
+                    self.dt.pts.len()
+                );
+            }
+            let Some(id) = self.dt.find_tri(v) else {
+                continue;
+            };
+            let quality = self.dt.pts.len() < quality_cap;
+            let t = self.dt.tris[id];
+            if !bounds.bad(&self.dt, &t, quality) {
+                continue;
+            }
+            let area_bad = bounds.bad(&self.dt, &t, false);
+            if !area_bad && self.skinny_at_segment_corner(&t) {
+                // A small angle between two boundary segments is an input feature (an acute
+                // polygon corner, after splitting): refining it would cascade into the corner
+                // forever.
+                continue;
+            }
+            if !self.refine_triangle(v, id, &t, area_bad, &mut queue)? {
+                continue;
+            }
+            let quality = self.dt.pts.len() < quality_cap;
+            for id in std::mem::take(&mut self.recent) {
+                let t = self.dt.tris[id];
+                if t.alive && self.is_interior(t.v) && bounds.bad(&self.dt, &t, quality) {
+                    queue.push_back(t.v);
+                }
+            }
+            self.dt.maybe_compact();
+        }
+        Ok(())
+    }
+
+    /// Refines the bad triangle `t` (vertices `v`, id `id`): splits the segments its
+    /// circumcentre encroaches (and re-queues `v`), or inserts the circumcentre. Returns
+    /// whether the mesh changed (false: the triangle is given up or skipped).
+    fn refine_triangle(
+        &mut self,
+        v: [usize; 3],
+        id: usize,
+        t: &Tri,
+        area_bad: bool,
+        queue: &mut VecDeque<[usize; 3]>,
+    ) -> Result<bool, MeshError> {
         let c = t.cc;
         // Segments encroached by the circumcentre are split instead of inserting it.
         let mut enc: Vec<usize> = Vec::new();
         let mut too_short = false;
-        for (s, &(a, b, alive)) in m.segs.list.iter().enumerate() {
+        for (s, &(a, b, alive)) in self.segs.list.iter().enumerate() {
             if !alive {
                 continue;
             }
-            let (pa, pb) = (m.dt.pts[a], m.dt.pts[b]);
+            let (pa, pb) = (self.dt.pts[a], self.dt.pts[b]);
             if (pa - c).dot(&(pb - c)) < 0.0 {
                 enc.push(s);
-                too_short |= (pb - pa).norm() < 1e-4 * m.dt.scale;
+                too_short |= (pb - pa).norm() < 1e-4 * self.dt.scale;
             }
         }
         if too_short && !area_bad {
             // Quality-only refinement that would split ever-shorter boundary segments (happens
             // near acute corners): give up on this triangle's angle instead.
-            continue;
+            return Ok(false);
         }
         if !enc.is_empty() {
             for s in enc {
-                m.split_segment(s)?;
+                self.split_segment(s)?;
             }
-            m.drain_segments()?;
+            self.drain_segments()?;
             queue.push_back(v);
         } else {
-            if !m.inside.contains(c) {
+            if !self.inside.contains(c) {
                 // Cannot happen for a conforming mesh without encroached segments; skip safely.
-                continue;
+                return Ok(false);
             }
-            match m.dt.insert_near(c, id) {
+            match self.dt.insert_near(c, id) {
                 Some(ins) => {
-                    m.touch_segments(&ins);
-                    m.recent.extend(ins.created.iter().copied());
-                    m.check_vertices()?;
-                    m.drain_segments()?;
+                    self.touch_segments(&ins);
+                    self.recent.extend(ins.created.iter().copied());
+                    self.check_vertices()?;
+                    self.drain_segments()?;
                 }
-                None => continue,
+                None => return Ok(false),
             }
         }
-        let quality = m.dt.pts.len() < quality_cap;
-        for id in std::mem::take(&mut m.recent) {
-            let t = m.dt.tris[id];
-            if t.alive && m.is_interior(t.v) && bad(&m.dt, &t, quality) {
-                queue.push_back(t.v);
-            }
-        }
-        m.dt.maybe_compact();
+        Ok(true)
     }
 
-    // Extract the interior triangles and renumber vertices (dropping the super vertices).
-    let mut map = vec![usize::MAX; m.dt.pts.len()];
-    let mut vertices = Vec::new();
-    let mut triangles = Vec::new();
-    for t in m.dt.tris.iter().filter(|t| t.alive) {
-        if !m.is_interior(t.v) {
-            continue;
-        }
-        let mut tri = [0; 3];
-        for (slot, &g) in tri.iter_mut().zip(&t.v) {
-            if map[g] == usize::MAX {
-                map[g] = vertices.len();
-                vertices.push(m.dt.pts[g]);
+    /// The interior triangles with their vertices renumbered (dropping the super vertices),
+    /// and the boundary walked from the polygon corner `start`.
+    fn extract(&self, start: usize) -> Result<TriMesh, MeshError> {
+        let mut map = vec![usize::MAX; self.dt.pts.len()];
+        let mut vertices = Vec::new();
+        let mut triangles = Vec::new();
+        for t in self.dt.tris.iter().filter(|t| t.alive) {
+            if !self.is_interior(t.v) {
+                continue;
             }
-            *slot = map[g];
+            let mut tri = [0; 3];
+            for (slot, &g) in tri.iter_mut().zip(&t.v) {
+                if map[g] == usize::MAX {
+                    map[g] = vertices.len();
+                    vertices.push(self.dt.pts[g]);
+                }
+                *slot = map[g];
+            }
+            triangles.push(tri);
         }
-        triangles.push(tri);
+        let boundary = self.boundary_chain(&map, start)?;
+        Ok(TriMesh {
+            vertices,
+            triangles,
+            boundary,
+        })
     }
-    // Walk the boundary chain from the first polygon corner.
-    let mut next: HashMap<usize, usize> = HashMap::default();
-    for &(a, b, alive) in &m.segs.list {
-        if alive {
-            next.insert(a, b);
+
+    /// The boundary chain in local numbering (`map`), walked along the live segments from the
+    /// polygon corner `start`.
+    fn boundary_chain(&self, map: &[usize], start: usize) -> Result<Vec<usize>, MeshError> {
+        let mut next: HashMap<usize, usize> = HashMap::default();
+        for &(a, b, alive) in &self.segs.list {
+            if alive {
+                next.insert(a, b);
+            }
         }
+        let mut boundary = Vec::with_capacity(next.len());
+        let mut cur = start;
+        loop {
+            let local = map[cur];
+            if local == usize::MAX {
+                return Err(MeshError::Degenerate(
+                    "boundary vertex not used by any interior triangle".into(),
+                ));
+            }
+            boundary.push(local);
+            cur = *next
+                .get(&cur)
+                .ok_or_else(|| MeshError::Degenerate("broken boundary chain".into()))?;
+            if cur == start {
+                break;
+            }
+            if boundary.len() > next.len() {
+                return Err(MeshError::Degenerate(
+                    "boundary chain does not close".into(),
+                ));
+            }
+        }
+        Ok(boundary)
     }
-    let mut boundary = Vec::with_capacity(next.len());
-    let mut cur = ids[0];
-    loop {
-        let local = map[cur];
-        if local == usize::MAX {
-            return Err(MeshError::Degenerate(
-                "boundary vertex not used by any interior triangle".into(),
-            ));
-        }
-        boundary.push(local);
-        cur = *next
-            .get(&cur)
-            .ok_or_else(|| MeshError::Degenerate("broken boundary chain".into()))?;
-        if cur == ids[0] {
-            break;
-        }
-        if boundary.len() > next.len() {
-            return Err(MeshError::Degenerate(
-                "boundary chain does not close".into(),
-            ));
-        }
-    }
-    Ok(TriMesh {
-        vertices,
-        triangles,
-        boundary,
-    })
 }
 
 #[cfg(test)]
