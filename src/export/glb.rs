@@ -52,58 +52,97 @@ pub fn glb_bytes(
     metres_per_unit: f64,
     extras: &serde_json::Value,
 ) -> Result<Vec<u8>, ExportError> {
-    let mut root = json::Root {
-        asset: json::Asset {
-            generator: Some(format!("cshell-batch {}", env!("CARGO_PKG_VERSION"))),
-            ..json::Asset::default()
-        },
-        ..json::Root::default()
-    };
-    let mut bin: Vec<u8> = Vec::new();
-    let buffer = root.push(json::Buffer {
-        byte_length: USize64(0),
-        name: None,
-        uri: None,
-        extensions: None,
-        extras: None,
-    });
-    // Materials are added on first use: the validator reports unused objects.
-    let mut materials: Vec<(GlbMaterial, json::Index<json::Material>)> = Vec::new();
+    let mut doc = Document::new();
     let mut children = Vec::new();
     for m in meshes {
-        let nv = m.positions.len();
-        let check = |what: &str, len: usize| {
-            if len == nv {
-                Ok(())
-            } else {
-                Err(ExportError::Invalid(format!(
-                    "glTF mesh {}: {len} {what} for {nv} vertices",
-                    m.name
-                )))
-            }
-        };
-        if let Some(c) = &m.colours {
-            check("colours", c.len())?;
+        check_mesh(m)?;
+        if m.positions.is_empty() || m.faces.is_empty() {
+            continue;
         }
-        for (name, v) in &m.scalars {
-            check(name, v.len())?;
-            // The validator rejects non-finite floats in vertex data.
-            if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
-                return Err(ExportError::Invalid(format!(
-                    "glTF mesh {}: attribute {name} holds {bad}",
-                    m.name
-                )));
-            }
+        children.push(doc.push_mesh(m)?);
+    }
+    if children.is_empty() {
+        return Err(ExportError::Invalid(
+            "glTF: no mesh with vertices and faces to write".to_string(),
+        ));
+    }
+    doc.finish(children, metres_per_unit, extras)
+}
+
+/// Refuses a mesh whose colours or scalars do not match its vertices, whose scalars are not
+/// finite (the validator rejects them in vertex data) or whose faces index past its vertices.
+fn check_mesh(m: &GlbMesh) -> Result<(), ExportError> {
+    let nv = m.positions.len();
+    let check = |what: &str, len: usize| {
+        if len == nv {
+            Ok(())
+        } else {
+            Err(ExportError::Invalid(format!(
+                "glTF mesh {}: {len} {what} for {nv} vertices",
+                m.name
+            )))
         }
-        if let Some(f) = m.faces.iter().flatten().find(|&&i| i >= nv) {
+    };
+    if let Some(c) = &m.colours {
+        check("colours", c.len())?;
+    }
+    for (name, v) in &m.scalars {
+        check(name, v.len())?;
+        // The validator rejects non-finite floats in vertex data.
+        if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
             return Err(ExportError::Invalid(format!(
-                "glTF mesh {}: face index {f} out of {nv} vertices",
+                "glTF mesh {}: attribute {name} holds {bad}",
                 m.name
             )));
         }
-        if nv == 0 || m.faces.is_empty() {
-            continue;
+    }
+    if let Some(f) = m.faces.iter().flatten().find(|&&i| i >= nv) {
+        return Err(ExportError::Invalid(format!(
+            "glTF mesh {}: face index {f} out of {nv} vertices",
+            m.name
+        )));
+    }
+    Ok(())
+}
+
+/// The glTF document being built: its JSON root, the binary chunk, the one buffer holding it,
+/// and the materials added so far (on first use: the validator reports unused objects).
+struct Document {
+    root: json::Root,
+    bin: Vec<u8>,
+    buffer: json::Index<json::Buffer>,
+    materials: Vec<(GlbMaterial, json::Index<json::Material>)>,
+}
+
+impl Document {
+    /// An empty document with its asset description and its (still empty) buffer.
+    fn new() -> Self {
+        let mut root = json::Root {
+            asset: json::Asset {
+                generator: Some(format!("cshell-batch {}", env!("CARGO_PKG_VERSION"))),
+                ..json::Asset::default()
+            },
+            ..json::Root::default()
+        };
+        let buffer = root.push(json::Buffer {
+            byte_length: USize64(0),
+            name: None,
+            uri: None,
+            extensions: None,
+            extras: None,
+        });
+        Document {
+            root,
+            bin: Vec::new(),
+            buffer,
+            materials: Vec::new(),
         }
+    }
+
+    /// Adds a checked, non-empty mesh: its vertex attributes and indices, its material and
+    /// the node holding it (returned).
+    fn push_mesh(&mut self, m: &GlbMesh) -> Result<json::Index<json::Node>, ExportError> {
+        let (root, bin, buffer) = (&mut self.root, &mut self.bin, self.buffer);
         let positions: Vec<[f32; 3]> = m.positions.iter().map(|p| p.map(|c| c as f32)).collect();
         let (lo, hi) = positions.iter().fold(
             ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]),
@@ -121,29 +160,17 @@ pub fn glb_bytes(
             )));
         }
         let mut attributes = BTreeMap::new();
-        let pos = push_floats(
-            &mut root,
-            &mut bin,
-            buffer,
-            &positions,
-            json::accessor::Type::Vec3,
-        );
+        let pos = push_floats(root, bin, buffer, &positions, json::accessor::Type::Vec3);
         root.accessors[pos.value()].min = Some(serde_json::json!(lo));
         root.accessors[pos.value()].max = Some(serde_json::json!(hi));
         attributes.insert(Valid(json::mesh::Semantic::Positions), pos);
         if let Some(c) = &m.colours {
-            let col = push_floats(&mut root, &mut bin, buffer, c, json::accessor::Type::Vec3);
+            let col = push_floats(root, bin, buffer, c, json::accessor::Type::Vec3);
             attributes.insert(Valid(json::mesh::Semantic::Colors(0)), col);
         }
         for (name, values) in &m.scalars {
             let wrapped: Vec<[f32; 1]> = values.iter().map(|&v| [v]).collect();
-            let acc = push_floats(
-                &mut root,
-                &mut bin,
-                buffer,
-                &wrapped,
-                json::accessor::Type::Scalar,
-            );
+            let acc = push_floats(root, bin, buffer, &wrapped, json::accessor::Type::Scalar);
             attributes.insert(Valid(json::mesh::Semantic::Extras(name.to_string())), acc);
         }
         let indices: Vec<u32> = m
@@ -156,12 +183,12 @@ pub fn glb_bytes(
                 })
             })
             .collect::<Result<_, _>>()?;
-        let idx = push_indices(&mut root, &mut bin, buffer, &indices);
-        let material_index = match materials.iter().find(|(k, _)| *k == m.material) {
+        let idx = push_indices(root, bin, buffer, &indices);
+        let material_index = match self.materials.iter().find(|(k, _)| *k == m.material) {
             Some(&(_, i)) => i,
             None => {
                 let i = root.push(material(m.material));
-                materials.push((m.material, i));
+                self.materials.push((m.material, i));
                 i
             }
         };
@@ -180,56 +207,67 @@ pub fn glb_bytes(
             }],
             weights: None,
         });
-        children.push(root.push(json::Node {
+        Ok(root.push(json::Node {
             mesh: Some(mesh),
             name: Some(m.name.to_string()),
             ..node()
-        }));
+        }))
     }
-    if children.is_empty() {
-        return Err(ExportError::Invalid(
-            "glTF: no mesh with vertices and faces to write".to_string(),
-        ));
+
+    /// Puts the mesh nodes under the root node (z-up to y-up, job units to metres) of the one
+    /// scene, stores `extras`, and writes the GLB container.
+    fn finish(
+        self,
+        children: Vec<json::Index<json::Node>>,
+        metres_per_unit: f64,
+        extras: &serde_json::Value,
+    ) -> Result<Vec<u8>, ExportError> {
+        let Document {
+            mut root,
+            mut bin,
+            buffer,
+            ..
+        } = self;
+        let s = std::f32::consts::FRAC_1_SQRT_2;
+        let unit = metres_per_unit as f32;
+        let top = root.push(json::Node {
+            children: Some(children),
+            name: Some("c-shell (z-up, job units)".to_string()),
+            // −90° about x: the project's z axis becomes glTF's y axis.
+            rotation: Some(json::scene::UnitQuaternion([-s, 0.0, 0.0, s])),
+            scale: Some([unit; 3]),
+            ..node()
+        });
+        let scene = root.push(json::Scene {
+            extensions: None,
+            extras: None,
+            name: Some("c-shell".to_string()),
+            nodes: vec![top],
+        });
+        root.scene = Some(scene);
+        root.asset.extras = Some(
+            serde_json::value::to_raw_value(extras)
+                .map_err(|e| ExportError::Invalid(format!("glTF extras: {e}")))?,
+        );
+        root.buffers[buffer.value()].byte_length = USize64(bin.len() as u64);
+        while !bin.len().is_multiple_of(4) {
+            bin.push(0);
+        }
+        let json_text = json::serialize::to_vec(&root)
+            .map_err(|e| ExportError::Invalid(format!("glTF document: {e}")))?;
+        let glb = gltf::binary::Glb {
+            header: gltf::binary::Header {
+                magic: *b"glTF",
+                version: 2,
+                // Recomputed by the writer.
+                length: 0,
+            },
+            json: Cow::Owned(json_text),
+            bin: Some(Cow::Owned(bin)),
+        };
+        glb.to_vec()
+            .map_err(|e| ExportError::Invalid(format!("glTF container: {e}")))
     }
-    let s = std::f32::consts::FRAC_1_SQRT_2;
-    let unit = metres_per_unit as f32;
-    let top = root.push(json::Node {
-        children: Some(children),
-        name: Some("c-shell (z-up, job units)".to_string()),
-        // −90° about x: the project's z axis becomes glTF's y axis.
-        rotation: Some(json::scene::UnitQuaternion([-s, 0.0, 0.0, s])),
-        scale: Some([unit; 3]),
-        ..node()
-    });
-    let scene = root.push(json::Scene {
-        extensions: None,
-        extras: None,
-        name: Some("c-shell".to_string()),
-        nodes: vec![top],
-    });
-    root.scene = Some(scene);
-    root.asset.extras = Some(
-        serde_json::value::to_raw_value(extras)
-            .map_err(|e| ExportError::Invalid(format!("glTF extras: {e}")))?,
-    );
-    root.buffers[buffer.value()].byte_length = USize64(bin.len() as u64);
-    while !bin.len().is_multiple_of(4) {
-        bin.push(0);
-    }
-    let json_text = json::serialize::to_vec(&root)
-        .map_err(|e| ExportError::Invalid(format!("glTF document: {e}")))?;
-    let glb = gltf::binary::Glb {
-        header: gltf::binary::Header {
-            magic: *b"glTF",
-            version: 2,
-            // Recomputed by the writer.
-            length: 0,
-        },
-        json: Cow::Owned(json_text),
-        bin: Some(Cow::Owned(bin)),
-    };
-    glb.to_vec()
-        .map_err(|e| ExportError::Invalid(format!("glTF container: {e}")))
 }
 
 fn node() -> json::Node {

@@ -277,6 +277,20 @@ pub struct TableContext<'a> {
 pub fn render_markdown(spec: &RowsSpec, metrics: &[Metrics], ctx: &TableContext) -> String {
     let rows = match_rows(spec, metrics);
     let mut s = String::new();
+    write_preamble(&mut s, &rows, ctx);
+    write_results_table(&mut s, &rows, ctx);
+    write_row_descriptions(&mut s, &rows);
+    write_time_comparison(&mut s, &rows);
+    write_claims(&mut s, spec, &rows);
+    write_unsupported(&mut s, spec);
+    s
+}
+
+/// The table's rows: every model's spec with our metrics, if any.
+type Rows<'a> = [(&'a RowSpec, Option<&'a Metrics>)];
+
+/// The title, how the table was generated and what its columns mean, and our machines.
+fn write_preamble(s: &mut String, rows: &Rows, ctx: &TableContext) {
     let _ = writeln!(s, "# The paper's Table 1, reproduced ({} mode)\n", ctx.mode);
     let _ = writeln!(
         s,
@@ -298,6 +312,10 @@ pub fn render_markdown(spec: &RowsSpec, metrics: &[Metrics], ctx: &TableContext)
     if !machines.is_empty() {
         let _ = writeln!(s, "Our machine: {}.\n", machines.join("; "));
     }
+}
+
+/// The table itself: our row above the paper's for every model.
+fn write_results_table(s: &mut String, rows: &Rows, ctx: &TableContext) {
     let header = [
         "Model",
         "",
@@ -321,47 +339,8 @@ pub fn render_markdown(spec: &RowsSpec, metrics: &[Metrics], ctx: &TableContext)
         "|---|---|{}|",
         vec!["---:"; header.len() - 3].join("|") + "|---"
     );
-    let na = || "n/a".to_string();
-    for (row, m) in &rows {
-        let ours: Vec<String> = match m {
-            None => {
-                let what = if ctx.failed_jobs.contains(&row.job) {
-                    format!("failed (`{}.status.json`)", row.job)
-                } else {
-                    "no results".to_string()
-                };
-                let mut cells = vec![what];
-                cells.resize(header.len() - 2, String::new());
-                cells
-            }
-            Some(m) => vec![
-                m.num_joints.to_string(),
-                m.num_rods.to_string(),
-                m.n_q.map_or_else(na, |n| n.to_string()),
-                m.sim_time_s.map_or_else(na, clock),
-                m.opt_time_s.map_or_else(na, clock),
-                m.target_fit_percent.map_or_else(na, |v| format!("{v:.2}")),
-                m.final_energy_percent
-                    .map_or_else(na, |v| format!("{v:.2}")),
-                m.final_objective_percent
-                    .map_or_else(na, |v| format!("{v:.2}")),
-                Figure::StiffnessMu
-                    .of(m)
-                    .map_or_else(na, |v| format!("{v:.3e}")),
-                Figure::VonMisesMax
-                    .of(m)
-                    .map_or_else(na, |v| format!("{v:.2}")),
-                Figure::VonMisesMedian
-                    .of(m)
-                    .map_or_else(na, |v| format!("{v:.2}")),
-                Figure::DeviationMedian
-                    .of(m)
-                    .map_or_else(na, |v| format!("{v:.3}")),
-                m.optimisation
-                    .as_ref()
-                    .map_or_else(na, |o| o.status.clone()),
-            ],
-        };
+    for (row, m) in rows {
+        let ours = our_cells(row, *m, ctx, header.len() - 2);
         let _ = writeln!(s, "| {} | ours | {} |", row.model, ours.join(" | "));
         if let Some(p) = &row.paper {
             let _ = writeln!(
@@ -378,19 +357,75 @@ pub fn render_markdown(spec: &RowsSpec, metrics: &[Metrics], ctx: &TableContext)
             );
         }
     }
+}
 
+/// Our cells of a row after the model and `ours` columns (`n_cells` of them): the figures,
+/// or why there are none.
+fn our_cells(
+    row: &RowSpec,
+    m: Option<&Metrics>,
+    ctx: &TableContext,
+    n_cells: usize,
+) -> Vec<String> {
+    let na = || "n/a".to_string();
+    match m {
+        None => {
+            let what = if ctx.failed_jobs.contains(&row.job) {
+                format!("failed (`{}.status.json`)", row.job)
+            } else {
+                "no results".to_string()
+            };
+            let mut cells = vec![what];
+            cells.resize(n_cells, String::new());
+            cells
+        }
+        Some(m) => vec![
+            m.num_joints.to_string(),
+            m.num_rods.to_string(),
+            m.n_q.map_or_else(na, |n| n.to_string()),
+            m.sim_time_s.map_or_else(na, clock),
+            m.opt_time_s.map_or_else(na, clock),
+            m.target_fit_percent.map_or_else(na, |v| format!("{v:.2}")),
+            m.final_energy_percent
+                .map_or_else(na, |v| format!("{v:.2}")),
+            m.final_objective_percent
+                .map_or_else(na, |v| format!("{v:.2}")),
+            Figure::StiffnessMu
+                .of(m)
+                .map_or_else(na, |v| format!("{v:.3e}")),
+            Figure::VonMisesMax
+                .of(m)
+                .map_or_else(na, |v| format!("{v:.2}")),
+            Figure::VonMisesMedian
+                .of(m)
+                .map_or_else(na, |v| format!("{v:.2}")),
+            Figure::DeviationMedian
+                .of(m)
+                .map_or_else(na, |v| format!("{v:.3}")),
+            m.optimisation
+                .as_ref()
+                .map_or_else(na, |o| o.status.clone()),
+        ],
+    }
+}
+
+/// What each of our rows is (job and description).
+fn write_row_descriptions(s: &mut String, rows: &Rows) {
     let _ = writeln!(s, "\n## What our rows are\n");
-    for (row, _) in &rows {
+    for (row, _) in rows {
         let _ = writeln!(s, "* **{}** (job `{}`): {}", row.model, row.job, row.ours);
     }
+}
 
+/// Our optimisation times against the paper's, per row and in total.
+fn write_time_comparison(s: &mut String, rows: &Rows) {
     let _ = writeln!(s, "\n## Optimisation time against the paper's\n");
     let _ = writeln!(
         s,
         "| Model | ours | paper | paper / ours |\n|---|---:|---:|---:|"
     );
     let (mut total_ours, mut total_paper) = (0.0, 0.0);
-    for (row, m) in &rows {
+    for (row, m) in rows {
         let ours = m.and_then(|m| m.opt_time_s);
         let paper = row.paper.as_ref().and_then(|p| parse_clock(&p.opt_time));
         if let (Some(o), Some(p)) = (ours, paper) {
@@ -415,8 +450,11 @@ pub fn render_markdown(spec: &RowsSpec, metrics: &[Metrics], ctx: &TableContext)
             total_paper / total_ours
         );
     }
+}
 
-    let claims = evaluate_claims(spec, &rows);
+/// The paper's statements checked on our rows, with the verdict of every check.
+fn write_claims(s: &mut String, spec: &RowsSpec, rows: &Rows) {
+    let claims = evaluate_claims(spec, rows);
     if !claims.is_empty() {
         let _ = writeln!(s, "\n## The paper's statements on our rows\n");
         for (statement, checks) in &claims {
@@ -438,14 +476,16 @@ pub fn render_markdown(spec: &RowsSpec, metrics: &[Metrics], ctx: &TableContext)
             }
         }
     }
+}
 
+/// The rows of the paper we do not build, and why.
+fn write_unsupported(s: &mut String, spec: &RowsSpec) {
     if !spec.unsupported.is_empty() {
         let _ = writeln!(s, "\n## Rows of the paper we do not build\n");
         for u in &spec.unsupported {
             let _ = writeln!(s, "* **{}**: {}", u.model, u.why);
         }
     }
-    s
 }
 
 /// The recorded figures of a run and the bands a later run must stay within.

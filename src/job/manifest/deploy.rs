@@ -80,25 +80,7 @@ pub(super) fn validate_deploy(
     flattened: bool,
     inputs: &mut Vec<PathBuf>,
 ) -> Result<DeploySpec, JobError> {
-    // After flattening the planarised surface joints give the target angle (MATH.md §9.8).
-    let target_angle = match (d.target_angle, flattened) {
-        (None, true) => None,
-        (angle, _) => Some(finite(
-            ctx,
-            "deploy.target_angle",
-            required(
-                ctx,
-                "deploy.target_angle",
-                angle,
-                "the average opening angle to reach, in radians",
-            )?,
-        )?),
-    };
-    // The ranges and defaults are the deploy stage's own (DeployOptions).
-    let option = |e: OptionError| ctx.err(&format!("deploy.{}", e.option), e.reason);
-    if let Some(angle) = target_angle {
-        check_target_angle(angle).map_err(option)?;
-    }
+    let target_angle = target_angle(ctx, d, flattened)?;
     let steps = count(
         ctx,
         "deploy.steps",
@@ -116,7 +98,104 @@ pub(super) fn validate_deploy(
             ))
         }
     };
-    let attract = rigid == RigidMode::Attract;
+    let attraction = attraction(ctx, d, rigid == RigidMode::Attract, flattened, inputs)?;
+    // With [optimise], the deployment's joint term uses the optimisation's target joints.
+    if attraction.joint_weight > 0.0
+        && attraction.target_joints.is_none()
+        && !has_optimise
+        && !flattened
+    {
+        return Err(ctx.err(
+            "deploy.joint_weight",
+            "a joint weight needs `target_joints` (the positions to attract the joints to)",
+        ));
+    }
+    let newton = newton_settings(ctx, d)?;
+    let prediction = match d.prediction.as_deref() {
+        None | Some("first_order") => PredictionMode::FirstOrder,
+        Some("none") => PredictionMode::None,
+        Some(other) => {
+            return Err(ctx.err(
+                "deploy.prediction",
+                format!("expected \"first_order\" or \"none\", found \"{other}\""),
+            ))
+        }
+    };
+    let z_perturbation = finite(
+        ctx,
+        "deploy.z_perturbation",
+        d.z_perturbation.unwrap_or(0.0),
+    )?;
+    if z_perturbation < 0.0 {
+        return Err(ctx.err(
+            "deploy.z_perturbation",
+            format!("expected a number ≥ 0, found {z_perturbation}"),
+        ));
+    }
+    Ok(DeploySpec {
+        target_angle,
+        steps,
+        rigid,
+        attraction_weight: attraction.attraction_weight,
+        target_joints: attraction.target_joints,
+        joint_weight: attraction.joint_weight,
+        grad_tol: newton.grad_tol,
+        grad_tol_final: newton.grad_tol_final,
+        newton_iters_per_step: newton.newton_iters_per_step,
+        newton_iters_final: newton.newton_iters_final,
+        prediction,
+        z_perturbation,
+        pop_weight: attraction.pop_weight,
+        stiffness: d.stiffness.unwrap_or(false),
+    })
+}
+
+/// A refusal of the deploy stage's own ranges (DeployOptions), on the key it names.
+fn stage_refusal(ctx: &Ctx, e: OptionError) -> JobError {
+    ctx.err(&format!("deploy.{}", e.option), e.reason)
+}
+
+/// `deploy.target_angle`: required and finite, except after flattening, where the planarised
+/// surface joints give it (MATH.md §9.8).
+fn target_angle(ctx: &Ctx, d: &RawDeploy, flattened: bool) -> Result<Option<f64>, JobError> {
+    let target_angle = match (d.target_angle, flattened) {
+        (None, true) => None,
+        (angle, _) => Some(finite(
+            ctx,
+            "deploy.target_angle",
+            required(
+                ctx,
+                "deploy.target_angle",
+                angle,
+                "the average opening angle to reach, in radians",
+            )?,
+        )?),
+    };
+    // The ranges and defaults are the deploy stage's own (DeployOptions).
+    if let Some(angle) = target_angle {
+        check_target_angle(angle).map_err(|e| stage_refusal(ctx, e))?;
+    }
+    Ok(target_angle)
+}
+
+/// The attraction settings of `rigid = "attract"`.
+struct Attraction {
+    attraction_weight: f64,
+    pop_weight: Option<f64>,
+    target_joints: Option<PathBuf>,
+    joint_weight: f64,
+}
+
+/// The attraction keys, only allowed with `rigid = "attract"` (`attract`); after flattening
+/// with the saddle's weak attraction, the strong "pop" first and the flattened layout's own
+/// target joints (MATH.md §9.8). A target-joints file is added to `inputs`.
+fn attraction(
+    ctx: &Ctx,
+    d: &RawDeploy,
+    attract: bool,
+    flattened: bool,
+    inputs: &mut Vec<PathBuf>,
+) -> Result<Attraction, JobError> {
     for (key, present) in [
         ("deploy.attraction_weight", d.attraction_weight.is_some()),
         ("deploy.pop_weight", d.pop_weight.is_some()),
@@ -166,14 +245,26 @@ pub(super) fn validate_deploy(
                 0.0
             }),
     )?;
-    check_joint_weight(joint_weight).map_err(option)?;
-    // With [optimise], the deployment's joint term uses the optimisation's target joints.
-    if joint_weight > 0.0 && target_joints.is_none() && !has_optimise && !flattened {
-        return Err(ctx.err(
-            "deploy.joint_weight",
-            "a joint weight needs `target_joints` (the positions to attract the joints to)",
-        ));
-    }
+    check_joint_weight(joint_weight).map_err(|e| stage_refusal(ctx, e))?;
+    Ok(Attraction {
+        attraction_weight,
+        pop_weight,
+        target_joints,
+        joint_weight,
+    })
+}
+
+/// The Newton settings of the continuation steps and the final solve.
+struct NewtonSettings {
+    grad_tol: f64,
+    grad_tol_final: f64,
+    newton_iters_per_step: usize,
+    newton_iters_final: usize,
+}
+
+/// `deploy.grad_tol[_final]` and `deploy.newton_iters_{per_step,final}` with the stage's
+/// defaults and ranges (the final tolerance defaults to the per-step one).
+fn newton_settings(ctx: &Ctx, d: &RawDeploy) -> Result<NewtonSettings, JobError> {
     let grad_tol = positive(
         ctx,
         "deploy.grad_tol",
@@ -200,41 +291,10 @@ pub(super) fn validate_deploy(
         0,
         DeployOptions::MAX_NEWTON_ITERS as i64,
     )?;
-    let prediction = match d.prediction.as_deref() {
-        None | Some("first_order") => PredictionMode::FirstOrder,
-        Some("none") => PredictionMode::None,
-        Some(other) => {
-            return Err(ctx.err(
-                "deploy.prediction",
-                format!("expected \"first_order\" or \"none\", found \"{other}\""),
-            ))
-        }
-    };
-    let z_perturbation = finite(
-        ctx,
-        "deploy.z_perturbation",
-        d.z_perturbation.unwrap_or(0.0),
-    )?;
-    if z_perturbation < 0.0 {
-        return Err(ctx.err(
-            "deploy.z_perturbation",
-            format!("expected a number ≥ 0, found {z_perturbation}"),
-        ));
-    }
-    Ok(DeploySpec {
-        target_angle,
-        steps,
-        rigid,
-        attraction_weight,
-        target_joints,
-        joint_weight,
+    Ok(NewtonSettings {
         grad_tol,
         grad_tol_final,
         newton_iters_per_step,
         newton_iters_final,
-        prediction,
-        z_perturbation,
-        pop_weight,
-        stiffness: d.stiffness.unwrap_or(false),
     })
 }

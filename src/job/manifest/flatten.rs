@@ -63,6 +63,42 @@ pub(super) fn validate_flatten(
     f: &RawFlatten,
     seed: Option<i64>,
 ) -> Result<FlattenOptions, JobError> {
+    let (topology, counts) = topology_and_grid(ctx, f)?;
+    let mut options = FlattenOptions::new(topology, counts);
+    read_weights(ctx, f, &mut options)?;
+    read_solver_settings(ctx, f, seed, &mut options)?;
+    options.interior_control_points = count(
+        ctx,
+        "flatten.interior_control_points",
+        f.interior_control_points.unwrap_or(1),
+        0,
+        20,
+    )?;
+    options.angle_offset = finite(
+        ctx,
+        "flatten.angle_offset",
+        f.angle_offset
+            .unwrap_or(FlattenOptions::DEFAULT_ANGLE_OFFSET),
+    )?;
+    options.targets = choose(
+        ctx,
+        "flatten.targets",
+        f.targets.as_deref(),
+        &[
+            ("planarised", FlattenTargets::Planarised),
+            ("initial", FlattenTargets::Initial),
+        ],
+    )?;
+    // The stage's own range checks (one home for each range).
+    options
+        .validate()
+        .map_err(|e| ctx.err(&format!("flatten.{}", e.option), e.reason))?;
+    Ok(options)
+}
+
+/// `flatten.topology` (required) and `flatten.grid` (two counts in range; a rhombus lattice
+/// needs at least 3 × 3 points).
+fn topology_and_grid(ctx: &Ctx, f: &RawFlatten) -> Result<(FlattenTopology, [usize; 2]), JobError> {
     let topology = choose(
         ctx,
         "flatten.topology",
@@ -111,7 +147,20 @@ pub(super) fn validate_flatten(
             ),
         ));
     }
-    let mut options = FlattenOptions::new(topology, counts);
+    Ok((topology, counts))
+}
+
+/// A weight: finite and ≥ 0, `default` when absent.
+fn weight(ctx: &Ctx, key: &str, v: Option<f64>, default: f64) -> Result<f64, JobError> {
+    let v = finite(ctx, key, v.unwrap_or(default))?;
+    if v < 0.0 {
+        return Err(ctx.err(key, format!("expected a weight ≥ 0, found {v}")));
+    }
+    Ok(v)
+}
+
+/// The weight convention, the term weights (the length term must be on) and the area factor.
+fn read_weights(ctx: &Ctx, f: &RawFlatten, options: &mut FlattenOptions) -> Result<(), JobError> {
     options.convention = choose(
         ctx,
         "flatten.weights",
@@ -122,20 +171,13 @@ pub(super) fn validate_flatten(
         ],
     )?;
     let d = FlattenWeights::PAPER;
-    let weight = |key: &str, v: Option<f64>, default: f64| -> Result<f64, JobError> {
-        let v = finite(ctx, key, v.unwrap_or(default))?;
-        if v < 0.0 {
-            return Err(ctx.err(key, format!("expected a weight ≥ 0, found {v}")));
-        }
-        Ok(v)
-    };
     options.weights = FlattenWeights {
-        length: weight("flatten.w_len", f.w_len, d.length)?,
-        angle_spread: weight("flatten.w_alpha", f.w_alpha, d.angle_spread)?,
-        mean_push: weight("flatten.w_mean", f.w_mean, d.mean_push)?,
-        equilibrium: weight("flatten.w_eq", f.w_eq, d.equilibrium)?,
-        boundary: weight("flatten.w_bnd", f.w_bnd, d.boundary)?,
-        flat: weight("flatten.w_flat", f.w_flat, d.flat)?,
+        length: weight(ctx, "flatten.w_len", f.w_len, d.length)?,
+        angle_spread: weight(ctx, "flatten.w_alpha", f.w_alpha, d.angle_spread)?,
+        mean_push: weight(ctx, "flatten.w_mean", f.w_mean, d.mean_push)?,
+        equilibrium: weight(ctx, "flatten.w_eq", f.w_eq, d.equilibrium)?,
+        boundary: weight(ctx, "flatten.w_bnd", f.w_bnd, d.boundary)?,
+        flat: weight(ctx, "flatten.w_flat", f.w_flat, d.flat)?,
     };
     if options.weights.length == 0.0 {
         return Err(ctx.err(
@@ -144,10 +186,22 @@ pub(super) fn validate_flatten(
         ));
     }
     options.factor_area = weight(
+        ctx,
         "flatten.factor_area",
         f.factor_area,
         FlattenOptions::DEFAULT_FACTOR_AREA,
     )?;
+    Ok(())
+}
+
+/// The seed (`flatten.seed`, else the job's), pinning and the optimiser's iteration caps and
+/// objective-change test.
+fn read_solver_settings(
+    ctx: &Ctx,
+    f: &RawFlatten,
+    seed: Option<i64>,
+    options: &mut FlattenOptions,
+) -> Result<(), JobError> {
     let seed = f.seed.or(seed);
     if let Some(s) = seed {
         if s < 0 {
@@ -190,31 +244,5 @@ pub(super) fn validate_flatten(
         1,
         1000,
     )?;
-    options.interior_control_points = count(
-        ctx,
-        "flatten.interior_control_points",
-        f.interior_control_points.unwrap_or(1),
-        0,
-        20,
-    )?;
-    options.angle_offset = finite(
-        ctx,
-        "flatten.angle_offset",
-        f.angle_offset
-            .unwrap_or(FlattenOptions::DEFAULT_ANGLE_OFFSET),
-    )?;
-    options.targets = choose(
-        ctx,
-        "flatten.targets",
-        f.targets.as_deref(),
-        &[
-            ("planarised", FlattenTargets::Planarised),
-            ("initial", FlattenTargets::Initial),
-        ],
-    )?;
-    // The stage's own range checks (one home for each range).
-    options
-        .validate()
-        .map_err(|e| ctx.err(&format!("flatten.{}", e.option), e.reason))?;
-    Ok(options)
+    Ok(())
 }

@@ -263,12 +263,11 @@ fn distance_scale<'a>(
 
 const VIEWS: [Projection; 3] = [Projection::Top, Projection::Front, Projection::Oblique];
 
+/// One SVG figure: `(file, caption, svg)`.
+type FigureFile = (String, String, String);
+
 /// The SVG figures the states allow: `(file, caption, svg)`.
-fn figures(
-    job: &Job,
-    states: &[StateView],
-    context: &ViewContext,
-) -> Vec<(String, String, String)> {
+fn figures(job: &Job, states: &[StateView], context: &ViewContext) -> Vec<FigureFile> {
     let find = |s: ViewState| states.iter().find(|v| v.state == s);
     let (flat, deployed, initial) = (
         find(ViewState::Flat),
@@ -276,182 +275,230 @@ fn figures(
         find(ViewState::InitialDeployed),
     );
     let optimised = initial.is_some();
-    let name = &job.name;
     let mut out = Vec::new();
-    let three_views = |title: String, rows: Vec<(&str, &Scene)>, legend: Legend| {
-        figure_svg(&Figure {
-            title,
-            rows: rows
-                .into_iter()
-                .map(|(label, scene)| {
-                    VIEWS
-                        .iter()
-                        .enumerate()
-                        .map(|(c, &p)| Panel {
-                            caption: if label.is_empty() {
-                                p.name().to_string()
-                            } else {
-                                format!("{label}, {}", p.name())
-                            },
-                            scene,
-                            projection: p,
-                            frame: c,
-                        })
-                        .collect()
-                })
-                .collect(),
-            legend,
-        })
-    };
-    let stress_scene = |v: &StateView| Scene {
+    if let Some(d) = deployed {
+        deployed_figures(job, d, optimised, context, &mut out);
+    }
+    if let Some(f) = flat {
+        out.push(flat_figure(&job.name, f));
+    }
+    if let (Some(i), Some(d)) = (initial, deployed) {
+        optimisation_figures(job, [i, d], context, &mut out);
+    }
+    if let (Some(targets), Some(surface), Some(f), Some(d)) =
+        (context.flatten_targets, context.target, flat, deployed)
+    {
+        out.push(flatten_figure(&job.name, targets, surface, [f, d]));
+    }
+    out
+}
+
+/// A figure with one row per `(label, scene)`, each in the top, front and oblique views.
+fn three_views(title: String, rows: Vec<(&str, &Scene)>, legend: Legend) -> String {
+    figure_svg(&Figure {
+        title,
+        rows: rows
+            .into_iter()
+            .map(|(label, scene)| {
+                VIEWS
+                    .iter()
+                    .enumerate()
+                    .map(|(c, &p)| Panel {
+                        caption: if label.is_empty() {
+                            p.name().to_string()
+                        } else {
+                            format!("{label}, {}", p.name())
+                        },
+                        scene,
+                        projection: p,
+                        frame: c,
+                    })
+                    .collect()
+            })
+            .collect(),
+        legend,
+    })
+}
+
+/// The beams of a state coloured by von Mises stress.
+fn stress_scene(v: &StateView) -> Scene<'static> {
+    Scene {
         polylines: v.linkage.centerline_polylines(),
         colouring: BeamColouring::Values(stress_values(v.stress)),
         joints: Vec::new(),
         surface: None,
         surface_opacity: 0.0,
-    };
-    let distance_scene = |v: &StateView| {
-        v.target_distance.as_ref().map(|d| Scene {
-            polylines: v.linkage.centerline_polylines(),
-            colouring: BeamColouring::Values(d.clone()),
-            joints: Vec::new(),
-            surface: context.target,
-            surface_opacity: 0.2,
-        })
-    };
-    if let Some(d) = deployed {
-        let scale = stress_scale([d]);
-        let scene = stress_scene(d);
+    }
+}
+
+/// The beams of a state coloured by their distance to the target, over the faint target
+/// surface (for states with distances).
+fn distance_scene<'a>(v: &StateView, context: &ViewContext<'a>) -> Option<Scene<'a>> {
+    v.target_distance.as_ref().map(|d| Scene {
+        polylines: v.linkage.centerline_polylines(),
+        colouring: BeamColouring::Values(d.clone()),
+        joints: Vec::new(),
+        surface: context.target,
+        surface_opacity: 0.2,
+    })
+}
+
+/// The deployed state by stress and, with a target, by distance to it.
+fn deployed_figures(
+    job: &Job,
+    d: &StateView,
+    optimised: bool,
+    context: &ViewContext,
+    out: &mut Vec<FigureFile>,
+) {
+    let name = &job.name;
+    let scale = stress_scale([d]);
+    let scene = stress_scene(d);
+    out.push((
+        "view_deployed_stress.svg".to_string(),
+        format!(
+            "{name}: the {} beams coloured by von Mises stress (top, front, oblique views; the colour range is that of the reported vertices)",
+            d.state.label(optimised)
+        ),
+        three_views(
+            format!("{name}: {} state, von Mises stress", d.state.label(optimised)),
+            vec![("", &scene)],
+            Legend::Scale(scale),
+        ),
+    ));
+    if let Some(scene) = distance_scene(d, context) {
         out.push((
-            "view_deployed_stress.svg".to_string(),
+            "view_deployed_deviation.svg".to_string(),
             format!(
-                "{name}: the {} beams coloured by von Mises stress (top, front, oblique views; the colour range is that of the reported vertices)",
+                "{name}: the {} beams coloured by the distance of their centrelines to the target surface (drawn faintly)",
                 d.state.label(optimised)
             ),
             three_views(
-                format!("{name}: {} state, von Mises stress", d.state.label(optimised)),
+                format!("{name}: {} state, distance to the target", d.state.label(optimised)),
                 vec![("", &scene)],
-                Legend::Scale(scale),
+                Legend::Scale(distance_scale(job, [d])),
             ),
         ));
-        if let Some(scene) = distance_scene(d) {
-            out.push((
-                "view_deployed_deviation.svg".to_string(),
-                format!(
-                    "{name}: the {} beams coloured by the distance of their centrelines to the target surface (drawn faintly)",
-                    d.state.label(optimised)
-                ),
-                three_views(
-                    format!("{name}: {} state, distance to the target", d.state.label(optimised)),
-                    vec![("", &scene)],
-                    Legend::Scale(distance_scale(job, [d])),
-                ),
-            ));
-        }
     }
-    if let Some(f) = flat {
-        let scene = Scene {
-            polylines: f.linkage.centerline_polylines(),
-            colouring: BeamColouring::Families(families(f.linkage)),
-            joints: joints(f.linkage),
-            surface: None,
-            surface_opacity: 0.0,
-        };
-        let svg = figure_svg(&Figure {
-            title: format!("{name}: flat layout (the cut and assembled state)"),
-            rows: vec![vec![Panel {
-                caption: "top".to_string(),
-                scene: &scene,
-                projection: Projection::Top,
-                frame: 0,
-            }]],
-            legend: Legend::Families,
-        });
+}
+
+/// The flat layout from the top, beams by family, with the joints.
+fn flat_figure(name: &str, f: &StateView) -> FigureFile {
+    let scene = Scene {
+        polylines: f.linkage.centerline_polylines(),
+        colouring: BeamColouring::Families(families(f.linkage)),
+        joints: joints(f.linkage),
+        surface: None,
+        surface_opacity: 0.0,
+    };
+    let svg = figure_svg(&Figure {
+        title: format!("{name}: flat layout (the cut and assembled state)"),
+        rows: vec![vec![Panel {
+            caption: "top".to_string(),
+            scene: &scene,
+            projection: Projection::Top,
+            frame: 0,
+        }]],
+        legend: Legend::Families,
+    });
+    (
+        "view_flat.svg".to_string(),
+        format!("{name}: the flat layout, beams coloured by family, with the joints"),
+        svg,
+    )
+}
+
+/// The initial and the optimised design deployed (`[initial, deployed]`), side by side by
+/// stress and, with a target, by distance to it (shared colour scales).
+fn optimisation_figures(
+    job: &Job,
+    [i, d]: [&StateView; 2],
+    context: &ViewContext,
+    out: &mut Vec<FigureFile>,
+) {
+    let name = &job.name;
+    let scale = stress_scale([i, d]);
+    let (si, sd) = (stress_scene(i), stress_scene(d));
+    out.push((
+        "view_optimisation_stress.svg".to_string(),
+        format!("{name}: the initial and the optimised design deployed, by von Mises stress (same views, same colour scale)"),
+        three_views(
+            format!("{name}: initial and optimised design, von Mises stress"),
+            vec![("initial", &si), ("optimised", &sd)],
+            Legend::Scale(scale),
+        ),
+    ));
+    if let (Some(si), Some(sd)) = (distance_scene(i, context), distance_scene(d, context)) {
         out.push((
-            "view_flat.svg".to_string(),
-            format!("{name}: the flat layout, beams coloured by family, with the joints"),
-            svg,
-        ));
-    }
-    if let (Some(i), Some(d)) = (initial, deployed) {
-        let scale = stress_scale([i, d]);
-        let (si, sd) = (stress_scene(i), stress_scene(d));
-        out.push((
-            "view_optimisation_stress.svg".to_string(),
-            format!("{name}: the initial and the optimised design deployed, by von Mises stress (same views, same colour scale)"),
+            "view_optimisation_deviation.svg".to_string(),
+            format!("{name}: the initial and the optimised design deployed, by distance to the target surface (same views, same colour scale)"),
             three_views(
-                format!("{name}: initial and optimised design, von Mises stress"),
+                format!("{name}: initial and optimised design, distance to the target"),
                 vec![("initial", &si), ("optimised", &sd)],
-                Legend::Scale(scale),
+                Legend::Scale(distance_scale(job, [i, d])),
             ),
         ));
-        if let (Some(si), Some(sd)) = (distance_scene(i), distance_scene(d)) {
-            out.push((
-                "view_optimisation_deviation.svg".to_string(),
-                format!("{name}: the initial and the optimised design deployed, by distance to the target surface (same views, same colour scale)"),
-                three_views(
-                    format!("{name}: initial and optimised design, distance to the target"),
-                    vec![("initial", &si), ("optimised", &sd)],
-                    Legend::Scale(distance_scale(job, [i, d])),
-                ),
-            ));
-        }
     }
-    if let (Some(targets), Some(surface), Some(f), Some(d)) =
-        (context.flatten_targets, context.target, flat, deployed)
-    {
-        let surface_scene = Scene {
-            polylines: Vec::new(),
-            colouring: BeamColouring::Families(Vec::new()),
-            joints: targets.iter().map(|p| [p.x, p.y, p.z]).collect(),
-            surface: Some(surface),
-            surface_opacity: 0.35,
-        };
-        let flat_scene = Scene {
-            polylines: f.linkage.centerline_polylines(),
-            colouring: BeamColouring::Families(families(f.linkage)),
-            joints: joints(f.linkage),
-            surface: None,
-            surface_opacity: 0.0,
-        };
-        let deployed_scene = Scene {
-            polylines: d.linkage.centerline_polylines(),
-            colouring: BeamColouring::Families(families(d.linkage)),
-            joints: Vec::new(),
-            surface: Some(surface),
-            surface_opacity: 0.2,
-        };
-        let svg = figure_svg(&Figure {
-            title: format!("{name}: from the surface to the flat layout and back"),
-            rows: vec![vec![
-                Panel {
-                    caption: "target surface and joints, oblique".to_string(),
-                    scene: &surface_scene,
-                    projection: Projection::Oblique,
-                    frame: 0,
-                },
-                Panel {
-                    caption: "planarised layout, top".to_string(),
-                    scene: &flat_scene,
-                    projection: Projection::Top,
-                    frame: 1,
-                },
-                Panel {
-                    caption: "deployed, oblique".to_string(),
-                    scene: &deployed_scene,
-                    projection: Projection::Oblique,
-                    frame: 0,
-                },
-            ]],
-            legend: Legend::Families,
-        });
-        out.push((
-            "view_flatten.svg".to_string(),
-            format!("{name}: the target surface with its joints, the planarised flat layout and the deployed result"),
-            svg,
-        ));
-    }
-    out
+}
+
+/// A flatten job's story: the target surface with its joints, the planarised flat layout
+/// (`[flat, deployed]`) and the deployed result over the surface.
+fn flatten_figure(
+    name: &str,
+    targets: &[Vector3<f64>],
+    surface: &TriMesh,
+    [f, d]: [&StateView; 2],
+) -> FigureFile {
+    let surface_scene = Scene {
+        polylines: Vec::new(),
+        colouring: BeamColouring::Families(Vec::new()),
+        joints: targets.iter().map(|p| [p.x, p.y, p.z]).collect(),
+        surface: Some(surface),
+        surface_opacity: 0.35,
+    };
+    let flat_scene = Scene {
+        polylines: f.linkage.centerline_polylines(),
+        colouring: BeamColouring::Families(families(f.linkage)),
+        joints: joints(f.linkage),
+        surface: None,
+        surface_opacity: 0.0,
+    };
+    let deployed_scene = Scene {
+        polylines: d.linkage.centerline_polylines(),
+        colouring: BeamColouring::Families(families(d.linkage)),
+        joints: Vec::new(),
+        surface: Some(surface),
+        surface_opacity: 0.2,
+    };
+    let svg = figure_svg(&Figure {
+        title: format!("{name}: from the surface to the flat layout and back"),
+        rows: vec![vec![
+            Panel {
+                caption: "target surface and joints, oblique".to_string(),
+                scene: &surface_scene,
+                projection: Projection::Oblique,
+                frame: 0,
+            },
+            Panel {
+                caption: "planarised layout, top".to_string(),
+                scene: &flat_scene,
+                projection: Projection::Top,
+                frame: 1,
+            },
+            Panel {
+                caption: "deployed, oblique".to_string(),
+                scene: &deployed_scene,
+                projection: Projection::Oblique,
+                frame: 0,
+            },
+        ]],
+        legend: Legend::Families,
+    });
+    (
+        "view_flatten.svg".to_string(),
+        format!("{name}: the target surface with its joints, the planarised flat layout and the deployed result"),
+        svg,
+    )
 }
 
 /// The `.glb` model of one state: its beams (stress colours, the fields as custom attributes)

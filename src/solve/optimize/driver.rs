@@ -263,22 +263,9 @@ impl Optimizer {
         start: Start<'_>,
         observer: &mut dyn FnMut(&IterationRecord, &OptimizerState) -> Control,
     ) -> Result<OptimizerReport, OptimizeError> {
-        let opts = &self.options;
         let n = problem.num_vars();
         let m = problem.num_constraints();
-        let mut lower = vec![f64::NEG_INFINITY; n];
-        let mut upper = vec![f64::INFINITY; n];
-        problem.bounds(&mut lower, &mut upper);
-        for i in 0..n {
-            if !(lower[i] <= upper[i]) || lower[i] == f64::INFINITY || upper[i] == f64::NEG_INFINITY
-            {
-                return Err(OptimizeError::InvalidBounds {
-                    index: i,
-                    lower: lower[i],
-                    upper: upper[i],
-                });
-            }
-        }
+        let (lower, upper) = read_bounds(problem, n)?;
         let mut ws = Workspace {
             x: vec![0.0; n],
             gf: vec![0.0; n],
@@ -291,66 +278,15 @@ impl Optimizer {
         };
 
         let mut st = match start {
-            Start::Point(x0) => {
-                if x0.len() != n {
-                    return Err(OptimizeError::DimensionMismatch {
-                        what: "starting point",
-                        expected: n,
-                        got: x0.len(),
-                    });
+            Start::Point(x0) => match self.initial_state(problem, x0, &mut ws, &lower, &upper)? {
+                Ok(st) => st,
+                Err(e) => {
+                    return Ok(OptimizerReport {
+                        status: OptimizerStatus::InitialEvaluationFailed(e),
+                        state: None,
+                    })
                 }
-                if let Some(index) = first_non_finite(x0) {
-                    return Err(OptimizeError::NonFiniteInput {
-                        what: "starting point",
-                        index,
-                    });
-                }
-                let x: Vec<f64> = (0..n).map(|i| clamp(x0[i], lower[i], upper[i])).collect();
-                match evaluate_point(problem, &x, &mut ws.gf, &mut ws.c, &mut ws.jac) {
-                    Err(e) => {
-                        return Ok(OptimizerReport {
-                            status: OptimizerStatus::InitialEvaluationFailed(e),
-                            state: None,
-                        })
-                    }
-                    Ok(f) => {
-                        let multipliers = vec![0.0; m];
-                        let penalty = opts.initial_penalty;
-                        let mut merit_gradient = vec![0.0; n];
-                        let merit_value = merit(
-                            f,
-                            &ws.gf,
-                            &ws.c,
-                            &ws.jac,
-                            &multipliers,
-                            penalty,
-                            &mut merit_gradient,
-                        );
-                        let pg0 = projected_gradient_norm(&x, &merit_gradient, &lower, &upper);
-                        let v0 = violation_measure(&ws.c, &multipliers, penalty);
-                        OptimizerState {
-                            x,
-                            objective: f,
-                            objective_gradient: ws.gf.clone(),
-                            constraints: ws.c.clone(),
-                            constraint_jacobian: ws.jac.clone(),
-                            multipliers,
-                            penalty,
-                            merit: merit_value,
-                            merit_gradient,
-                            memory: LbfgsMemory::new(),
-                            iterations: 0,
-                            evaluations: 1,
-                            failed_evaluations: 0,
-                            rounds: 0,
-                            ftol_streak: 0,
-                            initial_objective: f,
-                            initial_projected_gradient: pg0,
-                            previous_violation_measure: v0,
-                        }
-                    }
-                }
-            }
+            },
             Start::State(s) => {
                 check_state(&s, n, m, &lower, &upper)?;
                 *s
@@ -358,33 +294,11 @@ impl Optimizer {
         };
 
         loop {
-            // Convergence at the current point: end of a round.
-            let pg = projected_gradient_norm(&st.x, &st.merit_gradient, &lower, &upper);
-            let criterion = if pg <= opts.pgtol {
-                Some(Criterion::ProjectedGradient)
-            } else if pg <= opts.pgtol_relative * st.initial_projected_gradient {
-                Some(Criterion::RelativeProjectedGradient)
-            } else if st.ftol_streak >= opts.ftol_iters {
-                Some(Criterion::ObjectiveChange)
-            } else {
-                None
+            let pg = match self.test_convergence(&mut st, &lower, &upper) {
+                AtPoint::Stop(status) => return Ok(report(status, st)),
+                AtPoint::RoundEnded => continue,
+                AtPoint::Iterate { pg } => pg,
             };
-            if let Some(criterion) = criterion {
-                let v = violation_measure(&st.constraints, &st.multipliers, st.penalty);
-                if v <= opts.feasibility_tol {
-                    return Ok(report(OptimizerStatus::Converged(criterion), st));
-                }
-                if max_violation(&st.constraints) > opts.feasibility_tol
-                    && st.penalty >= opts.max_penalty
-                {
-                    return Ok(report(OptimizerStatus::ConvergedInfeasible(criterion), st));
-                }
-                self.end_round(&mut st, v);
-                continue;
-            }
-            if st.iterations >= opts.max_iterations {
-                return Ok(report(OptimizerStatus::IterationLimit, st));
-            }
 
             let trial = self.line_search(problem, &mut st, &mut ws, &lower, &upper, pg);
             st.iterations += 1;
@@ -393,42 +307,13 @@ impl Optimizer {
                 let _ = observer(&record, &st);
                 return Ok(report(OptimizerStatus::LineSearchFailed, st));
             };
-
-            // Accept: curvature pair on the merit at fixed (λ, ρ), then move.
-            let s: Vec<f64> = (0..n).map(|i| ws.x[i] - st.x[i]).collect();
-            let y: Vec<f64> = (0..n).map(|i| ws.gm[i] - st.merit_gradient[i]).collect();
-            let step_norm = norm2(&s);
-            st.memory.push(s, y, opts.memory);
-            let previous_objective = st.objective;
-            std::mem::swap(&mut st.x, &mut ws.x);
-            std::mem::swap(&mut st.objective_gradient, &mut ws.gf);
-            std::mem::swap(&mut st.constraints, &mut ws.c);
-            std::mem::swap(&mut st.constraint_jacobian, &mut ws.jac);
-            std::mem::swap(&mut st.merit_gradient, &mut ws.gm);
-            st.objective = trial.objective;
-            st.merit = trial.merit;
-            if relative_change(trial.objective, previous_objective) < opts.ftol {
-                st.ftol_streak += 1;
-            } else {
-                st.ftol_streak = 0;
-            }
+            let step_norm = self.move_to_trial(&mut st, &mut ws, &trial);
 
             if problem.accept(&st.x) {
-                st.evaluations += 1;
-                match evaluate_point(problem, &st.x, &mut ws.gf, &mut ws.c, &mut ws.jac) {
-                    Err(e) => {
-                        st.failed_evaluations += 1;
-                        let record = self.record(&st, &lower, &upper, trial.alpha, step_norm, true);
-                        let _ = observer(&record, &st);
-                        return Ok(report(OptimizerStatus::AcceptedPointFailed(e), st));
-                    }
-                    Ok(f) => {
-                        std::mem::swap(&mut st.objective_gradient, &mut ws.gf);
-                        std::mem::swap(&mut st.constraints, &mut ws.c);
-                        std::mem::swap(&mut st.constraint_jacobian, &mut ws.jac);
-                        st.objective = f;
-                        refresh_merit(&mut st);
-                    }
+                if let Err(e) = reevaluate_accepted(problem, &mut st, &mut ws) {
+                    let record = self.record(&st, &lower, &upper, trial.alpha, step_norm, true);
+                    let _ = observer(&record, &st);
+                    return Ok(report(OptimizerStatus::AcceptedPointFailed(e), st));
                 }
             }
 
@@ -437,6 +322,133 @@ impl Optimizer {
                 return Ok(report(OptimizerStatus::Interrupted, st));
             }
         }
+    }
+
+    /// The state of a fresh run from `x0`, projected onto the bounds and evaluated there; the
+    /// inner `Err` is a failed evaluation of the start (ends the run with a status).
+    fn initial_state<P: OptProblem + ?Sized>(
+        &self,
+        problem: &mut P,
+        x0: &[f64],
+        ws: &mut Workspace,
+        lower: &[f64],
+        upper: &[f64],
+    ) -> Result<Result<OptimizerState, EvalFailure>, OptimizeError> {
+        let opts = &self.options;
+        let n = lower.len();
+        let m = ws.c.len();
+        if x0.len() != n {
+            return Err(OptimizeError::DimensionMismatch {
+                what: "starting point",
+                expected: n,
+                got: x0.len(),
+            });
+        }
+        if let Some(index) = first_non_finite(x0) {
+            return Err(OptimizeError::NonFiniteInput {
+                what: "starting point",
+                index,
+            });
+        }
+        let x: Vec<f64> = (0..n).map(|i| clamp(x0[i], lower[i], upper[i])).collect();
+        let f = match evaluate_point(problem, &x, &mut ws.gf, &mut ws.c, &mut ws.jac) {
+            Err(e) => return Ok(Err(e)),
+            Ok(f) => f,
+        };
+        let multipliers = vec![0.0; m];
+        let penalty = opts.initial_penalty;
+        let mut merit_gradient = vec![0.0; n];
+        let merit_value = merit(
+            f,
+            &ws.gf,
+            &ws.c,
+            &ws.jac,
+            &multipliers,
+            penalty,
+            &mut merit_gradient,
+        );
+        let pg0 = projected_gradient_norm(&x, &merit_gradient, lower, upper);
+        let v0 = violation_measure(&ws.c, &multipliers, penalty);
+        Ok(Ok(OptimizerState {
+            x,
+            objective: f,
+            objective_gradient: ws.gf.clone(),
+            constraints: ws.c.clone(),
+            constraint_jacobian: ws.jac.clone(),
+            multipliers,
+            penalty,
+            merit: merit_value,
+            merit_gradient,
+            memory: LbfgsMemory::new(),
+            iterations: 0,
+            evaluations: 1,
+            failed_evaluations: 0,
+            rounds: 0,
+            ftol_streak: 0,
+            initial_objective: f,
+            initial_projected_gradient: pg0,
+            previous_violation_measure: v0,
+        }))
+    }
+
+    /// Convergence at the current point: a criterion holding ends the round (or the run, when
+    /// the point is feasible or the penalty is exhausted); without one the run iterates unless
+    /// the iteration limit is reached.
+    fn test_convergence(&self, st: &mut OptimizerState, lower: &[f64], upper: &[f64]) -> AtPoint {
+        let opts = &self.options;
+        let pg = projected_gradient_norm(&st.x, &st.merit_gradient, lower, upper);
+        let criterion = if pg <= opts.pgtol {
+            Some(Criterion::ProjectedGradient)
+        } else if pg <= opts.pgtol_relative * st.initial_projected_gradient {
+            Some(Criterion::RelativeProjectedGradient)
+        } else if st.ftol_streak >= opts.ftol_iters {
+            Some(Criterion::ObjectiveChange)
+        } else {
+            None
+        };
+        if let Some(criterion) = criterion {
+            let v = violation_measure(&st.constraints, &st.multipliers, st.penalty);
+            if v <= opts.feasibility_tol {
+                return AtPoint::Stop(OptimizerStatus::Converged(criterion));
+            }
+            if max_violation(&st.constraints) > opts.feasibility_tol
+                && st.penalty >= opts.max_penalty
+            {
+                return AtPoint::Stop(OptimizerStatus::ConvergedInfeasible(criterion));
+            }
+            self.end_round(st, v);
+            return AtPoint::RoundEnded;
+        }
+        if st.iterations >= opts.max_iterations {
+            return AtPoint::Stop(OptimizerStatus::IterationLimit);
+        }
+        AtPoint::Iterate { pg }
+    }
+
+    /// Accepts the trial point in the workspace: the curvature pair on the merit at fixed
+    /// (λ, ρ) enters the memory, the state moves there and the objective-change streak is
+    /// updated. Returns the step norm.
+    fn move_to_trial(&self, st: &mut OptimizerState, ws: &mut Workspace, trial: &Trial) -> f64 {
+        let opts = &self.options;
+        let n = st.x.len();
+        let s: Vec<f64> = (0..n).map(|i| ws.x[i] - st.x[i]).collect();
+        let y: Vec<f64> = (0..n).map(|i| ws.gm[i] - st.merit_gradient[i]).collect();
+        let step_norm = norm2(&s);
+        st.memory.push(s, y, opts.memory);
+        let previous_objective = st.objective;
+        std::mem::swap(&mut st.x, &mut ws.x);
+        std::mem::swap(&mut st.objective_gradient, &mut ws.gf);
+        std::mem::swap(&mut st.constraints, &mut ws.c);
+        std::mem::swap(&mut st.constraint_jacobian, &mut ws.jac);
+        std::mem::swap(&mut st.merit_gradient, &mut ws.gm);
+        st.objective = trial.objective;
+        st.merit = trial.merit;
+        if relative_change(trial.objective, previous_objective) < opts.ftol {
+            st.ftol_streak += 1;
+        } else {
+            st.ftol_streak = 0;
+        }
+        step_norm
     }
 
     /// End of a round: multipliers `λ ← max(0, λ − ρc)`; the penalty grows (and the L-BFGS
@@ -618,6 +630,62 @@ impl Optimizer {
             failed_evaluations: st.failed_evaluations,
             accepted,
             penalty: st.penalty,
+        }
+    }
+}
+
+/// What the convergence test decided at the current point.
+enum AtPoint {
+    /// The run ends with this status.
+    Stop(OptimizerStatus),
+    /// A round ended (multipliers and penalty updated): test again.
+    RoundEnded,
+    /// Iterate on, with the current projected-gradient norm.
+    Iterate { pg: f64 },
+}
+
+/// The problem's bounds, refused when a lower bound exceeds its upper one (or either is NaN)
+/// or a bound excludes every finite value.
+fn read_bounds<P: OptProblem + ?Sized>(
+    problem: &mut P,
+    n: usize,
+) -> Result<(Vec<f64>, Vec<f64>), OptimizeError> {
+    let mut lower = vec![f64::NEG_INFINITY; n];
+    let mut upper = vec![f64::INFINITY; n];
+    problem.bounds(&mut lower, &mut upper);
+    for i in 0..n {
+        if !(lower[i] <= upper[i]) || lower[i] == f64::INFINITY || upper[i] == f64::NEG_INFINITY {
+            return Err(OptimizeError::InvalidBounds {
+                index: i,
+                lower: lower[i],
+                upper: upper[i],
+            });
+        }
+    }
+    Ok((lower, upper))
+}
+
+/// Re-evaluates the objective and constraints at the accepted point after the problem's
+/// `accept` hook said they may have changed (warm starts, proximal anchors), and refreshes the
+/// merit; a failure is counted and returned.
+fn reevaluate_accepted<P: OptProblem + ?Sized>(
+    problem: &mut P,
+    st: &mut OptimizerState,
+    ws: &mut Workspace,
+) -> Result<(), EvalFailure> {
+    st.evaluations += 1;
+    match evaluate_point(problem, &st.x, &mut ws.gf, &mut ws.c, &mut ws.jac) {
+        Err(e) => {
+            st.failed_evaluations += 1;
+            Err(e)
+        }
+        Ok(f) => {
+            std::mem::swap(&mut st.objective_gradient, &mut ws.gf);
+            std::mem::swap(&mut st.constraints, &mut ws.c);
+            std::mem::swap(&mut st.constraint_jacobian, &mut ws.jac);
+            st.objective = f;
+            refresh_merit(st);
+            Ok(())
         }
     }
 }
