@@ -24,6 +24,7 @@ use super::problem::Problem;
 use super::sparse::{
     CholeskyOptions, FactorKind, FillOrdering, SparseCholesky, SubPattern, SymmetricPattern,
 };
+use super::vector::{dot, norm2};
 
 mod active_set;
 mod eigen;
@@ -141,14 +142,6 @@ struct AcceptedStep {
     new_energy: f64,
     negative_curvature: bool,
     gradient_descent: bool,
-}
-
-fn norm2(v: &[f64]) -> f64 {
-    v.iter().map(|a| a * a).sum::<f64>().sqrt()
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 impl NewtonSolver {

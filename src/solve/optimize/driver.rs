@@ -17,6 +17,7 @@ use super::auglag::{max_violation, merit, update_multipliers, violation_measure}
 use super::lbfgs::{clamp, epsilon_active_set, projected_gradient_norm, LbfgsMemory};
 use super::options::{OptimizeError, OptimizerOptions};
 use super::{EvalFailure, OptProblem};
+use crate::solve::vector::norm2;
 
 /// Which convergence criterion held.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -185,14 +186,6 @@ struct Trial {
     objective: f64,
     merit: f64,
     alpha: f64,
-}
-
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-fn norm2(v: &[f64]) -> f64 {
-    dot(v, v).sqrt()
 }
 
 fn first_non_finite(v: &[f64]) -> Option<usize> {
