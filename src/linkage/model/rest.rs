@@ -20,7 +20,8 @@ use crate::linkage::construct::RestLengthMap;
 impl Linkage {
     /// Number of rest parameters `Σ_s (nv_s − 2) + n_s`.
     pub fn num_rest_params(&self) -> usize {
-        self.segments
+        self.state
+            .segments
             .iter()
             .map(|s| s.rod.num_vertices() - 2 + 1)
             .sum()
@@ -28,9 +29,9 @@ impl Linkage {
 
     /// Offset of segment `s`'s first κ̄1 value in `p`, and the offset of the lengths block.
     fn rest_offsets(&self) -> (Vec<usize>, usize) {
-        let mut offsets = Vec::with_capacity(self.segments.len());
+        let mut offsets = Vec::with_capacity(self.state.segments.len());
         let mut o = 0;
-        for s in &self.segments {
+        for s in &self.state.segments {
             offsets.push(o);
             o += s.rod.num_vertices() - 2;
         }
@@ -41,20 +42,25 @@ impl Linkage {
     /// segments' current rest lengths (for a linkage built from a design or stored by the
     /// authors' code these are the construction-time lengths, which reproduces its map).
     pub fn rest_length_map(&self) -> Option<RestLengthMap> {
-        let ends: Vec<_> = self.segments.iter().map(|s| s.ends).collect();
-        let edges: Vec<usize> = self.segments.iter().map(|s| s.rod.num_edges()).collect();
-        let lengths: Vec<f64> = self.segments.iter().map(|s| s.rest_length).collect();
-        RestLengthMap::new(&ends, &edges, self.joints.len(), &lengths)
+        let ends: Vec<_> = self.state.segments.iter().map(|s| s.ends).collect();
+        let edges: Vec<usize> = self
+            .state
+            .segments
+            .iter()
+            .map(|s| s.rod.num_edges())
+            .collect();
+        let lengths: Vec<f64> = self.state.segments.iter().map(|s| s.rest_length).collect();
+        RestLengthMap::new(&ends, &edges, self.state.joints.len(), &lengths)
     }
 
     /// The rest parameters `p`.
     pub fn rest_params(&self) -> Vec<f64> {
         let mut p = Vec::with_capacity(self.num_rest_params());
-        for s in &self.segments {
+        for s in &self.state.segments {
             let k = s.rod.rest_kappas();
             p.extend(k[1..k.len() - 1].iter().map(|k| k.x));
         }
-        p.extend(self.segments.iter().map(|s| s.rest_length));
+        p.extend(self.state.segments.iter().map(|s| s.rest_length));
         p
     }
 
@@ -64,7 +70,7 @@ impl Linkage {
         check_len("rest parameters", self.num_rest_params(), p.len())?;
         let (offsets, lengths_at) = self.rest_offsets();
         let lengths = &p[lengths_at..];
-        for (si, seg) in self.segments.iter_mut().enumerate() {
+        for (si, seg) in self.state.segments.iter_mut().enumerate() {
             let nv = seg.rod.num_vertices();
             let ne = seg.rod.num_edges();
             let rest: Vec<f64> = (0..ne)
@@ -117,8 +123,8 @@ impl Linkage {
     /// variables (joint-angle form), with the terminal Jacobians of its ends at the current
     /// state.
     fn rod_direction(&self, si: usize, w: &[f64]) -> Vec<f64> {
-        let seg = &self.segments[si];
-        let m = &self.maps[si];
+        let seg = &self.state.segments[si];
+        let m = &self.structure.maps[si];
         let nv = seg.rod.num_vertices();
         let (st, su, sv, _) = seg.rod.source_frame();
         let terminal: Vec<Option<TerminalDerivatives>> = seg
@@ -128,7 +134,7 @@ impl Linkage {
             .map(|(k, end)| {
                 end.map(|end| {
                     let (_, te) = terminal_indices(nv, k);
-                    let jd = joint_duals(&self.joints[end.joint]);
+                    let jd = joint_duals(&self.state.joints[end.joint]);
                     terminal_derivatives(&jd, &end, (&st[te], &su[te], &sv[te]))
                 })
             })
@@ -155,7 +161,7 @@ impl Linkage {
         w: &[f64],
         out: &mut [f64],
     ) -> Result<(), LinkageError> {
-        check_len("direction", self.layout.num_dofs, w.len())?;
+        check_len("direction", self.structure.layout.num_dofs, w.len())?;
         check_len("mixed product", self.num_rest_params(), out.len())?;
         self.sum_rest_derivatives(map, out, |si, rod, d| {
             rod.mixed_vjp(&self.rod_direction(si, w), d)
@@ -173,6 +179,7 @@ impl Linkage {
     ) -> Result<(), LinkageError> {
         let (offsets, lengths_at) = self.rest_offsets();
         let per_segment: Vec<Result<Vec<f64>, LinkageError>> = self
+            .state
             .segments
             .par_iter()
             .enumerate()
@@ -187,7 +194,7 @@ impl Linkage {
             .collect();
         out.fill(0.0);
         for (si, d) in per_segment.into_iter().enumerate() {
-            let rod = &self.segments[si].rod;
+            let rod = &self.state.segments[si].rod;
             Self::scatter_rest(map, si, rod, &d?, offsets[si], lengths_at, out);
         }
         Ok(())
@@ -218,13 +225,14 @@ mod tests {
             "MATH.md §1.10: 960 entries for dome02"
         );
         let before: Vec<Vec<f64>> = l
+            .state
             .segments
             .iter()
             .map(|s| s.rod.rest_lengths().to_vec())
             .collect();
         let e0 = l.energy();
         l.set_rest_params(&map, &p).unwrap();
-        for (s, b) in l.segments.iter().zip(&before) {
+        for (s, b) in l.state.segments.iter().zip(&before) {
             for (x, y) in s.rod.rest_lengths().iter().zip(b) {
                 assert!((x - y).abs() <= 1e-14 * y.abs(), "{x} vs {y}");
             }

@@ -41,14 +41,16 @@ impl Linkage {
     /// The current state as a snapshot.
     pub fn snapshot(&self) -> LinkageSnapshot {
         LinkageSnapshot {
-            dofs: self.dofs.clone(),
+            dofs: self.state.dofs.clone(),
             rest: self.rest_params(),
             joint_sources: self
+                .state
                 .joints
                 .iter()
                 .map(|j| [arr(&j.source_t), arr(&j.source_normal)])
                 .collect(),
             rods: self
+                .state
                 .segments
                 .iter()
                 .map(|s| {
@@ -75,17 +77,31 @@ impl Linkage {
     ) -> Result<(), LinkageError> {
         check_len(
             "snapshot joints",
-            self.joints.len(),
+            self.state.joints.len(),
             snapshot.joint_sources.len(),
         )?;
-        check_len("snapshot rods", self.segments.len(), snapshot.rods.len())?;
-        check_len("snapshot dofs", self.layout.num_dofs, snapshot.dofs.len())?;
+        check_len(
+            "snapshot rods",
+            self.state.segments.len(),
+            snapshot.rods.len(),
+        )?;
+        check_len(
+            "snapshot dofs",
+            self.structure.layout.num_dofs,
+            snapshot.dofs.len(),
+        )?;
         self.set_rest_params(map, &snapshot.rest)?;
-        for (j, [t, n]) in self.joints.iter_mut().zip(&snapshot.joint_sources) {
+        for (j, [t, n]) in self.state.joints.iter_mut().zip(&snapshot.joint_sources) {
             j.source_t = vec3(t);
             j.source_normal = vec3(n);
         }
-        for (si, (seg, src)) in self.segments.iter_mut().zip(&snapshot.rods).enumerate() {
+        for (si, (seg, src)) in self
+            .state
+            .segments
+            .iter_mut()
+            .zip(&snapshot.rods)
+            .enumerate()
+        {
             let v3s = |a: &[[f64; 3]]| a.iter().map(vec3).collect::<Vec<_>>();
             seg.rod
                 .set_source_frame(

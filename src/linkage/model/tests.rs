@@ -403,7 +403,7 @@ fn segment_hessian_costs() {
     l.begin_iteration().unwrap();
     l.ensure_terminal_derivatives();
     let reps = 200;
-    let ns = l.segments.len();
+    let ns = l.state.segments.len();
     let time = |f: &mut dyn FnMut()| {
         let t0 = Instant::now();
         for _ in 0..reps {
@@ -412,14 +412,18 @@ fn segment_hessian_costs() {
         t0.elapsed().as_secs_f64() * 1e6 / (reps * ns) as f64
     };
     let Linkage {
-        segments,
+        structure,
+        state,
+        workspace,
+    } = &mut l;
+    let (segments, maps, local_offsets) =
+        (&state.segments, &structure.maps, &structure.local_offsets);
+    let LinkageWorkspace {
         work,
-        maps,
         joint_duals,
         local_vals,
-        local_offsets,
         ..
-    } = &mut l;
+    } = workspace;
     let t_terminal = time(&mut || {
         for (seg, w) in segments.iter().zip(work.iter_mut()) {
             compute_terminal(seg, w, joint_duals);
@@ -466,8 +470,8 @@ fn segment_hessian_costs() {
             gather_local(&local, m, &mut local_vals[range]);
         }
     });
-    let nnz = l.pattern.nnz();
-    let mut g = vec![0.0; l.layout.num_dofs];
+    let nnz = l.structure.pattern.nnz();
+    let mut g = vec![0.0; l.structure.layout.num_dofs];
     let mut v = vec![0.0; nnz];
     let t0 = Instant::now();
     for _ in 0..reps {
