@@ -119,30 +119,53 @@ pub type AcceptMetric = Box<dyn FnMut(&Linkage) -> f64 + Send>;
 
 /// The design optimisation problem.
 pub struct DesignProblem {
+    structure: DesignStructure,
+    /// The accepted iterate (what a checkpoint saves besides the tracked equilibria).
+    accepted: AcceptedDesign,
+    /// The deployed and (with a constraint or γ > 0) flat equilibria, tracked from accepted
+    /// iterate to accepted iterate; each holds its own state and workspace.
+    deployed: TrackedEquilibrium,
+    flat: Option<TrackedEquilibrium>,
+    workspace: DesignWorkspace,
+}
+
+/// What is built once for a run: the settings, the symmetry reducer, the rest-length map, the
+/// regularisers, the target term, the control variable, the normalisations, the design as
+/// projected onto its symmetry, and the start.
+struct DesignStructure {
     settings: DesignSettings,
-    spline: SplineMap,
     reducer: SymmetryReducer,
     map: RestLengthMap,
     laplacian: ControlPointLaplacian,
     smoothing: RestCurvatureSmoothing,
-    anchors: Vec<[f64; 2]>,
     target: Attraction,
-    deployed: TrackedEquilibrium,
     control: usize,
     /// ᾱ_t when it is not a design variable.
     fixed_angle: f64,
-    flat: Option<TrackedEquilibrium>,
     norm: Normalisation,
     design: PlanarDesign,
     start: Vec<f64>,
+}
+
+/// The accepted iterate: its variables, how many were accepted, its terms and the `R_ip`
+/// anchors (its control points). A plain clone saves it.
+#[derive(Clone, Debug)]
+struct AcceptedDesign {
+    x: Vec<f64>,
+    count: usize,
+    terms: ObjectiveTerms,
+    anchors: Vec<[f64; 2]>,
+}
+
+/// The run's scratch and records: the spline map (with its evaluation caches), the last
+/// evaluation, phase times, the history of accepted iterates and its metric, and the Newton
+/// iterations of the run a checkpoint came from.
+struct DesignWorkspace {
+    spline: SplineMap,
     last: Option<Evaluation>,
-    accepted_terms: ObjectiveTerms,
-    accepted_x: Vec<f64>,
-    accepted_count: usize,
+    times: PhaseTimes,
     history: Arc<Mutex<Vec<AcceptedIterate>>>,
     accept_metric: Option<AcceptMetric>,
-    times: PhaseTimes,
-    /// Newton iterations counted by the run a checkpoint came from.
     newton_before_resume: usize,
 }
 
@@ -382,67 +405,73 @@ impl DesignProblem {
         let mut design = design.clone();
         design.q = q0;
         Ok(DesignProblem {
-            settings,
-            spline,
-            reducer,
-            map,
-            laplacian,
-            smoothing,
-            anchors,
-            target,
+            accepted: AcceptedDesign {
+                x: start.clone(),
+                count: 0,
+                terms: ObjectiveTerms::default(),
+                anchors,
+            },
+            structure: DesignStructure {
+                settings,
+                reducer,
+                map,
+                laplacian,
+                smoothing,
+                target,
+                control,
+                fixed_angle: target_angle,
+                norm,
+                design,
+                start,
+            },
             deployed,
-            control,
-            fixed_angle: target_angle,
             flat,
-            norm,
-            design,
-            accepted_x: start.clone(),
-            start,
-            last: None,
-            accepted_terms: ObjectiveTerms::default(),
-            accepted_count: 0,
-            history: Arc::new(Mutex::new(Vec::new())),
-            accept_metric: None,
-            times: PhaseTimes::default(),
-            newton_before_resume: 0,
+            workspace: DesignWorkspace {
+                spline,
+                last: None,
+                times: PhaseTimes::default(),
+                history: Arc::new(Mutex::new(Vec::new())),
+                accept_metric: None,
+                newton_before_resume: 0,
+            },
         })
     }
 
     /// Sets the metric evaluated on the deployed state of every accepted iterate.
     pub fn set_accept_metric(&mut self, metric: AcceptMetric) {
-        self.accept_metric = Some(metric);
+        self.workspace.accept_metric = Some(metric);
     }
 
     /// The starting point `[r₀ ; ᾱ_t]`.
     pub fn start(&self) -> &[f64] {
-        &self.start
+        &self.structure.start
     }
 
     /// Number of design variables after the reduction (`n_q` of Table 1, ᾱ_t excluded).
     pub fn num_design_vars(&self) -> usize {
-        self.reducer.n_r()
+        self.structure.reducer.n_r()
     }
 
     /// Wall time per evaluation phase so far (this run; a resumed run starts from zero).
     pub fn phase_times(&self) -> PhaseTimes {
-        self.times
+        self.workspace.times
     }
 
     /// The normalisations fixed at set-up.
     pub fn normalisation(&self) -> Normalisation {
-        self.norm
+        self.structure.norm
     }
 
     /// The history of accepted iterates (shared, so an observer of the outer optimiser can read
     /// it while the optimiser holds the problem).
     pub fn history(&self) -> Arc<Mutex<Vec<AcceptedIterate>>> {
-        Arc::clone(&self.history)
+        Arc::clone(&self.workspace.history)
     }
 
     /// Newton iterations of every re-solve so far (deployed and flat, failed evaluations
     /// included; a resumed run continues the count of its checkpoint).
     pub fn newton_iterations(&self) -> usize {
-        self.newton_before_resume
+        self.workspace.newton_before_resume
             + self.deployed.total_iterations()
             + self.flat.as_ref().map_or(0, |f| f.total_iterations())
     }
@@ -452,7 +481,7 @@ impl DesignProblem {
         let (q, angle) = self
             .split(x)
             .map_err(|e| DesignError::Invalid(e.to_string()))?;
-        let mut design = self.design.clone();
+        let mut design = self.structure.design.clone();
         design.q = q;
         Ok((design, angle))
     }
@@ -469,12 +498,17 @@ impl DesignProblem {
     /// point, its equilibria and the history so far.
     pub fn checkpoint(&self) -> DesignCheckpoint {
         DesignCheckpoint {
-            x: self.accepted_x.clone(),
-            accepted_count: self.accepted_count,
+            x: self.accepted.x.clone(),
+            accepted_count: self.accepted.count,
             deployed: self.deployed.accepted().snapshot(),
             flat: self.flat.as_ref().map(|f| f.accepted().snapshot()),
-            history: self.history.lock().map(|h| h.clone()).unwrap_or_default(),
-            accepted_terms: self.accepted_terms.clone(),
+            history: self
+                .workspace
+                .history
+                .lock()
+                .map(|h| h.clone())
+                .unwrap_or_default(),
+            accepted_terms: self.accepted.terms.clone(),
             newton_iterations: self.newton_iterations(),
         }
     }
@@ -483,20 +517,20 @@ impl DesignProblem {
     /// warm starts, the prediction's factorisation, the `R_ip` anchors and the history become
     /// those of the checkpoint's accepted point.
     pub fn restore(&mut self, checkpoint: &DesignCheckpoint) -> Result<(), DesignError> {
-        if checkpoint.x.len() != self.start.len() {
+        if checkpoint.x.len() != self.structure.start.len() {
             return Err(DesignError::Invalid(format!(
                 "the checkpoint has {} variables, the problem {}",
                 checkpoint.x.len(),
-                self.start.len()
+                self.structure.start.len()
             )));
         }
         let (q, _) = self
             .split(&checkpoint.x)
             .map_err(|e| DesignError::Invalid(e.to_string()))?;
         self.deployed
-            .restore_accepted(&self.map, &checkpoint.deployed)?;
+            .restore_accepted(&self.structure.map, &checkpoint.deployed)?;
         match (&mut self.flat, &checkpoint.flat) {
-            (Some(t), Some(f)) => t.restore_accepted(&self.map, f)?,
+            (Some(t), Some(f)) => t.restore_accepted(&self.structure.map, f)?,
             (None, None) => {}
             _ => {
                 return Err(DesignError::Invalid(
@@ -504,31 +538,32 @@ impl DesignProblem {
                 ))
             }
         }
-        self.anchors = self.laplacian.control_points(&q)?;
-        self.accepted_x = checkpoint.x.clone();
-        self.accepted_count = checkpoint.accepted_count;
-        self.accepted_terms = checkpoint.accepted_terms.clone();
-        self.newton_before_resume = checkpoint
+        self.accepted.anchors = self.structure.laplacian.control_points(&q)?;
+        self.accepted.x = checkpoint.x.clone();
+        self.accepted.count = checkpoint.accepted_count;
+        self.accepted.terms = checkpoint.accepted_terms.clone();
+        self.workspace.newton_before_resume = checkpoint
             .newton_iterations
             .saturating_sub(self.deployed.total_iterations())
             .saturating_sub(self.flat.as_ref().map_or(0, |f| f.total_iterations()));
-        if let Ok(mut h) = self.history.lock() {
+        if let Ok(mut h) = self.workspace.history.lock() {
             *h = checkpoint.history.clone();
         }
-        self.last = None;
+        self.workspace.last = None;
         Ok(())
     }
 
     fn split(&self, x: &[f64]) -> Result<(Vec<f64>, f64), EvalFailure> {
-        let nr = self.reducer.n_r();
+        let nr = self.structure.reducer.n_r();
         let q = self
+            .structure
             .reducer
             .expand(&x[..nr])
             .map_err(|_| EvalFailure::OutOfDomain)?;
-        let angle = if self.settings.optimise_angle {
+        let angle = if self.structure.settings.optimise_angle {
             x[nr]
         } else {
-            self.fixed_angle
+            self.structure.fixed_angle
         };
         Ok((q, angle))
     }
@@ -544,12 +579,13 @@ impl DesignProblem {
             clock = now;
         };
         let (p, jac) = self
+            .workspace
             .spline
             .p_and_jacobian(&q)
             .map_err(|_| EvalFailure::OutOfDomain)?;
-        lap(&mut self.times.spline_map);
-        let w = self.settings.weights;
-        let norm = self.norm;
+        lap(&mut self.workspace.times.spline_map);
+        let w = self.structure.settings.weights;
+        let norm = self.structure.norm;
         let mut terms = ObjectiveTerms {
             average_angle: angle,
             ..ObjectiveTerms::default()
@@ -559,8 +595,8 @@ impl DesignProblem {
 
         // Deployed state: energy and target terms, their adjoint gradient. Failed re-solves
         // are timed too: they cost the most.
-        let solved = self.deployed.solve(&self.map, &p, Some(angle));
-        lap(&mut self.times.deployed_solve);
+        let solved = self.deployed.solve(&self.structure.map, &p, Some(angle));
+        lap(&mut self.workspace.times.deployed_solve);
         let SolveInfo {
             iterations,
             predicted,
@@ -571,47 +607,61 @@ impl DesignProblem {
         terms.deployed_gradient_norm = gradient_norm;
         let grad_angle = objective::deployed_terms(
             &mut self.deployed,
-            &mut self.target,
-            &self.map,
-            self.control,
+            &mut self.structure.target,
+            &self.structure.map,
+            self.structure.control,
             objective::energy_scale(&w, &norm),
             &mut terms,
             &mut grad_p,
         )?;
-        lap(&mut self.times.deployed_adjoint);
+        lap(&mut self.workspace.times.deployed_adjoint);
 
         // R_κ on p; w_rl on the segment lengths.
-        objective::curvature_term(&self.smoothing, &p, &w, &norm, &mut terms, &mut grad_p)?;
-        let num_segments = self.spline.num_segments();
+        objective::curvature_term(
+            &self.structure.smoothing,
+            &p,
+            &w,
+            &norm,
+            &mut terms,
+            &mut grad_p,
+        )?;
+        let num_segments = self.workspace.spline.num_segments();
         objective::rest_length_term(&p, num_segments, &w, &norm, &mut terms, &mut grad_p);
 
-        lap(&mut self.times.regularisers);
+        lap(&mut self.workspace.times.regularisers);
         // Flat state: γ term (envelope theorem) and the soft-minimum angle constraint.
         let mut constraint_p = None;
         if let Some(flat) = &mut self.flat {
-            let solved = flat.solve(&self.map, &p, None);
+            let solved = flat.solve(&self.structure.map, &p, None);
             if solved.is_err() {
-                lap(&mut self.times.flat);
+                lap(&mut self.workspace.times.flat);
             }
             let info = solved?;
             terms.flat_newton_iterations = info.iterations;
             let linkage = flat.problem.linkage();
-            objective::flat_energy_term(linkage, &self.map, &w, &norm, &mut terms, &mut grad_p)?;
-            if let Some(eps) = self.settings.min_flat_angle {
+            objective::flat_energy_term(
+                linkage,
+                &self.structure.map,
+                &w,
+                &norm,
+                &mut terms,
+                &mut grad_p,
+            )?;
+            if let Some(eps) = self.structure.settings.min_flat_angle {
                 constraint_p = Some(objective::flat_angle_constraint(
                     flat,
-                    &self.map,
+                    &self.structure.map,
                     eps,
-                    self.settings.soft_min_smoothing,
+                    self.structure.settings.soft_min_smoothing,
                     np,
                     &mut terms,
                 )?);
             }
         }
 
-        lap(&mut self.times.flat);
+        lap(&mut self.workspace.times.flat);
         let (grad_q, constraint) = objective::pull_back_to_q(&jac, &grad_p, constraint_p);
-        lap(&mut self.times.regularisers);
+        lap(&mut self.workspace.times.regularisers);
         let value = terms.value_without_laplacian();
         Ok(Evaluation {
             x: x.to_vec(),
@@ -626,23 +676,28 @@ impl DesignProblem {
 
     /// `J` and its gradient from the last evaluation plus `R_ip` with the current anchors.
     fn finish(&mut self, grad: &mut [f64]) -> Result<f64, EvalFailure> {
-        let eval = self.last.as_mut().ok_or(EvalFailure::OutOfDomain)?;
+        let eval = self
+            .workspace
+            .last
+            .as_mut()
+            .ok_or(EvalFailure::OutOfDomain)?;
         let laplacian = LaplacianTerm::new(
-            &self.laplacian,
+            &self.structure.laplacian,
             &eval.q,
-            &self.anchors,
-            &self.settings.weights,
-            &self.norm,
+            &self.accepted.anchors,
+            &self.structure.settings.weights,
+            &self.structure.norm,
         )
         .map_err(|_| EvalFailure::OutOfDomain)?;
         let grad_q = laplacian.add_gradient(&eval.grad_q);
         let grad_r = self
+            .structure
             .reducer
             .pull_back(&grad_q)
             .map_err(|_| EvalFailure::OutOfDomain)?;
         let nr = grad_r.len();
         grad[..nr].copy_from_slice(&grad_r);
-        if self.settings.optimise_angle {
+        if self.structure.settings.optimise_angle {
             grad[nr] = eval.grad_angle;
         }
         eval.terms.laplacian_term = laplacian.term();
@@ -652,42 +707,42 @@ impl DesignProblem {
 
     /// The terms of the last successful evaluation.
     pub fn last_terms(&self) -> Option<&ObjectiveTerms> {
-        self.last.as_ref().map(|e| &e.terms)
+        self.workspace.last.as_ref().map(|e| &e.terms)
     }
 }
 
 impl OptProblem for DesignProblem {
     fn num_vars(&self) -> usize {
-        self.start.len()
+        self.structure.start.len()
     }
 
     fn bounds(&self, lower: &mut [f64], upper: &mut [f64]) {
-        if self.settings.optimise_angle {
-            let i = self.reducer.n_r();
-            lower[i] = self.settings.angle_bounds[0];
-            upper[i] = self.settings.angle_bounds[1];
+        if self.structure.settings.optimise_angle {
+            let i = self.structure.reducer.n_r();
+            lower[i] = self.structure.settings.angle_bounds[0];
+            upper[i] = self.structure.settings.angle_bounds[1];
         }
     }
 
     fn evaluate(&mut self, x: &[f64], grad: &mut [f64]) -> Result<f64, EvalFailure> {
-        let cached = self.last.as_ref().is_some_and(|e| e.x == x);
+        let cached = self.workspace.last.as_ref().is_some_and(|e| e.x == x);
         if !cached {
-            self.last = None;
+            self.workspace.last = None;
             let eval = self.evaluate_equilibria(x)?;
-            self.last = Some(eval);
+            self.workspace.last = Some(eval);
         }
         let value = self.finish(grad)?;
         // The starting point is accepted by construction (the optimiser calls the hook only
         // after steps): commit it so that the history starts there and the first re-solve
         // already has a prediction.
-        if self.accepted_count == 0 && x == self.accepted_x.as_slice() {
+        if self.accepted.count == 0 && x == self.accepted.x.as_slice() {
             self.accept(x);
         }
         Ok(value)
     }
 
     fn num_constraints(&self) -> usize {
-        usize::from(self.settings.min_flat_angle.is_some())
+        usize::from(self.structure.settings.min_flat_angle.is_some())
     }
 
     fn constraints(
@@ -696,17 +751,21 @@ impl OptProblem for DesignProblem {
         values: &mut [f64],
         jacobian: &mut [f64],
     ) -> Result<(), EvalFailure> {
-        let eval = match &self.last {
+        let eval = match &self.workspace.last {
             Some(e) if e.x == x => e,
             _ => {
                 let mut g = vec![0.0; x.len()];
                 self.evaluate(x, &mut g)?;
-                self.last.as_ref().ok_or(EvalFailure::OutOfDomain)?
+                self.workspace
+                    .last
+                    .as_ref()
+                    .ok_or(EvalFailure::OutOfDomain)?
             }
         };
         if let Some((c, grad_q)) = &eval.constraint {
             values[0] = *c;
             let grad_r = self
+                .structure
                 .reducer
                 .pull_back(grad_q)
                 .map_err(|_| EvalFailure::OutOfDomain)?;
@@ -716,20 +775,20 @@ impl OptProblem for DesignProblem {
     }
 
     fn accept(&mut self, x: &[f64]) -> bool {
-        let Some(eval) = self.last.as_ref().filter(|e| e.x == x) else {
+        let Some(eval) = self.workspace.last.as_ref().filter(|e| e.x == x) else {
             return false;
         };
-        let Ok(anchors) = self.laplacian.control_points(&eval.q) else {
+        let Ok(anchors) = self.structure.laplacian.control_points(&eval.q) else {
             return false;
         };
         // The terms as the optimiser carries them on: R_ip with the refreshed anchors.
         let mut terms = eval.terms.clone();
         let Ok(laplacian) = LaplacianTerm::new(
-            &self.laplacian,
+            &self.structure.laplacian,
             &eval.q,
             &anchors,
-            &self.settings.weights,
-            &self.norm,
+            &self.structure.settings.weights,
+            &self.structure.norm,
         ) else {
             return false;
         };
@@ -740,20 +799,21 @@ impl OptProblem for DesignProblem {
             f.accept();
         }
         let metric = self
+            .workspace
             .accept_metric
             .as_mut()
             .map(|m| m(self.deployed.accepted()));
-        self.anchors = anchors;
-        self.accepted_terms = terms.clone();
-        self.accepted_x = x.to_vec();
-        if let Ok(mut h) = self.history.lock() {
+        self.accepted.anchors = anchors;
+        self.accepted.terms = terms.clone();
+        self.accepted.x = x.to_vec();
+        if let Ok(mut h) = self.workspace.history.lock() {
             h.push(AcceptedIterate {
-                index: self.accepted_count,
+                index: self.accepted.count,
                 terms,
                 metric,
             });
         }
-        self.accepted_count += 1;
+        self.accepted.count += 1;
         true
     }
 }
