@@ -24,6 +24,7 @@ pub mod optimize;
 pub mod options;
 pub mod problem;
 pub mod sparse;
+#[cfg(feature = "sqp")]
 pub mod sqp;
 pub mod vector;
 

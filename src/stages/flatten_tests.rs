@@ -153,7 +153,9 @@ fn grid_out_of_range_is_refused() {
 /// The solver choice of issue 12: the trust-region SQP with clarabel QPs against the
 /// augmented-Lagrangian L-BFGS on the same saddle-square planarisation (same start, terms and
 /// constraints). Both must end feasible within the length bound; the numbers are in
-/// docs/validation.md. Ignored (about a minute): `cargo test --release -- --ignored sqp`.
+/// docs/validation.md. Ignored (about a minute):
+/// `cargo test --release --features sqp -- --ignored sqp`.
+#[cfg(feature = "sqp")]
 #[test]
 #[ignore]
 fn sqp_and_augmented_lagrangian_on_the_saddle_square() {

@@ -114,7 +114,7 @@ impl<'a> PolyIndex<'a> {
 
 /// Meshing failures (the input polygon is assumed valid and counter-clockwise).
 #[derive(Debug, Error, Clone, PartialEq)]
-pub enum MeshError {
+pub enum SectionMeshError {
     #[error("invalid mesh parameters: {0}")]
     Params(String),
     #[error("mesh refinement exceeded {0} vertices (polygon too detailed or angles too acute)")]
@@ -548,9 +548,9 @@ impl Mesher<'_> {
         }
     }
 
-    fn check_vertices(&self) -> Result<(), MeshError> {
+    fn check_vertices(&self) -> Result<(), SectionMeshError> {
         if self.dt.pts.len() > self.max_vertices {
-            Err(MeshError::TooManyVertices(self.max_vertices))
+            Err(SectionMeshError::TooManyVertices(self.max_vertices))
         } else {
             Ok(())
         }
@@ -578,7 +578,7 @@ impl Mesher<'_> {
         0.5 * (pa + pb)
     }
 
-    fn split_segment(&mut self, s: usize) -> Result<(), MeshError> {
+    fn split_segment(&mut self, s: usize) -> Result<(), SectionMeshError> {
         let (a, b, alive) = self.segs.list[s];
         if !alive {
             return Ok(());
@@ -586,7 +586,7 @@ impl Mesher<'_> {
         let m = self.split_point(a, b);
         let start = self.dt.edges.get(&(a, b)).copied().unwrap_or(self.dt.hint);
         let ins = self.dt.insert_near(m, start).ok_or_else(|| {
-            MeshError::Degenerate(format!(
+            SectionMeshError::Degenerate(format!(
                 "could not split boundary segment {:?} -> {:?} at {:?} ({} vertices)",
                 self.dt.pts[a],
                 self.dt.pts[b],
@@ -620,7 +620,7 @@ impl Mesher<'_> {
         (pa - pc).dot(&(pb - pc)) >= 0.0
     }
 
-    fn drain_segments(&mut self) -> Result<(), MeshError> {
+    fn drain_segments(&mut self) -> Result<(), SectionMeshError> {
         while let Some(s) = self.seg_queue.pop_front() {
             if !self.segment_ok(s) {
                 self.split_segment(s)?;
@@ -656,7 +656,7 @@ impl Mesher<'_> {
 
 /// Triangulates a valid, counter-clockwise simple polygon (see
 /// [`super::polygon::validate_simple_polygon`]) with the given quality bounds.
-pub fn triangulate(poly: &[V2], params: &MeshParams) -> Result<TriMesh, MeshError> {
+pub fn triangulate(poly: &[V2], params: &MeshParams) -> Result<TriMesh, SectionMeshError> {
     check_params(poly, params)?;
     let (mut m, ids) = Mesher::conforming(poly, params)?;
     m.refine(params)?;
@@ -664,21 +664,21 @@ pub fn triangulate(poly: &[V2], params: &MeshParams) -> Result<TriMesh, MeshErro
 }
 
 /// Refuses mesh parameters outside their ranges and polygons with fewer than 3 vertices.
-fn check_params(poly: &[V2], params: &MeshParams) -> Result<(), MeshError> {
+fn check_params(poly: &[V2], params: &MeshParams) -> Result<(), SectionMeshError> {
     if !(params.max_area.is_finite() && params.max_area > 0.0) {
-        return Err(MeshError::Params(format!(
+        return Err(SectionMeshError::Params(format!(
             "max_area must be positive, got {}",
             params.max_area
         )));
     }
     if !(params.min_angle_deg >= 0.0 && params.min_angle_deg <= 30.0) {
-        return Err(MeshError::Params(format!(
+        return Err(SectionMeshError::Params(format!(
             "min_angle_deg must lie in [0, 30], got {}",
             params.min_angle_deg
         )));
     }
     if poly.len() < 3 {
-        return Err(MeshError::Params(
+        return Err(SectionMeshError::Params(
             "polygon has fewer than 3 vertices".into(),
         ));
     }
@@ -717,7 +717,7 @@ impl<'a> Mesher<'a> {
     /// The conforming Delaunay triangulation of the polygon: its vertices (ids returned in
     /// polygon order), their interior corner angles, and its edges as segments, split until
     /// none is encroached.
-    fn conforming(poly: &'a [V2], params: &MeshParams) -> Result<(Self, Vec<usize>), MeshError> {
+    fn conforming(poly: &'a [V2], params: &MeshParams) -> Result<(Self, Vec<usize>), SectionMeshError> {
         let n = poly.len();
         let (mut lo, mut hi) = (poly[0], poly[0]);
         for p in poly {
@@ -740,7 +740,7 @@ impl<'a> Mesher<'a> {
         for &p in poly {
             let ins =
                 m.dt.insert(p)
-                    .ok_or_else(|| MeshError::Degenerate("duplicate polygon vertex".into()))?;
+                    .ok_or_else(|| SectionMeshError::Degenerate("duplicate polygon vertex".into()))?;
             ids.push(ins.vertex);
         }
         for i in 0..n {
@@ -766,7 +766,7 @@ impl<'a> Mesher<'a> {
 impl Mesher<'_> {
     /// Ruppert refinement: bad interior triangles are queued and refined (circumcentre
     /// insertion or segment splits) until none is left.
-    fn refine(&mut self, params: &MeshParams) -> Result<(), MeshError> {
+    fn refine(&mut self, params: &MeshParams) -> Result<(), SectionMeshError> {
         let bounds = QualityBounds {
             max_area: params.max_area,
             sin_min: params.min_angle_deg.to_radians().sin(),
@@ -829,7 +829,7 @@ impl Mesher<'_> {
         t: &Tri,
         area_bad: bool,
         queue: &mut VecDeque<[usize; 3]>,
-    ) -> Result<bool, MeshError> {
+    ) -> Result<bool, SectionMeshError> {
         let c = t.cc;
         // Segments encroached by the circumcentre are split instead of inserting it.
         let mut enc: Vec<usize> = Vec::new();
@@ -875,7 +875,7 @@ impl Mesher<'_> {
 
     /// The interior triangles with their vertices renumbered (dropping the super vertices),
     /// and the boundary walked from the polygon corner `start`.
-    fn extract(&self, start: usize) -> Result<TriMesh, MeshError> {
+    fn extract(&self, start: usize) -> Result<TriMesh, SectionMeshError> {
         let mut map = vec![usize::MAX; self.dt.pts.len()];
         let mut vertices = Vec::new();
         let mut triangles = Vec::new();
@@ -903,7 +903,7 @@ impl Mesher<'_> {
 
     /// The boundary chain in local numbering (`map`), walked along the live segments from the
     /// polygon corner `start`.
-    fn boundary_chain(&self, map: &[usize], start: usize) -> Result<Vec<usize>, MeshError> {
+    fn boundary_chain(&self, map: &[usize], start: usize) -> Result<Vec<usize>, SectionMeshError> {
         let mut next: HashMap<usize, usize> = HashMap::default();
         for &(a, b, alive) in &self.segs.list {
             if alive {
@@ -915,19 +915,19 @@ impl Mesher<'_> {
         loop {
             let local = map[cur];
             if local == usize::MAX {
-                return Err(MeshError::Degenerate(
+                return Err(SectionMeshError::Degenerate(
                     "boundary vertex not used by any interior triangle".into(),
                 ));
             }
             boundary.push(local);
             cur = *next
                 .get(&cur)
-                .ok_or_else(|| MeshError::Degenerate("broken boundary chain".into()))?;
+                .ok_or_else(|| SectionMeshError::Degenerate("broken boundary chain".into()))?;
             if cur == start {
                 break;
             }
             if boundary.len() > next.len() {
-                return Err(MeshError::Degenerate(
+                return Err(SectionMeshError::Degenerate(
                     "boundary chain does not close".into(),
                 ));
             }

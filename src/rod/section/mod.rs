@@ -21,7 +21,7 @@ pub mod torsion;
 use nalgebra::{Matrix2, Vector2};
 use thiserror::Error;
 
-pub use mesh::{MeshError, MeshParams, TriMesh};
+pub use mesh::{SectionMeshError, MeshParams, TriMesh};
 pub use torsion::{Torsion, TorsionError};
 
 type V2 = Vector2<f64>;
@@ -39,7 +39,7 @@ pub enum SectionError {
     #[error("invalid section options: {0}")]
     Options(String),
     #[error(transparent)]
-    Mesh(#[from] MeshError),
+    Mesh(#[from] SectionMeshError),
     #[error(transparent)]
     Torsion(#[from] TorsionError),
 }
