@@ -89,7 +89,7 @@ fn print_profile(model: &str, result: &DeployResult) {
         per_it(n.frame_updates),
         per_it(n.evaluation),
         per_it(n.assembly),
-        per_it(n.factorization),
+        per_it(n.factorisation),
         per_it(n.solve),
         per_it(n.line_search),
         per_it(n.norm_estimates + n.symbolic),

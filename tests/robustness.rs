@@ -96,7 +96,7 @@ fn a_killed_batch_skips_finished_jobs_clears_its_staging_and_resumes() {
     while started.elapsed() < std::time::Duration::from_secs(300) {
         if let Ok(text) = std::fs::read(&checkpoint) {
             let v: serde_json::Value = serde_json::from_slice(&text).unwrap();
-            if v["checkpoint"]["optimizer"]["iterations"].as_u64().unwrap() >= 10 {
+            if v["checkpoint"]["optimiser"]["iterations"].as_u64().unwrap() >= 10 {
                 seen = true;
                 break;
             }

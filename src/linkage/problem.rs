@@ -717,13 +717,13 @@ mod iteration_costs {
     ) -> (usize, f64, f64) {
         let mut chol = SparseCholesky::analyze_with(sp, opts).unwrap();
         let mut shift = 0.0;
-        while chol.factorize(sp, a, 1e-14).is_err() {
+        while chol.factorise(sp, a, 1e-14).is_err() {
             shift = if shift == 0.0 { 1e-8 } else { 4.0 * shift };
             for (v, mv) in a.iter_mut().zip(m) {
                 *v += shift * mv;
             }
         }
-        let t_factor = median_ms(reps, || chol.factorize(sp, a, 1e-14).unwrap());
+        let t_factor = median_ms(reps, || chol.factorise(sp, a, 1e-14).unwrap());
         let mut rhs = vec![1.0; sp.n()];
         let t_solve = median_ms(reps, || chol.solve_in_place(&mut rhs).unwrap());
         (chol.factor_nnz(), t_factor, t_solve)

@@ -59,7 +59,7 @@ pub struct RodBench {
     pub assembly_cpu: Option<Duration>,
     /// Shift `τ` (times `max diag H / max M`) that made `H + τ·M` positive definite.
     pub shift: f64,
-    /// Factorisation variants, the default one ([`SparseCholesky::analyze`]) first.
+    /// Factorisation variants, the default one ([`SparseCholesky::analyse`]) first.
     pub factor: Vec<FactorTiming>,
 }
 
@@ -206,7 +206,7 @@ fn time_factor(
     }
     let mut chol = chol.ok_or(SparseError::NotFactored)?;
     for _ in 0..reps {
-        let (r, wall, cpu) = timed(|| chol.factorize(pattern, values, 0.0));
+        let (r, wall, cpu) = timed(|| chol.factorise(pattern, values, 0.0));
         r?;
         num_t.push(wall);
         num_c.push(cpu);
@@ -285,14 +285,14 @@ pub fn bench_rod(nv: usize, reps: usize) -> Result<RodBench, HarnessError> {
     let mut mass = vec![0.0; pattern.nnz()];
     h.metric_values(&mut mass);
     let s = pattern.max_diag(&hess) / pattern.max_diag(&mass);
-    let mut chol = SparseCholesky::analyze(&pattern)?;
+    let mut chol = SparseCholesky::analyse(&pattern)?;
     let mut tau = 1e-8;
     let mut values = vec![0.0; pattern.nnz()];
     loop {
         for ((v, hv), m) in values.iter_mut().zip(&hess).zip(&mass) {
             *v = hv + tau * s * m;
         }
-        match chol.factorize(&pattern, &values, 0.0) {
+        match chol.factorise(&pattern, &values, 0.0) {
             Ok(()) => break,
             Err(SparseError::NotPositiveDefinite { .. }) if tau < 1e10 => tau *= 4.0,
             Err(e) => return Err(e.into()),

@@ -628,8 +628,8 @@ impl RodHarness {
         self.hessian_values(&mut full);
         let mut vals = vec![0.0; sub.pattern().nnz()];
         sub.gather_values(&full, &mut vals);
-        let mut chol = SparseCholesky::analyze(sub.pattern())?;
-        match chol.factorize(sub.pattern(), &vals, 0.0) {
+        let mut chol = SparseCholesky::analyse(sub.pattern())?;
+        match chol.factorise(sub.pattern(), &vals, 0.0) {
             Ok(()) => Ok(true),
             Err(SparseError::NotPositiveDefinite { .. }) => Ok(false),
             Err(e) => Err(e.into()),

@@ -165,7 +165,7 @@ pub struct StressSummary {
 }
 
 /// Maximum, median and percentiles (nearest rank) of `values`; `None` if empty.
-pub fn summarize(values: &[f64]) -> Option<StressSummary> {
+pub fn summarise(values: &[f64]) -> Option<StressSummary> {
     if values.is_empty() {
         return None;
     }
@@ -436,8 +436,8 @@ mod tests {
         let (_, sec) = rectangle(0.5, 0.2);
         let st = vertex_stresses(&rod, &sec);
         assert!(st.iter().all(|v| v.von_mises == 0.0));
-        let s = summarize(&[3.0, 1.0, 4.0, 1.0, 5.0]).unwrap();
+        let s = summarise(&[3.0, 1.0, 4.0, 1.0, 5.0]).unwrap();
         assert_eq!((s.max, s.argmax, s.median), (5.0, 4, 3.0));
-        assert!(summarize(&[]).is_none());
+        assert!(summarise(&[]).is_none());
     }
 }

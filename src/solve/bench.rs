@@ -101,7 +101,7 @@ pub fn bench_der_rod_cholesky(nv: usize, reps: usize) -> Result<CholeskyBench, S
     let mut values = vec![0.0; pattern.nnz()];
     fill_spd_values(&pattern, &mut values, 7);
     let t0 = Instant::now();
-    let mut chol = SparseCholesky::analyze(&pattern)?;
+    let mut chol = SparseCholesky::analyse(&pattern)?;
     let symbolic = t0.elapsed();
     let n = pattern.n();
     let b: Vec<f64> = (0..n).map(|i| (0.37 * i as f64).sin()).collect();
@@ -110,7 +110,7 @@ pub fn bench_der_rod_cholesky(nv: usize, reps: usize) -> Result<CholeskyBench, S
     let mut solve = Duration::MAX;
     for _ in 0..reps.max(1) {
         let t = Instant::now();
-        chol.factorize(&pattern, &values, 0.0)?;
+        chol.factorise(&pattern, &values, 0.0)?;
         numeric = numeric.min(t.elapsed());
         x.copy_from_slice(&b);
         let t = Instant::now();
@@ -166,7 +166,7 @@ mod tests {
     /// Prints timings for rods of 10⁴ and 10⁵ vertices (run with --release --ignored).
     #[test]
     #[ignore]
-    fn bench_der_rod_factorization() {
+    fn bench_der_rod_factorisation() {
         for nv in [10_000usize, 100_000] {
             let b = bench_der_rod_cholesky(nv, 5).unwrap();
             println!(

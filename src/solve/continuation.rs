@@ -63,7 +63,7 @@ pub struct StepRecord {
     /// Whether the first-order prediction was used as the starting point.
     pub predicted: bool,
     /// Numeric factorisations of the step's last Newton solve (failed shift attempts included).
-    pub factorizations: usize,
+    pub factorisations: usize,
     /// Where the step's time went.
     pub timings: StepTimings,
     /// Increments the step was done in: 1, or more when its solve failed and the increment was
@@ -166,7 +166,7 @@ fn record<P: Problem + ?Sized>(
         free_gradient_norm: rep.free_gradient_norm,
         status: rep.status,
         predicted,
-        factorizations: rep.factorizations,
+        factorisations: rep.factorisations,
         timings,
         substeps,
         wall_time_s: started.elapsed().as_secs_f64(),
@@ -466,7 +466,7 @@ fn advance<P: Problem + ?Sized>(
         let have_factor = (reuse_factor && solver.last_shift() == Some(0.0)) || {
             problem.begin_iteration();
             solver
-                .factorize_free_hessian(problem, fixed, &opts.step_newton)
+                .factorise_free_hessian(problem, fixed, &opts.step_newton)
                 .map(|tau| tau == 0.0)
                 .unwrap_or(false)
         };

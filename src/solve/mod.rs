@@ -7,7 +7,7 @@
 //! * [`newton`] — the Newton equilibrium solver of docs/design/MATH.md §7 (Hessian modification
 //!   with the mass metric, negative-curvature steps, bounds with an active set, Armijo line
 //!   search);
-//! * [`optimize`] — the outer optimiser of design optimisation (MATH.md §8.9): bound-constrained
+//! * [`optimise`] — the outer optimiser of design optimisation (MATH.md §8.9): bound-constrained
 //!   L-BFGS inside an augmented-Lagrangian loop for inequality constraints, over the
 //!   [`OptProblem`] trait, with resumable state;
 //! * [`options`] — range checks of options with one wording, and [`options::OptionError`],
@@ -20,7 +20,7 @@
 mod bench;
 pub mod continuation;
 pub mod newton;
-pub mod optimize;
+pub mod optimise;
 pub mod options;
 pub mod problem;
 pub mod sparse;
@@ -32,6 +32,6 @@ pub use newton::{
     IterationInfo, NewtonOptions, NewtonReport, NewtonSolver, NewtonStatus, NewtonTimings,
     SolveError,
 };
-pub use optimize::{OptProblem, Optimizer, OptimizerOptions, OptimizerStatus};
+pub use optimise::{OptProblem, Optimiser, OptimiserOptions, OptimiserStatus};
 pub use problem::{Problem, SavedState};
 pub use sparse::{SparseCholesky, SparseError, SubPattern, SymmetricPattern};

@@ -385,7 +385,7 @@ struct Permuted {
     new_of: Vec<usize>,
     /// Slot in the renumbered storage of every original slot.
     slot_map: Vec<usize>,
-    /// Values in the renumbered storage (scratch of `factorize`).
+    /// Values in the renumbered storage (scratch of `factorise`).
     values: Vec<f64>,
     /// Permuted right-hand side (scratch of `solve_in_place`).
     rhs: Vec<f64>,
@@ -480,7 +480,7 @@ fn inverse_permutation(order: &[usize], n: usize) -> Result<Vec<usize>, SparseEr
 /// Sparse Cholesky `LLᵀ` with a fill-reducing (AMD) symbolic analysis done once per pattern.
 ///
 /// Numeric refactorisations reuse the factor storage and one scratch buffer, so after
-/// [`SparseCholesky::analyze`] neither `factorize` nor `solve_in_place` allocates on our side.
+/// [`SparseCholesky::analyse`] neither `factorise` nor `solve_in_place` allocates on our side.
 /// Single-threaded on purpose (docs/design/ARCHITECTURE.md: two threads gave no gain on 2 cores;
 /// parallelism belongs to assembly and to independent jobs).
 pub struct SparseCholesky {
@@ -502,12 +502,12 @@ pub struct SparseCholesky {
 
 impl SparseCholesky {
     /// Symbolic analysis (AMD ordering, elimination tree, supernodes) of `pattern`.
-    pub fn analyze(pattern: &SymmetricPattern) -> Result<Self, SparseError> {
+    pub fn analyse(pattern: &SymmetricPattern) -> Result<Self, SparseError> {
         Self::analyze_with(pattern, &CholeskyOptions::default())
     }
 
     /// Symbolic analysis with an explicit fill-reducing ordering and factorisation kind (see
-    /// [`CholeskyOptions`]; the defaults are those of [`SparseCholesky::analyze`]).
+    /// [`CholeskyOptions`]; the defaults are those of [`SparseCholesky::analyse`]).
     pub fn analyze_with(
         pattern: &SymmetricPattern,
         options: &CholeskyOptions,
@@ -614,7 +614,7 @@ impl SparseCholesky {
         matches!(self.symbolic.raw(), SymbolicCholeskyRaw::Supernodal(_))
     }
 
-    /// Whether the last `factorize` succeeded (and `solve_in_place` may be used).
+    /// Whether the last `factorise` succeeded (and `solve_in_place` may be used).
     pub fn is_factored(&self) -> bool {
         self.factored
     }
@@ -627,7 +627,7 @@ impl SparseCholesky {
     /// relative threshold singular problems would "factor" at random. Pass 0 for the plain
     /// positivity test. On failure the factor is invalidated and
     /// [`SparseError::NotPositiveDefinite`] is returned.
-    pub fn factorize(
+    pub fn factorise(
         &mut self,
         pattern: &SymmetricPattern,
         values: &[f64],
@@ -636,14 +636,14 @@ impl SparseCholesky {
         self.factored = false;
         if pattern.n() != self.n || pattern.nnz() != self.nnz {
             return Err(SparseError::DimensionMismatch {
-                what: "pattern of factorize",
+                what: "pattern of factorise",
                 expected: self.nnz,
                 got: pattern.nnz(),
             });
         }
         if values.len() != self.nnz {
             return Err(SparseError::DimensionMismatch {
-                what: "values of factorize",
+                what: "values of factorise",
                 expected: self.nnz,
                 got: values.len(),
             });
@@ -930,8 +930,8 @@ mod tests {
         for (n, per_row, seed) in [(80, 2, 11u64), (250, 25, 12u64)] {
             let a = random_gram(n, n, per_row, 1e-3, seed);
             let (p, v) = to_sparse(&a);
-            let mut chol = SparseCholesky::analyze(&p).unwrap();
-            chol.factorize(&p, &v, 1e-13).unwrap();
+            let mut chol = SparseCholesky::analyse(&p).unwrap();
+            chol.factorise(&p, &v, 1e-13).unwrap();
             saw[chol.is_supernodal() as usize] = true;
             let err = check_reconstruction(&a, &mut chol);
             assert!(err.is_finite());
@@ -951,8 +951,8 @@ mod tests {
             let lmin = a.clone().symmetric_eigen().eigenvalues.min();
             let ind = &a - DMatrix::identity(n, n) * (lmin + 0.5);
             let (p, v) = to_sparse(&ind);
-            let mut chol = SparseCholesky::analyze(&p).unwrap();
-            let r = chol.factorize(&p, &v, 0.0);
+            let mut chol = SparseCholesky::analyse(&p).unwrap();
+            let r = chol.factorise(&p, &v, 0.0);
             assert!(
                 matches!(r, Err(SparseError::NotPositiveDefinite { .. })),
                 "{r:?}"
@@ -964,8 +964,8 @@ mod tests {
             // sign round-off gives the last pivots.
             let s = random_gram(n, n - 5, per_row, 0.0, seed + 100);
             let (p, v) = to_sparse(&s);
-            let mut chol = SparseCholesky::analyze(&p).unwrap();
-            let r = chol.factorize(&p, &v, 1e-13);
+            let mut chol = SparseCholesky::analyse(&p).unwrap();
+            let r = chol.factorise(&p, &v, 1e-13);
             assert!(
                 matches!(r, Err(SparseError::NotPositiveDefinite { .. })),
                 "{r:?}"
@@ -981,14 +981,14 @@ mod tests {
             v[p.diag_slot(i)] += 1.0;
             v[p.diag_slot(i + 1)] += 1.0;
         }
-        let mut chol = SparseCholesky::analyze(&p).unwrap();
-        assert!(chol.factorize(&p, &v, 1e-13).is_err());
+        let mut chol = SparseCholesky::analyse(&p).unwrap();
+        assert!(chol.factorise(&p, &v, 1e-13).is_err());
         // A shift of 10⁻⁸ (the first τ of the Newton schedule) makes it factor: smallest
         // eigenvalue 10⁻⁸, pivot ratio ~10⁻⁸/2 ≫ 10⁻¹³.
         for k in 0..n {
             v[p.diag_slot(k)] += 1e-8;
         }
-        chol.factorize(&p, &v, 1e-13).unwrap();
+        chol.factorise(&p, &v, 1e-13).unwrap();
     }
 
     #[test]
@@ -996,8 +996,8 @@ mod tests {
         let n = 120;
         let a1 = random_gram(n, n, 3, 0.1, 31);
         let (p, v1) = to_sparse(&a1);
-        let mut chol = SparseCholesky::analyze(&p).unwrap();
-        chol.factorize(&p, &v1, 1e-13).unwrap();
+        let mut chol = SparseCholesky::analyse(&p).unwrap();
+        chol.factorise(&p, &v1, 1e-13).unwrap();
         check_reconstruction(&a1, &mut chol);
         // New values in the same pattern: scale the off-diagonals and change the diagonal,
         // keep SPD by diagonal dominance.
@@ -1019,19 +1019,19 @@ mod tests {
                 }
             }
         }
-        chol.factorize(&p, &v2, 1e-13).unwrap();
+        chol.factorise(&p, &v2, 1e-13).unwrap();
         check_reconstruction(&a2, &mut chol);
         // Back to the first values: bit-identical solution (deterministic refactorisation).
         let mut x1 = vec![1.0; n];
-        chol.factorize(&p, &v1, 1e-13).unwrap();
+        chol.factorise(&p, &v1, 1e-13).unwrap();
         chol.solve_in_place(&mut x1).unwrap();
-        let mut chol2 = SparseCholesky::analyze(&p).unwrap();
-        chol2.factorize(&p, &v1, 1e-13).unwrap();
+        let mut chol2 = SparseCholesky::analyse(&p).unwrap();
+        chol2.factorise(&p, &v1, 1e-13).unwrap();
         let mut x2 = vec![1.0; n];
         chol2.solve_in_place(&mut x2).unwrap();
         assert_eq!(x1, x2);
         // Wrong-size inputs are errors, not panics.
-        assert!(chol.factorize(&p, &v1[..5], 0.0).is_err());
+        assert!(chol.factorise(&p, &v1[..5], 0.0).is_err());
         assert!(chol.solve_in_place(&mut [0.0; 3]).is_err());
     }
 }

@@ -1,6 +1,6 @@
 //! A trust-region SQP for [`OptProblem`]s with inequality constraints and bounds, whose QP
 //! subproblems clarabel solves: the alternative to the augmented-Lagrangian L-BFGS of
-//! [`super::optimize`] that issue 12 asks to measure on the planarisation.
+//! [`super::optimise`] that issue 12 asks to measure on the planarisation.
 //!
 //! Each iteration solves the elastic (ℓ1) QP
 //!
@@ -18,7 +18,7 @@ use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 
-use super::optimize::{EvalFailure, OptProblem};
+use super::optimise::{EvalFailure, OptProblem};
 
 /// Options of [`sqp`].
 #[derive(Clone, Debug, PartialEq)]

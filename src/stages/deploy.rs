@@ -562,7 +562,7 @@ impl<'a> Deployment<'a> {
                 free_gradient_norm: settle.free_gradient_norm,
                 status: settle.status,
                 predicted: false,
-                factorizations: settle.factorizations,
+                factorisations: settle.factorisations,
                 substeps: 1,
                 wall_time_s: started.elapsed().as_secs_f64(),
                 timings: StepTimings {
@@ -870,7 +870,7 @@ mod tests {
                 "{model} step {:2}: {:3} its, {:2} factorisations, {:.1} ms ({:.1} ms in Newton)",
                 r.step,
                 r.iterations,
-                r.factorizations,
+                r.factorisations,
                 r.wall_time_s * 1e3,
                 r.timings.newton.total.as_secs_f64() * 1e3
             );

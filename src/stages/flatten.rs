@@ -23,7 +23,7 @@ use crate::geom::layout::{regular_grid, rhombus_grid, rhombus_lattice, RegularGr
 use crate::geom::network::{CurveNetwork, NetworkError, PlanarDesign};
 use crate::rod::der::RodMaterial;
 use crate::rod::material::Material;
-use crate::solve::optimize::OptimizerOptions;
+use crate::solve::optimise::OptimiserOptions;
 use crate::solve::options::{count_in, OptionError};
 
 /// The curve network laid over the surface (paper Fig. 13).
@@ -526,15 +526,15 @@ pub fn flatten(
         pinned,
         applied,
     } = prepare(surface, material, options)?;
-    let optimizer = OptimizerOptions {
+    let optimiser = OptimiserOptions {
         max_iterations: options.max_iterations,
         ftol: options.ftol,
         ftol_iters: options.ftol_iterations,
         pgtol_relative: 1e-7,
         memory: 30,
-        ..OptimizerOptions::default()
+        ..OptimiserOptions::default()
     };
-    let planarisation = planarise(&mut problem, &optimizer, progress)?;
+    let planarisation = planarise(&mut problem, &optimiser, progress)?;
 
     let mut q: Vec<f64> = planarisation
         .flat

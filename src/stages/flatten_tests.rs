@@ -159,7 +159,7 @@ fn grid_out_of_range_is_refused() {
 #[test]
 #[ignore]
 fn sqp_and_augmented_lagrangian_on_the_saddle_square() {
-    use crate::solve::optimize::OptProblem;
+    use crate::solve::optimise::OptProblem;
     use crate::solve::sqp::{sqp, SqpOptions};
     let options = FlattenOptions::new(FlattenTopology::Square, [7, 7]);
     let al = flatten(&saddle(), &acrylic(), &options, &mut |_, _| {}).unwrap();

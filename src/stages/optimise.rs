@@ -1,6 +1,6 @@
 //! The optimise stage (docs/design/MATH.md §8): the adjoint design optimisation of a spline
 //! design from its flat and deployed equilibria, driven by the outer optimiser of
-//! `solve::optimize`, with per-iteration records, checkpoints and the Table-1 ratios
+//! `solve::optimise`, with per-iteration records, checkpoints and the Table-1 ratios
 //! (§11.2). No I/O: checkpoints go to the caller's callback, progress to its observer.
 //!
 //! The outer optimiser runs in chunks of at most `checkpoint_every` iterations: between chunks the
@@ -24,9 +24,9 @@ use crate::geom::mesh::{ClosestPointTree, TriMesh};
 use crate::geom::network::PlanarDesign;
 use crate::linkage::flat_design::FlatDesign;
 use crate::linkage::model::Linkage;
-use crate::solve::optimize::{
-    Control, IterationRecord, OptimizeError, Optimizer, OptimizerOptions, OptimizerState,
-    OptimizerStatus, Start,
+use crate::solve::optimise::{
+    Control, IterationRecord, Optimiser, OptimiserError, OptimiserOptions, OptimiserState,
+    OptimiserStatus, Start,
 };
 use crate::solve::options::{count_in, non_negative, positive, OptionError};
 use crate::stages::deviation::target_deviation;
@@ -41,7 +41,7 @@ pub const CHECKPOINT_FORMAT: &str = "cshell-batch-optimise-checkpoint/1";
 #[derive(Clone, Debug, PartialEq)]
 pub struct OptimiseOptions {
     pub settings: DesignSettings,
-    pub optimizer: OptimizerOptions,
+    pub optimiser: OptimiserOptions,
     /// Outer iterations between checkpoints (≥ 1).
     pub checkpoint_every: usize,
 }
@@ -64,14 +64,14 @@ impl OptimiseOptions {
     pub const MAX_COUNT: usize = 1_000_000;
 
     /// The outer optimiser's settings for design optimisation: the generic defaults of
-    /// `solve::optimize` (MATH.md §8.9) with the iteration cap, tolerance and memory measured
+    /// `solve::optimise` (MATH.md §8.9) with the iteration cap, tolerance and memory measured
     /// for this problem.
-    pub fn default_optimizer() -> OptimizerOptions {
-        OptimizerOptions {
+    pub fn default_optimiser() -> OptimiserOptions {
+        OptimiserOptions {
             max_iterations: Self::DEFAULT_MAX_ITERATIONS,
             pgtol_relative: Self::DEFAULT_PGTOL,
             memory: Self::DEFAULT_LBFGS_MEMORY,
-            ..OptimizerOptions::default()
+            ..OptimiserOptions::default()
         }
     }
 
@@ -79,7 +79,7 @@ impl OptimiseOptions {
     /// for the optimiser's attraction: `attraction_weight`, `joint_weight`, `grad_tol`).
     pub fn validate(&self) -> Result<(), OptionError> {
         self.settings.validate()?;
-        let o = &self.optimizer;
+        let o = &self.optimiser;
         count_in("max_iterations", o.max_iterations, 0, Self::MAX_ITERATIONS)?;
         non_negative("ftol", o.ftol)?;
         count_in("ftol_iters", o.ftol_iters, 1, Self::MAX_COUNT)?;
@@ -104,7 +104,7 @@ impl OptimiseOptions {
         )?;
         // The outer optimiser's own checks cover the options no job key sets.
         o.validate().map_err(|e| match e {
-            OptimizeError::InvalidOption { name, reason } => OptionError::new(
+            OptimiserError::InvalidOption { name, reason } => OptionError::new(
                 match name {
                     "memory" => "lbfgs_memory",
                     "pgtol_relative" => "pgtol",
@@ -121,7 +121,7 @@ impl Default for OptimiseOptions {
     fn default() -> Self {
         OptimiseOptions {
             settings: DesignSettings::default(),
-            optimizer: Self::default_optimizer(),
+            optimiser: Self::default_optimiser(),
             checkpoint_every: Self::DEFAULT_CHECKPOINT_EVERY,
         }
     }
@@ -229,7 +229,9 @@ pub struct IterationRow {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct OptimiseCheckpoint {
     pub format: String,
-    pub optimizer: OptimizerState,
+    /// Written as `optimizer` before issue 28 renamed it; such checkpoints still resume.
+    #[serde(alias = "optimizer")]
+    pub optimiser: OptimiserState,
     pub design: DesignCheckpoint,
     pub rows: Vec<IterationRow>,
     pub elapsed_s: f64,
@@ -238,7 +240,7 @@ pub struct OptimiseCheckpoint {
 /// Result of the stage.
 #[derive(Clone, Debug)]
 pub struct OptimiseResult {
-    pub status: OptimizerStatus,
+    pub status: OptimiserStatus,
     /// Design variables after the symmetric reduction (`n_q` of Table 1, ᾱ_t excluded).
     pub num_design_vars: usize,
     pub normalisation: Normalisation,
@@ -294,7 +296,7 @@ pub enum OptimiseStageError {
     #[error(transparent)]
     Setup(#[from] DesignError),
     #[error("outer optimiser: {0}")]
-    Optimizer(#[from] OptimizeError),
+    Optimiser(#[from] OptimiserError),
     #[error("the initial design could not be evaluated: {0}")]
     InitialEvaluation(String),
     #[error("invalid option {}: {}", .0.option, .0.reason)]
@@ -308,7 +310,7 @@ pub enum OptimiseStageError {
 fn initial_row(
     first: &AcceptedIterate,
     epsilon: Option<f64>,
-    state: &OptimizerState,
+    state: &OptimiserState,
     wall_time_s: f64,
 ) -> IterationRow {
     IterationRow {
@@ -355,7 +357,7 @@ pub fn optimise(
         target_deviation(linkage, &metric_tree).map_or(f64::NAN, |d| d.all.max)
     }));
     let history = problem.history();
-    let optimizer = Optimizer::new(options.optimizer.clone())?;
+    let optimiser = Optimiser::new(options.optimiser.clone())?;
 
     let (mut start, mut rows, elapsed_before, resumed) = match resume {
         Some(c) => {
@@ -367,7 +369,7 @@ pub fn optimise(
             }
             problem.restore(&c.design)?;
             (
-                Start::State(Box::new(c.optimizer)),
+                Start::State(Box::new(c.optimiser)),
                 c.rows,
                 c.elapsed_s,
                 true,
@@ -384,7 +386,7 @@ pub fn optimise(
     loop {
         let mut chunk = 0usize;
         let rows_ref = &mut rows;
-        let mut observer = |record: &IterationRecord, state: &OptimizerState| -> Control {
+        let mut observer = |record: &IterationRecord, state: &OptimiserState| -> Control {
             if rows_ref.is_empty() {
                 // The initial design (accepted when it was first evaluated).
                 if let Some(first) = history.lock().ok().and_then(|h| h.first().cloned()) {
@@ -423,10 +425,10 @@ pub fn optimise(
                 Control::Continue
             }
         };
-        let report = optimizer.run(&mut problem, start, &mut observer)?;
+        let report = optimiser.run(&mut problem, start, &mut observer)?;
         let Some(state) = report.state else {
             let why = match report.status {
-                OptimizerStatus::InitialEvaluationFailed(e) => e.to_string(),
+                OptimiserStatus::InitialEvaluationFailed(e) => e.to_string(),
                 s => format!("{s:?}"),
             };
             return Err(OptimiseStageError::InitialEvaluation(why));
@@ -439,10 +441,10 @@ pub fn optimise(
             }
         }
         iterations_total = state.iterations;
-        if report.status == OptimizerStatus::Interrupted {
+        if report.status == OptimiserStatus::Interrupted {
             checkpoint(&OptimiseCheckpoint {
                 format: CHECKPOINT_FORMAT.into(),
-                optimizer: state.clone(),
+                optimiser: state.clone(),
                 design: problem.checkpoint(),
                 rows: rows.clone(),
                 elapsed_s: elapsed_before + started.elapsed().as_secs_f64(),
@@ -495,10 +497,10 @@ mod tests {
         }
         let options = OptimiseOptions {
             settings: d.settings,
-            optimizer: OptimizerOptions {
+            optimiser: OptimiserOptions {
                 max_iterations,
                 pgtol_relative,
-                ..OptimizerOptions::default()
+                ..OptimiserOptions::default()
             },
             checkpoint_every,
         };

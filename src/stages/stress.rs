@@ -12,7 +12,7 @@ use std::collections::HashMap;
 use rayon::prelude::*;
 
 use crate::linkage::Linkage;
-use crate::rod::stress::{summarize, vertex_stresses, SectionStress, StressSummary, VertexStress};
+use crate::rod::stress::{summarise, vertex_stresses, SectionStress, StressSummary, VertexStress};
 
 /// Stresses of one segment.
 #[derive(Clone, Debug, PartialEq)]
@@ -89,10 +89,10 @@ pub fn linkage_stresses(
             by_rod.entry(rod_of_segment[si]).or_default().push(vm);
         }
     }
-    let summary = summarize(&values)?;
+    let summary = summarise(&values)?;
     let per_rod = by_rod
         .into_iter()
-        .filter_map(|(rod, v)| summarize(&v).map(|s| (rod, s)))
+        .filter_map(|(rod, v)| summarise(&v).map(|s| (rod, s)))
         .collect();
     Some(LinkageStress {
         max_location: locations[summary.argmax],

@@ -1,7 +1,7 @@
 //! Design optimisation (docs/design/MATH.md §8): the objective `J` of the reference form, the
 //! flat soft-minimum angle constraint, their adjoint gradients with respect to the (reduced)
 //! spline design and the target angle, and equilibrium tracking — as an [`OptProblem`] for the
-//! outer optimiser of `solve::optimize`. No I/O.
+//! outer optimiser of `solve::optimise`. No I/O.
 //!
 //! * [`settings`] — weights, the target term, the inner attraction, constraint and re-solve
 //!   settings with their defaults and validation;
@@ -13,7 +13,7 @@
 //! * `tracking` — one equilibrium followed from accepted iterate to accepted iterate, with the
 //!   first-order prediction.
 //!
-//! [`OptProblem`]: crate::solve::optimize::OptProblem
+//! [`OptProblem`]: crate::solve::optimise::OptProblem
 
 mod objective;
 pub mod problem;

@@ -38,7 +38,7 @@ use crate::linkage::attraction::Attraction;
 use crate::linkage::construct::RestLengthMap;
 use crate::linkage::model::Linkage;
 use crate::linkage::problem::LinkageProblem;
-use crate::solve::optimize::EvalFailure;
+use crate::solve::optimise::EvalFailure;
 use crate::solve::vector::dot;
 use crate::solve::{NewtonSolver, Problem};
 

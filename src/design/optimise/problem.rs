@@ -2,7 +2,7 @@
 //! `q = S·r + b`, objective `J` of the reference form (§8.2) and the flat soft-minimum angle
 //! constraint (§8.5) with their adjoint gradients (§8.6, term by term in `objective`),
 //! chained through `p(q)` and `S` (§8.7), and equilibrium tracking (§8.8). It implements
-//! [`OptProblem`], so any outer method of `solve::optimize` drives it.
+//! [`OptProblem`], so any outer method of `solve::optimise` drives it.
 
 use std::sync::{Arc, Mutex};
 
@@ -20,7 +20,7 @@ use crate::linkage::attraction::{Attraction, AttractionParams};
 use crate::linkage::construct::RestLengthMap;
 use crate::linkage::model::{Linkage, LinkageError, LinkageSnapshot};
 use crate::linkage::problem::{LinkageProblem, SolveMode};
-use crate::solve::optimize::{EvalFailure, OptProblem};
+use crate::solve::optimise::{EvalFailure, OptProblem};
 use crate::solve::{NewtonOptions, Problem, SolveError};
 
 /// Why the design problem could not be set up.

@@ -11,7 +11,7 @@
 use crate::linkage::construct::RestLengthMap;
 use crate::linkage::model::{Linkage, LinkageError, LinkageSnapshot};
 use crate::linkage::problem::LinkageProblem;
-use crate::solve::optimize::EvalFailure;
+use crate::solve::optimise::EvalFailure;
 use crate::solve::{NewtonOptions, NewtonSolver, Problem};
 
 /// What one re-solve did.
@@ -110,7 +110,7 @@ impl TrackedEquilibrium {
         // resumed run would differ.
         match self
             .predictor
-            .factorize_free_hessian(&mut self.problem, &self.fixed, &self.options)
+            .factorise_free_hessian(&mut self.problem, &self.fixed, &self.options)
         {
             Ok(0.0) => {
                 self.predictor_ready = true;
@@ -209,7 +209,7 @@ impl TrackedEquilibrium {
         // the factorisation reuses that Hessian instead of assembling it again.
         let shift = self
             .solver
-            .factorize_free_hessian(&mut self.problem, &self.fixed, &self.options)
+            .factorise_free_hessian(&mut self.problem, &self.fixed, &self.options)
             .map_err(|_| EvalFailure::InnerSolveFailed)?;
         if shift > 0.0 {
             tracing::debug!(

@@ -12,7 +12,7 @@ use super::equilibrium::EquilibriumTerm;
 use super::init::{surface_joints, InitError, PlanarStart};
 use super::terms::{GeometricTerms, GeometricValues};
 use crate::geom::bspline::BSplineSurface;
-use crate::solve::optimize::{EvalFailure, OptProblem};
+use crate::solve::optimise::{EvalFailure, OptProblem};
 
 /// Values of every term at one point.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -5,8 +5,8 @@
 use std::time::Instant;
 
 use super::problem::{PlanarisationProblem, PlanarisationValues};
-use crate::solve::optimize::{
-    Control, OptProblem, OptimizeError, Optimizer, OptimizerOptions, OptimizerStatus, Start,
+use crate::solve::optimise::{
+    Control, OptProblem, Optimiser, OptimiserError, OptimiserOptions, OptimiserStatus, Start,
 };
 
 /// One accepted iterate of the planarisation.
@@ -26,7 +26,7 @@ pub struct PlanarisationRow {
 /// What a planarisation produced.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlanarisationResult {
-    pub status: OptimizerStatus,
+    pub status: OptimiserStatus,
     pub rows: Vec<PlanarisationRow>,
     /// Final flat joints `c*`.
     pub flat: Vec<[f64; 2]>,
@@ -46,7 +46,7 @@ pub struct PlanarisationResult {
 #[derive(Debug, thiserror::Error)]
 pub enum PlanariseError {
     #[error("optimiser: {0}")]
-    Optimizer(#[from] OptimizeError),
+    Optimiser(#[from] OptimiserError),
     #[error("the start cannot be evaluated ({0})")]
     Start(String),
 }
@@ -55,15 +55,15 @@ pub enum PlanariseError {
 /// objective of every accepted iterate.
 pub fn planarise(
     problem: &mut PlanarisationProblem,
-    options: &OptimizerOptions,
+    options: &OptimiserOptions,
     progress: &mut dyn FnMut(usize, f64),
 ) -> Result<PlanarisationResult, PlanariseError> {
     let clock = Instant::now();
-    let optimizer = Optimizer::new(options.clone())?;
+    let optimiser = Optimiser::new(options.clone())?;
     let start = problem.start().to_vec();
     problem.clear_history();
     let mut records = Vec::new();
-    let report = optimizer.run(problem, Start::Point(&start), &mut |record, _| {
+    let report = optimiser.run(problem, Start::Point(&start), &mut |record, _| {
         if record.accepted {
             progress(record.iteration, record.objective);
             records.push((*record, clock.elapsed().as_secs_f64()));

@@ -375,7 +375,7 @@ fn planarisation_objective_matches_central_differences() {
     use super::equilibrium::EquilibriumOptions;
     use super::init::{perturb, square_start, surface_joints};
     use crate::rod::der::RodMaterial;
-    use crate::solve::optimize::OptProblem;
+    use crate::solve::optimise::OptProblem;
 
     let (n_u, n_v) = (4, 5);
     let topology = square_topology(n_u, n_v);
@@ -456,7 +456,7 @@ fn planarise_saddle(
     use super::init::{perturb, square_start, surface_joints};
     use super::run::planarise;
     use crate::rod::der::RodMaterial;
-    use crate::solve::optimize::OptimizerOptions;
+    use crate::solve::optimise::OptimiserOptions;
 
     let surface = crate::testing::saddle_surface();
     let (n_u, n_v) = (7, 7);
@@ -489,13 +489,13 @@ fn planarise_saddle(
         &start,
     );
     // The reference's saddle settings (MATH.md §9.7): ftol 1e−9 over 5 iterations, ≤ 1000.
-    let options = OptimizerOptions {
+    let options = OptimiserOptions {
         max_iterations: 1000,
         ftol: 1e-9,
         ftol_iters: 5,
         pgtol_relative: 1e-7,
         memory: 30,
-        ..OptimizerOptions::default()
+        ..OptimiserOptions::default()
     };
     let result = planarise(&mut problem, &options, &mut |_, _| {}).unwrap();
     let first = result.rows.first().unwrap().values;

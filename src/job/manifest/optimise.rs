@@ -182,28 +182,28 @@ pub(super) fn validate_optimise(
         settings.attraction_weight = deploy.attraction_weight;
         settings.attraction_joint_weight = deploy.joint_weight;
     }
-    let optimizer = &mut options.optimizer;
-    optimizer.max_iterations = count(
+    let optimiser = &mut options.optimiser;
+    optimiser.max_iterations = count(
         ctx,
         "optimise.max_iterations",
         o.max_iterations,
-        optimizer.max_iterations,
+        optimiser.max_iterations,
     )?;
-    optimizer.ftol = o.ftol.unwrap_or(optimizer.ftol);
-    optimizer.ftol_iters = count(
+    optimiser.ftol = o.ftol.unwrap_or(optimiser.ftol);
+    optimiser.ftol_iters = count(
         ctx,
         "optimise.ftol_iters",
         o.ftol_iters,
-        optimizer.ftol_iters,
+        optimiser.ftol_iters,
     )?;
-    optimizer.pgtol_relative = o.pgtol.unwrap_or(optimizer.pgtol_relative);
-    optimizer.memory = count(
+    optimiser.pgtol_relative = o.pgtol.unwrap_or(optimiser.pgtol_relative);
+    optimiser.memory = count(
         ctx,
         "optimise.lbfgs_memory",
         o.lbfgs_memory,
-        optimizer.memory,
+        optimiser.memory,
     )?;
-    optimizer.max_step = o.max_step.unwrap_or(optimizer.max_step);
+    optimiser.max_step = o.max_step.unwrap_or(optimiser.max_step);
     options.checkpoint_every = count(
         ctx,
         "optimise.checkpoint_every",
@@ -268,9 +268,9 @@ target_angle = 1.2
     fn an_empty_section_gives_the_stage_defaults() {
         let spec = job("", "").unwrap();
         assert_eq!(spec.options, OptimiseOptions::default());
-        assert_eq!(spec.options.optimizer.memory, 60);
-        assert_eq!(spec.options.optimizer.pgtol_relative, 1e-3);
-        assert_eq!(spec.options.optimizer.max_iterations, 5000);
+        assert_eq!(spec.options.optimiser.memory, 60);
+        assert_eq!(spec.options.optimiser.pgtol_relative, 1e-3);
+        assert_eq!(spec.options.optimiser.max_iterations, 5000);
     }
 
     /// Every key lands on its field of the stage's options; the attracted deployment's weights
@@ -307,7 +307,7 @@ target_angle = 1.2
         assert_eq!(o.settings.attraction_weight, 2e-3);
         assert_eq!(o.settings.attraction_joint_weight, 0.25);
         assert_eq!(o.settings.grad_tol, 3e-6);
-        let opt = &o.optimizer;
+        let opt = &o.optimiser;
         assert_eq!(
             (opt.max_iterations, opt.ftol_iters, opt.memory),
             (11, 4, 13)

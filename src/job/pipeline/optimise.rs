@@ -101,7 +101,7 @@ fn read_checkpoint(path: Option<&Path>, job_hash: &str) -> Option<OptimiseCheckp
         Ok(c) if c.job_hash == job_hash => {
             tracing::info!(
                 file = %path.display(),
-                iteration = c.checkpoint.optimizer.iterations,
+                iteration = c.checkpoint.optimiser.iterations,
                 "resuming the optimisation from its checkpoint"
             );
             Some(c.checkpoint)

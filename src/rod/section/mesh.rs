@@ -717,7 +717,10 @@ impl<'a> Mesher<'a> {
     /// The conforming Delaunay triangulation of the polygon: its vertices (ids returned in
     /// polygon order), their interior corner angles, and its edges as segments, split until
     /// none is encroached.
-    fn conforming(poly: &'a [V2], params: &MeshParams) -> Result<(Self, Vec<usize>), SectionMeshError> {
+    fn conforming(
+        poly: &'a [V2],
+        params: &MeshParams,
+    ) -> Result<(Self, Vec<usize>), SectionMeshError> {
         let n = poly.len();
         let (mut lo, mut hi) = (poly[0], poly[0]);
         for p in poly {
@@ -738,9 +741,10 @@ impl<'a> Mesher<'a> {
         };
         let mut ids = Vec::with_capacity(n);
         for &p in poly {
-            let ins =
-                m.dt.insert(p)
-                    .ok_or_else(|| SectionMeshError::Degenerate("duplicate polygon vertex".into()))?;
+            let ins = m
+                .dt
+                .insert(p)
+                .ok_or_else(|| SectionMeshError::Degenerate("duplicate polygon vertex".into()))?;
             ids.push(ins.vertex);
         }
         for i in 0..n {

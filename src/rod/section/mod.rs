@@ -21,7 +21,7 @@ pub mod torsion;
 use nalgebra::{Matrix2, Vector2};
 use thiserror::Error;
 
-pub use mesh::{SectionMeshError, MeshParams, TriMesh};
+pub use mesh::{MeshParams, SectionMeshError, TriMesh};
 pub use torsion::{Torsion, TorsionError};
 
 type V2 = Vector2<f64>;

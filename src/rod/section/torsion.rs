@@ -37,7 +37,7 @@ pub enum TorsionError {
     #[error("sparse assembly failed: {0}")]
     Assembly(String),
     #[error("sparse Cholesky failed (stiffness not positive definite): {0}")]
-    Factorization(String),
+    Factorisation(String),
 }
 
 /// Result of the torsion analysis on a centred, principal-aligned section.
@@ -168,7 +168,7 @@ pub fn solve_torsion(mesh: &TriMesh) -> Result<Torsion, TorsionError> {
         .map_err(|e| TorsionError::Assembly(format!("{e:?}")))?;
     let llt = k
         .sp_cholesky(Side::Lower)
-        .map_err(|e| TorsionError::Factorization(format!("{e:?}")))?;
+        .map_err(|e| TorsionError::Factorisation(format!("{e:?}")))?;
     let mut b = Mat::<f64>::from_fn(m, 1, |i, _| rhs[i + 1]);
     llt.solve_in_place(b.as_mut());
     let mut psi = vec![0.0; n];

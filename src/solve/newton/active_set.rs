@@ -23,7 +23,7 @@ impl NewtonSolver {
         }
         let mut projected = false;
         {
-            let st = self.structure.as_ref().ok_or(SolveError::NoFactorization)?;
+            let st = self.structure.as_ref().ok_or(SolveError::NoFactorisation)?;
             let ws = &mut self.ws;
             ws.active.fill(false);
             ws.sub_active.fill(false);

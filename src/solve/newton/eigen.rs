@@ -28,7 +28,7 @@ impl NewtonSolver {
     /// The smallest `μ` of `H_ff v = μ M_ff v` at the problem's current state, `f` = the
     /// variables not in `fixed`. `H_ff` must be positive definite (a stable equilibrium);
     /// otherwise the factorisation needs a shift and this returns
-    /// `SolveError::FactorizationFailed(NewtonStatus::InvalidState)`. Stops when the relative
+    /// `SolveError::FactorisationFailed(NewtonStatus::InvalidState)`. Stops when the relative
     /// residual is below `tol` or after `max_iterations` (then `converged` is false).
     pub fn smallest_generalised_eigenpair<P: Problem + ?Sized>(
         &mut self,
@@ -38,18 +38,18 @@ impl NewtonSolver {
         max_iterations: usize,
         tol: f64,
     ) -> Result<Eigenpair, SolveError> {
-        let tau = self.factorize_free_hessian(problem, fixed, opts)?;
+        let tau = self.factorise_free_hessian(problem, fixed, opts)?;
         if tau > 0.0 {
-            return Err(SolveError::FactorizationFailed(NewtonStatus::InvalidState));
+            return Err(SolveError::FactorisationFailed(NewtonStatus::InvalidState));
         }
-        let st = self.structure.as_mut().ok_or(SolveError::NoFactorization)?;
+        let st = self.structure.as_mut().ok_or(SolveError::NoFactorisation)?;
         let ws = &mut self.ws;
         let sp = st.sub.pattern();
         ws.m_full.fill(0.0);
         problem.metric_values(&mut ws.m_full);
         st.sub.gather_values(&ws.m_full, &mut ws.m_sub);
         if ws.m_sub.iter().any(|v| !v.is_finite()) {
-            return Err(SolveError::FactorizationFailed(NewtonStatus::InvalidState));
+            return Err(SolveError::FactorisationFailed(NewtonStatus::InvalidState));
         }
         // Subspace iteration with Rayleigh–Ritz: a block of vectors converges to the lowest
         // modes at the rate μ₁/μ_{b+1} instead of plain inverse iteration's μ₁/μ₂, which is
@@ -95,7 +95,7 @@ impl NewtonSolver {
                 sp.sym_matvec(&ws.m_sub, &block[j], &mut ws.t2);
                 let norm = dot(&block[j], &ws.t2).sqrt();
                 if !(norm > 0.0 && norm.is_finite()) {
-                    return Err(SolveError::FactorizationFailed(NewtonStatus::InvalidState));
+                    return Err(SolveError::FactorisationFailed(NewtonStatus::InvalidState));
                 }
                 block[j].iter_mut().for_each(|x| *x /= norm);
             }

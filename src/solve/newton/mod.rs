@@ -194,7 +194,7 @@ impl NewtonSolver {
             energy: f64::NAN,
             free_gradient_norm: f64::NAN,
             shifts: Vec::with_capacity(opts.niter + 1),
-            factorizations: 0,
+            factorisations: 0,
             gd_steps: 0,
             nc_steps: 0,
             active_bounds: 0,
@@ -218,7 +218,7 @@ impl NewtonSolver {
     /// Factorises the Hessian restricted to the free variables (all variables not in `fixed`,
     /// no bound-active set) at the problem's current state, with the usual shift schedule
     /// starting from `τ = 0`. Returns the shift used (0 when `H_ff` is positive definite).
-    pub fn factorize_free_hessian<P: Problem + ?Sized>(
+    pub fn factorise_free_hessian<P: Problem + ?Sized>(
         &mut self,
         problem: &mut P,
         fixed: &[usize],
@@ -236,7 +236,7 @@ impl NewtonSolver {
             energy: 0.0,
             free_gradient_norm: 0.0,
             shifts: Vec::new(),
-            factorizations: 0,
+            factorisations: 0,
             gd_steps: 0,
             nc_steps: 0,
             active_bounds: 0,
@@ -245,7 +245,7 @@ impl NewtonSolver {
         match self.assemble_and_factor(problem, opts, &mut shift, &mut report_sink) {
             Ok(tau) => Ok(tau),
             Err(Stop::Error(e)) => Err(e),
-            Err(Stop::Status(status)) => Err(SolveError::FactorizationFailed(status)),
+            Err(Stop::Status(status)) => Err(SolveError::FactorisationFailed(status)),
         }
     }
 
@@ -256,13 +256,13 @@ impl NewtonSolver {
     /// entries are set to 0.
     ///
     /// A continuation calls this after a converged solve (or after
-    /// [`NewtonSolver::factorize_free_hessian`]) and predicts `x_f += out_f · Δ`.
+    /// [`NewtonSolver::factorise_free_hessian`]) and predicts `x_f += out_f · Δ`.
     pub fn first_order_sensitivity(
         &mut self,
         column: usize,
         out: &mut [f64],
     ) -> Result<(), SolveError> {
-        let st = self.structure.as_ref().ok_or(SolveError::NoFactorization)?;
+        let st = self.structure.as_ref().ok_or(SolveError::NoFactorisation)?;
         let n = st.full_pattern.n();
         if column >= n {
             return Err(SolveError::FixedIndexOutOfRange { index: column, n });
@@ -280,14 +280,14 @@ impl NewtonSolver {
     }
 
     /// Solves `(H_ff + τ s M_ff) x_f = rhs_f` with the current factorisation (the last one of
-    /// the last solve, or of [`NewtonSolver::factorize_free_hessian`]).
+    /// the last solve, or of [`NewtonSolver::factorise_free_hessian`]).
     ///
     /// `rhs` is a full-length vector (all variables); entries of fixed (and bound-active)
     /// variables are ignored and set to 0 on output.
     pub fn solve_with_last_factor(&mut self, rhs: &mut [f64]) -> Result<(), SolveError> {
-        let st = self.structure.as_mut().ok_or(SolveError::NoFactorization)?;
+        let st = self.structure.as_mut().ok_or(SolveError::NoFactorisation)?;
         if !st.chol.is_factored() || self.last_shift.is_none() {
-            return Err(SolveError::NoFactorization);
+            return Err(SolveError::NoFactorisation);
         }
         let n = st.full_pattern.n();
         if rhs.len() != n {
@@ -371,7 +371,7 @@ impl NewtonSolver {
             self.norm_scale = None;
             t_sym = t0.elapsed();
         }
-        let st = self.structure.as_ref().ok_or(SolveError::NoFactorization)?;
+        let st = self.structure.as_ref().ok_or(SolveError::NoFactorisation)?;
         let m = st.sub.pattern().n();
         let nnz_full = st.full_pattern.nnz();
         let nnz_sub = st.sub.pattern().nnz();
@@ -587,7 +587,7 @@ impl NewtonSolver {
         for (d, g) in ws.d_sub.iter_mut().zip(&ws.g_sub) {
             *d = -g;
         }
-        let st = self.structure.as_mut().ok_or(SolveError::NoFactorization)?;
+        let st = self.structure.as_mut().ok_or(SolveError::NoFactorisation)?;
         st.chol
             .solve_in_place(&mut ws.d_sub)
             .map_err(SolveError::from)?;

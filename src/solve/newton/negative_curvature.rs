@@ -25,7 +25,7 @@ impl NewtonSolver {
         if !(l_char > 0.0 && l_char.is_finite()) {
             return Ok(false);
         }
-        let st = self.structure.as_mut().ok_or(SolveError::NoFactorization)?;
+        let st = self.structure.as_mut().ok_or(SolveError::NoFactorisation)?;
         let ws = &mut self.ws;
         let sp = st.sub.pattern();
         // Deterministic start vector, away from any particular eigenvector.

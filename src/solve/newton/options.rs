@@ -35,11 +35,11 @@ pub enum SolveError {
         reason: &'static str,
     },
     /// `solve_with_last_factor` without a valid factorisation.
-    #[error("no factorisation available: call factorize_free_hessian or solve first")]
-    NoFactorization,
+    #[error("no factorisation available: call factorise_free_hessian or solve first")]
+    NoFactorisation,
     /// The Hessian could not be factorised: the shift overflowed or the values were invalid.
     #[error("free Hessian could not be factorised ({0:?})")]
-    FactorizationFailed(NewtonStatus),
+    FactorisationFailed(NewtonStatus),
     /// Failure inside the sparse layer other than "not positive definite".
     #[error(transparent)]
     Sparse(#[from] SparseError),

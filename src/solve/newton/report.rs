@@ -35,7 +35,7 @@ pub struct NewtonTimings {
     /// free variables and active-set decoupling.
     pub assembly: Duration,
     /// Numeric factorisations (including failed attempts).
-    pub factorization: Duration,
+    pub factorisation: Duration,
     /// Triangular solves (Newton step and shift-invert iterations).
     pub solve: Duration,
     /// Line searches (energy evaluations at trial points).
@@ -54,7 +54,7 @@ impl NewtonTimings {
         self.frame_updates += other.frame_updates;
         self.evaluation += other.evaluation;
         self.assembly += other.assembly;
-        self.factorization += other.factorization;
+        self.factorisation += other.factorisation;
         self.solve += other.solve;
         self.line_search += other.line_search;
         self.norm_estimates += other.norm_estimates;
@@ -69,7 +69,7 @@ impl NewtonTimings {
             self.frame_updates
                 + self.evaluation
                 + self.assembly
-                + self.factorization
+                + self.factorisation
                 + self.solve
                 + self.line_search
                 + self.norm_estimates
@@ -92,7 +92,7 @@ pub struct NewtonReport {
     /// Shift `τ` of every successful factorisation, in order (0 = unmodified Hessian).
     pub shifts: Vec<f64>,
     /// Number of numeric factorisation attempts (failed ones included).
-    pub factorizations: usize,
+    pub factorisations: usize,
     /// Number of accepted gradient-descent fallback steps.
     pub gd_steps: usize,
     /// Number of steps that included a negative-curvature direction.

@@ -45,7 +45,7 @@ impl NewtonSolver {
         report: &mut NewtonReport,
     ) -> Result<f64, Stop> {
         let t0 = Instant::now();
-        let st = self.structure.as_mut().ok_or(SolveError::NoFactorization)?;
+        let st = self.structure.as_mut().ok_or(SolveError::NoFactorisation)?;
         let ws = &mut self.ws;
         ws.h_full.fill(0.0);
         problem.hessian_values(&mut ws.h_full);
@@ -117,11 +117,11 @@ impl NewtonSolver {
                     *a = h + ts * mv;
                 }
             }
-            report.factorizations += 1;
+            report.factorisations += 1;
             let t3 = Instant::now();
             let values = if tau == 0.0 { &ws.h_sub } else { &ws.a_sub };
-            let result = st.chol.factorize(sp, values, opts.min_pivot_rel);
-            report.timings.factorization += t3.elapsed();
+            let result = st.chol.factorise(sp, values, opts.min_pivot_rel);
+            report.timings.factorisation += t3.elapsed();
             match result {
                 Ok(()) => break Ok(tau),
                 Err(SparseError::NotPositiveDefinite { .. }) => {

@@ -104,7 +104,7 @@ fn show(what: &str, r: &NewtonReport) {
          |g_free| = {:.1e}, shifts {:?}",
         r.status,
         r.iterations,
-        r.factorizations,
+        r.factorisations,
         r.nc_steps,
         r.gd_steps,
         r.energy,
@@ -553,7 +553,7 @@ fn infinite_energy_region_is_backtracked() {
     assert!((p.x[0] - 1.0).abs() < 1e-11, "{}", p.x[0]);
 }
 
-/// factorize_free_hessian + solve_with_last_factor solve H_ff y = r_f exactly (dense LU as
+/// factorise_free_hessian + solve_with_last_factor solve H_ff y = r_f exactly (dense LU as
 /// the oracle); fixed entries come back as 0.
 #[test]
 fn last_factor_solves_the_free_block() {
@@ -563,7 +563,7 @@ fn last_factor_solves_the_free_block() {
     let fixed = [0usize, 7];
     let mut solver = NewtonSolver::new();
     let tau = solver
-        .factorize_free_hessian(&mut p, &fixed, &NewtonOptions::default())
+        .factorise_free_hessian(&mut p, &fixed, &NewtonOptions::default())
         .unwrap();
     assert_eq!(tau, 0.0);
     let mut h = DMatrix::<f64>::zeros(n, n);
@@ -761,7 +761,7 @@ fn hopeless_indefiniteness_reports_shift_overflow() {
     assert_eq!(r.status, NewtonStatus::ShiftOverflow);
     // Attempts: τ = 0, then τ = 1e-8·4^k for every k with 1e-8·4^k ≤ 1e80, i.e.
     // k ≤ log₄(1e88) = 146.2 → k = 0..=146: 1 + 147 = 148 factorisations.
-    assert_eq!(r.factorizations, 148);
+    assert_eq!(r.factorisations, 148);
     assert_eq!(p.x, vec![0.5, 0.5]);
 }
 
@@ -850,6 +850,6 @@ fn smallest_generalised_eigenpair_matches_a_dense_solve() {
     );
     assert!(matches!(
         solver.smallest_generalised_eigenpair(&mut unstable, &[], &opts, 100, 1e-10),
-        Err(SolveError::FactorizationFailed(_))
+        Err(SolveError::FactorisationFailed(_))
     ));
 }

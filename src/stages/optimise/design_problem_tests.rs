@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 
 use crate::design::optimise::*;
 use crate::geom::mesh::TriMesh;
-use crate::solve::optimize::OptProblem;
+use crate::solve::optimise::OptProblem;
 
 fn data(rel: &str) -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))

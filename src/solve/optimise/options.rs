@@ -4,13 +4,13 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 /// Errors that prevent a run from starting (bad input), as opposed to numerical outcomes, which
-/// are reported as an [`OptimizerStatus`](super::OptimizerStatus).
+/// are reported as an [`OptimiserStatus`](super::OptimiserStatus).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum OptimizeError {
+pub enum OptimiserError {
     /// An option has an invalid value.
     #[error("invalid optimiser option {name}: {reason}")]
     InvalidOption {
-        /// Option name (the field of [`OptimizerOptions`]).
+        /// Option name (the field of [`OptimiserOptions`]).
         name: &'static str,
         /// Why it is invalid.
         reason: &'static str,
@@ -54,11 +54,11 @@ pub enum OptimizeError {
     },
 }
 
-/// Parameters of [`Optimizer`](super::Optimizer). Defaults follow docs/design/MATH.md §8.9
+/// Parameters of [`Optimiser`](super::Optimiser). Defaults follow docs/design/MATH.md §8.9
 /// (L-BFGS memory 10, feasibility 10⁻⁶, initial penalty 10, ×10 when the violation does not
 /// halve, projected gradient below 10⁻² × initial) and the most common `ftol` of §8.10.
 #[derive(Debug, Clone, PartialEq)]
-pub struct OptimizerOptions {
+pub struct OptimiserOptions {
     /// Number of curvature pairs `(s, y)` the L-BFGS memory keeps.
     pub memory: usize,
     /// Maximum number of outer iterations (accepted or failed steps, over all
@@ -102,7 +102,7 @@ pub struct OptimizerOptions {
     pub violation_reduction: f64,
 }
 
-impl Default for OptimizerOptions {
+impl Default for OptimiserOptions {
     fn default() -> Self {
         Self {
             memory: 10,
@@ -125,10 +125,10 @@ impl Default for OptimizerOptions {
     }
 }
 
-impl OptimizerOptions {
+impl OptimiserOptions {
     /// Checks that every option is in its valid range; the error names the first bad option.
-    pub fn validate(&self) -> Result<(), OptimizeError> {
-        let bad = |name, reason| Err(OptimizeError::InvalidOption { name, reason });
+    pub fn validate(&self) -> Result<(), OptimiserError> {
+        let bad = |name, reason| Err(OptimiserError::InvalidOption { name, reason });
         if self.memory == 0 {
             return bad("memory", "must be >= 1");
         }

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::auglag::{max_violation, merit, update_multipliers, violation_measure};
 use super::lbfgs::{clamp, epsilon_active_set, projected_gradient_norm, LbfgsMemory};
-use super::options::{OptimizeError, OptimizerOptions};
+use super::options::{OptimiserError, OptimiserOptions};
 use super::{EvalFailure, OptProblem};
 use crate::solve::vector::norm2;
 
@@ -30,9 +30,9 @@ pub enum Criterion {
     ObjectiveChange,
 }
 
-/// Outcome of [`Optimizer::run`]: every stop reason is its own value.
+/// Outcome of [`Optimiser::run`]: every stop reason is its own value.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum OptimizerStatus {
+pub enum OptimiserStatus {
     /// The criterion held, the constraints are satisfied to `feasibility_tol` and every
     /// constraint with a positive multiplier is active to the same tolerance.
     Converged(Criterion),
@@ -53,10 +53,10 @@ pub enum OptimizerStatus {
     Interrupted,
 }
 
-impl OptimizerStatus {
+impl OptimiserStatus {
     /// Whether the run converged to a feasible point.
     pub fn is_converged(&self) -> bool {
-        matches!(self, OptimizerStatus::Converged(_))
+        matches!(self, OptimiserStatus::Converged(_))
     }
 }
 
@@ -65,7 +65,7 @@ impl OptimizerStatus {
 pub enum Control {
     /// Keep going.
     Continue,
-    /// Stop with [`OptimizerStatus::Interrupted`]; the state passed with the record resumes.
+    /// Stop with [`OptimiserStatus::Interrupted`]; the state passed with the record resumes.
     Stop,
 }
 
@@ -102,7 +102,7 @@ pub struct IterationRecord {
 /// the uninterrupted one bit for bit (`serde_json` with `float_roundtrip` keeps every bit).
 /// All values refer to the current iterate `x` after the accept hook.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct OptimizerState {
+pub struct OptimiserState {
     /// Current iterate (inside the bounds).
     pub x: Vec<f64>,
     /// Objective `f(x)`.
@@ -141,7 +141,7 @@ pub struct OptimizerState {
     pub previous_violation_measure: f64,
 }
 
-/// Where [`Optimizer::run`] starts.
+/// Where [`Optimiser::run`] starts.
 #[derive(Debug, Clone)]
 pub enum Start<'a> {
     /// A fresh run from this point (projected onto the bounds first).
@@ -149,24 +149,24 @@ pub enum Start<'a> {
     /// Resume from a state an observer saw or a report returned. The problem must be in the
     /// state it had then (warm starts, anchors as after `accept` at `state.x`): the optimiser
     /// neither re-evaluates nor calls the hook on resuming.
-    State(Box<OptimizerState>),
+    State(Box<OptimiserState>),
 }
 
-/// Result of [`Optimizer::run`].
+/// Result of [`Optimiser::run`].
 #[derive(Debug, Clone, PartialEq)]
-pub struct OptimizerReport {
+pub struct OptimiserReport {
     /// Why the run stopped.
-    pub status: OptimizerStatus,
+    pub status: OptimiserStatus,
     /// The final state (the last accepted iterate), resumable; `None` only when the starting
     /// point could not be evaluated.
-    pub state: Option<OptimizerState>,
+    pub state: Option<OptimiserState>,
 }
 
 /// Bound-constrained L-BFGS in an augmented-Lagrangian loop (see the module docs of
 /// [`super`]). Holds validated options; keeps no state between runs.
 #[derive(Debug, Clone)]
-pub struct Optimizer {
-    options: OptimizerOptions,
+pub struct Optimiser {
+    options: OptimiserOptions,
 }
 
 /// Trial-point buffers, allocated once per run.
@@ -227,24 +227,24 @@ fn relative_change(a: f64, b: f64) -> f64 {
     }
 }
 
-impl Optimizer {
+impl Optimiser {
     /// An optimiser with validated options.
-    pub fn new(options: OptimizerOptions) -> Result<Self, OptimizeError> {
+    pub fn new(options: OptimiserOptions) -> Result<Self, OptimiserError> {
         options.validate()?;
         Ok(Self { options })
     }
 
     /// The options.
-    pub fn options(&self) -> &OptimizerOptions {
+    pub fn options(&self) -> &OptimiserOptions {
         &self.options
     }
 
-    /// [`Optimizer::run`] from `x0` without an observer.
-    pub fn minimize<P: OptProblem + ?Sized>(
+    /// [`Optimiser::run`] from `x0` without an observer.
+    pub fn minimise<P: OptProblem + ?Sized>(
         &self,
         problem: &mut P,
         x0: &[f64],
-    ) -> Result<OptimizerReport, OptimizeError> {
+    ) -> Result<OptimiserReport, OptimiserError> {
         self.run(problem, Start::Point(x0), &mut |_, _| Control::Continue)
     }
 
@@ -254,8 +254,8 @@ impl Optimizer {
         &self,
         problem: &mut P,
         start: Start<'_>,
-        observer: &mut dyn FnMut(&IterationRecord, &OptimizerState) -> Control,
-    ) -> Result<OptimizerReport, OptimizeError> {
+        observer: &mut dyn FnMut(&IterationRecord, &OptimiserState) -> Control,
+    ) -> Result<OptimiserReport, OptimiserError> {
         let n = problem.num_vars();
         let m = problem.num_constraints();
         let (lower, upper) = read_bounds(problem, n)?;
@@ -274,8 +274,8 @@ impl Optimizer {
             Start::Point(x0) => match self.initial_state(problem, x0, &mut ws, &lower, &upper)? {
                 Ok(st) => st,
                 Err(e) => {
-                    return Ok(OptimizerReport {
-                        status: OptimizerStatus::InitialEvaluationFailed(e),
+                    return Ok(OptimiserReport {
+                        status: OptimiserStatus::InitialEvaluationFailed(e),
                         state: None,
                     })
                 }
@@ -298,7 +298,7 @@ impl Optimizer {
             let Some(trial) = trial else {
                 let record = self.record(&st, &lower, &upper, 0.0, 0.0, false);
                 let _ = observer(&record, &st);
-                return Ok(report(OptimizerStatus::LineSearchFailed, st));
+                return Ok(report(OptimiserStatus::LineSearchFailed, st));
             };
             let step_norm = self.move_to_trial(&mut st, &mut ws, &trial);
 
@@ -306,13 +306,13 @@ impl Optimizer {
                 if let Err(e) = reevaluate_accepted(problem, &mut st, &mut ws) {
                     let record = self.record(&st, &lower, &upper, trial.alpha, step_norm, true);
                     let _ = observer(&record, &st);
-                    return Ok(report(OptimizerStatus::AcceptedPointFailed(e), st));
+                    return Ok(report(OptimiserStatus::AcceptedPointFailed(e), st));
                 }
             }
 
             let record = self.record(&st, &lower, &upper, trial.alpha, step_norm, true);
             if observer(&record, &st) == Control::Stop {
-                return Ok(report(OptimizerStatus::Interrupted, st));
+                return Ok(report(OptimiserStatus::Interrupted, st));
             }
         }
     }
@@ -326,19 +326,19 @@ impl Optimizer {
         ws: &mut Workspace,
         lower: &[f64],
         upper: &[f64],
-    ) -> Result<Result<OptimizerState, EvalFailure>, OptimizeError> {
+    ) -> Result<Result<OptimiserState, EvalFailure>, OptimiserError> {
         let opts = &self.options;
         let n = lower.len();
         let m = ws.c.len();
         if x0.len() != n {
-            return Err(OptimizeError::DimensionMismatch {
+            return Err(OptimiserError::DimensionMismatch {
                 what: "starting point",
                 expected: n,
                 got: x0.len(),
             });
         }
         if let Some(index) = first_non_finite(x0) {
-            return Err(OptimizeError::NonFiniteInput {
+            return Err(OptimiserError::NonFiniteInput {
                 what: "starting point",
                 index,
             });
@@ -362,7 +362,7 @@ impl Optimizer {
         );
         let pg0 = projected_gradient_norm(&x, &merit_gradient, lower, upper);
         let v0 = violation_measure(&ws.c, &multipliers, penalty);
-        Ok(Ok(OptimizerState {
+        Ok(Ok(OptimiserState {
             x,
             objective: f,
             objective_gradient: ws.gf.clone(),
@@ -387,7 +387,7 @@ impl Optimizer {
     /// Convergence at the current point: a criterion holding ends the round (or the run, when
     /// the point is feasible or the penalty is exhausted); without one the run iterates unless
     /// the iteration limit is reached.
-    fn test_convergence(&self, st: &mut OptimizerState, lower: &[f64], upper: &[f64]) -> AtPoint {
+    fn test_convergence(&self, st: &mut OptimiserState, lower: &[f64], upper: &[f64]) -> AtPoint {
         let opts = &self.options;
         let pg = projected_gradient_norm(&st.x, &st.merit_gradient, lower, upper);
         let criterion = if pg <= opts.pgtol {
@@ -402,18 +402,18 @@ impl Optimizer {
         if let Some(criterion) = criterion {
             let v = violation_measure(&st.constraints, &st.multipliers, st.penalty);
             if v <= opts.feasibility_tol {
-                return AtPoint::Stop(OptimizerStatus::Converged(criterion));
+                return AtPoint::Stop(OptimiserStatus::Converged(criterion));
             }
             if max_violation(&st.constraints) > opts.feasibility_tol
                 && st.penalty >= opts.max_penalty
             {
-                return AtPoint::Stop(OptimizerStatus::ConvergedInfeasible(criterion));
+                return AtPoint::Stop(OptimiserStatus::ConvergedInfeasible(criterion));
             }
             self.end_round(st, v);
             return AtPoint::RoundEnded;
         }
         if st.iterations >= opts.max_iterations {
-            return AtPoint::Stop(OptimizerStatus::IterationLimit);
+            return AtPoint::Stop(OptimiserStatus::IterationLimit);
         }
         AtPoint::Iterate { pg }
     }
@@ -421,7 +421,7 @@ impl Optimizer {
     /// Accepts the trial point in the workspace: the curvature pair on the merit at fixed
     /// (λ, ρ) enters the memory, the state moves there and the objective-change streak is
     /// updated. Returns the step norm.
-    fn move_to_trial(&self, st: &mut OptimizerState, ws: &mut Workspace, trial: &Trial) -> f64 {
+    fn move_to_trial(&self, st: &mut OptimiserState, ws: &mut Workspace, trial: &Trial) -> f64 {
         let opts = &self.options;
         let n = st.x.len();
         let s: Vec<f64> = (0..n).map(|i| ws.x[i] - st.x[i]).collect();
@@ -447,7 +447,7 @@ impl Optimizer {
     /// End of a round: multipliers `λ ← max(0, λ − ρc)`; the penalty grows (and the L-BFGS
     /// pairs, which carry the old penalty's curvature, are dropped) when the violation measure
     /// `v` did not fall by `violation_reduction`.
-    fn end_round(&self, st: &mut OptimizerState, v: f64) {
+    fn end_round(&self, st: &mut OptimiserState, v: f64) {
         let opts = &self.options;
         update_multipliers(&mut st.multipliers, &st.constraints, st.penalty);
         if v > opts.violation_reduction * st.previous_violation_measure
@@ -467,7 +467,7 @@ impl Optimizer {
     fn line_search<P: OptProblem + ?Sized>(
         &self,
         problem: &mut P,
-        st: &mut OptimizerState,
+        st: &mut OptimiserState,
         ws: &mut Workspace,
         lower: &[f64],
         upper: &[f64],
@@ -531,7 +531,7 @@ impl Optimizer {
     fn backtrack<P: OptProblem + ?Sized>(
         &self,
         problem: &mut P,
-        st: &mut OptimizerState,
+        st: &mut OptimiserState,
         ws: &mut Workspace,
         lower: &[f64],
         upper: &[f64],
@@ -598,7 +598,7 @@ impl Optimizer {
 
     fn record(
         &self,
-        st: &OptimizerState,
+        st: &OptimiserState,
         lower: &[f64],
         upper: &[f64],
         step_length: f64,
@@ -630,7 +630,7 @@ impl Optimizer {
 /// What the convergence test decided at the current point.
 enum AtPoint {
     /// The run ends with this status.
-    Stop(OptimizerStatus),
+    Stop(OptimiserStatus),
     /// A round ended (multipliers and penalty updated): test again.
     RoundEnded,
     /// Iterate on, with the current projected-gradient norm.
@@ -642,13 +642,13 @@ enum AtPoint {
 fn read_bounds<P: OptProblem + ?Sized>(
     problem: &mut P,
     n: usize,
-) -> Result<(Vec<f64>, Vec<f64>), OptimizeError> {
+) -> Result<(Vec<f64>, Vec<f64>), OptimiserError> {
     let mut lower = vec![f64::NEG_INFINITY; n];
     let mut upper = vec![f64::INFINITY; n];
     problem.bounds(&mut lower, &mut upper);
     for i in 0..n {
         if !(lower[i] <= upper[i]) || lower[i] == f64::INFINITY || upper[i] == f64::NEG_INFINITY {
-            return Err(OptimizeError::InvalidBounds {
+            return Err(OptimiserError::InvalidBounds {
                 index: i,
                 lower: lower[i],
                 upper: upper[i],
@@ -663,7 +663,7 @@ fn read_bounds<P: OptProblem + ?Sized>(
 /// merit; a failure is counted and returned.
 fn reevaluate_accepted<P: OptProblem + ?Sized>(
     problem: &mut P,
-    st: &mut OptimizerState,
+    st: &mut OptimiserState,
     ws: &mut Workspace,
 ) -> Result<(), EvalFailure> {
     st.evaluations += 1;
@@ -683,15 +683,15 @@ fn reevaluate_accepted<P: OptProblem + ?Sized>(
     }
 }
 
-fn report(status: OptimizerStatus, state: OptimizerState) -> OptimizerReport {
-    OptimizerReport {
+fn report(status: OptimiserStatus, state: OptimiserState) -> OptimiserReport {
+    OptimiserReport {
         status,
         state: Some(state),
     }
 }
 
 /// Recomputes the merit and its gradient from the stored objective and constraints.
-fn refresh_merit(st: &mut OptimizerState) {
+fn refresh_merit(st: &mut OptimiserState) {
     st.merit = merit(
         st.objective,
         &st.objective_gradient,
@@ -705,12 +705,12 @@ fn refresh_merit(st: &mut OptimizerState) {
 
 /// Checks a state to resume against the problem's dimensions and bounds.
 fn check_state(
-    s: &OptimizerState,
+    s: &OptimiserState,
     n: usize,
     m: usize,
     lower: &[f64],
     upper: &[f64],
-) -> Result<(), OptimizeError> {
+) -> Result<(), OptimiserError> {
     let dims: [(&'static str, usize, usize); 6] = [
         ("state.x", n, s.x.len()),
         ("state.objective_gradient", n, s.objective_gradient.len()),
@@ -725,7 +725,7 @@ fn check_state(
     ];
     for (what, expected, got) in dims {
         if expected != got {
-            return Err(OptimizeError::DimensionMismatch {
+            return Err(OptimiserError::DimensionMismatch {
                 what,
                 expected,
                 got,
@@ -733,7 +733,7 @@ fn check_state(
         }
     }
     if !s.memory.is_consistent(n) {
-        return Err(OptimizeError::InvalidState(
+        return Err(OptimiserError::InvalidState(
             "L-BFGS pairs of the wrong length or a non-positive scaling",
         ));
     }
@@ -747,7 +747,7 @@ fn check_state(
     ];
     for (what, v) in vectors {
         if let Some(index) = first_non_finite(v) {
-            return Err(OptimizeError::NonFiniteInput { what, index });
+            return Err(OptimiserError::NonFiniteInput { what, index });
         }
     }
     let scalars = [
@@ -759,19 +759,19 @@ fn check_state(
         s.previous_violation_measure,
     ];
     if let Some(index) = first_non_finite(&scalars) {
-        return Err(OptimizeError::NonFiniteInput {
+        return Err(OptimiserError::NonFiniteInput {
             what: "state scalars (objective, merit, penalty, initial values, violation)",
             index,
         });
     }
     if !(s.penalty > 0.0) {
-        return Err(OptimizeError::InvalidState("penalty must be > 0"));
+        return Err(OptimiserError::InvalidState("penalty must be > 0"));
     }
     if s.multipliers.iter().any(|l| !(*l >= 0.0)) {
-        return Err(OptimizeError::InvalidState("multipliers must be >= 0"));
+        return Err(OptimiserError::InvalidState("multipliers must be >= 0"));
     }
     if let Some(index) = (0..n).find(|&i| !(s.x[i] >= lower[i] && s.x[i] <= upper[i])) {
-        return Err(OptimizeError::StateOutOfBounds { index });
+        return Err(OptimiserError::StateOutOfBounds { index });
     }
     Ok(())
 }

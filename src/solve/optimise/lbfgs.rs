@@ -1,6 +1,6 @@
 //! Limited-memory BFGS inverse Hessian and the box projection of the projected search.
 //!
-//! The search of [`super::Optimizer`] is a two-metric projection method: variables in the
+//! The search of [`super::Optimiser`] is a two-metric projection method: variables in the
 //! ε-active set (within `ε` of a bound their gradient pushes toward) move by scaled steepest
 //! descent, the others by the L-BFGS direction computed from the gradient with the active
 //! components removed; trial points are projected onto the box.

@@ -6,13 +6,13 @@
 //! constraints with their Jacobian, and a hook called after every accepted iterate. Files by
 //! concept:
 //!
-//! * [`options`] — [`OptimizerOptions`] with defaults and validation, [`OptimizeError`];
+//! * [`options`] — [`OptimiserOptions`] with defaults and validation, [`OptimiserError`];
 //! * [`lbfgs`] — the limited-memory inverse-Hessian (two-loop recursion) and the box projection
 //!   with the ε-active set of the two-metric projected search;
 //! * [`auglag`] — the Powell–Hestenes–Rockafellar merit for inequalities, the multiplier update
 //!   and the violation measures;
-//! * `driver` — [`Optimizer::run`]: the iteration, the stopping rules ([`OptimizerStatus`]),
-//!   the per-iteration records and the resumable [`OptimizerState`].
+//! * `driver` — [`Optimiser::run`]: the iteration, the stopping rules ([`OptimiserStatus`]),
+//!   the per-iteration records and the resumable [`OptimiserState`].
 //!
 //! Determinism: no randomness, every sum in a fixed sequential order. A run resumed from the
 //! state an observer saw after iteration `k` repeats the uninterrupted run bit for bit.
@@ -26,11 +26,11 @@ pub mod options;
 mod tests;
 
 pub use driver::{
-    Control, Criterion, IterationRecord, Optimizer, OptimizerReport, OptimizerState,
-    OptimizerStatus, Start,
+    Control, Criterion, IterationRecord, Optimiser, OptimiserReport, OptimiserState,
+    OptimiserStatus, Start,
 };
 pub use lbfgs::LbfgsMemory;
-pub use options::{OptimizeError, OptimizerOptions};
+pub use options::{OptimiserError, OptimiserOptions};
 
 /// Why an evaluation of the objective or the constraints failed. A failure is a value, not a
 /// panic: the optimiser shortens its step and never accepts a failed point.

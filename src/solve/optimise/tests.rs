@@ -1,5 +1,5 @@
 //! Tests of the outer optimiser on small problems with known solutions. Iteration counts are
-//! printed (`cargo test --lib solve::optimize -- --nocapture`) and recorded in
+//! printed (`cargo test --lib solve::optimise -- --nocapture`) and recorded in
 //! docs/validation.md ("Outer optimiser").
 
 // Index loops mirror the formulas of the small test problems.
@@ -10,22 +10,22 @@ use super::*;
 
 /// Options for tests that check a solution to high accuracy: absolute projected-gradient
 /// tolerance only.
-fn tight() -> OptimizerOptions {
-    OptimizerOptions {
+fn tight() -> OptimiserOptions {
+    OptimiserOptions {
         pgtol: 1e-10,
         pgtol_relative: 0.0,
         ftol: 0.0,
         max_iterations: 2000,
-        ..OptimizerOptions::default()
+        ..OptimiserOptions::default()
     }
 }
 
 /// Runs from `start`, collecting every record.
 fn run_collect<P: OptProblem>(
-    opt: &Optimizer,
+    opt: &Optimiser,
     problem: &mut P,
     start: Start<'_>,
-) -> (OptimizerReport, Vec<IterationRecord>) {
+) -> (OptimiserReport, Vec<IterationRecord>) {
     let mut records = Vec::new();
     let report = opt
         .run(problem, start, &mut |r, _| {
@@ -64,7 +64,7 @@ impl OptProblem for Rosenbrock {
 
 #[test]
 fn rosenbrock_2d() {
-    let opt = Optimizer::new(tight()).unwrap();
+    let opt = Optimiser::new(tight()).unwrap();
     let (report, records) = run_collect(&opt, &mut Rosenbrock { n: 2 }, Start::Point(&[-1.2, 1.0]));
     let st = report.state.unwrap();
     println!(
@@ -77,7 +77,7 @@ fn rosenbrock_2d() {
     );
     assert_eq!(
         report.status,
-        OptimizerStatus::Converged(Criterion::ProjectedGradient)
+        OptimiserStatus::Converged(Criterion::ProjectedGradient)
     );
     assert!(max_abs_diff(&st.x, &[1.0, 1.0]) < 1e-6);
     assert_eq!(records.len(), st.iterations);
@@ -93,8 +93,8 @@ fn rosenbrock_10d() {
     let x0: Vec<f64> = (0..n)
         .map(|i| if i % 2 == 0 { -1.2 } else { 1.0 })
         .collect();
-    let opt = Optimizer::new(tight()).unwrap();
-    let report = opt.minimize(&mut Rosenbrock { n }, &x0).unwrap();
+    let opt = Optimiser::new(tight()).unwrap();
+    let report = opt.minimise(&mut Rosenbrock { n }, &x0).unwrap();
     let st = report.state.unwrap();
     println!(
         "Rosenbrock 10D: {:?}, {} iterations, {} evaluations, |x - 1| = {:.1e}",
@@ -109,9 +109,9 @@ fn rosenbrock_10d() {
 
 #[test]
 fn default_options_stop_at_relative_projected_gradient() {
-    let opt = Optimizer::new(OptimizerOptions::default()).unwrap();
+    let opt = Optimiser::new(OptimiserOptions::default()).unwrap();
     let report = opt
-        .minimize(&mut Rosenbrock { n: 2 }, &[-1.2, 1.0])
+        .minimise(&mut Rosenbrock { n: 2 }, &[-1.2, 1.0])
         .unwrap();
     let st = report.state.unwrap();
     println!(
@@ -120,7 +120,7 @@ fn default_options_stop_at_relative_projected_gradient() {
     );
     assert_eq!(
         report.status,
-        OptimizerStatus::Converged(Criterion::RelativeProjectedGradient)
+        OptimiserStatus::Converged(Criterion::RelativeProjectedGradient)
     );
     let pg = lbfgs::projected_gradient_norm(
         &st.x,
@@ -186,8 +186,8 @@ fn bound_constrained_quadratic_ends_exactly_on_its_bounds() {
     q_times(&x_star, &mut qx);
     let b: Vec<f64> = (0..6).map(|i| qx[i] - mu[i]).collect();
     let mut problem = BoxQuadratic { b, lower, upper };
-    let opt = Optimizer::new(tight()).unwrap();
-    let report = opt.minimize(&mut problem, &[0.5; 6]).unwrap();
+    let opt = Optimiser::new(tight()).unwrap();
+    let report = opt.minimise(&mut problem, &[0.5; 6]).unwrap();
     let st = report.state.unwrap();
     println!(
         "box quadratic: {:?}, {} iterations, {} evaluations, x = {:?}",
@@ -234,8 +234,8 @@ impl OptProblem for LinearlyConstrained {
     }
 }
 
-fn constrained_options() -> OptimizerOptions {
-    OptimizerOptions {
+fn constrained_options() -> OptimiserOptions {
+    OptimiserOptions {
         pgtol: 1e-9,
         feasibility_tol: 1e-8,
         ..tight()
@@ -244,7 +244,7 @@ fn constrained_options() -> OptimizerOptions {
 
 #[test]
 fn active_linear_constraint_reaches_the_kkt_point() {
-    let opt = Optimizer::new(constrained_options()).unwrap();
+    let opt = Optimiser::new(constrained_options()).unwrap();
     for x0 in [[0.0, 0.0], [3.0, 3.0]] {
         let (report, records) =
             run_collect(&opt, &mut LinearlyConstrained { k: 1.0 }, Start::Point(&x0));
@@ -255,7 +255,7 @@ fn active_linear_constraint_reaches_the_kkt_point() {
         );
         assert_eq!(
             report.status,
-            OptimizerStatus::Converged(Criterion::ProjectedGradient)
+            OptimiserStatus::Converged(Criterion::ProjectedGradient)
         );
         assert!(max_abs_diff(&st.x, &[1.0, 0.0]) < 1e-6);
         assert!((st.multipliers[0] - 2.0).abs() < 1e-6);
@@ -266,9 +266,9 @@ fn active_linear_constraint_reaches_the_kkt_point() {
 
 #[test]
 fn inactive_linear_constraint_keeps_a_zero_multiplier() {
-    let opt = Optimizer::new(constrained_options()).unwrap();
+    let opt = Optimiser::new(constrained_options()).unwrap();
     let report = opt
-        .minimize(&mut LinearlyConstrained { k: 5.0 }, &[0.0, 0.0])
+        .minimise(&mut LinearlyConstrained { k: 5.0 }, &[0.0, 0.0])
         .unwrap();
     let st = report.state.unwrap();
     println!(
@@ -316,8 +316,8 @@ impl OptProblem for Disc {
 
 #[test]
 fn nonlinear_constraint_reaches_the_kkt_point() {
-    let opt = Optimizer::new(constrained_options()).unwrap();
-    let report = opt.minimize(&mut Disc, &[0.0, 0.5]).unwrap();
+    let opt = Optimiser::new(constrained_options()).unwrap();
+    let report = opt.minimise(&mut Disc, &[0.0, 0.5]).unwrap();
     let st = report.state.unwrap();
     println!(
         "disc: {:?}, {} iterations, {} evaluations, {} rounds, x = {:?}, λ = {:?}",
@@ -358,12 +358,12 @@ impl OptProblem for Incompatible {
 
 #[test]
 fn incompatible_constraints_end_converged_infeasible() {
-    let opt = Optimizer::new(OptimizerOptions {
+    let opt = Optimiser::new(OptimiserOptions {
         max_penalty: 1e6,
         ..constrained_options()
     })
     .unwrap();
-    let report = opt.minimize(&mut Incompatible, &[0.3]).unwrap();
+    let report = opt.minimise(&mut Incompatible, &[0.3]).unwrap();
     let st = report.state.unwrap();
     println!(
         "incompatible: {:?}, {} iterations, {} rounds, penalty {}",
@@ -371,7 +371,7 @@ fn incompatible_constraints_end_converged_infeasible() {
     );
     assert!(matches!(
         report.status,
-        OptimizerStatus::ConvergedInfeasible(_)
+        OptimiserStatus::ConvergedInfeasible(_)
     ));
     assert!(!report.status.is_converged());
     assert_eq!(st.penalty, 1e6);
@@ -405,7 +405,7 @@ impl OptProblem for FailingRegion {
 
 #[test]
 fn failed_evaluations_are_backtracked_out_of() {
-    let opt = Optimizer::new(tight()).unwrap();
+    let opt = Optimiser::new(tight()).unwrap();
     let mut worst = f64::NEG_INFINITY;
     let report = opt
         .run(
@@ -449,10 +449,10 @@ impl OptProblem for FailsAway {
 
 #[test]
 fn line_search_failure_is_reported() {
-    let opt = Optimizer::new(tight()).unwrap();
+    let opt = Optimiser::new(tight()).unwrap();
     let (report, records) = run_collect(&opt, &mut FailsAway { x0: 0.5 }, Start::Point(&[0.5]));
     let st = report.state.unwrap();
-    assert_eq!(report.status, OptimizerStatus::LineSearchFailed);
+    assert_eq!(report.status, OptimiserStatus::LineSearchFailed);
     assert_eq!(st.x, vec![0.5]);
     assert_eq!(st.failed_evaluations, opt.options().max_backtracks);
     assert_eq!(records.len(), 1);
@@ -462,13 +462,13 @@ fn line_search_failure_is_reported() {
 
 #[test]
 fn failing_start_is_reported() {
-    let opt = Optimizer::new(tight()).unwrap();
+    let opt = Optimiser::new(tight()).unwrap();
     let report = opt
-        .minimize(&mut FailingRegion { t: [0.0, 0.0] }, &[4.0, 0.0])
+        .minimise(&mut FailingRegion { t: [0.0, 0.0] }, &[4.0, 0.0])
         .unwrap();
     assert_eq!(
         report.status,
-        OptimizerStatus::InitialEvaluationFailed(EvalFailure::InnerSolveFailed)
+        OptimiserStatus::InitialEvaluationFailed(EvalFailure::InnerSolveFailed)
     );
     assert!(report.state.is_none());
     // A problem returning NaN without reporting a failure.
@@ -481,10 +481,10 @@ fn failing_start_is_reported() {
             Ok(f64::NAN)
         }
     }
-    let report = opt.minimize(&mut Nan, &[0.0]).unwrap();
+    let report = opt.minimise(&mut Nan, &[0.0]).unwrap();
     assert_eq!(
         report.status,
-        OptimizerStatus::InitialEvaluationFailed(EvalFailure::NonFinite)
+        OptimiserStatus::InitialEvaluationFailed(EvalFailure::NonFinite)
     );
 }
 
@@ -503,7 +503,7 @@ impl OptProblem for ShiftedRosenbrock {
 #[test]
 fn ftol_rule_stops_after_ftol_iters_small_changes() {
     for ftol_iters in [1, 3] {
-        let opt = Optimizer::new(OptimizerOptions {
+        let opt = Optimiser::new(OptimiserOptions {
             ftol: 1e-3,
             ftol_iters,
             ..tight()
@@ -514,7 +514,7 @@ fn ftol_rule_stops_after_ftol_iters_small_changes() {
         let st = report.state.unwrap();
         assert_eq!(
             report.status,
-            OptimizerStatus::Converged(Criterion::ObjectiveChange)
+            OptimiserStatus::Converged(Criterion::ObjectiveChange)
         );
         // Independent replay of the rule on the recorded objectives.
         let mut previous = st.initial_objective;
@@ -541,7 +541,7 @@ fn ftol_rule_stops_after_ftol_iters_small_changes() {
 #[test]
 fn iteration_limit_is_reported() {
     for max_iterations in [0, 5] {
-        let opt = Optimizer::new(OptimizerOptions {
+        let opt = Optimiser::new(OptimiserOptions {
             max_iterations,
             ..tight()
         })
@@ -549,7 +549,7 @@ fn iteration_limit_is_reported() {
         let (report, records) =
             run_collect(&opt, &mut Rosenbrock { n: 2 }, Start::Point(&[-1.2, 1.0]));
         let st = report.state.unwrap();
-        assert_eq!(report.status, OptimizerStatus::IterationLimit);
+        assert_eq!(report.status, OptimiserStatus::IterationLimit);
         assert_eq!(st.iterations, max_iterations);
         assert_eq!(records.len(), max_iterations);
         if max_iterations == 0 {
@@ -649,7 +649,7 @@ fn resumed_run_repeats_the_uninterrupted_run_bit_for_bit() {
         w: 1.0,
         accepted: 0,
     };
-    let opt = Optimizer::new(constrained_options()).unwrap();
+    let opt = Optimiser::new(constrained_options()).unwrap();
     let (full, full_records) = run_collect(&opt, &mut problem(), Start::Point(&x0));
     let full_state = full.state.unwrap();
     println!(
@@ -680,8 +680,8 @@ fn resumed_run_repeats_the_uninterrupted_run_bit_for_bit() {
                 }
             })
             .unwrap();
-        assert_eq!(interrupted.status, OptimizerStatus::Interrupted);
-        let state: OptimizerState = serde_json::from_str(&checkpoint.unwrap()).unwrap();
+        assert_eq!(interrupted.status, OptimiserStatus::Interrupted);
+        let state: OptimiserState = serde_json::from_str(&checkpoint.unwrap()).unwrap();
         assert_eq!(Some(&state), interrupted.state.as_ref());
 
         // A fresh problem restored to its state at the checkpoint (its anchor), then resumed.
@@ -705,18 +705,18 @@ fn resumed_run_repeats_the_uninterrupted_run_bit_for_bit() {
 
 #[test]
 fn invalid_inputs_are_errors() {
-    let opt = Optimizer::new(tight()).unwrap();
+    let opt = Optimiser::new(tight()).unwrap();
     assert_eq!(
-        opt.minimize(&mut Rosenbrock { n: 2 }, &[1.0]),
-        Err(OptimizeError::DimensionMismatch {
+        opt.minimise(&mut Rosenbrock { n: 2 }, &[1.0]),
+        Err(OptimiserError::DimensionMismatch {
             what: "starting point",
             expected: 2,
             got: 1
         })
     );
     assert!(matches!(
-        opt.minimize(&mut Rosenbrock { n: 2 }, &[1.0, f64::NAN]),
-        Err(OptimizeError::NonFiniteInput { index: 1, .. })
+        opt.minimise(&mut Rosenbrock { n: 2 }, &[1.0, f64::NAN]),
+        Err(OptimiserError::NonFiniteInput { index: 1, .. })
     ));
     let mut crossed = BoxQuadratic {
         b: vec![0.0; 2],
@@ -724,12 +724,12 @@ fn invalid_inputs_are_errors() {
         upper: vec![1.0, 0.0],
     };
     assert!(matches!(
-        opt.minimize(&mut crossed, &[0.5, 0.5]),
-        Err(OptimizeError::InvalidBounds { index: 1, .. })
+        opt.minimise(&mut crossed, &[0.5, 0.5]),
+        Err(OptimiserError::InvalidBounds { index: 1, .. })
     ));
     // A state of another problem's size.
     let state = opt
-        .minimize(&mut Rosenbrock { n: 2 }, &[0.0, 0.0])
+        .minimise(&mut Rosenbrock { n: 2 }, &[0.0, 0.0])
         .unwrap()
         .state
         .unwrap();
@@ -739,7 +739,7 @@ fn invalid_inputs_are_errors() {
             Start::State(Box::new(state)),
             &mut |_, _| Control::Continue
         ),
-        Err(OptimizeError::DimensionMismatch {
+        Err(OptimiserError::DimensionMismatch {
             what: "state.x",
             ..
         })
@@ -748,8 +748,8 @@ fn invalid_inputs_are_errors() {
 
 #[test]
 fn options_validation_names_the_option() {
-    assert!(OptimizerOptions::default().validate().is_ok());
-    type Edit = fn(&mut OptimizerOptions);
+    assert!(OptimiserOptions::default().validate().is_ok());
+    type Edit = fn(&mut OptimiserOptions);
     let cases: [(&str, Edit); 16] = [
         ("memory", |o| o.memory = 0),
         ("ftol", |o| o.ftol = -1.0),
@@ -769,10 +769,10 @@ fn options_validation_names_the_option() {
         ("ftol", |o| o.ftol = f64::INFINITY),
     ];
     for (name, edit) in cases {
-        let mut o = OptimizerOptions::default();
+        let mut o = OptimiserOptions::default();
         edit(&mut o);
-        match Optimizer::new(o) {
-            Err(OptimizeError::InvalidOption { name: got, .. }) => assert_eq!(got, name),
+        match Optimiser::new(o) {
+            Err(OptimiserError::InvalidOption { name: got, .. }) => assert_eq!(got, name),
             other => panic!("{name}: expected InvalidOption, got {other:?}"),
         }
     }
