@@ -1,5 +1,6 @@
-//! Seeded pseudo-random generators for the tests (no external crates; deterministic, so every
-//! test sees the same numbers on every machine).
+//! Shared test support: seeded pseudo-random generators (no external crates; deterministic, so
+//! every test sees the same numbers on every machine), the path of a fixture in `tests/data/`,
+//! and small fixtures several layers' tests use.
 
 /// splitmix64.
 pub(crate) struct SplitMix64(pub(crate) u64);
@@ -68,4 +69,11 @@ pub(crate) fn acrylic_material() -> crate::rod::material::Material {
         },
     )
     .unwrap()
+}
+
+/// A fixture's path: `rel` below the repository's `tests/data/`.
+pub(crate) fn test_data(rel: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(rel)
 }

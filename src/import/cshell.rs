@@ -566,11 +566,7 @@ pub(crate) mod test_vectors {
 mod tests {
     use super::*;
 
-    fn data(rel: &str) -> std::path::PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/data")
-            .join(rel)
-    }
+    use crate::testing::test_data as data;
 
     #[test]
     fn reads_dome02_and_shell02() {

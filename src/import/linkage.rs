@@ -524,11 +524,7 @@ fn check(l: &ReferenceLinkage) -> Result<(), String> {
 mod tests {
     use super::*;
 
-    fn data(p: &str) -> std::path::PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/data")
-            .join(p)
-    }
+    use crate::testing::test_data as data;
 
     #[test]
     fn dome02_flat_counts_match_the_reference_table() {

@@ -156,11 +156,7 @@ mod tests {
     use super::*;
     use crate::geom::bspline::preprocess_saddle;
 
-    fn data(rel: &str) -> std::path::PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/data")
-            .join(rel)
-    }
+    use crate::testing::test_data as data;
 
     #[test]
     fn saddle_loads_preprocesses_and_tessellates() {

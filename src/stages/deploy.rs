@@ -832,11 +832,7 @@ mod tests {
         (max / diag, rms / diag, e_rel)
     }
 
-    fn data(p: &str) -> std::path::PathBuf {
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/data")
-            .join(p)
-    }
+    use crate::testing::test_data as data;
 
     /// Deploys `model`'s stored flat state to its stored deployed mean angle with the issue's
     /// reference settings (30 steps, pinned, gradTol 1e−5) and returns the result with its

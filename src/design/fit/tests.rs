@@ -1,6 +1,5 @@
 //! Tests of the spline-design fit (docs/design/MATH.md §8.11) on the reference linkages.
 
-use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::*;
@@ -8,9 +7,7 @@ use crate::geom::network::Family;
 use crate::import::cshell::read_cshell_design;
 use crate::import::linkage::{read_reference_linkage, ReferenceLinkage};
 
-pub(crate) fn data(rel: &str) -> PathBuf {
-    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data")).join(rel)
-}
+pub(crate) use crate::testing::test_data as data;
 
 fn reference(model: &str) -> ReferenceLinkage {
     read_reference_linkage(&data(&format!("{model}/flat_initial.json.gz"))).expect("linkage reads")

@@ -1,7 +1,6 @@
 //! Tests of the spline map against the reference test vectors (docs/design/VALIDATION.md §3),
 //! analytic cases and finite differences.
 
-use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::*;
@@ -9,9 +8,7 @@ use crate::geom::network::{Family, NetworkCurve};
 use crate::import::cshell::test_vectors::{self, SplineTestVectors};
 use crate::import::cshell::CShellDesignFile;
 
-fn data(rel: &str) -> PathBuf {
-    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data")).join(rel)
-}
+use crate::testing::test_data as data;
 
 fn load(model: &str) -> (CShellDesignFile, SplineTestVectors, SplineMap) {
     // Exactly rounded parsing, so bit-level agreement with the reference is observable.

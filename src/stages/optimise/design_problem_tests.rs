@@ -10,11 +10,7 @@ use crate::design::optimise::*;
 use crate::geom::mesh::TriMesh;
 use crate::solve::optimise::OptProblem;
 
-fn data(rel: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(rel)
-}
+use crate::testing::test_data as data;
 
 /// dome02 from its design variables: the flat equilibrium and the pinned deployment to its
 /// target angle (as the default job does, in reference rest mode), and the default settings with
