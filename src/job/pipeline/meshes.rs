@@ -17,6 +17,24 @@ use crate::stages::stress::LinkageStress;
 /// distance to the target surface) and `centerlines_<state>.obj` for every state,
 /// `stiffness_mode.ply` (the beams of the state whose stiffness was computed, with its lowest
 /// mode as per-vertex `mode_x/y/z`) and `target_surface.ply` when there is a target surface.
+/// The cross-section swept along `linkage`'s beams with `fields` (`what` names the beams in the
+/// error, e.g. "the deployed beams").
+fn swept_beams(
+    job: &Job,
+    linkage: &Linkage,
+    material: &Material,
+    rods: &[usize],
+    fields: &BeamFields<'_>,
+    what: &str,
+) -> Result<PropertyMesh, JobFailure> {
+    beam_mesh(linkage, &material.boundary_points, rods, fields).ok_or_else(|| {
+        JobFailure::stage_bare(
+            Stage::Meshes,
+            StageError::Invalid(format!("{}: cannot sweep {what}", job.file.display())),
+        )
+    })
+}
+
 #[allow(clippy::too_many_arguments)]
 pub fn write_meshes(
     job: &Job,
@@ -41,16 +59,14 @@ pub fn write_meshes(
             target_distance: distance.as_deref(),
             ..BeamFields::default()
         };
-        let mesh =
-            beam_mesh(linkage, &material.boundary_points, rods, &fields).ok_or_else(|| {
-                JobFailure::stage_bare(
-                    Stage::Meshes,
-                    StageError::Invalid(format!(
-                        "{}: cannot sweep the {name} beams",
-                        job.file.display()
-                    )),
-                )
-            })?;
+        let mesh = swept_beams(
+            job,
+            linkage,
+            material,
+            rods,
+            &fields,
+            &format!("the {name} beams"),
+        )?;
         write_ply(&dir.join(format!("beams_{name}.ply")), &mesh, encoding)
             .in_stage_bare(Stage::Meshes)?;
         write_obj(&dir.join(format!("beams_{name}.obj")), &mesh).in_stage_bare(Stage::Meshes)?;
@@ -65,16 +81,14 @@ pub fn write_meshes(
             mode: Some(mode),
             ..BeamFields::default()
         };
-        let mesh =
-            beam_mesh(linkage, &material.boundary_points, rods, &fields).ok_or_else(|| {
-                JobFailure::stage_bare(
-                    Stage::Meshes,
-                    StageError::Invalid(format!(
-                        "{}: cannot sweep the beams of the stiffness mode",
-                        job.file.display()
-                    )),
-                )
-            })?;
+        let mesh = swept_beams(
+            job,
+            linkage,
+            material,
+            rods,
+            &fields,
+            "the beams of the stiffness mode",
+        )?;
         write_ply(&dir.join("stiffness_mode.ply"), &mesh, encoding).in_stage_bare(Stage::Meshes)?;
     }
     if let Some(t) = target {
