@@ -39,11 +39,19 @@ pub enum OptimiserStatus {
     /// The criterion held at the largest penalty while a constraint is still violated by more
     /// than `feasibility_tol` (the constraints are probably incompatible).
     ConvergedInfeasible(Criterion),
+    /// The `ftol` rule held while trial steps were being rejected: within the streak of small
+    /// objective changes at least one trial point failed its evaluation, so the steps were cut
+    /// back by the failures (a fold of the problem's inner solve, a region it cannot evaluate),
+    /// not by a flat objective. The point is not shown stationary; its projected gradient is in
+    /// the last record.
+    Stalled,
     /// `max_iterations` iterations without convergence.
     IterationLimit,
-    /// No acceptable step after `max_backtracks` trial points, along the L-BFGS direction and
-    /// then along steepest descent (failed evaluations count as unacceptable trial points).
-    LineSearchFailed,
+    /// No acceptable step exists down to the smallest trust radius, `min_step · (1 + ‖x‖₂)`:
+    /// every trial point, along the L-BFGS direction and then along steepest descent, failed
+    /// its evaluation or raised the merit, each failed line search halving the radius below its
+    /// shortest trial.
+    StepCollapsed,
     /// The starting point could not be evaluated.
     InitialEvaluationFailed(EvalFailure),
     /// [`OptProblem::accept`] reported a change, and the evaluation at the accepted point
@@ -139,6 +147,16 @@ pub struct OptimiserState {
     pub initial_projected_gradient: f64,
     /// Violation measure at the end of the previous round (at the start: at the start point).
     pub previous_violation_measure: f64,
+    /// Trust radius: the longest first trial step of the next line search (`None`: only
+    /// `max_step` bounds it, as before any trial was rejected). Set to the accepted step's
+    /// length after rejected trials, doubled after a clean full step on it, halved below the
+    /// shortest trial after a line search that found no step.
+    #[serde(default)]
+    pub trust_radius: Option<f64>,
+    /// Trial points rejected (failed evaluations) during the current `ftol` streak: a streak
+    /// with rejections ends the run as [`OptimiserStatus::Stalled`], not as converged.
+    #[serde(default)]
+    pub streak_rejections: usize,
 }
 
 /// Where [`Optimiser::run`] starts.
@@ -186,6 +204,18 @@ struct Trial {
     objective: f64,
     merit: f64,
     alpha: f64,
+}
+
+/// What one iteration's line search (both directions) did.
+struct Search {
+    /// The accepted trial point, if any.
+    trial: Option<Trial>,
+    /// Trial points whose evaluation failed.
+    failures: usize,
+    /// Length of the shortest trial step tried (∞ when none was).
+    shortest: f64,
+    /// Whether the accepted direction was shortened to the trust radius.
+    capped: bool,
 }
 
 fn first_non_finite(v: &[f64]) -> Option<usize> {
@@ -293,14 +323,42 @@ impl Optimiser {
                 AtPoint::Iterate { pg } => pg,
             };
 
-            let trial = self.line_search(problem, &mut st, &mut ws, &lower, &upper, pg);
+            let search = self.line_search(problem, &mut st, &mut ws, &lower, &upper, pg);
             st.iterations += 1;
-            let Some(trial) = trial else {
+            let Some(trial) = search.trial else {
+                // No step: re-plan from the same point with a radius below every trial tried
+                // (the L-BFGS pairs are already dropped), until the radius collapses.
+                st.streak_rejections += search.failures;
+                let radius = 0.5
+                    * search
+                        .shortest
+                        .min(st.trust_radius.unwrap_or(f64::INFINITY));
+                let floor = opts_min_radius(&self.options, &st.x);
+                let collapsed = !(radius >= floor);
+                if !collapsed {
+                    st.trust_radius = Some(radius);
+                }
                 let record = self.record(&st, &lower, &upper, 0.0, 0.0, false);
-                let _ = observer(&record, &st);
-                return Ok(report(OptimiserStatus::LineSearchFailed, st));
+                let control = observer(&record, &st);
+                if collapsed {
+                    return Ok(report(OptimiserStatus::StepCollapsed, st));
+                }
+                if control == Control::Stop {
+                    return Ok(report(OptimiserStatus::Interrupted, st));
+                }
+                continue;
             };
-            let step_norm = self.move_to_trial(&mut st, &mut ws, &trial);
+            let step_norm = self.move_to_trial(&mut st, &mut ws, &trial, search.failures);
+            st.trust_radius = if !self.options.keep_trust_radius {
+                None
+            } else if search.failures > 0 {
+                // The longest step known to evaluate, from here.
+                Some(step_norm)
+            } else if search.capped && trial.alpha == 1.0 {
+                st.trust_radius.map(|r| 2.0 * r)
+            } else {
+                st.trust_radius
+            };
 
             if problem.accept(&st.x) {
                 if let Err(e) = reevaluate_accepted(problem, &mut st, &mut ws) {
@@ -381,6 +439,8 @@ impl Optimiser {
             initial_objective: f,
             initial_projected_gradient: pg0,
             previous_violation_measure: v0,
+            trust_radius: None,
+            streak_rejections: 0,
         }))
     }
 
@@ -402,7 +462,12 @@ impl Optimiser {
         if let Some(criterion) = criterion {
             let v = violation_measure(&st.constraints, &st.multipliers, st.penalty);
             if v <= opts.feasibility_tol {
-                return AtPoint::Stop(OptimiserStatus::Converged(criterion));
+                let stalled = criterion == Criterion::ObjectiveChange && st.streak_rejections > 0;
+                return AtPoint::Stop(if stalled {
+                    OptimiserStatus::Stalled
+                } else {
+                    OptimiserStatus::Converged(criterion)
+                });
             }
             if max_violation(&st.constraints) > opts.feasibility_tol
                 && st.penalty >= opts.max_penalty
@@ -420,8 +485,14 @@ impl Optimiser {
 
     /// Accepts the trial point in the workspace: the curvature pair on the merit at fixed
     /// (λ, ρ) enters the memory, the state moves there and the objective-change streak is
-    /// updated. Returns the step norm.
-    fn move_to_trial(&self, st: &mut OptimiserState, ws: &mut Workspace, trial: &Trial) -> f64 {
+    /// updated (with the `failures` of this iteration's line search). Returns the step norm.
+    fn move_to_trial(
+        &self,
+        st: &mut OptimiserState,
+        ws: &mut Workspace,
+        trial: &Trial,
+        failures: usize,
+    ) -> f64 {
         let opts = &self.options;
         let n = st.x.len();
         let s: Vec<f64> = (0..n).map(|i| ws.x[i] - st.x[i]).collect();
@@ -438,8 +509,10 @@ impl Optimiser {
         st.merit = trial.merit;
         if relative_change(trial.objective, previous_objective) < opts.ftol {
             st.ftol_streak += 1;
+            st.streak_rejections += failures;
         } else {
             st.ftol_streak = 0;
+            st.streak_rejections = 0;
         }
         step_norm
     }
@@ -459,11 +532,13 @@ impl Optimiser {
         st.previous_violation_measure = v;
         st.rounds += 1;
         st.ftol_streak = 0;
+        st.streak_rejections = 0;
         refresh_merit(st);
     }
 
-    /// One search direction and its projected backtracking line search from the current point.
-    /// On success the trial point's values are in the workspace.
+    /// One search direction and its projected backtracking line search from the current point:
+    /// the L-BFGS direction, then (its pairs dropped) steepest descent, each no longer than the
+    /// trust radius. On success the trial point's values are in the workspace.
     fn line_search<P: OptProblem + ?Sized>(
         &self,
         problem: &mut P,
@@ -472,12 +547,19 @@ impl Optimiser {
         lower: &[f64],
         upper: &[f64],
         pg: f64,
-    ) -> Option<Trial> {
+    ) -> Search {
         let opts = &self.options;
         let n = st.x.len();
         let eps = opts.active_set_epsilon.min(pg);
         epsilon_active_set(&st.x, &st.merit_gradient, lower, upper, eps, &mut ws.active);
         let default_gamma = 1.0 / norm2(&st.merit_gradient).max(1.0);
+        let radius = st.trust_radius.unwrap_or(f64::INFINITY).min(opts.max_step);
+        let mut search = Search {
+            trial: None,
+            failures: 0,
+            shortest: f64::INFINITY,
+            capped: false,
+        };
 
         let mut use_memory = !st.memory.is_empty();
         loop {
@@ -506,19 +588,22 @@ impl Optimiser {
             let descent = slope_free < 0.0 || (slope_free == 0.0 && !use_memory);
             if descent {
                 let length = norm2(&ws.d);
-                if length > opts.max_step {
-                    let scale = opts.max_step / length;
+                search.capped = length > radius;
+                if search.capped {
+                    let scale = radius / length;
                     for di in ws.d.iter_mut() {
                         *di *= scale;
                     }
                     slope_free *= scale;
                 }
-                if let Some(trial) = self.backtrack(problem, st, ws, lower, upper, slope_free) {
-                    return Some(trial);
+                let trial = self.backtrack(problem, st, ws, lower, upper, slope_free, &mut search);
+                if trial.is_some() {
+                    search.trial = trial;
+                    return search;
                 }
             }
             if !use_memory {
-                return None;
+                return search;
             }
             // The quasi-Newton direction failed: forget the pairs, retry steepest descent.
             st.memory.clear();
@@ -527,7 +612,9 @@ impl Optimiser {
     }
 
     /// Projected backtracking along `ws.d` with the two-metric Armijo condition
-    /// `L(x(α)) ≤ L(x) + c₁·[α·Σ_free g_i d_i + Σ_active g_i (x_i(α) − x_i)]`.
+    /// `L(x(α)) ≤ L(x) + c₁·[α·Σ_free g_i d_i + Σ_active g_i (x_i(α) − x_i)]`; the failures and
+    /// the shortest trial go into `search`.
+    #[allow(clippy::too_many_arguments)]
     fn backtrack<P: OptProblem + ?Sized>(
         &self,
         problem: &mut P,
@@ -536,6 +623,7 @@ impl Optimiser {
         lower: &[f64],
         upper: &[f64],
         slope_free: f64,
+        search: &mut Search,
     ) -> Option<Trial> {
         let opts = &self.options;
         let n = st.x.len();
@@ -544,22 +632,26 @@ impl Optimiser {
         for _ in 0..opts.max_backtracks {
             let mut moved = false;
             let mut predicted = alpha * slope_free;
+            let mut length2 = 0.0;
             for i in 0..n {
                 let xi = clamp(st.x[i] + alpha * ws.d[i], lower[i], upper[i]);
                 moved |= xi != st.x[i];
                 if ws.active[i] {
                     predicted += st.merit_gradient[i] * (xi - st.x[i]);
                 }
+                length2 += (xi - st.x[i]) * (xi - st.x[i]);
                 ws.x[i] = xi;
             }
             if !moved {
                 return None;
             }
+            search.shortest = search.shortest.min(length2.sqrt());
             st.evaluations += 1;
             let f = match evaluate_point(problem, &ws.x, &mut ws.gf, &mut ws.c, &mut ws.jac) {
                 Ok(f) => f,
                 Err(_) => {
                     st.failed_evaluations += 1;
+                    search.failures += 1;
                     alpha *= opts.backtrack_factor;
                     continue;
                 }
@@ -681,6 +773,11 @@ fn reevaluate_accepted<P: OptProblem + ?Sized>(
             Ok(())
         }
     }
+}
+
+/// The smallest trust radius at `x`: below it a failed line search ends the run.
+fn opts_min_radius(opts: &OptimiserOptions, x: &[f64]) -> f64 {
+    opts.min_step * (1.0 + norm2(x))
 }
 
 fn report(status: OptimiserStatus, state: OptimiserState) -> OptimiserReport {

@@ -84,9 +84,18 @@ pub struct OptimiserOptions {
     pub backtrack_factor: f64,
     /// Trial points per line search before it fails (a failed evaluation counts as one).
     pub max_backtracks: usize,
-    /// Largest Euclidean length of a search direction (a trust radius for the first trial
-    /// point); `∞` for none.
+    /// Largest Euclidean length of a search direction (the largest trust radius); `∞` for
+    /// none.
     pub max_step: f64,
+    /// Smallest trust radius, relative to `1 + ‖x‖₂`: a line search that finds no step halves
+    /// the radius below its shortest trial and the run goes on from the same point, until the
+    /// radius would fall below this ([`OptimiserStatus::StepCollapsed`](super::OptimiserStatus)).
+    pub min_step: f64,
+    /// Keep a trust radius between iterations: after rejected trials the next first trial is
+    /// no longer than the accepted step, growing twofold after each clean full step on the
+    /// radius. Off: every iteration's first trial is the full direction (up to `max_step`);
+    /// only a line search that found no step shortens the next one.
+    pub keep_trust_radius: bool,
     /// Upper limit `ε̄` of the ε-active set of the projected search: a variable within
     /// `min(ε̄, ‖projected gradient‖)` of a bound its gradient pushes toward moves by scaled
     /// steepest descent.
@@ -116,6 +125,8 @@ impl Default for OptimiserOptions {
             backtrack_factor: 0.5,
             max_backtracks: 20,
             max_step: f64::INFINITY,
+            min_step: 1e-12,
+            keep_trust_radius: false,
             active_set_epsilon: 1e-3,
             initial_penalty: 10.0,
             penalty_growth: 10.0,
@@ -158,6 +169,9 @@ impl OptimiserOptions {
         }
         if !(self.max_step > 0.0) {
             return bad("max_step", "must be > 0 (infinity for no limit)");
+        }
+        if !(self.min_step > 0.0 && self.min_step < 1.0) {
+            return bad("min_step", "must lie in (0, 1)");
         }
         if !(self.active_set_epsilon >= 0.0 && self.active_set_epsilon.is_finite()) {
             return bad("active_set_epsilon", "must be finite and >= 0");

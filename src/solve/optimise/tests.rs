@@ -448,16 +448,120 @@ impl OptProblem for FailsAway {
 }
 
 #[test]
-fn line_search_failure_is_reported() {
+fn failed_line_searches_re_plan_until_the_trust_radius_collapses() {
     let opt = Optimiser::new(tight()).unwrap();
     let (report, records) = run_collect(&opt, &mut FailsAway { x0: 0.5 }, Start::Point(&[0.5]));
     let st = report.state.unwrap();
-    assert_eq!(report.status, OptimiserStatus::LineSearchFailed);
+    assert_eq!(report.status, OptimiserStatus::StepCollapsed);
     assert_eq!(st.x, vec![0.5]);
-    assert_eq!(st.failed_evaluations, opt.options().max_backtracks);
-    assert_eq!(records.len(), 1);
-    assert!(!records[0].accepted);
-    assert_eq!(records[0].step_length, 0.0);
+    // Every iteration's line search failed and re-planned with a radius below its shortest
+    // trial, so the run tried more than one line search before giving up at the floor.
+    assert!(records.len() >= 2, "{} records", records.len());
+    assert!(records.iter().all(|r| !r.accepted && r.step_length == 0.0));
+    assert_eq!(st.failed_evaluations, st.evaluations - 1);
+    assert!(st.failed_evaluations > opt.options().max_backtracks);
+    let floor = opt.options().min_step * (1.0 + 0.5);
+    assert!(st.trust_radius.unwrap() >= floor);
+    assert!(st.trust_radius.unwrap() < 1e-6);
+}
+
+/// `(x − 10)²`, whose evaluation fails beyond `x > 1`: the minimiser lies behind a wall the
+/// steps can approach but never cross.
+struct Wall;
+
+impl OptProblem for Wall {
+    fn num_vars(&self) -> usize {
+        1
+    }
+    fn evaluate(&mut self, x: &[f64], g: &mut [f64]) -> Result<f64, EvalFailure> {
+        if x[0] > 1.0 {
+            return Err(EvalFailure::InnerSolveFailed);
+        }
+        g[0] = 2.0 * (x[0] - 10.0);
+        Ok((x[0] - 10.0).powi(2))
+    }
+}
+
+#[test]
+fn an_objective_change_stop_among_rejected_trials_is_a_stall() {
+    for keep_trust_radius in [false, true] {
+        let opt = Optimiser::new(OptimiserOptions {
+            ftol: 1e-6,
+            ftol_iters: 3,
+            keep_trust_radius,
+            ..tight()
+        })
+        .unwrap();
+        let (report, _) = run_collect(&opt, &mut Wall, Start::Point(&[0.1]));
+        let st = report.state.unwrap();
+        println!(
+            "wall, radius kept {keep_trust_radius}: {:?} at x = {} after {} iterations, {} of {} evaluations failed",
+            report.status, st.x[0], st.iterations, st.failed_evaluations, st.evaluations
+        );
+        // The run either stalls on the ftol rule or collapses its radius at the wall; it never
+        // calls the point converged, whose gradient is 18.
+        assert!(
+            matches!(
+                report.status,
+                OptimiserStatus::Stalled | OptimiserStatus::StepCollapsed
+            ),
+            "{:?}",
+            report.status
+        );
+        assert!(!report.status.is_converged());
+        assert!(st.x[0] <= 1.0 && st.x[0] > 0.99, "x = {}", st.x[0]);
+        assert!(st.failed_evaluations > 0);
+        if keep_trust_radius {
+            // The rejections at the wall set (and shrank) the trust radius.
+            assert!(st.trust_radius.unwrap() < 1e-2);
+        }
+    }
+}
+
+#[test]
+fn the_trust_radius_shrinks_after_rejections_and_grows_after_clean_full_steps() {
+    // Far from the failing region the steps are clean; the first rejection sets the radius to
+    // the accepted step and later accepted steps never exceed the radius before them.
+    let opt = Optimiser::new(OptimiserOptions {
+        keep_trust_radius: true,
+        ..tight()
+    })
+    .unwrap();
+    let mut radii = Vec::new();
+    let report = opt
+        .run(
+            &mut FailingRegion { t: [1.0, 0.5] },
+            Start::Point(&[-5.0, -4.0]),
+            &mut |r, st| {
+                radii.push((r.step_norm, st.trust_radius));
+                Control::Continue
+            },
+        )
+        .unwrap();
+    assert!(report.status.is_converged());
+    assert!(radii.iter().any(|(_, r)| r.is_some()));
+    for w in radii.windows(2) {
+        if let (Some(before), (step, _)) = (w[0].1, w[1]) {
+            assert!(
+                step <= before * (1.0 + 1e-12),
+                "step {step} over radius {before}"
+            );
+        }
+    }
+    // Without the kept radius an accepted step forgets it: the next iteration tries the full
+    // direction again.
+    let opt = Optimiser::new(tight()).unwrap();
+    let report = opt
+        .run(
+            &mut FailingRegion { t: [1.0, 0.5] },
+            Start::Point(&[-5.0, -4.0]),
+            &mut |r, st| {
+                assert!(r.accepted && st.trust_radius.is_none());
+                Control::Continue
+            },
+        )
+        .unwrap();
+    assert!(report.status.is_converged());
 }
 
 #[test]
