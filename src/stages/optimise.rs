@@ -24,9 +24,10 @@ use crate::geom::mesh::{ClosestPointTree, TriMesh};
 use crate::geom::network::PlanarDesign;
 use crate::linkage::flat_design::FlatDesign;
 use crate::linkage::model::Linkage;
+use crate::solve::optimise::lbfgs::projected_gradient_norm;
 use crate::solve::optimise::{
-    Control, IterationRecord, Optimiser, OptimiserError, OptimiserOptions, OptimiserState,
-    OptimiserStatus, Start,
+    Control, IterationRecord, OptProblem, Optimiser, OptimiserError, OptimiserOptions,
+    OptimiserState, OptimiserStatus, Start,
 };
 use crate::solve::options::{count_in, non_negative, positive, OptionError};
 use crate::stages::deviation::target_deviation;
@@ -44,6 +45,11 @@ pub struct OptimiseOptions {
     pub optimiser: OptimiserOptions,
     /// Outer iterations between checkpoints (≥ 1).
     pub checkpoint_every: usize,
+    /// A continuation in the deployed state's working attraction (`optimise.attraction_schedule`):
+    /// the weights of the optimisation stages run before the last one, which always uses the
+    /// working weight `settings.attraction_weight`. Each stage starts from the previous
+    /// stage's optimum, its equilibrium settled under the new weight. Empty: one stage.
+    pub attraction_schedule: Vec<f64>,
 }
 
 impl OptimiseOptions {
@@ -63,6 +69,16 @@ impl OptimiseOptions {
     pub const MAX_LBFGS_MEMORY: usize = 1000;
     pub const MAX_COUNT: usize = 1_000_000;
 
+    /// The attraction weight of every stage: the schedule's, then the working weight (unless
+    /// the schedule already ends with it).
+    pub fn stage_weights(&self) -> Vec<f64> {
+        let mut weights = self.attraction_schedule.clone();
+        if weights.last() != Some(&self.settings.attraction_weight) {
+            weights.push(self.settings.attraction_weight);
+        }
+        weights
+    }
+
     /// The outer optimiser's settings for design optimisation: the generic defaults of
     /// `solve::optimise` (MATH.md §8.9) with the iteration cap, tolerance and memory measured
     /// for this problem.
@@ -79,6 +95,9 @@ impl OptimiseOptions {
     /// for the optimiser's attraction: `attraction_weight`, `joint_weight`, `grad_tol`).
     pub fn validate(&self) -> Result<(), OptionError> {
         self.settings.validate()?;
+        if self.attraction_schedule.len() > Self::MAX_COUNT {
+            return Err(OptionError::new("attraction_schedule", "too many stages"));
+        }
         let o = &self.optimiser;
         count_in("max_iterations", o.max_iterations, 0, Self::MAX_ITERATIONS)?;
         non_negative("ftol", o.ftol)?;
@@ -102,6 +121,17 @@ impl OptimiseOptions {
             1,
             Self::MAX_COUNT,
         )?;
+        for (i, &w) in self.attraction_schedule.iter().enumerate() {
+            if !(w > 0.0 && w.is_finite()) {
+                return Err(OptionError::new(
+                    "attraction_schedule",
+                    format!(
+                        "expected positive finite weights, found {w} at position {}",
+                        i + 1
+                    ),
+                ));
+            }
+        }
         // The outer optimiser's own checks cover the options no job key sets.
         o.validate().map_err(|e| match e {
             OptimiserError::InvalidOption { name, reason } => OptionError::new(
@@ -123,6 +153,7 @@ impl Default for OptimiseOptions {
             settings: DesignSettings::default(),
             optimiser: Self::default_optimiser(),
             checkpoint_every: Self::DEFAULT_CHECKPOINT_EVERY,
+            attraction_schedule: Vec::new(),
         }
     }
 }
@@ -186,13 +217,22 @@ pub const REDEPLOYMENT_TOLERANCE_PERCENT: f64 = 1.0;
 /// bounding-box diagonal: how far the optimised design's redeployment lands from the
 /// optimiser's equilibrium.
 pub fn redeployment_difference_percent(optimised: &Linkage, redeployed: &Linkage) -> f64 {
-    let max = optimised
+    redeployment_differences_percent(optimised, redeployed).0
+}
+
+/// The largest and the mean joint distance between two deployed states of one design, in % of
+/// the first one's bounding-box diagonal.
+pub fn redeployment_differences_percent(optimised: &Linkage, redeployed: &Linkage) -> (f64, f64) {
+    let distances: Vec<f64> = optimised
         .joint_positions()
         .iter()
         .zip(redeployed.joint_positions())
         .map(|(p, q)| (p - q).norm())
-        .fold(0.0f64, f64::max);
-    100.0 * max / optimised.bbox_diagonal()
+        .collect();
+    let max = distances.iter().copied().fold(0.0f64, f64::max);
+    let mean = distances.iter().sum::<f64>() / distances.len().max(1) as f64;
+    let scale = 100.0 / optimised.bbox_diagonal();
+    (scale * max, scale * mean)
 }
 
 /// The design to optimise, its equilibria (both built from the design, rest state `p(q)`) and
@@ -235,12 +275,33 @@ pub struct OptimiseCheckpoint {
     pub design: DesignCheckpoint,
     pub rows: Vec<IterationRow>,
     pub elapsed_s: f64,
+    /// The stage of the attraction schedule the optimiser state belongs to (0 without one).
+    #[serde(default)]
+    pub stage: usize,
+    /// Outer iterations, evaluations and failed evaluations of the stages before it.
+    #[serde(default)]
+    pub before: StageCounts,
+    /// How the stages before it ended.
+    #[serde(default)]
+    pub stage_statuses: Vec<OptimiserStatus>,
+}
+
+/// Counts of the finished stages of an attraction schedule, added to the current stage's own.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageCounts {
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub failed_evaluations: usize,
 }
 
 /// Result of the stage.
 #[derive(Clone, Debug)]
 pub struct OptimiseResult {
+    /// How the last stage ended.
     pub status: OptimiserStatus,
+    /// How every stage ended (one per stage of the attraction schedule, the last = `status`),
+    /// with the attraction weight of each.
+    pub stages: Vec<(f64, OptimiserStatus)>,
     /// Design variables after the symmetric reduction (`n_q` of Table 1, ᾱ_t excluded).
     pub num_design_vars: usize,
     pub normalisation: Normalisation,
@@ -305,34 +366,43 @@ pub enum OptimiseStageError {
     Checkpoint(String),
 }
 
-/// Row 0 of `optimisation.csv`: the initial design as the optimiser accepted it at its first
-/// evaluation.
-fn initial_row(
-    first: &AcceptedIterate,
+/// The row of a stage's start in `optimisation.csv` (row 0: the initial design as the optimiser
+/// accepted it at its first evaluation; later stages: the previous optimum settled under the
+/// stage's attraction), after `before`'s iterations and evaluations; `max0` is the initial
+/// design's largest deviation (`None`: this is the initial design).
+fn start_row(
+    entry: &AcceptedIterate,
     epsilon: Option<f64>,
-    state: &OptimiserState,
+    projected_gradient_norm: f64,
     wall_time_s: f64,
+    before: StageCounts,
+    max0: Option<f64>,
 ) -> IterationRow {
+    let max = entry.metric.unwrap_or(f64::NAN);
     IterationRow {
-        iteration: 0,
-        max_deviation: first.metric.unwrap_or(f64::NAN),
-        target_fit_percent: 100.0,
-        projected_gradient_norm: state.initial_projected_gradient,
+        iteration: before.iterations,
+        max_deviation: max,
+        target_fit_percent: max0.map_or(100.0, |m| 100.0 * max / m),
+        projected_gradient_norm,
         step_norm: 0.0,
-        max_violation: first
+        max_violation: entry
             .terms
             .flat_soft_min_angle
             .zip(epsilon)
             .map_or(0.0, |(angle, bound)| (bound - angle).max(0.0)),
-        evaluations: 1,
-        failed_evaluations: 0,
+        evaluations: before.evaluations + 1,
+        failed_evaluations: before.failed_evaluations,
         wall_time_s,
-        terms: first.terms.clone(),
+        terms: entry.terms.clone(),
     }
 }
 
 /// Runs the design optimisation. `resume` continues from a checkpoint of the same job;
 /// `checkpoint` receives one after every chunk of iterations; `progress` sees every row.
+///
+/// With an attraction schedule the stages run one after the other on one problem: the
+/// history, the rows and the counts go on across them, and each stage restarts the outer
+/// optimiser (a fresh L-BFGS memory) from the previous stage's optimum.
 pub fn optimise(
     input: OptimiseInput<'_>,
     options: &OptimiseOptions,
@@ -343,6 +413,10 @@ pub fn optimise(
     options.validate()?;
     let started = Instant::now();
     let tree = ClosestPointTree::new(input.target.mesh.clone());
+    let weights = options.stage_weights();
+    let working = options.settings.attraction_weight;
+    // Set up at the working weight: row 0 is then the initial design as without a schedule,
+    // the reference of Tgt. Fit., Final En. and Final Obj.
     let mut problem = DesignProblem::new(
         input.design,
         input.spline,
@@ -359,6 +433,9 @@ pub fn optimise(
     let history = problem.history();
     let optimiser = Optimiser::new(options.optimiser.clone())?;
 
+    let mut stage = 0;
+    let mut before = StageCounts::default();
+    let mut statuses: Vec<OptimiserStatus> = Vec::new();
     let (mut start, mut rows, elapsed_before, resumed) = match resume {
         Some(c) => {
             if c.format != CHECKPOINT_FORMAT {
@@ -367,31 +444,84 @@ pub fn optimise(
                     c.format
                 )));
             }
+            if c.stage >= weights.len() || c.stage_statuses.len() != c.stage {
+                return Err(OptimiseStageError::Checkpoint(format!(
+                    "stage {} of an attraction schedule of {} stages",
+                    c.stage + 1,
+                    weights.len()
+                )));
+            }
+            // The same sequence of scalings as the uninterrupted run, bit for bit.
+            if weights.len() > 1 {
+                problem.scale_attraction_for_resume(weights[0] / working)?;
+            }
+            for k in 1..=c.stage {
+                problem.scale_attraction_for_resume(weights[k] / weights[k - 1])?;
+            }
             problem.restore(&c.design)?;
+            stage = c.stage;
+            before = c.before;
+            statuses = c.stage_statuses;
             (
-                Start::State(Box::new(c.optimiser)),
+                Some(Start::State(Box::new(c.optimiser))),
                 c.rows,
                 c.elapsed_s,
                 true,
             )
         }
-        None => (Start::Point(&[]), Vec::new(), 0.0, false),
+        None => (None, Vec::new(), 0.0, false),
     };
-    let x0 = problem.start().to_vec();
-    if !resumed {
-        start = Start::Point(&x0);
-    }
     let epsilon = options.settings.min_flat_angle;
-    let mut iterations_total;
+    let wall = || elapsed_before + started.elapsed().as_secs_f64();
+    if weights.len() > 1 && !resumed {
+        // Row 0 at the working weight, then the first stage's weight.
+        let x0 = problem.accepted_point().to_vec();
+        let mut gradient = vec![0.0; x0.len()];
+        problem
+            .evaluate(&x0, &mut gradient)
+            .map_err(|e| OptimiseStageError::InitialEvaluation(e.to_string()))?;
+        let (mut lower, mut upper) = (
+            vec![f64::NEG_INFINITY; x0.len()],
+            vec![f64::INFINITY; x0.len()],
+        );
+        problem.bounds(&mut lower, &mut upper);
+        let pg = projected_gradient_norm(&x0, &gradient, &lower, &upper);
+        if let Some(entry) = history.lock().ok().and_then(|h| h.first().cloned()) {
+            rows.push(start_row(&entry, epsilon, pg, wall(), before, None));
+        }
+        let settle = problem.scale_attraction(weights[0] / working)?;
+        tracing::info!(
+            stages = weights.len(),
+            attraction_weight = weights[0],
+            settle_newton_iterations = settle,
+            "attraction schedule: first stage"
+        );
+    }
     loop {
+        // A stage's start: a fresh run from the accepted point (after the settle, for a later
+        // stage); a resumed chunk's start: the optimiser's state.
+        let x0 = problem.accepted_point().to_vec();
+        let mut stage_start_row = start.is_none();
+        let run_start = start.take().unwrap_or(Start::Point(&x0));
+        let max0 = rows.first().map(|r: &IterationRow| r.max_deviation);
         let mut chunk = 0usize;
         let rows_ref = &mut rows;
         let mut observer = |record: &IterationRecord, state: &OptimiserState| -> Control {
-            if rows_ref.is_empty() {
-                // The initial design (accepted when it was first evaluated).
-                if let Some(first) = history.lock().ok().and_then(|h| h.first().cloned()) {
-                    rows_ref.push(initial_row(&first, epsilon, state, elapsed_before));
+            if stage_start_row {
+                // The stage's start point (accepted when it was first evaluated): the history
+                // entry after the last row's.
+                let index = rows_ref.len();
+                if let Some(entry) = history.lock().ok().and_then(|h| h.get(index).cloned()) {
+                    rows_ref.push(start_row(
+                        &entry,
+                        epsilon,
+                        state.initial_projected_gradient,
+                        wall(),
+                        before,
+                        max0,
+                    ));
                 }
+                stage_start_row = false;
             }
             // One row per accepted iterate: an iteration whose line search failed moved
             // nowhere, and one whose accept hook refused adds no history entry.
@@ -404,16 +534,16 @@ pub fn optimise(
                 let max0 = rows_ref.first().map_or(f64::NAN, |r| r.max_deviation);
                 let max = entry.metric.unwrap_or(f64::NAN);
                 let row = IterationRow {
-                    iteration: record.iteration,
+                    iteration: before.iterations + record.iteration,
                     terms: entry.terms,
                     max_deviation: max,
                     target_fit_percent: 100.0 * max / max0,
                     projected_gradient_norm: record.projected_gradient_norm,
                     step_norm: record.step_norm,
                     max_violation: record.max_violation,
-                    evaluations: record.evaluations,
-                    failed_evaluations: record.failed_evaluations,
-                    wall_time_s: elapsed_before + started.elapsed().as_secs_f64(),
+                    evaluations: before.evaluations + record.evaluations,
+                    failed_evaluations: before.failed_evaluations + record.failed_evaluations,
+                    wall_time_s: wall(),
                 };
                 progress(&row);
                 rows_ref.push(row);
@@ -425,7 +555,7 @@ pub fn optimise(
                 Control::Continue
             }
         };
-        let report = optimiser.run(&mut problem, start, &mut observer)?;
+        let report = optimiser.run(&mut problem, run_start, &mut observer)?;
         let Some(state) = report.state else {
             let why = match report.status {
                 OptimiserStatus::InitialEvaluationFailed(e) => e.to_string(),
@@ -433,39 +563,67 @@ pub fn optimise(
             };
             return Err(OptimiseStageError::InitialEvaluation(why));
         };
-        if rows.is_empty() {
-            // Stopped before the first iteration (converged at the start).
-            if let Some(first) = history.lock().ok().and_then(|h| h.first().cloned()) {
-                let wall = elapsed_before + started.elapsed().as_secs_f64();
-                rows.push(initial_row(&first, epsilon, &state, wall));
+        if stage_start_row {
+            // Stopped before the first iteration (converged at the stage's start).
+            let index = rows.len();
+            if let Some(entry) = history.lock().ok().and_then(|h| h.get(index).cloned()) {
+                rows.push(start_row(
+                    &entry,
+                    epsilon,
+                    state.initial_projected_gradient,
+                    wall(),
+                    before,
+                    max0,
+                ));
             }
         }
-        iterations_total = state.iterations;
         if report.status == OptimiserStatus::Interrupted {
             checkpoint(&OptimiseCheckpoint {
                 format: CHECKPOINT_FORMAT.into(),
                 optimiser: state.clone(),
                 design: problem.checkpoint(),
                 rows: rows.clone(),
-                elapsed_s: elapsed_before + started.elapsed().as_secs_f64(),
+                elapsed_s: wall(),
+                stage,
+                before,
+                stage_statuses: statuses.clone(),
             });
-            start = Start::State(Box::new(state));
+            start = Some(Start::State(Box::new(state)));
             continue;
         }
-        let (design, target_angle) = problem.design_of(&state.x)?;
+        before.iterations += state.iterations;
+        before.evaluations += state.evaluations;
+        before.failed_evaluations += state.failed_evaluations;
+        statuses.push(report.status);
+        if stage + 1 < weights.len() {
+            stage += 1;
+            let settle = problem.scale_attraction(weights[stage] / weights[stage - 1])?;
+            tracing::info!(
+                stage = stage + 1,
+                stages = weights.len(),
+                attraction_weight = weights[stage],
+                previous_status = ?report.status,
+                settle_newton_iterations = settle,
+                "attraction schedule: next stage"
+            );
+            continue;
+        }
+        let x = problem.accepted_point().to_vec();
+        let (design, target_angle) = problem.design_of(&x)?;
         let deployed = problem.accepted_states().0.clone();
         return Ok(OptimiseResult {
             status: report.status,
+            stages: weights.iter().copied().zip(statuses).collect(),
             num_design_vars: problem.num_design_vars(),
             normalisation: problem.normalisation(),
             rows,
             design,
             target_angle,
             deployed,
-            iterations: iterations_total,
-            evaluations: state.evaluations,
-            failed_evaluations: state.failed_evaluations,
-            wall_time_s: elapsed_before + started.elapsed().as_secs_f64(),
+            iterations: before.iterations,
+            evaluations: before.evaluations,
+            failed_evaluations: before.failed_evaluations,
+            wall_time_s: wall(),
             resumed,
             phase_times: problem.phase_times(),
             newton_iterations: problem.newton_iterations(),
@@ -481,7 +639,9 @@ mod tests {
     use super::design_problem_tests::dome02_inputs;
     use super::*;
 
+    #[allow(clippy::too_many_arguments)]
     fn run(
+        schedule: &[f64],
         weights: Option<crate::design::optimise::ObjectiveWeights>,
         pgtol_relative: f64,
         max_iterations: usize,
@@ -503,6 +663,7 @@ mod tests {
                 ..OptimiserOptions::default()
             },
             checkpoint_every,
+            attraction_schedule: schedule.to_vec(),
         };
         let input = OptimiseInput {
             design: &d.design,
@@ -559,6 +720,7 @@ mod tests {
     fn dome02_optimisation_halves_the_objective_and_keeps_the_flat_angle_bound() {
         let mut checkpoints = Vec::new();
         let result = run(
+            &[],
             Some(default_job_weights()),
             1e-3,
             400,
@@ -586,15 +748,76 @@ mod tests {
         assert!(checkpoints.is_empty());
     }
 
+    /// An attraction schedule: its stages, its rows, and resumed runs from a checkpoint in
+    /// either stage repeating the uninterrupted run bit for bit.
+    #[test]
+    fn an_attraction_schedule_runs_its_stages_and_resumes_in_any_of_them() {
+        let w = Some(default_job_weights());
+        // dome02's working weight is 1e−4: a first stage pulled ten times harder.
+        let schedule = [1e-3];
+        let mut none = Vec::new();
+        let full = run(&schedule, w, 1e-3, 6, 1000, Some(0.3), None, &mut none);
+        assert_eq!(full.stages.len(), 2);
+        assert_eq!(full.stages[0].0, 1e-3);
+        assert_eq!(full.stages[1].0, 1e-4);
+        // Row 0 is the initial design at the working weight, row 1 the first stage's start
+        // (the same design settled under the stronger pull: closer to the target).
+        assert_eq!(full.rows[0].iteration, 0);
+        assert_eq!(full.rows[1].iteration, 0);
+        assert!(full.rows[1].max_deviation < full.rows[0].max_deviation);
+        assert!(full
+            .rows
+            .windows(2)
+            .all(|r| r[0].iteration <= r[1].iteration));
+        assert!(
+            full.iterations > 6,
+            "both stages iterate: {}",
+            full.iterations
+        );
+        let mut checkpoints = Vec::new();
+        let chunked = run(&schedule, w, 1e-3, 6, 4, Some(0.3), None, &mut checkpoints);
+        assert!(checkpoints.iter().any(|c| c.stage == 0));
+        assert!(checkpoints.iter().any(|c| c.stage == 1));
+        let mut runs = vec![chunked];
+        for stage in [0, 1] {
+            let c = checkpoints.iter().find(|c| c.stage == stage).unwrap();
+            let text = serde_json::to_string(c).unwrap();
+            let restored: OptimiseCheckpoint = serde_json::from_str(&text).unwrap();
+            let mut later = Vec::new();
+            let resumed = run(
+                &schedule,
+                w,
+                1e-3,
+                6,
+                4,
+                Some(0.3),
+                Some(restored),
+                &mut later,
+            );
+            assert!(resumed.resumed);
+            runs.push(resumed);
+        }
+        for r in &runs {
+            assert_eq!(r.rows.len(), full.rows.len());
+            for (a, b) in r.rows.iter().zip(&full.rows) {
+                assert_eq!(a.iteration, b.iteration);
+                assert_eq!(a.terms.objective.to_bits(), b.terms.objective.to_bits());
+            }
+            assert_eq!(r.design.q, full.design.q);
+            assert_eq!(r.stages, full.stages);
+            assert_eq!(r.evaluations, full.evaluations);
+        }
+    }
+
     /// A run cut into checkpointed chunks, and a run resumed from a checkpoint that went through
     /// JSON (as a killed job's rerun reads it), repeat the uninterrupted run bit for bit.
     #[test]
     fn checkpointed_and_resumed_runs_repeat_the_uninterrupted_run() {
         let w = Some(default_job_weights());
         let mut none = Vec::new();
-        let full = run(w, 1e-3, 12, 1000, Some(0.3), None, &mut none);
+        let full = run(&[], w, 1e-3, 12, 1000, Some(0.3), None, &mut none);
         let mut checkpoints = Vec::new();
-        let chunked = run(w, 1e-3, 12, 5, Some(0.3), None, &mut checkpoints);
+        let chunked = run(&[], w, 1e-3, 12, 5, Some(0.3), None, &mut checkpoints);
         assert_eq!(
             checkpoints.len(),
             2,
@@ -604,7 +827,7 @@ mod tests {
         let restored: OptimiseCheckpoint = serde_json::from_str(&text).unwrap();
         assert_eq!(restored, checkpoints[0]);
         let mut later = Vec::new();
-        let resumed = run(w, 1e-3, 12, 5, Some(0.3), Some(restored), &mut later);
+        let resumed = run(&[], w, 1e-3, 12, 5, Some(0.3), Some(restored), &mut later);
         assert!(resumed.resumed);
         for r in [&chunked, &resumed] {
             assert_eq!(r.rows.len(), full.rows.len());
@@ -636,7 +859,7 @@ mod tests {
                 rest_length: 0.0,
             };
             let mut c = Vec::new();
-            let r = run(Some(w), 1e-3, 400, 1000, Some(0.3), None, &mut c);
+            let r = run(&[], Some(w), 1e-3, 400, 1000, Some(0.3), None, &mut c);
             println!(
                 "STUDY w_T {t:e} w_ip {ip:e} w_k {k:e}: {:?} its {} evals {} ({} failed) {:.1}s Obj {:.1}% En {:.1}% Fit {:.1}% αmin {:?} ᾱ {:.4}",
                 r.status, r.iterations, r.evaluations, r.failed_evaluations, r.wall_time_s,

@@ -486,6 +486,11 @@ impl DesignProblem {
         Ok((design, angle))
     }
 
+    /// The last accepted point (the start until the first accepted step).
+    pub fn accepted_point(&self) -> &[f64] {
+        &self.accepted.x
+    }
+
     /// The accepted deployed and flat equilibria (the flat one only if it is tracked).
     pub fn accepted_states(&self) -> (&Linkage, Option<&Linkage>) {
         (
@@ -549,6 +554,53 @@ impl DesignProblem {
         if let Ok(mut h) = self.workspace.history.lock() {
             *h = checkpoint.history.clone();
         }
+        self.workspace.last = None;
+        Ok(())
+    }
+
+    /// Starts a stage of an attraction schedule: scales the deployed state's working attraction
+    /// by `factor`, settles the accepted equilibrium under it (up to the set-up's Newton cap)
+    /// and evaluates and accepts the accepted point again, so that the stage starts from a
+    /// committed state with its own history entry. Returns the settle's Newton iterations.
+    pub fn scale_attraction(&mut self, factor: f64) -> Result<usize, DesignError> {
+        let settle_failed = |detail: String| DesignError::Setup {
+            state: "deployed",
+            detail: format!("settling under the attraction scaled by {factor}: {detail}"),
+        };
+        self.deployed.scale_attraction(factor)?;
+        let x = self.accepted.x.clone();
+        let (q, angle) = self.split(&x).map_err(|e| settle_failed(e.to_string()))?;
+        let p = self
+            .workspace
+            .spline
+            .p(&q)
+            .map_err(|e| settle_failed(e.to_string()))?;
+        let info = self
+            .deployed
+            .settle(
+                &self.structure.map,
+                &p,
+                Some(angle),
+                self.structure.settings.setup_newton_iterations,
+            )
+            .map_err(|e| settle_failed(e.to_string()))?;
+        self.workspace.last = None;
+        let mut gradient = vec![0.0; x.len()];
+        self.evaluate(&x, &mut gradient)
+            .map_err(|e| settle_failed(e.to_string()))?;
+        if !self.accept(&x) {
+            return Err(settle_failed(
+                "the settled point could not be accepted".into(),
+            ));
+        }
+        Ok(info.iterations)
+    }
+
+    /// Scales the working attraction as [`Self::scale_attraction`] does, without settling:
+    /// for resuming a checkpoint of a later stage, whose [`Self::restore`] brings the
+    /// equilibria.
+    pub fn scale_attraction_for_resume(&mut self, factor: f64) -> Result<(), DesignError> {
+        self.deployed.scale_attraction(factor)?;
         self.workspace.last = None;
         Ok(())
     }

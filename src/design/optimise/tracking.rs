@@ -224,6 +224,37 @@ impl TrackedEquilibrium {
         Ok(info)
     }
 
+    /// Scales the working attraction of the tracked problem by `factor` (a stage of an
+    /// attraction schedule). The problem goes back to the accepted state, which is in
+    /// equilibrium again only after [`Self::settle`] (or a restored checkpoint).
+    pub(super) fn scale_attraction(&mut self, factor: f64) -> Result<(), LinkageError> {
+        self.problem.restore(&self.accepted)?;
+        self.problem.scale_attraction(factor);
+        self.problem_is_accepted = true;
+        self.problem_holds_candidate = false;
+        self.solver_holds_candidate = false;
+        self.predictor_ready = false;
+        Ok(())
+    }
+
+    /// Re-solves the accepted equilibrium at its own design (rest parameters `p`, target angle)
+    /// with up to `niter` Newton iterations and accepts the result: the settle after
+    /// [`Self::scale_attraction`].
+    pub(super) fn settle(
+        &mut self,
+        map: &RestLengthMap,
+        p: &[f64],
+        target_angle: Option<f64>,
+        niter: usize,
+    ) -> Result<SolveInfo, EvalFailure> {
+        let cap = std::mem::replace(&mut self.options.niter, niter);
+        let solved = self.solve(map, p, target_angle);
+        self.options.niter = cap;
+        let info = solved?;
+        self.accept();
+        Ok(info)
+    }
+
     /// Newton iterations of every re-solve so far.
     pub(super) fn total_iterations(&self) -> usize {
         self.total_iterations
