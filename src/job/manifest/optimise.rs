@@ -39,6 +39,11 @@ pub struct RawOptimise {
     pub lbfgs_memory: Option<i64>,
     pub max_step: Option<f64>,
     pub checkpoint_every: Option<i64>,
+    /// Attraction weights of the stages before the last (which uses `deploy.attraction_weight`).
+    pub attraction_schedule: Option<Vec<f64>>,
+    pub min_step: Option<f64>,
+    pub keep_trust_radius: Option<bool>,
+    pub free_opening: Option<bool>,
 }
 
 /// The `[optimise]` section.
@@ -51,6 +56,9 @@ pub struct OptimiseSpec {
     /// A linkage JSON whose joints are the target joints; `None` = the closest points on the
     /// target surface of the initial deployed joints.
     pub target_joints: Option<PathBuf>,
+    /// Also open the optimised design freely (no pull onto the target) and report where it
+    /// lands (attracted deployments only).
+    pub free_opening: bool,
 }
 
 /// The job key of a design-optimisation option the stage refused: the optimiser's attraction
@@ -204,6 +212,17 @@ pub(super) fn validate_optimise(
         optimiser.memory,
     )?;
     optimiser.max_step = o.max_step.unwrap_or(optimiser.max_step);
+    optimiser.min_step = o.min_step.unwrap_or(optimiser.min_step);
+    optimiser.keep_trust_radius = o.keep_trust_radius.unwrap_or(optimiser.keep_trust_radius);
+    if let Some(schedule) = &o.attraction_schedule {
+        if deploy.rigid != RigidMode::Attract {
+            return Err(ctx.err(
+                "optimise.attraction_schedule",
+                "a schedule of the deployed state's attraction needs deploy.rigid = \"attract\"",
+            ));
+        }
+        options.attraction_schedule = schedule.clone();
+    }
     options.checkpoint_every = count(
         ctx,
         "optimise.checkpoint_every",
@@ -226,6 +245,7 @@ pub(super) fn validate_optimise(
         options,
         feature_joints: feature_joints(ctx, o.feature_joints.as_ref())?,
         target_joints,
+        free_opening: o.free_opening.unwrap_or(true),
     })
 }
 
@@ -283,7 +303,8 @@ target_angle = 1.2
              target_joint_weight = 0.3\nfeature_multiplier = 2.0\nepsilon = 0.2\n\
              symmetry = \"radial:3\"\noptimise_angle = false\nmax_iterations = 11\nftol = 1e-7\n\
              ftol_iters = 4\npgtol = 0.01\nnewton_iterations = 12\nlbfgs_memory = 13\n\
-             max_step = 0.5\ncheckpoint_every = 14",
+             max_step = 0.5\ncheckpoint_every = 14\nmin_step = 1e-9\nkeep_trust_radius = true\n\
+             attraction_schedule = [0.1, 0.01]\nfree_opening = false",
         )
         .unwrap();
         let o = &spec.options;
@@ -317,6 +338,10 @@ target_angle = 1.2
             (1e-7, 0.01, 0.5)
         );
         assert_eq!(o.checkpoint_every, 14);
+        assert_eq!((opt.min_step, opt.keep_trust_radius), (1e-9, true));
+        assert_eq!(o.attraction_schedule, vec![0.1, 0.01]);
+        assert_eq!(o.stage_weights(), vec![0.1, 0.01, 2e-3]);
+        assert!(!spec.free_opening);
     }
 
     /// The stage's ranges are the manifest's, reported on the key (once, in the stage's words).
@@ -367,5 +392,17 @@ target_angle = 1.2
         }
         let e = job("grad_tol = -1.0", "").unwrap_err();
         assert!(e.contains("key `deploy.grad_tol`"), "{e}");
+        let e = job("rigid = \"attract\"", "attraction_schedule = [0.1, -1.0]").unwrap_err();
+        assert!(
+            e.contains("key `optimise.attraction_schedule`: expected positive finite weights, found -1 at position 2"),
+            "{e}"
+        );
+        let e = job("", "attraction_schedule = [0.1]").unwrap_err();
+        assert!(
+            e.contains("key `optimise.attraction_schedule`") && e.contains("rigid = \"attract\""),
+            "{e}"
+        );
+        let e = job("", "min_step = 2.0").unwrap_err();
+        assert!(e.contains("key `optimise.min_step`"), "{e}");
     }
 }
