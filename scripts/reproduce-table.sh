@@ -64,8 +64,8 @@ else
     out="${OUT:-results/table1-quick}"
     markdown="$out.md"
     iterations="${QUICK_ITERATIONS:-10}"
-    settings=(--set "optimise.max_iterations=$iterations" --set flatten.max_iterations=300)
-    command="scripts/reproduce-table.sh --quick (${JOBS:-2} jobs at a time; optimise.max_iterations = $iterations, flatten.max_iterations = 300)"
+    settings=(--set "optimise.max_iterations=$iterations" --set flatten.max_iterations=300 --set optimise.free_opening=false)
+    command="scripts/reproduce-table.sh --quick (${JOBS:-2} jobs at a time; optimise.max_iterations = $iterations, flatten.max_iterations = 300, no free opening)"
 fi
 
 start=$(date +%s)

@@ -42,6 +42,8 @@ fn default_job_runs_and_writes_complete_results() {
         "initial_deployment.csv",
         "redeployed.json",
         "redeployment.csv",
+        "free_redeployed.json",
+        "free_redeployment.csv",
         "optimisation.csv",
         "optimised_design.json",
         "plot_optimisation.svg",

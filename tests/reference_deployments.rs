@@ -221,6 +221,7 @@ fn reproduce(model: &str, attract: bool) {
         newton_iters_final: 1000,
         prediction: Prediction::FirstOrder,
         pop_weight: None,
+        settle_through: Vec::new(),
         stiffness: false,
     };
     let mut times = Vec::new();

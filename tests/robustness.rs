@@ -162,7 +162,12 @@ fn a_killed_batch_skips_finished_jobs_clears_its_staging_and_resumes() {
         design(&whole.join("resume"))
     );
     // The deployed states too (the optimiser's, and the optimised design deployed again).
-    for file in ["deployed.json", "redeployed.json", "initial_deployed.json"] {
+    for file in [
+        "deployed.json",
+        "redeployed.json",
+        "free_redeployed.json",
+        "initial_deployed.json",
+    ] {
         assert!(
             computed(&killed.join("resume").join(file))
                 == computed(&whole.join("resume").join(file)),

@@ -173,9 +173,45 @@ pub struct OptimisationMetrics {
     pub phase_s: BTreeMap<String, f64>,
     /// Whether the run resumed from a checkpoint of a killed run.
     pub resumed: bool,
-    /// Largest joint distance between the optimiser's deployed state and the re-deployment of
-    /// the optimised design with the job's `[deploy]` settings, in % of the bounding box.
+    /// Largest joint distance between the optimiser's deployed state and the guided
+    /// re-deployment of the optimised design (opened, popped onto the target, settled through
+    /// the optimiser's attraction schedule to its working weight), in % of the bounding box.
     pub redeployment_difference_percent: f64,
+    /// The same, the mean over the joints.
+    #[serde(default)]
+    pub redeployment_mean_difference_percent: f64,
+    /// Elastic energy of the guided re-deployment.
+    #[serde(default)]
+    pub redeployed_energy: f64,
+    /// The plain opening of the optimised design (no pull): what an unguided build reaches.
+    #[serde(default)]
+    pub free_opening: Option<FreeOpeningMetrics>,
+    /// The attraction weight and the stop reason of every stage of the optimisation (one
+    /// without an attraction schedule).
+    #[serde(default)]
+    pub attraction_stages: Vec<AttractionStageMetrics>,
+}
+
+/// The plain opening of an optimised design, beside its guided re-deployment.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct FreeOpeningMetrics {
+    /// Elastic energy of the state the opening reaches.
+    pub energy: f64,
+    /// Largest and mean joint distance to the optimiser's state (% of the bounding box).
+    pub difference_percent: f64,
+    pub mean_difference_percent: f64,
+    /// Its deviation from the target surface (mean and max over all samples, % of `l0_T`).
+    pub target_deviation_mean_percent: Option<f64>,
+    pub target_deviation_max_percent: Option<f64>,
+    /// Whether it is the optimised branch (largest joint distance within 1 %).
+    pub optimised_branch: bool,
+}
+
+/// One stage of an optimisation's attraction schedule.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct AttractionStageMetrics {
+    pub attraction_weight: f64,
+    pub status: String,
 }
 
 /// Residual of fitting spline design variables to a stored linkage.

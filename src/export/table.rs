@@ -260,8 +260,68 @@ pub struct DetailTable {
     pub rows: Vec<Vec<String>>,
 }
 
+/// The optimised design deployed again from flat: guided as the optimiser's protocol pulls it
+/// (`redeployed.json`) and opened freely (`free_redeployed.json`), beside the optimiser's state.
+fn redeployment_table(o: &super::metrics::OptimisationMetrics) -> DetailTable {
+    let f3 = |v: f64| format!("{v:.3}");
+    let mut rows = vec![
+        vec![
+            "optimiser's state (the outputs)".to_string(),
+            f3(o.final_energy),
+            "0".to_string(),
+            "0".to_string(),
+            "–".to_string(),
+        ],
+        vec![
+            "guided: popped onto the target, settled".to_string(),
+            f3(o.redeployed_energy),
+            f3(o.redeployment_difference_percent),
+            f3(o.redeployment_mean_difference_percent),
+            "–".to_string(),
+        ],
+    ];
+    let note = match &o.free_opening {
+        Some(free) => {
+            rows.push(vec![
+                "free opening (no pull)".to_string(),
+                f3(free.energy),
+                f3(free.difference_percent),
+                f3(free.mean_difference_percent),
+                match (
+                    free.target_deviation_mean_percent,
+                    free.target_deviation_max_percent,
+                ) {
+                    (Some(mean), Some(max)) => format!("{mean:.3} / {max:.3}"),
+                    _ => "–".to_string(),
+                },
+            ]);
+            if free.optimised_branch {
+                "An unguided opening reaches the optimised shape (joints within 1 % of the bounding box).".to_string()
+            } else {
+                format!(
+                    "An unguided opening reaches another equilibrium (energy {:.3} against the optimiser's {:.3}), {:.2} % of the bounding box away: build the optimised shape with a pull onto the target (formwork, ties) or expect the free one.",
+                    free.energy, o.final_energy, free.difference_percent
+                )
+            }
+        }
+        None => "Pinned deployment: the re-deployment opens without attraction.".to_string(),
+    };
+    DetailTable {
+        title: "The optimised design deployed again from flat".to_string(),
+        note: Some(note),
+        header: vec![
+            "state",
+            "elastic energy",
+            "largest joint distance (% of bbox)",
+            "mean joint distance (% of bbox)",
+            "target deviation mean / max (%)",
+        ],
+        rows,
+    }
+}
+
 /// The detail tables of a job: von Mises stress per state, target deviation statistics, the
-/// laser cutting summary and the stage times.
+/// optimised design's re-deployments, the laser cutting summary and the stage times.
 pub fn detail_tables(m: &Metrics) -> Vec<DetailTable> {
     let f4 = |v: f64| format!("{v:.4}");
     let mut tables = Vec::new();
@@ -339,6 +399,9 @@ pub fn detail_tables(m: &Metrics) -> Vec<DetailTable> {
                 row(format!("joints ({})", m.units), &d.joints_only),
             ],
         });
+    }
+    if let Some(o) = &m.optimisation {
+        tables.push(redeployment_table(o));
     }
     if let Some(c) = &m.cut {
         tables.push(DetailTable {

@@ -53,6 +53,10 @@ pub struct DeployOptions {
     /// the surface; the state then settles at the target angle with the attraction's own weight
     /// (docs/design/MATH.md §9.8).
     pub pop_weight: Option<f64>,
+    /// After a pop: the weights the popped state settles through, in order, before the
+    /// attraction's own weight (an optimisation's attraction schedule, so that a redeployment
+    /// follows the optimiser's protocol). Empty: one settle.
+    pub settle_through: Vec<f64>,
     /// Also compute the deployed state's stiffness (the lowest mode of `H v = μ M v`).
     pub stiffness: bool,
 }
@@ -83,6 +87,9 @@ impl DeployOptions {
         positive("grad_tol_final", self.grad_tol_final)?;
         if let Some(w) = self.pop_weight {
             positive("pop_weight", w)?;
+        }
+        for &w in &self.settle_through {
+            positive("settle_through", w)?;
         }
         count_in(
             "newton_iters_per_step",
@@ -293,7 +300,11 @@ pub fn deploy(
     }
     let mut report = deployment.open(start.stop.is_none(), observer)?;
     if let Some((pop, weight)) = pop {
-        deployment.settle(pop, weight, &mut report, observer)?;
+        let mut current = pop;
+        for &next in opts.settle_through.iter().chain([&weight]) {
+            deployment.settle(current, next, &mut report, observer)?;
+            current = next;
+        }
     }
     deployment.into_result(report, start)
 }
@@ -525,18 +536,18 @@ impl<'a> Deployment<'a> {
         Ok(report)
     }
 
-    /// After a pop: the popped state settles at the target angle with the attraction's own
-    /// weight; the settle solve becomes one more record of `report`.
+    /// After a pop: the popped state (attraction weight `from`) settles at the target angle
+    /// with the weight `weight`; the settle solve becomes one more record of `report`.
     fn settle(
         &mut self,
-        pop: f64,
+        from: f64,
         weight: f64,
         report: &mut ContinuationReport,
         observer: &mut dyn FnMut(&StepRecord),
     ) -> Result<(), DeployError> {
         let problem = &mut self.problem;
         let started = Instant::now();
-        problem.scale_attraction(weight / pop);
+        problem.scale_attraction(weight / from);
         let settle = self
             .solver
             .solve(problem, &self.fixed, &self.final_newton)?;
@@ -857,6 +868,7 @@ mod tests {
             newton_iters_final: 1000,
             prediction: Prediction::FirstOrder,
             pop_weight: None,
+            settle_through: Vec::new(),
             stiffness: false,
         };
         let mut records = 0;
@@ -947,6 +959,7 @@ mod tests {
             newton_iters_final: 1000,
             prediction: Prediction::FirstOrder,
             pop_weight: None,
+            settle_through: Vec::new(),
             stiffness: false,
         };
         let result = deploy(linkage, &opts, &mut |_| {}).unwrap();

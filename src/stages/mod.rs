@@ -32,6 +32,7 @@ mod tests {
             newton_iters_final: DeployOptions::DEFAULT_NEWTON_ITERS_FINAL,
             prediction: Prediction::FirstOrder,
             pop_weight: None,
+            settle_through: Vec::new(),
             stiffness: false,
         };
         assert_eq!(deploy.validate(), Ok(()));

@@ -27,6 +27,20 @@ pub struct DeployRun<'a> {
     pub target_joints: Option<Vec<nalgebra::Vector3<f64>>>,
     /// `ω_J` instead of `[deploy] joint_weight` (0 while the optimisation's targets are unknown).
     pub joint_weight: Option<f64>,
+    /// How the attraction pulls, instead of `[deploy] pop_weight` (attracted deployments).
+    pub pull: Pull,
+}
+
+/// The pull of an attracted deployment onto its target.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Pull {
+    /// As `[deploy] pop_weight` says.
+    AsJob,
+    /// Pop with `[deploy] pop_weight` (its default when the job has none), then settle through
+    /// these weights to the attraction's own: the optimiser's protocol for a guided build.
+    Guided(Vec<f64>),
+    /// No pop: the plain opening an unguided build performs.
+    Free,
 }
 
 impl DeployRun<'_> {
@@ -37,6 +51,7 @@ impl DeployRun<'_> {
             prefix: "",
             target_joints: None,
             joint_weight: None,
+            pull: Pull::AsJob,
         }
     }
 }
@@ -110,13 +125,18 @@ fn deploy_options(
             }
         }
     };
-    let pop_weight = match spec.rigid {
-        RigidMode::Attract => spec.pop_weight,
-        RigidMode::PinCentralJoint => None,
+    let (pop_weight, settle_through) = match (spec.rigid, &run.pull) {
+        (RigidMode::PinCentralJoint, _) | (RigidMode::Attract, Pull::Free) => (None, Vec::new()),
+        (RigidMode::Attract, Pull::AsJob) => (spec.pop_weight, Vec::new()),
+        (RigidMode::Attract, Pull::Guided(through)) => (
+            Some(spec.pop_weight.unwrap_or(DeployOptions::DEFAULT_POP_WEIGHT)),
+            through.clone(),
+        ),
     };
     Ok(DeployOptions {
         target_angle: run.target_angle,
         pop_weight,
+        settle_through,
         stiffness: spec.stiffness,
         steps: spec.steps,
         rigid,

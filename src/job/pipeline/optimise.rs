@@ -11,11 +11,13 @@ use crate::design::optimise::TargetTerm;
 use crate::design::spline_map::SplineMapOptions;
 use crate::export::atomic::write_json_atomic;
 use crate::export::cshell::{write_cshell_design, CShellExtras};
-use crate::export::metrics::OptimisationMetrics;
+use crate::export::metrics::{AttractionStageMetrics, FreeOpeningMetrics, OptimisationMetrics};
 use crate::geom::mesh::TriMesh;
-use crate::job::manifest::{option_key, symmetry_name, DeploySpec, Job, OptimiseSpec};
+use crate::job::manifest::{option_key, symmetry_name, DeploySpec, Job, OptimiseSpec, RigidMode};
 use crate::job::outcome::{InStage, JobFailure, Stage, StageError};
-use crate::job::pipeline::deploy::{run_deploy, write_deployed_state, DeployRun, TrackedState};
+use crate::job::pipeline::deploy::{
+    deployed_deviation, run_deploy, write_deployed_state, DeployRun, Pull, TrackedState,
+};
 use crate::job::pipeline::{flat, write_file, StageObserver};
 use crate::linkage::flat_design::FlatDesign;
 use crate::linkage::model::Linkage;
@@ -23,7 +25,7 @@ use crate::rod::material::Material;
 use crate::stages::deploy::{flat_equilibrium, linkage_from_design, DeployResult};
 use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
 use crate::stages::optimise::{
-    closest_target_joints, optimise, redeployment_difference_percent, OptimiseCheckpoint,
+    closest_target_joints, optimise, redeployment_differences_percent, OptimiseCheckpoint,
     OptimiseInput, OptimiseResult, OptimiseStageError, REDEPLOYMENT_TOLERANCE_PERCENT,
 };
 
@@ -204,34 +206,80 @@ pub fn run_optimise_chain(
     // The optimiser's equilibrium of the optimised design is the state the outputs describe:
     // it is the one the objective, Tgt. Fit. and Final En. were measured on, reached by tracking
     // the initial deployed state through the design changes. The deployment of the optimised
-    // design from its flat state is run as a check and recorded (`redeployed.json`): a
-    // continuation from flat may take another branch of the buckling problem.
+    // design from its flat state is run as a check and recorded (`redeployed.json`) with the
+    // optimiser's protocol, as a guided build would deploy it: opened, popped onto the target
+    // with the optimiser's target joints, settled through the attraction schedule to the
+    // working weight. Beside it the plain opening (`free_redeployed.json`): a continuation
+    // from flat without the pull may take another branch of the buckling problem.
     let last = result.last();
     let newton_iterations = result.newton_iterations;
+    let stage_weights = spec.options.stage_weights();
+    let through = stage_weights[..stage_weights.len() - 1].to_vec();
+    let attracted = deploy.rigid == RigidMode::Attract && spec.free_opening;
+    let free_linkage = attracted.then(|| optimised_linkage.clone());
     observer.stage("re-deploy optimised design");
+    let redeploy_run = DeployRun {
+        prefix: "re",
+        target_joints: Some(joints),
+        joint_weight: None,
+        pull: Pull::Guided(through),
+        ..DeployRun::to_angle(result.target_angle)
+    };
     let redeployed = run_deploy(
         job,
         deploy,
         optimised_linkage,
         target_mesh.clone(),
-        &DeployRun {
-            prefix: "re",
-            target_joints: Some(joints),
-            joint_weight: None,
-            ..DeployRun::to_angle(result.target_angle)
-        },
+        &redeploy_run,
         dir,
         observer,
     )?;
-    let difference = redeployment_difference_percent(&result.deployed, &redeployed.linkage);
+    let (difference, mean_difference) =
+        redeployment_differences_percent(&result.deployed, &redeployed.linkage);
     if difference > REDEPLOYMENT_TOLERANCE_PERCENT {
         tracing::warn!(
             difference_percent = difference,
             optimised_energy = last.terms.deployed_energy,
             redeployed_energy = redeployed.elastic_energy.total(),
-            "the optimised design deployed from its flat state reaches another equilibrium than the optimiser's (joints differ by more than 1 % of the bounding box); the outputs describe the optimiser's, redeployed.json the other"
+            "the optimised design deployed from its flat state with the optimiser's pull reaches another equilibrium than the optimiser's (joints differ by more than 1 % of the bounding box); the outputs describe the optimiser's, redeployed.json the other"
         );
     }
+    let free_opening = match free_linkage {
+        Some(linkage) => {
+            observer.stage("free opening of the optimised design");
+            let free = run_deploy(
+                job,
+                deploy,
+                linkage,
+                target_mesh.clone(),
+                &DeployRun {
+                    prefix: "free_re",
+                    pull: Pull::Free,
+                    ..redeploy_run.clone()
+                },
+                dir,
+                observer,
+            )?;
+            let (max, mean) = redeployment_differences_percent(&result.deployed, &free.linkage);
+            let deviation = deployed_deviation(&free.linkage, &mesh);
+            let opening = FreeOpeningMetrics {
+                energy: free.elastic_energy.total(),
+                difference_percent: max,
+                mean_difference_percent: mean,
+                target_deviation_mean_percent: deviation.as_ref().map(|d| d.all_percent.mean),
+                target_deviation_max_percent: deviation.as_ref().map(|d| d.all_percent.max),
+                optimised_branch: max <= REDEPLOYMENT_TOLERANCE_PERCENT,
+            };
+            tracing::info!(
+                energy = opening.energy,
+                difference_percent = max,
+                optimised_branch = opening.optimised_branch,
+                "free opening of the optimised design (no pull onto the target)"
+            );
+            Some(opening)
+        }
+        None => None,
+    };
     write_deployed_state(
         job,
         &TrackedState {
@@ -246,7 +294,10 @@ pub fn run_optimise_chain(
         },
         dir,
     )?;
-    let metrics = optimisation_metrics(spec, design.q.len(), &result, difference);
+    let mut metrics = optimisation_metrics(spec, design.q.len(), &result, difference);
+    metrics.redeployment_mean_difference_percent = mean_difference;
+    metrics.redeployed_energy = redeployed.elastic_energy.total();
+    metrics.free_opening = free_opening;
     Ok(OptimisedDesign {
         flat: optimised_flat,
         flat_state,
@@ -441,6 +492,17 @@ fn optimisation_metrics(
         .collect(),
         resumed: r.resumed,
         redeployment_difference_percent,
+        redeployment_mean_difference_percent: 0.0,
+        redeployed_energy: 0.0,
+        free_opening: None,
+        attraction_stages: r
+            .stages
+            .iter()
+            .map(|(w, s)| AttractionStageMetrics {
+                attraction_weight: *w,
+                status: format!("{s:?}"),
+            })
+            .collect(),
     }
 }
 

@@ -66,6 +66,7 @@ pub(crate) fn dome02_inputs() -> Dome02 {
         newton_iters_final: 1000,
         prediction: Prediction::FirstOrder,
         pop_weight: None,
+        settle_through: Vec::new(),
         stiffness: false,
     };
     let deployed = deploy(flat_linkage.clone(), &opts, &mut |_| {}).unwrap();
