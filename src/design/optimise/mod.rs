@@ -10,6 +10,7 @@
 //! * [`problem`] — [`DesignProblem`]: set-up (normalisations `E0`, `l0`, `rk0`), the evaluation
 //!   that solves both equilibria and calls the parts of `objective`, the accept hook (warm
 //!   starts, `R_ip` anchors, history), checkpoints;
+//! * [`quads`] — the flat-quad non-inversion constraint (`min_area`) on the joints of `q`;
 //! * `tracking` — one equilibrium followed from accepted iterate to accepted iterate, with the
 //!   first-order prediction.
 //!
@@ -17,6 +18,7 @@
 
 mod objective;
 pub mod problem;
+pub mod quads;
 pub mod settings;
 mod tracking;
 

@@ -10,6 +10,7 @@ use thiserror::Error;
 
 pub use super::objective::ObjectiveTerms;
 use super::objective::{self, LaplacianTerm};
+use super::quads::QuadAreaConstraint;
 use super::settings::{DesignSettings, TargetTerm};
 use super::tracking::{SolveInfo, TrackedEquilibrium};
 use crate::design::reduce::{ReduceError, SymmetryReducer};
@@ -145,6 +146,8 @@ struct DesignStructure {
     norm: Normalisation,
     design: PlanarDesign,
     start: Vec<f64>,
+    /// The flat-quad non-inversion rows (`settings.min_area`), after the angle constraint.
+    quads: Option<QuadAreaConstraint>,
 }
 
 /// The accepted iterate: its variables, how many were accepted, its terms and the `R_ip`
@@ -314,6 +317,13 @@ impl DesignProblem {
         settings: DesignSettings,
         target: &TargetTerm,
     ) -> Result<Self, DesignError> {
+        let settings_min_area = settings.min_area;
+        if settings_min_area.is_some() {
+            tracing::debug!(
+                quads = super::quads::joint_grid_quads(&design.network).len(),
+                "flat-quad non-inversion rows"
+            );
+        }
         let mut spline = checked_spline_map(
             design,
             spline_options,
@@ -421,6 +431,7 @@ impl DesignProblem {
                 control,
                 fixed_angle: target_angle,
                 norm,
+                quads: settings_min_area.and_then(|f| QuadAreaConstraint::new(&design, f)),
                 design,
                 start,
             },
@@ -795,6 +806,7 @@ impl OptProblem for DesignProblem {
 
     fn num_constraints(&self) -> usize {
         usize::from(self.structure.settings.min_flat_angle.is_some())
+            + self.structure.quads.as_ref().map_or(0, |c| c.len())
     }
 
     fn constraints(
@@ -803,25 +815,44 @@ impl OptProblem for DesignProblem {
         values: &mut [f64],
         jacobian: &mut [f64],
     ) -> Result<(), EvalFailure> {
-        let eval = match &self.workspace.last {
-            Some(e) if e.x == x => e,
-            _ => {
-                let mut g = vec![0.0; x.len()];
-                self.evaluate(x, &mut g)?;
-                self.workspace
-                    .last
-                    .as_ref()
-                    .ok_or(EvalFailure::OutOfDomain)?
+        let n = x.len();
+        let angle_rows = usize::from(self.structure.settings.min_flat_angle.is_some());
+        if angle_rows == 1 {
+            let eval = match &self.workspace.last {
+                Some(e) if e.x == x => e,
+                _ => {
+                    let mut g = vec![0.0; n];
+                    self.evaluate(x, &mut g)?;
+                    self.workspace
+                        .last
+                        .as_ref()
+                        .ok_or(EvalFailure::OutOfDomain)?
+                }
+            };
+            if let Some((c, grad_q)) = &eval.constraint {
+                values[0] = *c;
+                let grad_r = self
+                    .structure
+                    .reducer
+                    .pull_back(grad_q)
+                    .map_err(|_| EvalFailure::OutOfDomain)?;
+                jacobian[..grad_r.len()].copy_from_slice(&grad_r);
             }
-        };
-        if let Some((c, grad_q)) = &eval.constraint {
-            values[0] = *c;
-            let grad_r = self
-                .structure
-                .reducer
-                .pull_back(grad_q)
-                .map_err(|_| EvalFailure::OutOfDomain)?;
-            jacobian[..grad_r.len()].copy_from_slice(&grad_r);
+        }
+        if let Some(quads) = &self.structure.quads {
+            // The quad rows depend on q alone: no equilibrium is needed.
+            let (q, _) = self.split(x)?;
+            let (rows, gradients) = quads.evaluate(&q);
+            for (k, (value, grad_q)) in rows.iter().zip(&gradients).enumerate() {
+                let row = angle_rows + k;
+                values[row] = *value;
+                let grad_r = self
+                    .structure
+                    .reducer
+                    .pull_back(grad_q)
+                    .map_err(|_| EvalFailure::OutOfDomain)?;
+                jacobian[row * n..row * n + grad_r.len()].copy_from_slice(&grad_r);
+            }
         }
         Ok(())
     }

@@ -102,6 +102,10 @@ pub struct DesignSettings {
     pub attraction_joint_weight: f64,
     /// Lower bound `ε` of the flat soft-minimum joint angle (rad); `None` = no constraint.
     pub min_flat_angle: Option<f64>,
+    /// Factor `minArea` of the flat-quad non-inversion constraint (§8.5): every quad of the
+    /// joint grid keeps a triangulation with both areas ≥ `minArea·ℓ_A·ℓ_B/(2·n_quads)`;
+    /// `None` = no constraint.
+    pub min_area: Option<f64>,
     /// Smoothing `s` of the soft minimum (0.01, §8.5).
     pub soft_min_smoothing: f64,
     /// Whether the target average angle `ᾱ_t` is a design variable.
@@ -164,6 +168,9 @@ impl DesignSettings {
                 ));
             }
         }
+        if let Some(f) = self.min_area {
+            positive("min_area", f)?;
+        }
         positive("soft_min_smoothing", self.soft_min_smoothing)?;
         let [lo, hi] = self.angle_bounds;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
@@ -200,6 +207,7 @@ impl Default for DesignSettings {
             attraction_weight: Self::DEFAULT_ATTRACTION_WEIGHT,
             attraction_joint_weight: Self::DEFAULT_ATTRACTION_JOINT_WEIGHT,
             min_flat_angle: None,
+            min_area: None,
             soft_min_smoothing: Self::DEFAULT_SOFT_MIN_SMOOTHING,
             optimise_angle: true,
             angle_bounds: Self::DEFAULT_ANGLE_BOUNDS,

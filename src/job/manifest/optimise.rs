@@ -44,6 +44,7 @@ pub struct RawOptimise {
     pub min_step: Option<f64>,
     pub keep_trust_radius: Option<bool>,
     pub free_opening: Option<bool>,
+    pub min_area: Option<f64>,
 }
 
 /// The `[optimise]` section.
@@ -175,6 +176,7 @@ pub(super) fn validate_optimise(
         .unwrap_or(settings.target_joint_weight);
     settings.feature_multiplier = o.feature_multiplier.unwrap_or(settings.feature_multiplier);
     settings.min_flat_angle = o.epsilon;
+    settings.min_area = o.min_area;
     settings.symmetry = symmetry(ctx, o.symmetry.as_deref())?;
     settings.optimise_angle = o.optimise_angle.unwrap_or(settings.optimise_angle);
     settings.newton_iterations = count(
@@ -304,7 +306,7 @@ target_angle = 1.2
              symmetry = \"radial:3\"\noptimise_angle = false\nmax_iterations = 11\nftol = 1e-7\n\
              ftol_iters = 4\npgtol = 0.01\nnewton_iterations = 12\nlbfgs_memory = 13\n\
              max_step = 0.5\ncheckpoint_every = 14\nmin_step = 1e-9\nkeep_trust_radius = true\n\
-             attraction_schedule = [0.1, 0.01]\nfree_opening = false",
+             attraction_schedule = [0.1, 0.01]\nfree_opening = false\nmin_area = 0.05",
         )
         .unwrap();
         let o = &spec.options;
@@ -342,6 +344,7 @@ target_angle = 1.2
         assert_eq!(o.attraction_schedule, vec![0.1, 0.01]);
         assert_eq!(o.stage_weights(), vec![0.1, 0.01, 2e-3]);
         assert!(!spec.free_opening);
+        assert_eq!(o.settings.min_area, Some(0.05));
     }
 
     /// The stage's ranges are the manifest's, reported on the key (once, in the stage's words).
