@@ -334,7 +334,9 @@ impl Optimiser {
                         .shortest
                         .min(st.trust_radius.unwrap_or(f64::INFINITY));
                 let floor = opts_min_radius(&self.options, &st.x);
-                let collapsed = !(radius >= floor);
+                // No trial point at all (every direction non-descent, or a projected step that
+                // does not move x) leaves nothing to shrink: that too is a collapse.
+                let collapsed = !(radius >= floor) || !search.shortest.is_finite();
                 if !collapsed {
                     st.trust_radius = Some(radius);
                 }
