@@ -213,15 +213,9 @@ pub fn closest_target_joints(mesh: &TriMesh, deployed: &Linkage) -> Vec<Vector3<
 /// bounding-box diagonal) has reached another equilibrium.
 pub const REDEPLOYMENT_TOLERANCE_PERCENT: f64 = 1.0;
 
-/// Largest joint distance between two states of the same linkage, in % of the first one's
-/// bounding-box diagonal: how far the optimised design's redeployment lands from the
-/// optimiser's equilibrium.
-pub fn redeployment_difference_percent(optimised: &Linkage, redeployed: &Linkage) -> f64 {
-    redeployment_differences_percent(optimised, redeployed).0
-}
-
 /// The largest and the mean joint distance between two deployed states of one design, in % of
-/// the first one's bounding-box diagonal.
+/// the first one's bounding-box diagonal: how far the optimised design's redeployment lands
+/// from the optimiser's equilibrium.
 pub fn redeployment_differences_percent(optimised: &Linkage, redeployed: &Linkage) -> (f64, f64) {
     let distances: Vec<f64> = optimised
         .joint_positions()
@@ -473,6 +467,15 @@ pub fn optimise(
     };
     let epsilon = options.settings.min_flat_angle;
     let wall = || elapsed_before + started.elapsed().as_secs_f64();
+    // The row of a stage's start: the history entry after the last row's, accepted when the
+    // start point was first evaluated (row 0: the initial design).
+    let push_start_row = |rows: &mut Vec<IterationRow>, pg: f64, before: StageCounts| {
+        let index = rows.len();
+        let max0 = rows.first().map(|r| r.max_deviation);
+        if let Some(entry) = history.lock().ok().and_then(|h| h.get(index).cloned()) {
+            rows.push(start_row(&entry, epsilon, pg, wall(), before, max0));
+        }
+    };
     if weights.len() > 1 && !resumed {
         // Row 0 at the working weight, then the first stage's weight.
         let x0 = problem.accepted_point().to_vec();
@@ -486,9 +489,7 @@ pub fn optimise(
         );
         problem.bounds(&mut lower, &mut upper);
         let pg = projected_gradient_norm(&x0, &gradient, &lower, &upper);
-        if let Some(entry) = history.lock().ok().and_then(|h| h.first().cloned()) {
-            rows.push(start_row(&entry, epsilon, pg, wall(), before, None));
-        }
+        push_start_row(&mut rows, pg, before);
         let settle = problem.scale_attraction(weights[0] / working)?;
         tracing::info!(
             stages = weights.len(),
@@ -503,24 +504,11 @@ pub fn optimise(
         let x0 = problem.accepted_point().to_vec();
         let mut stage_start_row = start.is_none();
         let run_start = start.take().unwrap_or(Start::Point(&x0));
-        let max0 = rows.first().map(|r: &IterationRow| r.max_deviation);
         let mut chunk = 0usize;
         let rows_ref = &mut rows;
         let mut observer = |record: &IterationRecord, state: &OptimiserState| -> Control {
             if stage_start_row {
-                // The stage's start point (accepted when it was first evaluated): the history
-                // entry after the last row's.
-                let index = rows_ref.len();
-                if let Some(entry) = history.lock().ok().and_then(|h| h.get(index).cloned()) {
-                    rows_ref.push(start_row(
-                        &entry,
-                        epsilon,
-                        state.initial_projected_gradient,
-                        wall(),
-                        before,
-                        max0,
-                    ));
-                }
+                push_start_row(rows_ref, state.initial_projected_gradient, before);
                 stage_start_row = false;
             }
             // One row per accepted iterate: an iteration whose line search failed moved
@@ -565,17 +553,7 @@ pub fn optimise(
         };
         if stage_start_row {
             // Stopped before the first iteration (converged at the stage's start).
-            let index = rows.len();
-            if let Some(entry) = history.lock().ok().and_then(|h| h.get(index).cloned()) {
-                rows.push(start_row(
-                    &entry,
-                    epsilon,
-                    state.initial_projected_gradient,
-                    wall(),
-                    before,
-                    max0,
-                ));
-            }
+            push_start_row(&mut rows, state.initial_projected_gradient, before);
         }
         if report.status == OptimiserStatus::Interrupted {
             checkpoint(&OptimiseCheckpoint {
