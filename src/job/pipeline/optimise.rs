@@ -215,8 +215,8 @@ pub fn run_optimise_chain(
     let newton_iterations = result.newton_iterations;
     let stage_weights = spec.options.stage_weights();
     let through = stage_weights[..stage_weights.len() - 1].to_vec();
-    let attracted = deploy.rigid == RigidMode::Attract && spec.free_opening;
-    let free_linkage = attracted.then(|| optimised_linkage.clone());
+    let open_freely = deploy.rigid == RigidMode::Attract && spec.free_opening;
+    let free_linkage = open_freely.then(|| optimised_linkage.clone());
     observer.stage("re-deploy optimised design");
     let redeploy_run = DeployRun {
         prefix: "re",
@@ -245,39 +245,16 @@ pub fn run_optimise_chain(
         );
     }
     let free_opening = match free_linkage {
-        Some(linkage) => {
-            observer.stage("free opening of the optimised design");
-            let free = run_deploy(
-                job,
-                deploy,
-                linkage,
-                target_mesh.clone(),
-                &DeployRun {
-                    prefix: "free_re",
-                    pull: Pull::Free,
-                    ..redeploy_run.clone()
-                },
-                dir,
-                observer,
-            )?;
-            let (max, mean) = redeployment_differences_percent(&result.deployed, &free.linkage);
-            let deviation = deployed_deviation(&free.linkage, &mesh);
-            let opening = FreeOpeningMetrics {
-                energy: free.elastic_energy.total(),
-                difference_percent: max,
-                mean_difference_percent: mean,
-                target_deviation_mean_percent: deviation.as_ref().map(|d| d.all_percent.mean),
-                target_deviation_max_percent: deviation.as_ref().map(|d| d.all_percent.max),
-                optimised_branch: max <= REDEPLOYMENT_TOLERANCE_PERCENT,
-            };
-            tracing::info!(
-                energy = opening.energy,
-                difference_percent = max,
-                optimised_branch = opening.optimised_branch,
-                "free opening of the optimised design (no pull onto the target)"
-            );
-            Some(opening)
-        }
+        Some(linkage) => Some(free_opening(
+            job,
+            deploy,
+            linkage,
+            &mesh,
+            &redeploy_run,
+            &result.deployed,
+            dir,
+            observer,
+        )?),
         None => None,
     };
     write_deployed_state(
@@ -294,10 +271,17 @@ pub fn run_optimise_chain(
         },
         dir,
     )?;
-    let mut metrics = optimisation_metrics(spec, design.q.len(), &result, difference);
-    metrics.redeployment_mean_difference_percent = mean_difference;
-    metrics.redeployed_energy = redeployed.elastic_energy.total();
-    metrics.free_opening = free_opening;
+    let metrics = optimisation_metrics(
+        spec,
+        design.q.len(),
+        &result,
+        Redeployment {
+            difference_percent: difference,
+            mean_difference_percent: mean_difference,
+            energy: redeployed.elastic_energy.total(),
+            free_opening,
+        },
+    );
     Ok(OptimisedDesign {
         flat: optimised_flat,
         flat_state,
@@ -450,11 +434,66 @@ fn error_key(e: &OptimiseStageError) -> String {
     }
 }
 
+/// The optimised design deployed again from flat: the guided redeployment's distance to the
+/// optimiser's state and energy, and the free opening.
+struct Redeployment {
+    difference_percent: f64,
+    mean_difference_percent: f64,
+    energy: f64,
+    free_opening: Option<FreeOpeningMetrics>,
+}
+
+/// The plain opening of the optimised design (no pull onto the target,
+/// `free_redeployed.json`) and where it lands against the optimiser's state `optimised`.
+#[allow(clippy::too_many_arguments)]
+fn free_opening(
+    job: &Job,
+    deploy: &DeploySpec,
+    linkage: Linkage,
+    mesh: &TriMesh,
+    guided: &DeployRun<'_>,
+    optimised: &Linkage,
+    dir: &Path,
+    observer: &dyn StageObserver,
+) -> Result<FreeOpeningMetrics, JobFailure> {
+    observer.stage("free opening of the optimised design");
+    let free = run_deploy(
+        job,
+        deploy,
+        linkage,
+        Some(mesh.clone()),
+        &DeployRun {
+            prefix: "free_re",
+            pull: Pull::Free,
+            ..guided.clone()
+        },
+        dir,
+        observer,
+    )?;
+    let (max, mean) = redeployment_differences_percent(optimised, &free.linkage);
+    let deviation = deployed_deviation(&free.linkage, mesh);
+    let opening = FreeOpeningMetrics {
+        energy: free.elastic_energy.total(),
+        difference_percent: max,
+        mean_difference_percent: mean,
+        target_deviation_mean_percent: deviation.as_ref().map(|d| d.all_percent.mean),
+        target_deviation_max_percent: deviation.as_ref().map(|d| d.all_percent.max),
+        optimised_branch: max <= REDEPLOYMENT_TOLERANCE_PERCENT,
+    };
+    tracing::info!(
+        energy = opening.energy,
+        difference_percent = max,
+        optimised_branch = opening.optimised_branch,
+        "free opening of the optimised design (no pull onto the target)"
+    );
+    Ok(opening)
+}
+
 fn optimisation_metrics(
     spec: &OptimiseSpec,
     n_q_full: usize,
     r: &OptimiseResult,
-    redeployment_difference_percent: f64,
+    redeployment: Redeployment,
 ) -> OptimisationMetrics {
     let (first, last) = (r.initial(), r.last());
     OptimisationMetrics {
@@ -491,10 +530,10 @@ fn optimisation_metrics(
         .map(|(k, v)| (k.to_string(), v))
         .collect(),
         resumed: r.resumed,
-        redeployment_difference_percent,
-        redeployment_mean_difference_percent: 0.0,
-        redeployed_energy: 0.0,
-        free_opening: None,
+        redeployment_difference_percent: redeployment.difference_percent,
+        redeployment_mean_difference_percent: redeployment.mean_difference_percent,
+        redeployed_energy: redeployment.energy,
+        free_opening: redeployment.free_opening,
         attraction_stages: r
             .stages
             .iter()
