@@ -190,6 +190,27 @@ pub struct OptimisationMetrics {
     /// without an attraction schedule).
     #[serde(default)]
     pub attraction_stages: Vec<AttractionStageMetrics>,
+    /// The deployed branch the optimiser followed (`optimise.branch`) and its checks of the
+    /// accepted design deployed again from flat.
+    #[serde(default)]
+    pub branch: String,
+    #[serde(default)]
+    pub branch_checks: Vec<BranchCheckMetrics>,
+}
+
+/// One branch check of the optimisation (`optimise.branch`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BranchCheckMetrics {
+    /// Outer iterations before the check.
+    pub iteration: usize,
+    /// Largest joint distance of the redeployed state from the tracked one (% of the bounding
+    /// box); absent when the redeployment failed.
+    pub difference_percent: Option<f64>,
+    pub tracked_energy: f64,
+    pub redeployed_energy: Option<f64>,
+    /// The redeployed state became the tracked one.
+    pub adopted: bool,
+    pub failure: Option<String>,
 }
 
 /// The plain opening of an optimised design, beside its guided re-deployment.

@@ -74,6 +74,10 @@ pub struct SqpReport {
     pub accepted: usize,
     pub evaluations: usize,
     pub failed_evaluations: usize,
+    /// Failed trial evaluations since the `ftol` streak that ended the run began: a
+    /// [`SqpStatus::Converged`] with some is a stall at a region the problem cannot evaluate,
+    /// not a flat objective.
+    pub streak_failures: usize,
     /// Time inside clarabel.
     pub qp_time_s: f64,
     pub wall_time_s: f64,
@@ -279,6 +283,7 @@ pub fn sqp<P: OptProblem + ?Sized>(
     let mut penalty = options.initial_penalty;
     let mut qp_time_s = 0.0;
     let mut streak = 0;
+    let mut streak_failures = 0;
     let mut accepted = 0;
     let mut status = SqpStatus::IterationLimit;
     let mut iterations = 0;
@@ -327,6 +332,7 @@ pub fn sqp<P: OptProblem + ?Sized>(
             Ok(p) => (merit - (p.f + penalty * violation(&p.c))) / predicted,
             Err(_) => {
                 failed_evaluations += 1;
+                streak_failures += 1;
                 f64::NEG_INFINITY
             }
         };
@@ -356,6 +362,7 @@ pub fn sqp<P: OptProblem + ?Sized>(
             streak = if change < options.ftol && feasible {
                 streak + 1
             } else {
+                streak_failures = 0;
                 0
             };
             if streak >= options.ftol_iterations {
@@ -383,6 +390,7 @@ pub fn sqp<P: OptProblem + ?Sized>(
         accepted,
         evaluations,
         failed_evaluations,
+        streak_failures,
         qp_time_s,
         wall_time_s: clock.elapsed().as_secs_f64(),
     })

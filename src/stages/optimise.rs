@@ -31,6 +31,9 @@ use crate::solve::optimise::{
 };
 use crate::solve::options::{count_in, non_negative, positive, OptionError};
 use crate::stages::deviation::target_deviation;
+use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
+
+pub use branch::{BranchPolicy, BranchProgress, BranchSync, Redeploy};
 
 /// Format tag of [`OptimiseCheckpoint`].
 pub const CHECKPOINT_FORMAT: &str = "cshell-batch-optimise-checkpoint/1";
@@ -50,6 +53,34 @@ pub struct OptimiseOptions {
     /// working weight `settings.attraction_weight`. Each stage starts from the previous
     /// stage's optimum, its equilibrium settled under the new weight. Empty: one stage.
     pub attraction_schedule: Vec<f64>,
+    /// The deployed branch the optimisation follows (`optimise.branch`, see [`branch`]).
+    pub branch: BranchPolicy,
+    /// Accepted iterates of the last stage between two branch checks (≥ 1).
+    pub branch_every: usize,
+    /// The outer optimiser (`optimise.method`).
+    pub method: OptimiseMethod,
+}
+
+/// The outer optimiser of the stage (`optimise.method`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum OptimiseMethod {
+    /// The augmented-Lagrangian L-BFGS of `solve::optimise` with its trust-radius re-planning
+    /// (checkpoints, branch checks).
+    #[default]
+    LbfgsAugmentedLagrangian,
+    /// The trust-region SQP of `solve::sqp` (builds with the `sqp` feature only; no
+    /// checkpoints or branch checks).
+    Sqp,
+}
+
+impl OptimiseMethod {
+    /// The job-file spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            OptimiseMethod::LbfgsAugmentedLagrangian => "lbfgs-al",
+            OptimiseMethod::Sqp => "sqp",
+        }
+    }
 }
 
 impl OptimiseOptions {
@@ -64,6 +95,7 @@ impl OptimiseOptions {
     /// per iteration is nothing beside one equilibrium re-solve.
     pub const DEFAULT_LBFGS_MEMORY: usize = 60;
     pub const DEFAULT_CHECKPOINT_EVERY: usize = 10;
+    pub const DEFAULT_BRANCH_EVERY: usize = 10;
     /// Largest outer iteration cap, L-BFGS memory and count a job may ask for.
     pub const MAX_ITERATIONS: usize = 10_000_000;
     pub const MAX_LBFGS_MEMORY: usize = 1000;
@@ -121,6 +153,21 @@ impl OptimiseOptions {
             1,
             Self::MAX_COUNT,
         )?;
+        count_in("branch_every", self.branch_every, 1, Self::MAX_COUNT)?;
+        if self.method == OptimiseMethod::Sqp {
+            if !cfg!(feature = "sqp") {
+                return Err(OptionError::new(
+                    "method",
+                    "\"sqp\" needs a build with the `sqp` feature (cargo build --release --features sqp)",
+                ));
+            }
+            if self.branch != BranchPolicy::Tracked {
+                return Err(OptionError::new(
+                    "branch",
+                    "branch checks need method = \"lbfgs-al\"",
+                ));
+            }
+        }
         for (i, &w) in self.attraction_schedule.iter().enumerate() {
             if !(w > 0.0 && w.is_finite()) {
                 return Err(OptionError::new(
@@ -154,6 +201,9 @@ impl Default for OptimiseOptions {
             optimiser: Self::default_optimiser(),
             checkpoint_every: Self::DEFAULT_CHECKPOINT_EVERY,
             attraction_schedule: Vec::new(),
+            branch: BranchPolicy::Tracked,
+            branch_every: Self::DEFAULT_BRANCH_EVERY,
+            method: OptimiseMethod::LbfgsAugmentedLagrangian,
         }
     }
 }
@@ -238,6 +288,13 @@ pub struct OptimiseInput<'a> {
     pub deployed: Linkage,
     pub target_angle: f64,
     pub target: TargetTerm,
+    /// Refuse trial designs whose flat layout intersects itself (the layout's own check,
+    /// `layout.check_intersections`): such a design cannot be cut, and the stage's caller
+    /// would refuse it at the end.
+    pub check_intersections: bool,
+    /// The redeployment from flat that a branch policy other than
+    /// [`BranchPolicy::Tracked`] follows (`None`: the tracked branch only).
+    pub redeploy: Option<Box<Redeploy<'a>>>,
 }
 
 /// One outer iteration, as `optimisation.csv` records it.
@@ -278,14 +335,35 @@ pub struct OptimiseCheckpoint {
     /// How the stages before it ended.
     #[serde(default)]
     pub stage_statuses: Vec<OptimiserStatus>,
+    /// The branch checks so far (`optimise.branch`).
+    #[serde(default)]
+    pub branch: BranchProgress,
 }
 
-/// Counts of the finished stages of an attraction schedule, added to the current stage's own.
+/// Counts of the finished stages of an attraction schedule (and of the runs a branch adoption
+/// restarted), added to the current run's own.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageCounts {
     pub iterations: usize,
     pub evaluations: usize,
     pub failed_evaluations: usize,
+}
+
+impl StageCounts {
+    /// The counts of one run of the outer optimiser.
+    fn of(state: &OptimiserState) -> Self {
+        StageCounts {
+            iterations: state.iterations,
+            evaluations: state.evaluations,
+            failed_evaluations: state.failed_evaluations,
+        }
+    }
+
+    fn add(&mut self, other: StageCounts) {
+        self.iterations += other.iterations;
+        self.evaluations += other.evaluations;
+        self.failed_evaluations += other.failed_evaluations;
+    }
 }
 
 /// Result of the stage.
@@ -317,6 +395,8 @@ pub struct OptimiseResult {
     /// Newton iterations of every equilibrium re-solve (deployed and flat, failed evaluations
     /// included).
     pub newton_iterations: usize,
+    /// Every branch check (`optimise.branch`; empty when the tracked branch is followed).
+    pub branch_syncs: Vec<BranchSync>,
 }
 
 impl OptimiseResult {
@@ -405,31 +485,69 @@ pub fn optimise(
     progress: &mut dyn FnMut(&IterationRow),
 ) -> Result<OptimiseResult, OptimiseStageError> {
     options.validate()?;
+    let OptimiseInput {
+        design,
+        spline,
+        flat,
+        deployed,
+        target_angle,
+        target,
+        check_intersections,
+        mut redeploy,
+    } = input;
+    let follow_branch = options.branch != BranchPolicy::Tracked;
+    if follow_branch && redeploy.is_none() {
+        return Err(OptionError::new(
+            "branch",
+            format!(
+                "\"{}\" needs a redeployment from flat, and the stage was given none",
+                options.branch.name()
+            ),
+        )
+        .into());
+    }
     let started = Instant::now();
-    let tree = ClosestPointTree::new(input.target.mesh.clone());
+    let tree = ClosestPointTree::new(target.mesh.clone());
     let weights = options.stage_weights();
     let working = options.settings.attraction_weight;
     // Set up at the working weight: row 0 is then the initial design as without a schedule,
     // the reference of Tgt. Fit., Final En. and Final Obj.
     let mut problem = DesignProblem::new(
-        input.design,
-        input.spline,
-        input.flat,
-        input.deployed,
-        input.target_angle,
+        design,
+        spline,
+        flat,
+        deployed,
+        target_angle,
         options.settings.clone(),
-        &input.target,
+        &target,
     )?;
     let metric_tree = tree.clone();
     problem.set_accept_metric(Box::new(move |linkage: &Linkage| {
         target_deviation(linkage, &metric_tree).map_or(f64::NAN, |d| d.all.max)
     }));
+    if check_intersections {
+        let layout = LayoutOptions {
+            spline,
+            check_intersections: true,
+        };
+        problem.set_domain_check(Box::new(move |design: &PlanarDesign| {
+            flat_design_from_planar(design.clone(), &layout).is_ok()
+        }));
+    }
+    #[cfg(feature = "sqp")]
+    if options.method == OptimiseMethod::Sqp {
+        if resume.is_some() {
+            tracing::warn!("the SQP keeps no checkpoints: the optimisation starts again");
+        }
+        return sqp_method::optimise_sqp(problem, options, started);
+    }
     let history = problem.history();
     let optimiser = Optimiser::new(options.optimiser.clone())?;
 
     let mut stage = 0;
     let mut before = StageCounts::default();
     let mut statuses: Vec<OptimiserStatus> = Vec::new();
+    let mut branch = BranchProgress::default();
     let (mut start, mut rows, elapsed_before, resumed) = match resume {
         Some(c) => {
             if c.format != CHECKPOINT_FORMAT {
@@ -456,6 +574,7 @@ pub fn optimise(
             stage = c.stage;
             before = c.before;
             statuses = c.stage_statuses;
+            branch = c.branch;
             (
                 Some(Start::State(Box::new(c.optimiser))),
                 c.rows,
@@ -499,12 +618,38 @@ pub fn optimise(
         );
     }
     loop {
+        let last_stage = stage + 1 == weights.len();
+        let check_branch = follow_branch && last_stage;
+        if check_branch && branch.since >= options.branch_every {
+            // Due after a chunk (and, resumed, before the next one: the same point either way).
+            if let Some(redeploy) = redeploy.as_mut() {
+                branch.since = 0;
+                let pending = match &start {
+                    Some(Start::State(s)) => StageCounts::of(s),
+                    _ => StageCounts::default(),
+                };
+                let sync = branch::synchronise(
+                    &mut problem,
+                    redeploy,
+                    before.iterations + pending.iterations,
+                )?;
+                if sync.adopted {
+                    // The optimiser restarts from the adopted state.
+                    before.add(pending);
+                    branch.iterations_before_restart += pending.iterations;
+                    start = None;
+                }
+                branch.syncs.push(sync);
+            }
+        }
         // A stage's start: a fresh run from the accepted point (after the settle, for a later
-        // stage); a resumed chunk's start: the optimiser's state.
+        // stage, or the adoption of another branch); a resumed chunk's start: the optimiser's
+        // state.
         let x0 = problem.accepted_point().to_vec();
         let mut stage_start_row = start.is_none();
         let run_start = start.take().unwrap_or(Start::Point(&x0));
         let mut chunk = 0usize;
+        let since_ref = &mut branch.since;
         let rows_ref = &mut rows;
         let mut observer = |record: &IterationRecord, state: &OptimiserState| -> Control {
             if stage_start_row {
@@ -535,15 +680,28 @@ pub fn optimise(
                 };
                 progress(&row);
                 rows_ref.push(row);
+                *since_ref += 1;
             }
             chunk += 1;
-            if chunk >= options.checkpoint_every {
+            if chunk >= options.checkpoint_every
+                || (check_branch && *since_ref >= options.branch_every)
+            {
                 Control::Stop
             } else {
                 Control::Continue
             }
         };
-        let report = optimiser.run(&mut problem, run_start, &mut observer)?;
+        let report = if branch.iterations_before_restart > 0 {
+            // A run restarted after a branch adoption: the stage's iteration cap holds for
+            // all its runs together.
+            let mut rest = options.optimiser.clone();
+            rest.max_iterations = rest
+                .max_iterations
+                .saturating_sub(branch.iterations_before_restart);
+            Optimiser::new(rest)?.run(&mut problem, run_start, &mut observer)?
+        } else {
+            optimiser.run(&mut problem, run_start, &mut observer)?
+        };
         let Some(state) = report.state else {
             let why = match report.status {
                 OptimiserStatus::InitialEvaluationFailed(e) => e.to_string(),
@@ -565,13 +723,32 @@ pub fn optimise(
                 stage,
                 before,
                 stage_statuses: statuses.clone(),
+                branch: branch.clone(),
             });
             start = Some(Start::State(Box::new(state)));
             continue;
         }
-        before.iterations += state.iterations;
-        before.evaluations += state.evaluations;
-        before.failed_evaluations += state.failed_evaluations;
+        if check_branch && branch.final_checks < branch::MAX_FINAL_CHECKS {
+            // The run has ended: the design it ends with must deploy onto the state it
+            // describes, or the optimisation goes on from the branch it does deploy onto.
+            if let Some(redeploy) = redeploy.as_mut() {
+                branch.final_checks += 1;
+                branch.since = 0;
+                let sync = branch::synchronise(
+                    &mut problem,
+                    redeploy,
+                    before.iterations + state.iterations,
+                )?;
+                let adopted = sync.adopted;
+                branch.syncs.push(sync);
+                if adopted {
+                    before.add(StageCounts::of(&state));
+                    branch.iterations_before_restart += state.iterations;
+                    continue;
+                }
+            }
+        }
+        before.add(StageCounts::of(&state));
         statuses.push(report.status);
         if stage + 1 < weights.len() {
             stage += 1;
@@ -605,245 +782,16 @@ pub fn optimise(
             resumed,
             phase_times: problem.phase_times(),
             newton_iterations: problem.newton_iterations(),
+            branch_syncs: branch.syncs,
         });
     }
 }
 
+pub mod branch;
 #[cfg(test)]
 mod design_problem_tests;
+#[cfg(feature = "sqp")]
+mod sqp_method;
 
 #[cfg(test)]
-mod tests {
-    use super::design_problem_tests::dome02_inputs;
-    use super::*;
-
-    #[allow(clippy::too_many_arguments)]
-    fn run(
-        schedule: &[f64],
-        weights: Option<crate::design::optimise::ObjectiveWeights>,
-        pgtol_relative: f64,
-        max_iterations: usize,
-        checkpoint_every: usize,
-        epsilon: Option<f64>,
-        resume: Option<OptimiseCheckpoint>,
-        checkpoints: &mut Vec<OptimiseCheckpoint>,
-    ) -> OptimiseResult {
-        let mut d = dome02_inputs();
-        d.settings.min_flat_angle = epsilon;
-        if let Some(w) = weights {
-            d.settings.weights = w;
-        }
-        let options = OptimiseOptions {
-            settings: d.settings,
-            optimiser: OptimiserOptions {
-                max_iterations,
-                pgtol_relative,
-                ..OptimiserOptions::default()
-            },
-            checkpoint_every,
-            attraction_schedule: schedule.to_vec(),
-        };
-        let input = OptimiseInput {
-            design: &d.design,
-            spline: d.spline,
-            flat: d.flat,
-            deployed: d.deployed,
-            target_angle: d.target_angle,
-            target: d.target,
-        };
-        optimise(
-            input,
-            &options,
-            resume,
-            &mut |c| checkpoints.push(c.clone()),
-            &mut |r| {
-                if r.iteration % 25 != 0 {
-                    return;
-                }
-                println!(
-                    "it {:4} J {:.6} E {:.5} T {:.5} ip {:.5} κ {:.5} fit {:.2}% ᾱ {:.5} αmin {:?} pg {:.2e} newton {} t {:.1}s",
-                    r.iteration,
-                    r.terms.objective,
-                    r.terms.energy_term,
-                    r.terms.target_term,
-                    r.terms.laplacian_term,
-                    r.terms.curvature_term,
-                    r.target_fit_percent,
-                    r.terms.average_angle,
-                    r.terms.flat_soft_min_angle,
-                    r.projected_gradient_norm,
-                    r.terms.deployed_newton_iterations,
-                    r.wall_time_s
-                )
-            },
-        )
-        .unwrap()
-    }
-
-    /// The default job's weights (the authors' tower examples' w_T and w_κ, MATH.md §8.10).
-    fn default_job_weights() -> crate::design::optimise::ObjectiveWeights {
-        crate::design::optimise::ObjectiveWeights {
-            target: 1e6,
-            laplacian: 1e3,
-            curvature: 1e-2,
-            flat_energy: 0.0,
-            rest_length: 0.0,
-        }
-    }
-
-    /// dome02 with the default job's weights and a flat-angle bound ε = 0.3 rad (the initial
-    /// soft minimum is 0.357): J at least halves (measured 48.5 %, with the energy at 77.7 % and
-    /// the largest target deviation at 49.9 % of the initial), and the bound holds at the end.
-    #[test]
-    fn dome02_optimisation_halves_the_objective_and_keeps_the_flat_angle_bound() {
-        let mut checkpoints = Vec::new();
-        let result = run(
-            &[],
-            Some(default_job_weights()),
-            1e-3,
-            400,
-            1000,
-            Some(0.3),
-            None,
-            &mut checkpoints,
-        );
-        println!(
-            "status {:?}, {} iterations, {} evaluations ({} failed), {:.1} s; Final Obj {:.1}%, Final En {:.1}%, Tgt Fit {:.1}%",
-            result.status,
-            result.iterations,
-            result.evaluations,
-            result.failed_evaluations,
-            result.wall_time_s,
-            result.final_objective_percent(),
-            result.final_energy_percent(),
-            result.target_fit_percent()
-        );
-        assert!(result.status.is_converged(), "{:?}", result.status);
-        assert!(result.final_objective_percent() <= 50.0);
-        assert!(result.target_fit_percent() < 60.0);
-        let alpha_min = result.last().terms.flat_soft_min_angle.unwrap();
-        assert!(alpha_min >= 0.3 - 1e-6, "soft-min flat angle {alpha_min}");
-        assert!(checkpoints.is_empty());
-    }
-
-    /// An attraction schedule: its stages, its rows, and resumed runs from a checkpoint in
-    /// either stage repeating the uninterrupted run bit for bit.
-    #[test]
-    fn an_attraction_schedule_runs_its_stages_and_resumes_in_any_of_them() {
-        let w = Some(default_job_weights());
-        // dome02's working weight is 1e−4: a first stage pulled ten times harder.
-        let schedule = [1e-3];
-        let mut none = Vec::new();
-        let full = run(&schedule, w, 1e-3, 6, 1000, Some(0.3), None, &mut none);
-        assert_eq!(full.stages.len(), 2);
-        assert_eq!(full.stages[0].0, 1e-3);
-        assert_eq!(full.stages[1].0, 1e-4);
-        // Row 0 is the initial design at the working weight, row 1 the first stage's start
-        // (the same design settled under the stronger pull: closer to the target).
-        assert_eq!(full.rows[0].iteration, 0);
-        assert_eq!(full.rows[1].iteration, 0);
-        assert!(full.rows[1].max_deviation < full.rows[0].max_deviation);
-        assert!(full
-            .rows
-            .windows(2)
-            .all(|r| r[0].iteration <= r[1].iteration));
-        assert!(
-            full.iterations > 6,
-            "both stages iterate: {}",
-            full.iterations
-        );
-        let mut checkpoints = Vec::new();
-        let chunked = run(&schedule, w, 1e-3, 6, 4, Some(0.3), None, &mut checkpoints);
-        assert!(checkpoints.iter().any(|c| c.stage == 0));
-        assert!(checkpoints.iter().any(|c| c.stage == 1));
-        let mut runs = vec![chunked];
-        for stage in [0, 1] {
-            let c = checkpoints.iter().find(|c| c.stage == stage).unwrap();
-            let text = serde_json::to_string(c).unwrap();
-            let restored: OptimiseCheckpoint = serde_json::from_str(&text).unwrap();
-            let mut later = Vec::new();
-            let resumed = run(
-                &schedule,
-                w,
-                1e-3,
-                6,
-                4,
-                Some(0.3),
-                Some(restored),
-                &mut later,
-            );
-            assert!(resumed.resumed);
-            runs.push(resumed);
-        }
-        for r in &runs {
-            assert_eq!(r.rows.len(), full.rows.len());
-            for (a, b) in r.rows.iter().zip(&full.rows) {
-                assert_eq!(a.iteration, b.iteration);
-                assert_eq!(a.terms.objective.to_bits(), b.terms.objective.to_bits());
-            }
-            assert_eq!(r.design.q, full.design.q);
-            assert_eq!(r.stages, full.stages);
-            assert_eq!(r.evaluations, full.evaluations);
-        }
-    }
-
-    /// A run cut into checkpointed chunks, and a run resumed from a checkpoint that went through
-    /// JSON (as a killed job's rerun reads it), repeat the uninterrupted run bit for bit.
-    #[test]
-    fn checkpointed_and_resumed_runs_repeat_the_uninterrupted_run() {
-        let w = Some(default_job_weights());
-        let mut none = Vec::new();
-        let full = run(&[], w, 1e-3, 12, 1000, Some(0.3), None, &mut none);
-        let mut checkpoints = Vec::new();
-        let chunked = run(&[], w, 1e-3, 12, 5, Some(0.3), None, &mut checkpoints);
-        assert_eq!(
-            checkpoints.len(),
-            2,
-            "checkpoints after iterations 5 and 10"
-        );
-        let text = serde_json::to_string(&checkpoints[0]).unwrap();
-        let restored: OptimiseCheckpoint = serde_json::from_str(&text).unwrap();
-        assert_eq!(restored, checkpoints[0]);
-        let mut later = Vec::new();
-        let resumed = run(&[], w, 1e-3, 12, 5, Some(0.3), Some(restored), &mut later);
-        assert!(resumed.resumed);
-        for r in [&chunked, &resumed] {
-            assert_eq!(r.rows.len(), full.rows.len());
-            for (a, b) in r.rows.iter().zip(&full.rows) {
-                assert_eq!(a.iteration, b.iteration);
-                assert_eq!(a.terms.objective.to_bits(), b.terms.objective.to_bits());
-                assert_eq!(a.max_deviation.to_bits(), b.max_deviation.to_bits());
-            }
-            assert_eq!(r.design.q, full.design.q);
-            assert_eq!(r.target_angle.to_bits(), full.target_angle.to_bits());
-            assert_eq!(r.status, full.status);
-        }
-    }
-    #[test]
-    #[ignore]
-    fn dome02_weight_study() {
-        use crate::design::optimise::ObjectiveWeights;
-        for (t, ip, k) in [
-            (1e5, 1e2, 9e-3),
-            (1e5, 1e3, 9e-3),
-            (1e6, 1e3, 1e-2),
-            (3e4, 1e2, 1e-3),
-        ] {
-            let w = ObjectiveWeights {
-                target: t,
-                laplacian: ip,
-                curvature: k,
-                flat_energy: 0.0,
-                rest_length: 0.0,
-            };
-            let mut c = Vec::new();
-            let r = run(&[], Some(w), 1e-3, 400, 1000, Some(0.3), None, &mut c);
-            println!(
-                "STUDY w_T {t:e} w_ip {ip:e} w_k {k:e}: {:?} its {} evals {} ({} failed) {:.1}s Obj {:.1}% En {:.1}% Fit {:.1}% αmin {:?} ᾱ {:.4}",
-                r.status, r.iterations, r.evaluations, r.failed_evaluations, r.wall_time_s,
-                r.final_objective_percent(), r.final_energy_percent(), r.target_fit_percent(),
-                r.last().terms.flat_soft_min_angle, r.target_angle
-            );
-        }
-    }
-}
+mod tests;

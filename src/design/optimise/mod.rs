@@ -23,8 +23,8 @@ pub mod settings;
 mod tracking;
 
 pub use problem::{
-    AcceptMetric, AcceptedIterate, DesignCheckpoint, DesignError, DesignProblem, Normalisation,
-    ObjectiveTerms, PhaseTimes,
+    AcceptMetric, AcceptedIterate, DesignCheckpoint, DesignError, DesignProblem, DomainCheck,
+    Normalisation, ObjectiveTerms, PhaseTimes,
 };
 pub use settings::{DesignSettings, ObjectiveWeights, TargetTerm};
 pub use tracking::SolveInfo;

@@ -118,6 +118,11 @@ pub struct AcceptedIterate {
 /// distance to the target surface, which needs every centreline vertex).
 pub type AcceptMetric = Box<dyn FnMut(&Linkage) -> f64 + Send>;
 
+/// Whether a trial design is admissible before any equilibrium is solved for it (e.g. its
+/// flat layout does not intersect itself, so it can be cut); an inadmissible design is a failed
+/// evaluation ([`EvalFailure::OutOfDomain`]) that the optimiser steps back from.
+pub type DomainCheck = Box<dyn FnMut(&PlanarDesign) -> bool + Send>;
+
 /// The design optimisation problem.
 pub struct DesignProblem {
     structure: DesignStructure,
@@ -169,6 +174,7 @@ struct DesignWorkspace {
     times: PhaseTimes,
     history: Arc<Mutex<Vec<AcceptedIterate>>>,
     accept_metric: Option<AcceptMetric>,
+    domain_check: Option<DomainCheck>,
     newton_before_resume: usize,
 }
 
@@ -443,6 +449,7 @@ impl DesignProblem {
                 times: PhaseTimes::default(),
                 history: Arc::new(Mutex::new(Vec::new())),
                 accept_metric: None,
+                domain_check: None,
                 newton_before_resume: 0,
             },
         })
@@ -451,6 +458,11 @@ impl DesignProblem {
     /// Sets the metric evaluated on the deployed state of every accepted iterate.
     pub fn set_accept_metric(&mut self, metric: AcceptMetric) {
         self.workspace.accept_metric = Some(metric);
+    }
+
+    /// Sets the admissibility test of trial designs (see [`DomainCheck`]).
+    pub fn set_domain_check(&mut self, check: DomainCheck) {
+        self.workspace.domain_check = Some(check);
     }
 
     /// The starting point `[r₀ ; ᾱ_t]`.
@@ -574,11 +586,35 @@ impl DesignProblem {
     /// and evaluates and accepts the accepted point again, so that the stage starts from a
     /// committed state with its own history entry. Returns the settle's Newton iterations.
     pub fn scale_attraction(&mut self, factor: f64) -> Result<usize, DesignError> {
+        self.deployed.scale_attraction(factor)?;
+        self.settle_and_accept(&format!("settling under the attraction scaled by {factor}"))
+    }
+
+    /// Makes `state` (a deployed equilibrium of the accepted design reached another way, e.g.
+    /// the design deployed again from flat) the tracked deployed equilibrium: it is settled
+    /// under this problem's potential and the accepted point is evaluated and accepted again
+    /// there, as after [`Self::scale_attraction`]. The L-BFGS memory of the outer optimiser no
+    /// longer describes the objective; the caller restarts it. Returns the settle's Newton
+    /// iterations.
+    pub fn adopt_deployed(&mut self, state: &Linkage) -> Result<usize, DesignError> {
+        let adopt_failed = |detail: String| DesignError::Setup {
+            state: "deployed",
+            detail: format!("adopting the redeployed equilibrium: {detail}"),
+        };
+        self.deployed
+            .adopt_accepted(&self.structure.map, &state.snapshot())
+            .map_err(|e| adopt_failed(e.to_string()))?;
+        self.settle_and_accept("settling the redeployed equilibrium")
+    }
+
+    /// Settles the accepted deployed equilibrium at the accepted point (up to the set-up's
+    /// Newton cap), then evaluates and accepts that point again so that the next run starts
+    /// from a committed state with its own history entry.
+    fn settle_and_accept(&mut self, what: &str) -> Result<usize, DesignError> {
         let settle_failed = |detail: String| DesignError::Setup {
             state: "deployed",
-            detail: format!("settling under the attraction scaled by {factor}: {detail}"),
+            detail: format!("{what}: {detail}"),
         };
-        self.deployed.scale_attraction(factor)?;
         let x = self.accepted.x.clone();
         let (q, angle) = self.split(&x).map_err(|e| settle_failed(e.to_string()))?;
         let p = self
@@ -791,6 +827,14 @@ impl OptProblem for DesignProblem {
         let cached = self.workspace.last.as_ref().is_some_and(|e| e.x == x);
         if !cached {
             self.workspace.last = None;
+            if self.workspace.domain_check.is_some() {
+                let (design, _) = self.design_of(x).map_err(|_| EvalFailure::OutOfDomain)?;
+                if let Some(check) = self.workspace.domain_check.as_mut() {
+                    if !check(&design) {
+                        return Err(EvalFailure::OutOfDomain);
+                    }
+                }
+            }
             let eval = self.evaluate_equilibria(x)?;
             self.workspace.last = Some(eval);
         }

@@ -122,6 +122,25 @@ impl TrackedEquilibrium {
         }
     }
 
+    /// Replaces the accepted equilibrium by `snapshot`, a state reached another way (the design
+    /// deployed again from flat), without the prediction's factorisation: the settle that must
+    /// follow ([`Self::settle`]) brings the state onto this problem's potential and factorises
+    /// there. Its attraction was built on another flat state, so the snapshot need not be an
+    /// equilibrium of this potential, nor its Hessian definite before the settle.
+    pub(super) fn adopt_accepted(
+        &mut self,
+        map: &RestLengthMap,
+        snapshot: &LinkageSnapshot,
+    ) -> Result<(), LinkageError> {
+        self.accepted.restore_snapshot(map, snapshot)?;
+        self.problem_holds_candidate = false;
+        self.solver_holds_candidate = false;
+        self.problem.restore(&self.accepted)?;
+        self.problem_is_accepted = true;
+        self.predictor_ready = false;
+        Ok(())
+    }
+
     /// Re-solves the equilibrium for the rest parameters `p` and (deployed state) the target
     /// angle, warm-started from the accepted equilibrium, and factorises the free Hessian there
     /// for the adjoint solves. A solve that does not converge within its cap, raises the energy

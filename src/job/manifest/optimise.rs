@@ -12,7 +12,7 @@ use super::deploy::{DeploySpec, RigidMode};
 use crate::design::reduce::Symmetry;
 use crate::job::error::JobError;
 use crate::solve::options::OptionError;
-use crate::stages::optimise::{FeatureJoints, OptimiseOptions};
+use crate::stages::optimise::{BranchPolicy, FeatureJoints, OptimiseMethod, OptimiseOptions};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -45,6 +45,11 @@ pub struct RawOptimise {
     pub keep_trust_radius: Option<bool>,
     pub free_opening: Option<bool>,
     pub min_area: Option<f64>,
+    /// `"tracked"`, `"guided"` or `"free"`.
+    pub branch: Option<String>,
+    pub branch_every: Option<i64>,
+    /// `"lbfgs-al"` or `"sqp"`.
+    pub method: Option<String>,
 }
 
 /// The `[optimise]` section.
@@ -231,6 +236,37 @@ pub(super) fn validate_optimise(
         o.checkpoint_every,
         options.checkpoint_every,
     )?;
+    if let Some(name) = &o.branch {
+        options.branch = match name.as_str() {
+            "tracked" => BranchPolicy::Tracked,
+            "guided" => BranchPolicy::Guided,
+            "free" => BranchPolicy::Free,
+            other => {
+                return Err(ctx.err(
+                    "optimise.branch",
+                    format!("expected \"tracked\", \"guided\" or \"free\", found {other:?}"),
+                ))
+            }
+        };
+    }
+    if let Some(name) = &o.method {
+        options.method = match name.as_str() {
+            "lbfgs-al" => OptimiseMethod::LbfgsAugmentedLagrangian,
+            "sqp" => OptimiseMethod::Sqp,
+            other => {
+                return Err(ctx.err(
+                    "optimise.method",
+                    format!("expected \"lbfgs-al\" or \"sqp\", found {other:?}"),
+                ))
+            }
+        };
+    }
+    options.branch_every = count(
+        ctx,
+        "optimise.branch_every",
+        o.branch_every,
+        options.branch_every,
+    )?;
     options
         .validate()
         .map_err(|e: OptionError| ctx.err(&option_key(e.option), e.reason))?;
@@ -256,7 +292,7 @@ mod tests {
     use std::path::Path;
 
     use crate::job::manifest::parse_job;
-    use crate::stages::optimise::OptimiseOptions;
+    use crate::stages::optimise::{BranchPolicy, OptimiseMethod, OptimiseOptions};
 
     /// An inline curve network deployed to an angle, with `[optimise]` and `extra` keys.
     fn job(deploy: &str, optimise: &str) -> Result<super::OptimiseSpec, String> {
@@ -306,7 +342,8 @@ target_angle = 1.2
              symmetry = \"radial:3\"\noptimise_angle = false\nmax_iterations = 11\nftol = 1e-7\n\
              ftol_iters = 4\npgtol = 0.01\nnewton_iterations = 12\nlbfgs_memory = 13\n\
              max_step = 0.5\ncheckpoint_every = 14\nmin_step = 1e-9\nkeep_trust_radius = true\n\
-             attraction_schedule = [0.1, 0.01]\nfree_opening = false\nmin_area = 0.05",
+             attraction_schedule = [0.1, 0.01]\nfree_opening = false\nmin_area = 0.05\n\
+             branch = \"free\"\nbranch_every = 7",
         )
         .unwrap();
         let o = &spec.options;
@@ -345,6 +382,10 @@ target_angle = 1.2
         assert_eq!(o.stage_weights(), vec![0.1, 0.01, 2e-3]);
         assert!(!spec.free_opening);
         assert_eq!(o.settings.min_area, Some(0.05));
+        assert_eq!((o.branch, o.branch_every), (BranchPolicy::Free, 7));
+        assert_eq!(o.method, OptimiseMethod::LbfgsAugmentedLagrangian);
+        let sqp = job("", "method = \"sqp\"").unwrap();
+        assert_eq!(sqp.options.method, OptimiseMethod::Sqp);
     }
 
     /// The stage's ranges are the manifest's, reported on the key (once, in the stage's words).
@@ -407,5 +448,18 @@ target_angle = 1.2
         );
         let e = job("", "min_step = 2.0").unwrap_err();
         assert!(e.contains("key `optimise.min_step`"), "{e}");
+        let e = job("", "branch = \"tracker\"").unwrap_err();
+        assert!(
+            e.contains(
+                r#"key `optimise.branch`: expected "tracked", "guided" or "free", found "tracker""#
+            ),
+            "{e}"
+        );
+        let e = job("", "method = \"newton\"").unwrap_err();
+        assert!(e.contains("key `optimise.method`"), "{e}");
+        let e = job("", "branch_every = 0").unwrap_err();
+        assert!(e.contains("key `optimise.branch_every`"), "{e}");
+        let e = job("", "method = \"sqp\"\nbranch = \"guided\"").unwrap_err();
+        assert!(e.contains("key `optimise.branch`"), "{e}");
     }
 }

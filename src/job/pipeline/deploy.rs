@@ -151,6 +151,21 @@ fn deploy_options(
     })
 }
 
+/// The deployment [`run_deploy`] runs, without its outputs or progress (the optimiser's branch
+/// checks, `optimise.branch`).
+pub fn deploy_quietly(
+    job: &Job,
+    spec: &DeploySpec,
+    linkage: Linkage,
+    target_mesh: Option<TriMesh>,
+    run: &DeployRun<'_>,
+) -> Result<DeployResult, JobFailure> {
+    let opts = deploy_options(job, spec, target_mesh, run)?;
+    deploy(linkage, &opts, &mut |_| {}).in_stage(Stage::Deploy, || {
+        format!("{}: key `deploy`", job.file.display())
+    })
+}
+
 /// The deploy stage with its outputs (`deployed.json`, `deployment.csv`).
 pub fn run_deploy(
     job: &Job,

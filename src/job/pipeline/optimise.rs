@@ -11,12 +11,16 @@ use crate::design::optimise::TargetTerm;
 use crate::design::spline_map::SplineMapOptions;
 use crate::export::atomic::write_json_atomic;
 use crate::export::cshell::{write_cshell_design, CShellExtras};
-use crate::export::metrics::{AttractionStageMetrics, FreeOpeningMetrics, OptimisationMetrics};
+use crate::export::metrics::{
+    AttractionStageMetrics, BranchCheckMetrics, FreeOpeningMetrics, OptimisationMetrics,
+};
 use crate::geom::mesh::TriMesh;
+use crate::geom::network::PlanarDesign;
 use crate::job::manifest::{option_key, symmetry_name, DeploySpec, Job, OptimiseSpec, RigidMode};
 use crate::job::outcome::{InStage, JobFailure, Stage, StageError};
 use crate::job::pipeline::deploy::{
-    deployed_deviation, run_deploy, write_deployed_state, DeployRun, Pull, TrackedState,
+    deploy_quietly, deployed_deviation, run_deploy, write_deployed_state, DeployRun, Pull,
+    TrackedState,
 };
 use crate::job::pipeline::{flat, write_file, StageObserver};
 use crate::linkage::flat_design::FlatDesign;
@@ -25,8 +29,9 @@ use crate::rod::material::Material;
 use crate::stages::deploy::{flat_equilibrium, linkage_from_design, DeployResult};
 use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
 use crate::stages::optimise::{
-    closest_target_joints, optimise, redeployment_differences_percent, OptimiseCheckpoint,
-    OptimiseInput, OptimiseResult, OptimiseStageError, REDEPLOYMENT_TOLERANCE_PERCENT,
+    closest_target_joints, optimise, redeployment_differences_percent, BranchPolicy,
+    OptimiseCheckpoint, OptimiseInput, OptimiseResult, OptimiseStageError, Redeploy,
+    REDEPLOYMENT_TOLERANCE_PERCENT,
 };
 
 /// A checkpoint on disk: the job hash it belongs to and the stage's checkpoint.
@@ -161,6 +166,18 @@ pub fn run_optimise_chain(
     let (flat_state, initial, target) =
         initial_deployment(job, &inputs, linkage, &mesh, dir, observer)?;
     let joints = target.joints.clone();
+    let stage_weights = spec.options.stage_weights();
+    let through = stage_weights[..stage_weights.len() - 1].to_vec();
+    let redeploy = branch_redeployment(
+        job,
+        spec.options.branch,
+        deploy,
+        material,
+        spline,
+        &mesh,
+        &joints,
+        &through,
+    );
     let input = OptimiseInput {
         design,
         spline,
@@ -168,6 +185,8 @@ pub fn run_optimise_chain(
         deployed: initial.linkage.clone(),
         target_angle,
         target,
+        check_intersections: job.layout.check_intersections,
+        redeploy,
     };
     let result = run_optimisation(job, spec, input, checkpoint, job_hash, observer)?;
     tracing::info!(
@@ -213,8 +232,6 @@ pub fn run_optimise_chain(
     // from flat without the pull may take another branch of the buckling problem.
     let last = result.last();
     let newton_iterations = result.newton_iterations;
-    let stage_weights = spec.options.stage_weights();
-    let through = stage_weights[..stage_weights.len() - 1].to_vec();
     let open_freely = deploy.rigid == RigidMode::Attract && spec.free_opening;
     let free_linkage = open_freely.then(|| optimised_linkage.clone());
     observer.stage("re-deploy optimised design");
@@ -421,6 +438,47 @@ fn fabricated_design(
     Ok((flat, linkage, flat_state))
 }
 
+/// The redeployment from flat the optimiser's branch checks follow (`optimise.branch`): the
+/// candidate design's linkage deployed with the guided protocol of the final check
+/// (`redeployed.json`) or opened freely, without outputs.
+#[allow(clippy::too_many_arguments)]
+fn branch_redeployment<'a>(
+    job: &'a Job,
+    policy: BranchPolicy,
+    deploy: &'a DeploySpec,
+    material: &'a Material,
+    spline: SplineMapOptions,
+    mesh: &'a TriMesh,
+    joints: &[Vector3<f64>],
+    through: &[f64],
+) -> Option<Box<Redeploy<'a>>> {
+    let pull = match policy {
+        BranchPolicy::Tracked => return None,
+        BranchPolicy::Guided => Pull::Guided(through.to_vec()),
+        BranchPolicy::Free => Pull::Free,
+    };
+    let joints = joints.to_vec();
+    Some(Box::new(move |design: &PlanarDesign, angle: f64| {
+        let flat = flat_design_from_planar(
+            design.clone(),
+            &LayoutOptions {
+                spline,
+                check_intersections: job.layout.check_intersections,
+            },
+        )
+        .map_err(|e| format!("the design's flat layout: {e}"))?;
+        let linkage = linkage_from_design(&flat, material).map_err(|e| e.to_string())?;
+        let run = DeployRun {
+            target_joints: Some(joints.clone()),
+            pull: pull.clone(),
+            ..DeployRun::to_angle(angle)
+        };
+        deploy_quietly(job, deploy, linkage, Some(mesh.clone()), &run)
+            .map(|r| r.linkage)
+            .map_err(|e| e.to_string())
+    }))
+}
+
 /// The job key an optimisation failure is about.
 fn error_key(e: &OptimiseStageError) -> String {
     use crate::design::optimise::DesignError;
@@ -540,6 +598,19 @@ fn optimisation_metrics(
             .map(|(w, s)| AttractionStageMetrics {
                 attraction_weight: *w,
                 status: format!("{s:?}"),
+            })
+            .collect(),
+        branch: spec.options.branch.name().to_string(),
+        branch_checks: r
+            .branch_syncs
+            .iter()
+            .map(|b| BranchCheckMetrics {
+                iteration: b.iteration,
+                difference_percent: b.difference_percent,
+                tracked_energy: b.tracked_energy,
+                redeployed_energy: b.redeployed_energy,
+                adopted: b.adopted,
+                failure: b.failure.clone(),
             })
             .collect(),
     }

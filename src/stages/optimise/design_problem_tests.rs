@@ -236,3 +236,33 @@ fn dome02_adjoint_gradients_match_finite_differences_in_every_component() {
 fn dome02_adjoint_gradients_match_finite_differences() {
     check_gradients(false);
 }
+
+/// A domain check refuses a trial design before any equilibrium is solved for it
+/// ([`EvalFailure::OutOfDomain`], no Newton iteration spent); the designs it admits evaluate as
+/// before.
+#[test]
+fn a_refused_design_is_a_failed_evaluation_without_a_solve() {
+    use crate::solve::optimise::EvalFailure;
+    let mut problem = dome02_problem(|_| {});
+    let start = problem.start().to_vec();
+    let mut g = vec![0.0; start.len()];
+    let j0 = problem.evaluate(&start, &mut g).unwrap();
+    let admitted = {
+        let (design, _) = problem.design_of(&start).unwrap();
+        design.q
+    };
+    problem.set_domain_check(Box::new(move |d: &crate::geom::network::PlanarDesign| {
+        d.q == admitted
+    }));
+    let mut moved = start.clone();
+    moved[0] += 1e-3;
+    let newton = problem.newton_iterations();
+    assert_eq!(
+        problem.evaluate(&moved, &mut g),
+        Err(EvalFailure::OutOfDomain)
+    );
+    assert_eq!(problem.newton_iterations(), newton);
+    // Re-solved from the accepted equilibrium: the same J to the solver's tolerance.
+    let j = problem.evaluate(&start, &mut g).unwrap();
+    assert!((j - j0).abs() <= 1e-9 * j0, "{j} against {j0}");
+}
