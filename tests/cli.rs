@@ -130,6 +130,42 @@ fn default_job_runs_and_writes_complete_results() {
     assert_eq!(opt["converged"], true, "{opt}");
     assert!(opt["final_flat_soft_min_angle"].as_f64().unwrap() >= 0.3 - 1e-6);
     assert!(opt["redeployment_difference_percent"].as_f64().unwrap() < 1.0);
+    // The initial deployment attracts onto the target joints the design file stores (the
+    // authors' ω_J = 0.1 setting): it lands on the authors' stored deployed state (measured
+    // 1.4e-7 of the bounding-box diagonal, no alignment) and needs no more Newton iterations than
+    // the redeployment (measured 120 against 288; 991 without those targets, when rigid sliding
+    // along the faceted target was held by the facets alone).
+    let initial: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("initial_deployed.json")).unwrap()).unwrap();
+    let stored = cshell_batch::import::linkage::read_reference_linkage(Path::new(&format!(
+        "{ROOT}/tests/data/dome02/deployed_initial.json.gz"
+    )))
+    .unwrap();
+    let ours: Vec<[f64; 3]> = serde_json::from_value(initial["joint_positions"].clone()).unwrap();
+    let theirs: Vec<[f64; 3]> = stored.joints.iter().map(|j| j.pos).collect();
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in &theirs {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let diagonal = (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt();
+    let farthest = ours
+        .iter()
+        .zip(&theirs)
+        .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    assert!(farthest <= 1e-6 * diagonal, "{farthest} of {diagonal}");
+    let redeployed: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("redeployed.json")).unwrap()).unwrap();
+    let its = |v: &serde_json::Value| v["newton_iterations"].as_u64().unwrap();
+    assert!(
+        its(&initial) <= its(&redeployed),
+        "{} against {}",
+        its(&initial),
+        its(&redeployed)
+    );
     let csv = std::fs::read_to_string(dir.join("optimisation.csv")).unwrap();
     let rows = csv.lines().count() - 1;
     assert_eq!(rows, opt["iterations"].as_u64().unwrap() as usize + 1);

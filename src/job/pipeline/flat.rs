@@ -120,6 +120,32 @@ pub fn target_mesh(
     })
 }
 
+/// The target joints a curves file stores with its target mesh (`targetJP`), when that mesh is
+/// the job's target (no `[surface]`): the authors' target joints of the design, which their
+/// attracted deployment and optimisation use with `ω_J` (MATH.md §6.2 checks `initE0` with
+/// them). `None` for other layouts, a file without them, or a job with its own surface.
+pub fn stored_target_joints(
+    job: &Job,
+    has_surface: bool,
+) -> Result<Option<Vec<nalgebra::Vector3<f64>>>, JobFailure> {
+    let LayoutSource::CurvesFile { path } = &job.layout.source else {
+        return Ok(None);
+    };
+    if has_surface {
+        return Ok(None);
+    }
+    let file = crate::import::cshell::read_cshell_design(path).in_stage_bare(Stage::Surface)?;
+    Ok(file
+        .target_mesh
+        .filter(|m| !m.target_joints.is_empty())
+        .map(|m| {
+            m.target_joints
+                .iter()
+                .map(|p| nalgebra::Vector3::new(p[0], p[1], p[2]))
+                .collect()
+        }))
+}
+
 /// The flat state as it rests once assembled: the flat equilibrium (the linkage as built from
 /// a spline design is not exactly at equilibrium, docs/design/MATH.md §1.7).
 pub fn relaxed_flat_state(job: &Job, linkage: &Linkage) -> Result<Linkage, JobFailure> {

@@ -227,6 +227,7 @@ pub fn execute(
     }
 
     if needs_linkage(job) {
+        let has_surface = surface_mesh.is_some();
         let inputs = MechanicsInputs {
             flat: &flat,
             reference: reference.as_ref(),
@@ -236,6 +237,10 @@ pub fn execute(
             checkpoint,
             job_hash,
             flatten_targets: flattened.as_ref().map(|f| f.target_joints.clone()),
+            layout_targets: match &flattened {
+                Some(f) => Some(f.target_joints.clone()),
+                None => flat::stored_target_joints(job, has_surface)?,
+            },
             target_angle,
         };
         mechanics(job, inputs, dir, observer, &mut clock, &mut results)?;
@@ -280,6 +285,9 @@ struct MechanicsInputs<'a> {
     job_hash: &'a str,
     /// The flatten stage's target joints (a flatten layout).
     flatten_targets: Option<Vec<nalgebra::Vector3<f64>>>,
+    /// The target joints the layout brings: the flatten stage's, or those a curves file stores
+    /// with its target mesh ([`flat::stored_target_joints`]).
+    layout_targets: Option<Vec<nalgebra::Vector3<f64>>>,
     /// The deployment's target angle (with `[deploy]`).
     target_angle: Option<f64>,
 }
@@ -386,7 +394,7 @@ fn optimised_states(
                 target_mesh: target_mesh.clone(),
                 checkpoint: inputs.checkpoint,
                 job_hash: inputs.job_hash,
-                flatten_targets: inputs.flatten_targets.clone(),
+                layout_targets: inputs.layout_targets.clone(),
                 target_angle,
             },
             linkage,
@@ -467,7 +475,7 @@ fn deployed_states(
                 linkage,
                 target_mesh.clone(),
                 &deploy::DeployRun {
-                    target_joints: inputs.flatten_targets.clone(),
+                    target_joints: inputs.layout_targets.clone(),
                     ..deploy::DeployRun::to_angle(target_angle)
                 },
                 dir,

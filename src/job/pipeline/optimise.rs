@@ -64,8 +64,8 @@ pub struct ChainInputs<'a> {
     pub target_mesh: Option<TriMesh>,
     pub checkpoint: Option<&'a Path>,
     pub job_hash: &'a str,
-    /// The flatten stage's target joints (a flatten layout).
-    pub flatten_targets: Option<Vec<Vector3<f64>>>,
+    /// The target joints the layout brings (a flatten layout's, or a curves file's stored ones).
+    pub layout_targets: Option<Vec<Vector3<f64>>>,
     /// The initial design's target angle (the job's, or the planarisation's).
     pub target_angle: f64,
 }
@@ -322,11 +322,14 @@ fn initial_deployment(
     observer: &dyn StageObserver,
 ) -> Result<(Linkage, DeployResult, TargetTerm), JobFailure> {
     let (spec, deploy, flat) = (inputs.spec, inputs.deploy, inputs.flat);
-    // The initial design's deployment. Without a target-joint file the joint term of the
-    // attraction waits for the optimisation's targets (the closest points of this state), which
-    // coincide with the surface term here, so the state is the same.
+    // The initial design's deployment, onto the job's or the layout's target joints. Without
+    // any, the joint term of the attraction waits for the optimisation's targets (the closest
+    // points of this state), which coincide with the surface term here, so the state is the
+    // same; but only the facets of the target then hold the shell's sliding along it, and the
+    // continuation needs several times more Newton iterations (docs/validation.md, "The default
+    // job's initial deployment").
     let known_targets =
-        file_target_joints(job, spec, flat.num_joints)?.or_else(|| inputs.flatten_targets.clone());
+        file_target_joints(job, spec, flat.num_joints)?.or_else(|| inputs.layout_targets.clone());
     // The flat equilibrium the optimiser tracks (and constrains) starts from the same linkage.
     let flat_state = flat::relaxed_flat_state(job, &linkage)?;
     observer.stage("initial deploy");
