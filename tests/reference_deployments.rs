@@ -222,6 +222,8 @@ fn reproduce(model: &str, attract: bool) {
         prediction: Prediction::FirstOrder,
         pop_weight: None,
         settle_through: Vec::new(),
+        z_perturbation: 0.0,
+        perturbation_seed: cshell_batch::stages::deploy::DeployOptions::DEFAULT_PERTURBATION_SEED,
         stiffness: false,
     };
     let mut times = Vec::new();

@@ -614,6 +614,7 @@ mod tests {
                 final_newton: newton,
                 prediction: Prediction::FirstOrder,
                 start_is_equilibrium: true,
+                perturbation: None,
             };
             let target = p.vars()[control] + 0.4;
             let mut solver = NewtonSolver::new();

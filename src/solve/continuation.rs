@@ -31,6 +31,37 @@ pub struct ContinuationOptions {
     /// before the step is bisected (a bisection restarts from the step's start, which would
     /// throw that progress away).
     pub start_is_equilibrium: bool,
+    /// A seeded random perturbation of some variables before every step's solve (to break a
+    /// symmetric start), or `None`.
+    pub perturbation: Option<Perturbation>,
+}
+
+/// Before each step's Newton solve (after the prediction), every variable of `vars` moves by
+/// `amplitude · u`, `u` uniform in [−1, 1) from a splitmix64 stream seeded by `seed` and the
+/// step's goal: the same seed repeats the same path, another seed gives another.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Perturbation {
+    pub vars: Vec<usize>,
+    pub amplitude: f64,
+    pub seed: u64,
+}
+
+impl Perturbation {
+    /// Adds the perturbation of the step towards `goal` to `x`.
+    fn apply(&self, goal: f64, x: &mut [f64]) {
+        let mut state = self.seed ^ goal.to_bits().rotate_left(17);
+        for &i in &self.vars {
+            // splitmix64 (Steele, Lea, Flood 2014): one 64-bit word per draw.
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            let unit = ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64;
+            if let Some(xi) = x.get_mut(i) {
+                *xi += self.amplitude * (2.0 * unit - 1.0);
+            }
+        }
+    }
 }
 
 impl ContinuationOptions {
@@ -492,6 +523,11 @@ fn advance<P: Problem + ?Sized>(
         x[control] = goal;
         problem.set_vars(x);
     }
+    if let Some(p) = opts.perturbation.as_ref().filter(|p| p.amplitude > 0.0) {
+        x.copy_from_slice(problem.vars());
+        p.apply(goal, x);
+        problem.set_vars(x);
+    }
     timings.prediction += t_predict.elapsed();
     let rep = solver.solve(problem, fixed, &opts.step_newton)?;
     timings.newton.accumulate(&rep.timings);
@@ -614,6 +650,7 @@ mod tests {
             final_newton: newton,
             prediction,
             start_is_equilibrium: true,
+            perturbation: None,
         }
     }
 

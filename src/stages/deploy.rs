@@ -17,7 +17,8 @@ use crate::linkage::problem::{LinkageProblem, SolveMode};
 use crate::rod::der::RodMaterial;
 use crate::rod::material::Material;
 use crate::solve::continuation::{
-    continue_to, ContinuationOptions, ContinuationReport, Prediction, StepRecord, StepTimings,
+    continue_to, ContinuationOptions, ContinuationReport, Perturbation, Prediction, StepRecord,
+    StepTimings,
 };
 use crate::solve::newton::Eigenpair;
 use crate::solve::options::{count_in, positive, OptionError};
@@ -59,6 +60,12 @@ pub struct DeployOptions {
     pub settle_through: Vec<f64>,
     /// Also compute the deployed state's stiffness (the lowest mode of `H v = μ M v`).
     pub stiffness: bool,
+    /// Amplitude (length units) of a seeded random perturbation of the joints' z coordinates
+    /// before every opening step (`deploy.z_perturbation`): breaks a symmetric start, as the
+    /// authors' deployment option does. 0: none.
+    pub z_perturbation: f64,
+    /// Seed of that perturbation (the job's `seed`).
+    pub perturbation_seed: u64,
 }
 
 impl DeployOptions {
@@ -78,6 +85,8 @@ impl DeployOptions {
     pub const DEFAULT_POP_WEIGHT: f64 = 1.0;
     /// `ω_J` when target joints are given (MATH.md §6.2); 0 without them.
     pub const DEFAULT_JOINT_WEIGHT: f64 = 0.5;
+    /// Seed of the z perturbation when the job names none.
+    pub const DEFAULT_PERTURBATION_SEED: u64 = 1123;
 
     /// Checks every option against its range; [`deploy`] calls it first.
     pub fn validate(&self) -> Result<(), OptionError> {
@@ -85,6 +94,15 @@ impl DeployOptions {
         count_in("steps", self.steps, 1, Self::MAX_STEPS)?;
         positive("grad_tol", self.grad_tol)?;
         positive("grad_tol_final", self.grad_tol_final)?;
+        if !(self.z_perturbation >= 0.0 && self.z_perturbation.is_finite()) {
+            return Err(OptionError::new(
+                "z_perturbation",
+                format!(
+                    "expected a finite number ≥ 0, found {}",
+                    self.z_perturbation
+                ),
+            ));
+        }
         if let Some(w) = self.pop_weight {
             positive("pop_weight", w)?;
         }
@@ -496,12 +514,30 @@ impl<'a> Deployment<'a> {
         observer: &mut dyn FnMut(&StepRecord),
     ) -> Result<ContinuationReport, DeployError> {
         let opts = self.opts;
+        // The joints' z coordinates (those not fixed) take the perturbation.
+        let perturbation = (opts.z_perturbation > 0.0).then(|| {
+            let vars = self
+                .problem
+                .linkage()
+                .layout()
+                .joint_offset
+                .iter()
+                .map(|&o| o + 2)
+                .filter(|i| !self.fixed.contains(i))
+                .collect();
+            Perturbation {
+                vars,
+                amplitude: opts.z_perturbation,
+                seed: opts.perturbation_seed,
+            }
+        });
         let cont = ContinuationOptions {
             steps: opts.steps,
             step_newton: self.step_newton.clone(),
             final_newton: self.final_newton.clone(),
             prediction: opts.prediction,
             start_is_equilibrium,
+            perturbation,
         };
         let report = continue_to(
             &mut self.problem,
@@ -869,6 +905,8 @@ mod tests {
             prediction: Prediction::FirstOrder,
             pop_weight: None,
             settle_through: Vec::new(),
+            z_perturbation: 0.0,
+            perturbation_seed: crate::stages::deploy::DeployOptions::DEFAULT_PERTURBATION_SEED,
             stiffness: false,
         };
         let mut records = 0;
@@ -897,6 +935,67 @@ mod tests {
             cmp.2
         );
         (result, cmp)
+    }
+
+    /// `z_perturbation` moves the joints' z before every step's solve: the path changes (per-step
+    /// Newton work and the states it passes through), the same seed repeats it bit for bit, and
+    /// another seed gives another.
+    #[test]
+    fn a_seeded_z_perturbation_changes_the_path_and_its_seed_repeats_it() {
+        let flat = read_reference_linkage(&data("dome02/flat_initial.json.gz")).unwrap();
+        let deployed = read_reference_linkage(&data("dome02/deployed_initial.json.gz")).unwrap();
+        let target = deployed
+            .derived
+            .as_ref()
+            .unwrap()
+            .average_actuated_joint_angle;
+        let run = |amplitude: f64, seed: u64| {
+            let linkage = flat.to_linkage().unwrap();
+            let opts = DeployOptions {
+                target_angle: target,
+                steps: 6,
+                rigid: RigidHandling::PinCentralJoint,
+                grad_tol: 1e-5,
+                grad_tol_final: 1e-5,
+                newton_iters_per_step: 500,
+                newton_iters_final: 1000,
+                prediction: Prediction::FirstOrder,
+                pop_weight: None,
+                settle_through: Vec::new(),
+                z_perturbation: amplitude,
+                perturbation_seed: seed,
+                stiffness: false,
+            };
+            let mut records = Vec::new();
+            let result = deploy(linkage, &opts, &mut |r| records.push(r.energy.to_bits())).unwrap();
+            (records, result.joint_positions)
+        };
+        let plain = run(0.0, 1);
+        let a = run(0.05, 1);
+        let again = run(0.05, 1);
+        let other = run(0.05, 2);
+        assert_eq!(a, again, "the same seed repeats the path bit for bit");
+        assert_ne!(a.0, plain.0, "the perturbation changes the path");
+        assert_ne!(a.0, other.0, "another seed gives another path");
+        let negative = DeployOptions {
+            z_perturbation: -1.0,
+            ..DeployOptions {
+                target_angle: 1.0,
+                steps: 1,
+                rigid: RigidHandling::PinCentralJoint,
+                grad_tol: 1e-5,
+                grad_tol_final: 1e-5,
+                newton_iters_per_step: 1,
+                newton_iters_final: 1,
+                prediction: Prediction::None,
+                pop_weight: None,
+                settle_through: Vec::new(),
+                z_perturbation: 0.0,
+                perturbation_seed: 1,
+                stiffness: false,
+            }
+        };
+        assert_eq!(negative.validate().unwrap_err().option, "z_perturbation");
     }
 
     /// docs/design/VALIDATION.md §6 / issue 4: dome02's flat state deployed to the stored mean
@@ -960,6 +1059,8 @@ mod tests {
             prediction: Prediction::FirstOrder,
             pop_weight: None,
             settle_through: Vec::new(),
+            z_perturbation: 0.0,
+            perturbation_seed: crate::stages::deploy::DeployOptions::DEFAULT_PERTURBATION_SEED,
             stiffness: false,
         };
         let result = deploy(linkage, &opts, &mut |_| {}).unwrap();

@@ -33,6 +33,8 @@ mod tests {
             prediction: Prediction::FirstOrder,
             pop_weight: None,
             settle_through: Vec::new(),
+            z_perturbation: 0.0,
+            perturbation_seed: crate::stages::deploy::DeployOptions::DEFAULT_PERTURBATION_SEED,
             stiffness: false,
         };
         assert_eq!(deploy.validate(), Ok(()));
@@ -129,6 +131,7 @@ mod tests {
             final_newton: newton,
             prediction: Prediction::None,
             start_is_equilibrium: true,
+            perturbation: None,
         };
         assert!(cont.validate().is_err());
     }

@@ -66,6 +66,8 @@ pub struct DeploySpec {
     pub prediction: PredictionMode,
     /// Amplitude of a seeded random z perturbation of the joints before each step.
     pub z_perturbation: f64,
+    /// Its seed: the job's `seed`, else [`DeployOptions::DEFAULT_PERTURBATION_SEED`].
+    pub perturbation_seed: u64,
     /// Attraction weight of a first, strong deployment that "pops" the shape toward the
     /// surface before the deployment settles with `attraction_weight` (MATH.md §9.8).
     pub pop_weight: Option<f64>,
@@ -78,6 +80,7 @@ pub(super) fn validate_deploy(
     d: &RawDeploy,
     has_optimise: bool,
     flattened: bool,
+    seed: Option<i64>,
     inputs: &mut Vec<PathBuf>,
 ) -> Result<DeploySpec, JobError> {
     let target_angle = target_angle(ctx, d, flattened)?;
@@ -145,6 +148,7 @@ pub(super) fn validate_deploy(
         newton_iters_final: newton.newton_iters_final,
         prediction,
         z_perturbation,
+        perturbation_seed: seed.map_or(DeployOptions::DEFAULT_PERTURBATION_SEED, |s| s as u64),
         pop_weight: attraction.pop_weight,
         stiffness: d.stiffness.unwrap_or(false),
     })

@@ -200,7 +200,16 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
     let deploy = raw
         .deploy
         .as_ref()
-        .map(|d| validate_deploy(ctx, d, raw.optimise.is_some(), flattened, &mut inputs))
+        .map(|d| {
+            validate_deploy(
+                ctx,
+                d,
+                raw.optimise.is_some(),
+                flattened,
+                raw.seed,
+                &mut inputs,
+            )
+        })
         .transpose()?;
 
     check_material_use(ctx, material.as_ref(), &layout)?;

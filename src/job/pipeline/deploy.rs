@@ -137,6 +137,8 @@ fn deploy_options(
         target_angle: run.target_angle,
         pop_weight,
         settle_through,
+        z_perturbation: spec.z_perturbation,
+        perturbation_seed: spec.perturbation_seed,
         stiffness: spec.stiffness,
         steps: spec.steps,
         rigid,

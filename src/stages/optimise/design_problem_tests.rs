@@ -67,6 +67,8 @@ pub(crate) fn dome02_inputs() -> Dome02 {
         prediction: Prediction::FirstOrder,
         pop_weight: None,
         settle_through: Vec::new(),
+        z_perturbation: 0.0,
+        perturbation_seed: crate::stages::deploy::DeployOptions::DEFAULT_PERTURBATION_SEED,
         stiffness: false,
     };
     let deployed = deploy(flat_linkage.clone(), &opts, &mut |_| {}).unwrap();

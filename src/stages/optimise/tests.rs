@@ -316,6 +316,8 @@ fn dome02_redeployment() -> Box<Redeploy<'static>> {
             prediction: Prediction::FirstOrder,
             pop_weight: None,
             settle_through: Vec::new(),
+            z_perturbation: 0.0,
+            perturbation_seed: crate::stages::deploy::DeployOptions::DEFAULT_PERTURBATION_SEED,
             stiffness: false,
         };
         deploy(linkage, &opts, &mut |_| {})
