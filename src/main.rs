@@ -206,16 +206,22 @@ fn check(args: &[PathBuf], overrides: &[KeyOverride]) -> ExitCode {
         let checked = job
             .clone()
             .map_err(JobFailure::from)
-            .and_then(|job| check_inputs(&job).map(|flat| (job, flat)));
+            .and_then(|job| check_inputs(&job).map(|checked| (job, checked)));
         match checked {
-            Ok((job, flat)) => println!(
-                "ok      {} ({}: {} joints, {} rods, {} segments)",
-                file.display(),
-                job.name,
-                flat.num_joints,
-                flat.num_rods,
-                flat.segments.len()
-            ),
+            Ok((job, checked)) => {
+                let flat = &checked.flat;
+                println!(
+                    "ok      {} ({}: {} joints, {} rods, {} segments)",
+                    file.display(),
+                    job.name,
+                    flat.num_joints,
+                    flat.num_rods,
+                    flat.segments.len()
+                );
+                if let Some(line) = opening_angle_line(&job, checked.flat_mean_angle) {
+                    println!("        {line}");
+                }
+            }
             Err(e) => {
                 failed += 1;
                 eprintln!("error: {}", e.report());
@@ -232,6 +238,22 @@ fn check(args: &[PathBuf], overrides: &[KeyOverride]) -> ExitCode {
     } else {
         ExitCode::SUCCESS
     }
+}
+
+/// What `check` says of the opening: the flat layout's mean angle, the range of
+/// `deploy.target_angle` that opens it, and whether the job's target lies in it.
+fn opening_angle_line(job: &cshell_batch::job::manifest::Job, flat: Option<f64>) -> Option<String> {
+    let flat = flat?;
+    // Where the beams lock on the way to π is not computed here: the deployment finds it.
+    let range = format!(
+        "flat mean opening angle {flat:.4} rad: a deploy.target_angle above it opens the linkage (up to where its beams lock, below π), one below it closes it"
+    );
+    let target = job.deploy.as_ref().and_then(|d| d.target_angle);
+    Some(match target {
+        Some(t) if t < flat => format!("{range}; this job's {t:.4} closes it"),
+        Some(t) => format!("{range}; this job's {t:.4} opens it by {:.4} rad", t - flat),
+        None => range,
+    })
 }
 
 fn table(results: &[PathBuf], csv: Option<PathBuf>, markdown: Option<PathBuf>) -> ExitCode {

@@ -1347,3 +1347,63 @@ fn job_outcomes_are_written_as_typed_status_records() {
     assert!(!out.join("d.status.json").exists());
     assert!(!out.join("d.error.log").exists());
 }
+
+/// `check` says where the default job's linkage opens: the flat layout's mean angle, the range
+/// of `deploy.target_angle` that opens it, and that a target below the flat angle closes it.
+#[test]
+fn check_prints_the_flat_angle_and_whether_the_target_opens_the_linkage() {
+    let o = run(&["check", "jobs/dome02.toml"], Path::new(ROOT));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("flat mean opening angle 0."), "{out}");
+    assert!(out.contains("opens it by"), "{out}");
+    let o = run(
+        &[
+            "check",
+            "jobs/dome02.toml",
+            "--set",
+            "deploy.target_angle=0.5",
+        ],
+        Path::new(ROOT),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("this job's 0.5000 closes it"),
+        "{}",
+        stdout(&o)
+    );
+}
+
+/// A sheet too small for the design's beams fails in `check`, and `run` fails before the
+/// deployment (no deployment files, the error on `cut`), not after the optimisation.
+#[test]
+fn a_sheet_too_small_for_the_beams_fails_before_the_deployment() {
+    let tmp = tempfile::tempdir().unwrap();
+    let small = ["--set", "cut.sheet=[120.0, 80.0]"];
+    let mut args = vec!["check", "jobs/dome02.toml"];
+    args.extend(small);
+    let o = run(&args, Path::new(ROOT));
+    assert!(!o.status.success());
+    let err = stderr(&o);
+    assert!(
+        err.contains("key `cut`") && err.contains("does not fit"),
+        "{err}"
+    );
+    let out = tmp.path().join("results");
+    let mut args = vec!["run", "jobs/dome02.toml", "--out", out.to_str().unwrap()];
+    args.extend(small);
+    let started = std::time::Instant::now();
+    let o = run(&args, Path::new(ROOT));
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("before its deployment"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.join("dome02").join("initial_deployed.json").exists());
+    assert!(
+        started.elapsed().as_secs_f64() < 30.0,
+        "failed after {:?}",
+        started.elapsed()
+    );
+}

@@ -414,15 +414,10 @@ fn malformed_jobs_give_one_clear_error_and_no_results() {
             "{name}: left files in {}",
             job_dir.display()
         );
-        // `check` rejects it the same way, but for what only running a stage finds out
-        // (whether the beams fit the sheets needs the flat equilibrium).
+        // `check` rejects it too (a sheet too small for the beams included: the beams of the
+        // design as given are checked before any stage).
         let c = run(&["check", file.to_str().unwrap()], tmp.path());
-        let found_by_stages = ["cut_sheet_too_small"];
-        assert_eq!(
-            c.status.success(),
-            found_by_stages.contains(&name),
-            "{name}: check must fail"
-        );
+        assert!(!c.status.success(), "{name}: check must fail");
     }
     let snapshot = Path::new(ROOT).join("tests/data/malformed_errors.txt");
     let text = lines.join("\n") + "\n";

@@ -8,16 +8,37 @@ use crate::job::manifest::Job;
 use crate::job::outcome::{InStage, JobFailure, Stage};
 use crate::linkage::model::Linkage;
 use crate::rod::material::Material;
-use crate::stages::cut::{cut_layout, CutOptions, Nesting};
+use crate::stages::cut::{cut_layout, CutError, CutOptions, Nesting};
 
-/// Nests the flat state's beams onto sheets and writes the cutting files.
-pub fn write_cut_sheets(
+/// Checks, before any expensive stage, that the beams of the design as given fit the job's
+/// sheet (and that its holes fit its beams): the optimised design's beams are of the same size,
+/// so a sheet too small for these fails the job now rather than after its optimisation. Only
+/// those two failures are reported here; what depends on the final geometry (an outline that
+/// overlaps itself) is left to the cut stage.
+pub fn check_sheet_fits(
     job: &Job,
     material: &Material,
     rods: &[usize],
     linkage: &Linkage,
-    dir: &Path,
-) -> Result<CutMetrics, JobFailure> {
+) -> Result<(), JobFailure> {
+    if !job.output.cut_sheets {
+        return Ok(());
+    }
+    match cut_layout(linkage, rods, &cut_options(job, material)) {
+        Err(e @ (CutError::TooLarge { .. } | CutError::HoleTooLarge { .. })) => {
+            Err(e).in_stage(Stage::Cut, || {
+                format!(
+                    "{}: key `cut` (checked on the design as given, before its deployment)",
+                    job.file.display()
+                )
+            })
+        }
+        _ => Ok(()),
+    }
+}
+
+/// The cut stage's options from `[cut]`, the job's units and the section's width.
+fn cut_options(job: &Job, material: &Material) -> CutOptions {
     let mm_per_unit = job.units.to_mm();
     // d2 is the joint normal, so the section's extent along d1 lies in the flat plane.
     let (lo, hi) = material
@@ -28,7 +49,7 @@ pub fn write_cut_sheets(
         });
     let beam_width = (hi - lo) * mm_per_unit;
     let spec = &job.cut;
-    let options = CutOptions {
+    CutOptions {
         mm_per_unit,
         beam_width,
         joint_widening: spec.joint_widening,
@@ -44,7 +65,19 @@ pub fn write_cut_sheets(
         } else {
             Nesting::Shelf
         },
-    };
+    }
+}
+
+/// Nests the flat state's beams onto sheets and writes the cutting files.
+pub fn write_cut_sheets(
+    job: &Job,
+    material: &Material,
+    rods: &[usize],
+    linkage: &Linkage,
+    dir: &Path,
+) -> Result<CutMetrics, JobFailure> {
+    let options = cut_options(job, material);
+    let (spec, beam_width) = (&job.cut, options.beam_width);
     let layout = cut_layout(linkage, rods, &options)
         .in_stage(Stage::Cut, || format!("{}: key `cut`", job.file.display()))?;
     let files = crate::export::cut_svg::write_cut_files(dir, &layout, &job.name)

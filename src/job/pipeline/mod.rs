@@ -57,7 +57,7 @@ impl StageObserver for Quiet {
 /// What `cshell-batch check` verifies of a job without running its stages: every data file it
 /// names is read and checked (the target surface tessellated, target-joint files read) and its
 /// flat layout is built. Returns the flat layout.
-pub fn check_inputs(job: &Job) -> Result<FlatDesign, JobFailure> {
+pub fn check_inputs(job: &Job) -> Result<CheckedJob, JobFailure> {
     // A flatten layout builds (and planarises) its surface itself.
     if let (Some(spec), false) = (&job.surface, job.layout.source == LayoutSource::Flatten) {
         surface::build_target_surface(job, spec)?;
@@ -68,7 +68,42 @@ pub fn check_inputs(job: &Job) -> Result<FlatDesign, JobFailure> {
     if let Some(path) = job.optimise.as_ref().and_then(|o| o.target_joints.as_ref()) {
         deploy::read_joint_positions(job, "optimise.target_joints", path, Stage::Optimise)?;
     }
-    build_flat_design(job)
+    let layout = layout::build_layout(job)?;
+    let flat_mean_angle = if needs_linkage(job) {
+        Some(flat_mean_angle(job, &layout)?)
+    } else {
+        None
+    };
+    Ok(CheckedJob {
+        flat: layout.flat,
+        flat_mean_angle,
+    })
+}
+
+/// What `check` learns of a job without running its stages.
+pub struct CheckedJob {
+    pub flat: FlatDesign,
+    /// The mean opening angle of the flat linkage as built (rad): a deployment opens it when
+    /// `deploy.target_angle` lies above, and closes it below (`None` without a linkage).
+    pub flat_mean_angle: Option<f64>,
+}
+
+/// The average-angle variable of the job's flat linkage as the layout builds it; on the way the
+/// sheet is checked against its beams ([`cut::check_sheet_fits`]).
+fn flat_mean_angle(job: &Job, layout: &LayoutInput) -> Result<f64, JobFailure> {
+    let stored_material = layout.reference.as_ref().map(|r| &r.homogeneous_material);
+    let material = material::build_material(job, stored_material)?;
+    let stored = match layout.fit {
+        Some(_) => None,
+        None => layout.reference.as_ref(),
+    };
+    let linkage = flat::build_linkage(job, &layout.flat, stored, &material)?;
+    let rods: Vec<usize> = layout.flat.segments.iter().map(|s| s.rod).collect();
+    cut::check_sheet_fits(job, &material, &rods, &linkage)?;
+    let problem = crate::linkage::problem::LinkageProblem::new(linkage, &[], None)
+        .map_err(|e| JobFailure::stage_bare(Stage::Layout, StageError::Invalid(e.to_string())))?;
+    use crate::solve::problem::Problem;
+    Ok(problem.vars()[problem.average_angle_system().average_angle_dof()])
 }
 
 /// Wall time of every finished stage, for `metrics.json`.
@@ -308,6 +343,8 @@ fn mechanics(
         inputs.reference
     };
     let linkage = flat::build_linkage(job, inputs.flat, stored, inputs.material)?;
+    let rods: Vec<usize> = inputs.flat.segments.iter().map(|s| s.rod).collect();
+    cut::check_sheet_fits(job, inputs.material, &rods, &linkage)?;
     let target_mesh = flat::target_mesh(job, inputs.surface.clone(), inputs.reference)?;
     let mut run = StageRun {
         job,
