@@ -407,8 +407,14 @@ pub fn detail_tables(m: &Metrics) -> Vec<DetailTable> {
         tables.push(DetailTable {
             title: "Laser cutting".to_string(),
             note: Some(format!(
-                "{} beams ({:.2} mm wide) on {} sheets of {} × {} mm.",
-                c.beams, c.beam_width_mm, c.sheets, c.sheet_mm[0], c.sheet_mm[1]
+                "{} beam{} ({:.2} mm wide) on {} sheet{} of {} × {} mm.",
+                c.beams,
+                if c.beams == 1 { "" } else { "s" },
+                c.beam_width_mm,
+                c.sheets,
+                if c.sheets == 1 { "" } else { "s" },
+                c.sheet_mm[0],
+                c.sheet_mm[1]
             )),
             header: vec!["file"],
             rows: c.files.iter().map(|f| vec![f.clone()]).collect(),

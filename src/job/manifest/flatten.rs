@@ -27,6 +27,9 @@ pub struct RawFlatten {
     pub pin: Option<String>,
     pub max_iterations: Option<i64>,
     pub ftol: Option<f64>,
+    pub ftol_iters: Option<i64>,
+    /// The old name of `ftol_iters` (accepted with a warning: `[optimise]` spells it
+    /// `ftol_iters`).
     pub ftol_iterations: Option<i64>,
     pub interior_control_points: Option<i64>,
     pub angle_offset: Option<f64>,
@@ -236,13 +239,67 @@ fn read_solver_settings(
         }
         options.ftol = ftol;
     }
-    options.ftol_iterations = count(
-        ctx,
-        "flatten.ftol_iterations",
-        f.ftol_iterations
-            .unwrap_or(FlattenOptions::DEFAULT_FTOL_ITERATIONS as i64),
-        1,
-        1000,
-    )?;
+    let (key, value) = match (f.ftol_iters, f.ftol_iterations) {
+        (Some(_), Some(_)) => {
+            return Err(ctx.err(
+                "flatten.ftol_iterations",
+                "the old name of `flatten.ftol_iters`, which the section also sets: keep one",
+            ))
+        }
+        (None, Some(v)) => {
+            tracing::warn!(
+                "{}: `flatten.ftol_iterations` is the old name of `flatten.ftol_iters` (as `[optimise]` spells it); it still works",
+                ctx.file.display()
+            );
+            ("flatten.ftol_iterations", v)
+        }
+        (v, None) => (
+            "flatten.ftol_iters",
+            v.unwrap_or(FlattenOptions::DEFAULT_FTOL_ITERATIONS as i64),
+        ),
+    };
+    options.ftol_iterations = count(ctx, key, value, 1, 1000)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use crate::job::manifest::parse_job;
+
+    fn flatten_keys(keys: &str) -> Result<usize, String> {
+        let text = format!(
+            r#"name = "f"
+[material]
+young_modulus = 2100.0
+poisson_ratio = 0.35
+cross_section = {{ shape = "rectangle", width = 1.0, thickness = 0.2 }}
+[surface]
+path = "tests/data/saddle/surface_control_points.json.gz"
+preprocess = "saddle"
+[layout]
+source = "flatten"
+[flatten]
+topology = "square"
+grid = [7, 7]
+{keys}
+"#
+        );
+        parse_job(Path::new("f.toml"), &text)
+            .map(|j| j.flatten.expect("a [flatten] section").ftol_iterations)
+            .map_err(|e| e.to_string())
+    }
+
+    /// `ftol_iters` as `[optimise]` spells it; the old `ftol_iterations` still works; both at
+    /// once is one clear error.
+    #[test]
+    fn ftol_iters_is_the_key_and_the_old_name_still_works() {
+        assert_eq!(flatten_keys("ftol_iters = 7"), Ok(7));
+        assert_eq!(flatten_keys("ftol_iterations = 8"), Ok(8));
+        let e = flatten_keys("ftol_iters = 7\nftol_iterations = 8").unwrap_err();
+        assert!(e.contains("key `flatten.ftol_iterations`"), "{e}");
+        let e = flatten_keys("ftol_iters = 0").unwrap_err();
+        assert!(e.contains("key `flatten.ftol_iters`"), "{e}");
+    }
 }
