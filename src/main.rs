@@ -328,12 +328,18 @@ fn print_summary(reports: &[JobReport]) {
         "{:<width$}  {:<7}  {:>8}  {:>6}  {:>5}  {:>8}  {:>6}",
         "job", "status", "time (s)", "#J", "#R", "#segments", "n_q"
     );
+    let mut warned = Vec::new();
     for r in reports {
         match &r.outcome {
             Outcome::Done(m) => println!(
                 "{:<width$}  {:<7}  {:>8.2}  {:>6}  {:>5}  {:>8}  {:>6}",
                 r.name,
-                "done",
+                if m.warnings.is_empty() {
+                    "done"
+                } else {
+                    warned.extend(m.warnings.iter().map(|w| (r.name.as_str(), w.as_str())));
+                    "done*"
+                },
                 r.wall_time_s,
                 m.num_joints,
                 m.num_rods,
@@ -351,6 +357,12 @@ fn print_summary(reports: &[JobReport]) {
                 );
                 eprintln!("error: {}", e.report());
             }
+        }
+    }
+    if !warned.is_empty() {
+        println!("* done with warnings (also in status.json, metrics.json and report.html):");
+        for (job, warning) in warned {
+            println!("  {job}: {warning}");
         }
     }
 }

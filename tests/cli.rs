@@ -1407,3 +1407,50 @@ fn a_sheet_too_small_for_the_beams_fails_before_the_deployment() {
         started.elapsed()
     );
 }
+
+/// An optimisation whose optimised design, deployed again from flat with the optimiser's pull,
+/// lands elsewhere (the saddle rhombus capped at 10 iterations: measured 19.5 % of the bounding
+/// box) finishes "done with warnings": the summary marks it and says why, status.json and
+/// metrics.json carry the warning, report.html shows it.
+#[test]
+fn an_optimisation_whose_redeployment_lands_elsewhere_ends_done_with_warnings() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("results");
+    let o = run(
+        &[
+            "run",
+            "jobs/inverse/saddle-rhombus.toml",
+            "--out",
+            out.to_str().unwrap(),
+            "--set",
+            "optimise.max_iterations=10",
+            "--set",
+            "flatten.max_iterations=300",
+            "--set",
+            "optimise.free_opening=false",
+        ],
+        Path::new(ROOT),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(text.contains("done*"), "{text}");
+    assert!(text.contains("done with warnings"), "{text}");
+    assert!(
+        text.contains("lands") && text.contains("redeployed.json"),
+        "{text}"
+    );
+    let dir = out.join("saddle-rhombus");
+    let status: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("status.json")).unwrap()).unwrap();
+    assert_eq!(status["status"], "done with warnings");
+    assert!(status["warnings"].as_array().is_some_and(|w| !w.is_empty()));
+    let metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("metrics.json")).unwrap()).unwrap();
+    assert!(metrics["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w.as_str().unwrap().contains("from the optimised state")));
+    let report = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert!(report.contains("<h2>Warnings</h2>"));
+}

@@ -174,8 +174,12 @@ pub struct StatusRecord<'a> {
     pub format: &'static str,
     pub job: &'a str,
     pub file: String,
-    /// `"done"` or `"failed"`.
+    /// `"done"`, `"done with warnings"` or `"failed"`.
     pub status: &'static str,
     pub failure: Option<FailureRecord>,
+    /// What a job that finished must tell its user (a worse design than the start, a
+    /// redeployment that lands elsewhere, a pre-solve at its cap); absent when there is nothing.
+    #[serde(skip_serializing_if = "<[String]>::is_empty")]
+    pub warnings: &'a [String],
     pub wall_time_s: f64,
 }

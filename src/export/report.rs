@@ -50,6 +50,13 @@ pub fn report_html(
         html_escape(&m.tool_version),
         html_escape(&machine_note(m))
     );
+    if !m.warnings.is_empty() {
+        s.push_str("<h2>Warnings</h2>\n<p>The job finished with warnings:</p>\n<ul>\n");
+        for w in &m.warnings {
+            let _ = writeln!(s, "<li>{}</li>", html_escape(w));
+        }
+        s.push_str("</ul>\n");
+    }
     s.push_str("<h2>Key numbers</h2>\n");
     s.push_str(&html_table(std::slice::from_ref(m)));
     let _ = writeln!(s, "<p>{}</p>", html_escape(&units_note(m)));

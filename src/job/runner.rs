@@ -351,13 +351,19 @@ fn status_record<'a>(
     name: &'a str,
     file: &Path,
     failure: Option<&JobFailure>,
+    warnings: &'a [String],
     wall_time_s: f64,
 ) -> StatusRecord<'a> {
     StatusRecord {
         format: STATUS_FORMAT,
         job: name,
         file: file.display().to_string(),
-        status: if failure.is_some() { "failed" } else { "done" },
+        status: match (failure, warnings.is_empty()) {
+            (Some(_), _) => "failed",
+            (None, true) => "done",
+            (None, false) => "done with warnings",
+        },
+        warnings,
         failure: failure.map(|f| {
             let solver = f.solver_failure();
             FailureRecord {
@@ -386,6 +392,7 @@ fn write_failure_status(out_dir: &Path, report: &JobReport) {
         &report.name,
         &report.file,
         Some(failure),
+        &[],
         report.wall_time_s,
     );
     let path = out_dir.join(format!("{}.status.json", report.name));
@@ -461,7 +468,13 @@ fn run_job(
             execute(job, staged.path(), &hash, Some(&checkpoint), &stages)
         })
         .and_then(|m| {
-            let record = status_record(&job.name, &job.file, None, started.elapsed().as_secs_f64());
+            let record = status_record(
+                &job.name,
+                &job.file,
+                None,
+                &m.warnings,
+                started.elapsed().as_secs_f64(),
+            );
             write_record(&staged.path().join("status.json"), &record, true)
                 .in_stage_bare(Stage::Report)?;
             Ok(m)

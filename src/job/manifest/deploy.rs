@@ -91,8 +91,23 @@ pub(super) fn validate_deploy(
         1,
         DeployOptions::MAX_STEPS as i64,
     )?;
+    // A job that designs against its target (an optimisation, a flattened surface) attracts by
+    // nature: pinned, nothing pulls its deployed state onto the target, and the optimisation
+    // walks off (measured: Tgt. Fit. 148 % on a 5 × 5 inline surface, 37 % attracted).
+    let inverse = has_optimise || flattened;
     let rigid = match d.rigid.as_deref() {
-        None | Some("pin-central-joint") => RigidMode::PinCentralJoint,
+        None if inverse => RigidMode::Attract,
+        None => RigidMode::PinCentralJoint,
+        Some("pin-central-joint") => {
+            if inverse {
+                tracing::warn!(
+                    "{}: deploy.rigid = \"pin-central-joint\" in a job with {}: nothing pulls the deployed state onto the target; \"attract\" (the default there) does",
+                    ctx.file.display(),
+                    if has_optimise { "[optimise]" } else { "a flattened layout" }
+                );
+            }
+            RigidMode::PinCentralJoint
+        }
         Some("attract") => RigidMode::Attract,
         Some(other) => {
             return Err(ctx.err(
@@ -101,7 +116,14 @@ pub(super) fn validate_deploy(
             ))
         }
     };
-    let attraction = attraction(ctx, d, rigid == RigidMode::Attract, flattened, inputs)?;
+    let attraction = attraction(
+        ctx,
+        d,
+        rigid == RigidMode::Attract,
+        flattened,
+        d.rigid.is_none() && has_optimise,
+        inputs,
+    )?;
     // With [optimise], the deployment's joint term uses the optimisation's target joints.
     if attraction.joint_weight > 0.0
         && attraction.target_joints.is_none()
@@ -192,12 +214,15 @@ struct Attraction {
 
 /// The attraction keys, only allowed with `rigid = "attract"` (`attract`); after flattening
 /// with the saddle's weak attraction, the strong "pop" first and the flattened layout's own
-/// target joints (MATH.md §9.8). A target-joints file is added to `inputs`.
+/// target joints (MATH.md §9.8). An optimisation that attracts by default (`optimise_default`:
+/// no `rigid` given) gets the optimiser's attraction (w_a = 1e−4, ω_J = 0.1) and the pop too. A
+/// target-joints file is added to `inputs`.
 fn attraction(
     ctx: &Ctx,
     d: &RawDeploy,
     attract: bool,
     flattened: bool,
+    optimise_default: bool,
     inputs: &mut Vec<PathBuf>,
 ) -> Result<Attraction, JobError> {
     for (key, present) in [
@@ -212,13 +237,14 @@ fn attraction(
     let attraction_weight = positive(
         ctx,
         "deploy.attraction_weight",
-        d.attraction_weight.unwrap_or(if flattened {
-            DeployOptions::FLATTENED_ATTRACTION_WEIGHT
-        } else {
-            DeployOptions::DEFAULT_ATTRACTION_WEIGHT
-        }),
+        d.attraction_weight
+            .unwrap_or(if flattened || optimise_default {
+                DeployOptions::FLATTENED_ATTRACTION_WEIGHT
+            } else {
+                DeployOptions::DEFAULT_ATTRACTION_WEIGHT
+            }),
     )?;
-    let pop_weight = match (d.pop_weight, flattened && attract) {
+    let pop_weight = match (d.pop_weight, (flattened || optimise_default) && attract) {
         (Some(0.0), _) => None,
         (Some(w), _) => Some(positive(ctx, "deploy.pop_weight", w)?),
         (None, true) => Some(DeployOptions::DEFAULT_POP_WEIGHT),
@@ -245,6 +271,8 @@ fn attraction(
         d.joint_weight
             .unwrap_or(if target_joints.is_some() || (flattened && attract) {
                 DeployOptions::DEFAULT_JOINT_WEIGHT
+            } else if optimise_default {
+                OPTIMISER_JOINT_WEIGHT
             } else {
                 0.0
             }),
@@ -257,6 +285,9 @@ fn attraction(
         joint_weight,
     })
 }
+
+/// `ω_J` of the optimiser's deployed state (MATH.md §6.2, the authors' design optimisations).
+const OPTIMISER_JOINT_WEIGHT: f64 = 0.1;
 
 /// The Newton settings of the continuation steps and the final solve.
 struct NewtonSettings {

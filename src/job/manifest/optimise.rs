@@ -388,6 +388,35 @@ target_angle = 1.2
         assert_eq!(sqp.options.method, OptimiseMethod::Sqp);
     }
 
+    /// A job with `[optimise]` and no `deploy.rigid` attracts, with the optimiser's attraction
+    /// (w_a = 1e−4, ω_J = 0.1) and the pop onto the target; an explicit pin stays pinned.
+    #[test]
+    fn an_optimisation_attracts_and_pulls_by_default() {
+        use crate::job::manifest::RigidMode;
+        let text = |rigid: &str| {
+            format!(
+                "name = \"d\"\n[material]\nyoung_modulus = 2100.0\npoisson_ratio = 0.35\n\
+                 cross_section = {{ shape = \"rectangle\", width = 1.0, thickness = 0.2 }}\n\
+                 [layout]\nsource = \"curves\"\njoints = [[0.0, 0.0], [10.0, 0.0], [3.0, 8.0], [13.0, 8.0]]\n\
+                 curves = [[0, 1], [2, 3], [0, 2], [1, 3]]\nfamilies = [\"A\", \"A\", \"B\", \"B\"]\n\
+                 interior_control_points = 1\n[deploy]\ntarget_angle = 1.2\n{rigid}\n[optimise]\n"
+            )
+        };
+        let d = parse_job(Path::new("d.toml"), &text(""))
+            .unwrap()
+            .deploy
+            .unwrap();
+        assert_eq!(d.rigid, RigidMode::Attract);
+        assert_eq!(d.pop_weight, Some(1.0));
+        assert_eq!((d.attraction_weight, d.joint_weight), (1e-4, 0.1));
+        let pinned = parse_job(Path::new("d.toml"), &text("rigid = \"pin-central-joint\""))
+            .unwrap()
+            .deploy
+            .unwrap();
+        assert_eq!(pinned.rigid, RigidMode::PinCentralJoint);
+        assert_eq!(pinned.pop_weight, None);
+    }
+
     /// The stage's ranges are the manifest's, reported on the key (once, in the stage's words).
     #[test]
     fn the_stage_ranges_are_reported_on_the_key() {
@@ -441,7 +470,11 @@ target_angle = 1.2
             e.contains("key `optimise.attraction_schedule`: expected positive finite weights, found -1 at position 2"),
             "{e}"
         );
-        let e = job("", "attraction_schedule = [0.1]").unwrap_err();
+        let e = job(
+            "rigid = \"pin-central-joint\"",
+            "attraction_schedule = [0.1]",
+        )
+        .unwrap_err();
         assert!(
             e.contains("key `optimise.attraction_schedule`") && e.contains("rigid = \"attract\""),
             "{e}"

@@ -106,6 +106,28 @@ fn flat_mean_angle(job: &Job, layout: &LayoutInput) -> Result<f64, JobFailure> {
     Ok(problem.vars()[problem.average_angle_system().average_angle_dof()])
 }
 
+/// What a finished optimisation must tell its user in words: a design worse than the one it
+/// started from (Tgt. Fit. or Final Obj. above 100 %), and an optimised state that the guided
+/// redeployment from flat does not reach (farther than 1 % of the bounding box).
+fn optimisation_warnings(o: &crate::export::metrics::OptimisationMetrics) -> Vec<String> {
+    let mut warnings = Vec::new();
+    let fit = 100.0 * o.final_max_deviation / o.initial_max_deviation;
+    let objective = 100.0 * o.final_objective / o.initial_objective;
+    if fit > 100.0 || objective > 100.0 {
+        warnings.push(format!(
+            "optimisation: the optimised design is worse than the initial one (Tgt. Fit. {fit:.1} %, Final Obj. {objective:.1} % of the initial; stop: {}); check the deployment's attraction (deploy.rigid = \"attract\") and the weights",
+            o.status
+        ));
+    }
+    let difference = o.redeployment_difference_percent;
+    if difference > crate::stages::optimise::REDEPLOYMENT_TOLERANCE_PERCENT {
+        warnings.push(format!(
+            "optimisation: the optimised design deployed again from flat with the optimiser's pull lands {difference:.1} % of the bounding box from the optimised state (redeployed.json): a build may reach another shape than the one the results describe"
+        ));
+    }
+    warnings
+}
+
 /// Wall time of every finished stage, for `metrics.json`.
 #[derive(Default)]
 struct StageClock {
@@ -447,6 +469,9 @@ fn optimised_states(
     results.stiffness = stiffness_metrics("redeployed", &chain.redeployed);
     push_presolve_warning(&mut results.warnings, "initial deployment", &chain.initial);
     push_presolve_warning(&mut results.warnings, "re-deployment", &chain.redeployed);
+    results
+        .warnings
+        .extend(optimisation_warnings(&chain.metrics));
     if job.output.meshes {
         out.stiffness_mode = chain
             .redeployed
