@@ -195,11 +195,8 @@ pub fn collect_job_files(args: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut files = Vec::new();
     for arg in args {
         if arg.is_dir() {
-            let mut found: Vec<PathBuf> = std::fs::read_dir(arg)
-                .with_context(|| format!("cannot list {}", arg.display()))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "toml"))
-                .collect();
+            let mut found = Vec::new();
+            toml_files_under(arg, &mut found)?;
             found.sort();
             if found.is_empty() {
                 anyhow::bail!("{}: folder holds no *.toml job files", arg.display());
@@ -212,6 +209,29 @@ pub fn collect_job_files(args: &[PathBuf]) -> Result<Vec<PathBuf>> {
         }
     }
     Ok(files)
+}
+
+/// Every `*.toml` file in `dir` and its sub-folders (hidden ones, `.name`, left out): `run`,
+/// `check`, `status` and `slurm` read a folder the same way, the whole tree.
+fn toml_files_under(dir: &Path, found: &mut Vec<PathBuf>) -> Result<()> {
+    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
+        let path = entry
+            .with_context(|| format!("cannot list {}", dir.display()))?
+            .path();
+        let hidden = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.starts_with('.'));
+        if hidden {
+            continue;
+        }
+        if path.is_dir() {
+            toml_files_under(&path, found)?;
+        } else if path.is_file() && path.extension().is_some_and(|e| e == "toml") {
+            found.push(path);
+        }
+    }
+    Ok(())
 }
 
 /// Version of the set of files a job writes: raised whenever a results folder gains or changes

@@ -166,3 +166,31 @@ fn a_fixed_job_file_removes_the_record_of_its_invalid_version() {
     run_batch(vec![(file, Ok(again.remove(0)))], &o, &PanicIn("none"));
     assert_eq!(listing(tmp.path()), ["draft.status.json", "renamed"]);
 }
+
+/// A folder is read as a tree: every `*.toml` in it and its sub-folders, sorted, hidden folders
+/// (the runner's staging folders among them) left out; a tree without one is an error.
+#[test]
+fn a_folder_of_job_files_is_read_with_its_sub_folders() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path();
+    for (path, text) in [
+        ("a.toml", ""),
+        ("sub/b.toml", ""),
+        ("sub/deeper/c.toml", ""),
+        (".hidden/d.toml", ""),
+        ("sub/notes.md", ""),
+    ] {
+        let p = root.join(path);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, text).unwrap();
+    }
+    let files = collect_job_files(&[root.to_path_buf()]).unwrap();
+    let names: Vec<String> = files
+        .iter()
+        .map(|p| p.strip_prefix(root).unwrap().display().to_string())
+        .collect();
+    assert_eq!(names, ["a.toml", "sub/b.toml", "sub/deeper/c.toml"]);
+    let empty = root.join("empty/inner");
+    std::fs::create_dir_all(&empty).unwrap();
+    assert!(collect_job_files(&[root.join("empty")]).is_err());
+}
