@@ -735,7 +735,7 @@ fn report_states(
 
 fn compare(a: &std::path::Path, b: &std::path::Path) -> ExitCode {
     match cshell_batch::export::compare::compare_results(a, b) {
-        Ok(diffs) if diffs.is_empty() => {
+        Ok(found) if found.differences == 0 => {
             println!(
                 "{} and {} hold the same jobs with the same metrics.json and deployed.json (times and machine aside)",
                 a.display(),
@@ -743,11 +743,15 @@ fn compare(a: &std::path::Path, b: &std::path::Path) -> ExitCode {
             );
             ExitCode::SUCCESS
         }
-        Ok(diffs) => {
-            for d in &diffs {
+        Ok(found) => {
+            for d in &found.lines {
                 println!("{d}");
             }
-            eprintln!("{} difference(s)", diffs.len());
+            eprintln!(
+                "{} difference{}",
+                found.differences,
+                if found.differences == 1 { "" } else { "s" }
+            );
             ExitCode::FAILURE
         }
         Err(e) => {

@@ -331,6 +331,31 @@ fn default_job_runs_and_writes_complete_results() {
     let csv = std::fs::read_to_string(&csv).unwrap();
     assert!(csv.starts_with("model,num_joints,num_rods,n_q,sim_time_s,opt_time_s,"));
     assert!(csv.lines().nth(1).unwrap().starts_with("dome02,56,16,304,"));
+    // Each results folder once: the job folder named beside its root is not a second row, and
+    // the same job in another folder under the root is told apart by its folder.
+    let copy = out.join("copy/dome02");
+    std::fs::create_dir_all(&copy).unwrap();
+    std::fs::copy(dir.join("metrics.json"), copy.join("metrics.json")).unwrap();
+    let t = run(
+        &["table", out.to_str().unwrap(), dir.to_str().unwrap()],
+        Path::new(ROOT),
+    );
+    assert!(t.status.success(), "{}", stderr(&t));
+    let rows: Vec<String> = stdout(&t)
+        .lines()
+        .skip(2)
+        .map(|l| l.split('|').nth(1).unwrap_or("").trim().to_string())
+        .collect();
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    assert!(rows.iter().all(|r| r.starts_with("dome02 (")), "{rows:?}");
+    assert!(rows.iter().any(|r| r.contains("copy")), "{rows:?}");
+    std::fs::remove_dir_all(out.join("copy")).unwrap();
+    // `compare` takes a job's folder as well as a results root, and counts what it prints.
+    let c = run(
+        &["compare", dir.to_str().unwrap(), dir.to_str().unwrap()],
+        Path::new(ROOT),
+    );
+    assert!(c.status.success(), "{}", stderr(&c));
     // The job's own tables agree with it.
     let own = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
     assert_eq!(own, csv);

@@ -16,15 +16,27 @@ fn volatile(key: &str) -> bool {
     key == "machine" || key.ends_with("_s") || key.ends_with("_ms")
 }
 
-/// The differences between the results under `a` and under `b`, one line each (empty: the
-/// runs agree).
-pub fn compare_results(a: &Path, b: &Path) -> Result<Vec<String>> {
+/// What [`compare_results`] found.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Comparison {
+    /// One line per difference, the first five of each record's shown and the rest summed up
+    /// in one "… and N more" line.
+    pub lines: Vec<String>,
+    /// Every difference, those summed up included.
+    pub differences: usize,
+}
+
+/// The differences between the results under `a` and under `b` (none: the runs agree). Each
+/// side is a results folder of jobs or one job's folder (holding `metrics.json` itself).
+pub fn compare_results(a: &Path, b: &Path) -> Result<Comparison> {
     let jobs_a = job_folders(a)?;
     let jobs_b = job_folders(b)?;
     let mut diffs = Vec::new();
+    let mut differences = 0;
     for only in jobs_a.symmetric_difference(&jobs_b) {
         let side = if jobs_a.contains(only) { a } else { b };
-        diffs.push(format!("{}: only in {}", only.display(), side.display()));
+        diffs.push(format!("{}: only in {}", shown_name(only), side.display()));
+        differences += 1;
     }
     for job in jobs_a.intersection(&jobs_b) {
         for record in RECORDS {
@@ -35,36 +47,57 @@ pub fn compare_results(a: &Path, b: &Path) -> Result<Vec<String>> {
                     let (va, vb) = (read(&pa)?, read(&pb)?);
                     let mut found = Vec::new();
                     diff_values(&va, &vb, "", &mut found);
+                    differences += found.len();
                     let shown = found.len().min(5);
                     for d in &found[..shown] {
-                        diffs.push(format!("{}/{record}: {d}", job.display()));
+                        diffs.push(format!("{}/{record}: {d}", shown_name(job)));
                     }
                     if found.len() > shown {
                         diffs.push(format!(
                             "{}/{record}: … and {} more differences",
-                            job.display(),
+                            shown_name(job),
                             found.len() - shown
                         ));
                     }
                 }
-                (has_a, _) => diffs.push(format!(
-                    "{}/{record}: only in {}",
-                    job.display(),
-                    if has_a { a } else { b }.display()
-                )),
+                (has_a, _) => {
+                    differences += 1;
+                    diffs.push(format!(
+                        "{}/{record}: only in {}",
+                        shown_name(job),
+                        if has_a { a } else { b }.display()
+                    ))
+                }
             }
         }
     }
-    Ok(diffs)
+    Ok(Comparison {
+        lines: diffs,
+        differences,
+    })
 }
 
+/// A job's folder relative to the compared folder (`.`: the compared folder is the job's).
+fn shown_name(job: &Path) -> String {
+    if job.as_os_str().is_empty() {
+        ".".to_string()
+    } else {
+        job.display().to_string()
+    }
+}
+
+/// The job folders under `root` relative to it: `root` itself when it holds `metrics.json`
+/// (one job's folder), else the folders below it that do.
 fn job_folders(root: &Path) -> Result<BTreeSet<PathBuf>> {
     anyhow::ensure!(root.is_dir(), "{}: not a results folder", root.display());
+    if root.join("metrics.json").is_file() {
+        return Ok(BTreeSet::from([PathBuf::new()]));
+    }
     let mut dirs = Vec::new();
     super::metrics::results_folders_under(root, super::metrics::RESULTS_DEPTH, &mut dirs);
     anyhow::ensure!(
         !dirs.is_empty(),
-        "{}: no job results (metrics.json) in it",
+        "{}: no job results (metrics.json) in it or in its sub-folders",
         root.display()
     );
     Ok(dirs
@@ -145,7 +178,12 @@ mod tests {
         );
         assert_eq!(
             compare_results(a.path(), b.path()).unwrap(),
-            Vec::<String>::new()
+            Comparison::default()
+        );
+        // One job's folder against the other's.
+        assert_eq!(
+            compare_results(&a.path().join("s/x=1"), &b.path().join("s/x=1")).unwrap(),
+            Comparison::default()
         );
 
         job(
@@ -155,7 +193,9 @@ mod tests {
             Some(r#"{"joints":[[0,2]]}"#),
         );
         job(b.path(), "s/x=2", m2, None);
-        let diffs = compare_results(a.path(), b.path()).unwrap();
+        let found = compare_results(a.path(), b.path()).unwrap();
+        assert_eq!(found.differences, 3, "{found:?}");
+        let diffs = found.lines;
         assert_eq!(diffs.len(), 3, "{diffs:?}");
         assert!(diffs[0].starts_with("s/x=2: only in"), "{diffs:?}");
         assert!(
@@ -166,5 +206,22 @@ mod tests {
             diffs[2].contains("deployed.json: `joints[0][1]`: 1 ≠ 2"),
             "{diffs:?}"
         );
+    }
+
+    /// Eight differences in one record: five shown and one line for the other three, and the
+    /// count is eight.
+    #[test]
+    fn the_count_is_every_difference_the_summed_up_included() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let record = |v: u32| {
+            let keys: Vec<String> = (0..8).map(|k| format!("\"k{k}\":{v}")).collect();
+            format!("{{{}}}", keys.join(","))
+        };
+        job(a.path(), "j", &record(1), None);
+        job(b.path(), "j", &record(2), None);
+        let found = compare_results(a.path(), b.path()).unwrap();
+        assert_eq!(found.differences, 8);
+        assert_eq!(found.lines.len(), 6, "{:?}", found.lines);
+        assert!(found.lines[5].contains("… and 3 more differences"));
     }
 }

@@ -358,10 +358,14 @@ pub fn read_metrics(results_dir: &Path) -> anyhow::Result<Metrics> {
 /// `metrics.json`) or a folder of them (e.g. `results/`, whose job folders are taken in name
 /// order). A path that is neither is an error.
 pub fn collect_metrics(paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<Metrics>> {
-    let mut out = Vec::new();
+    // Every results folder once, with the folder it was read from.
+    let mut out: Vec<(std::path::PathBuf, Metrics)> = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
     for path in paths {
         if path.join("metrics.json").is_file() {
-            out.push(read_metrics(path)?);
+            if seen.insert(path.canonicalize().unwrap_or_else(|_| path.clone())) {
+                out.push((path.clone(), read_metrics(path)?));
+            }
             continue;
         }
         std::fs::read_dir(path).map_err(|e| {
@@ -379,10 +383,27 @@ pub fn collect_metrics(paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<Metri
             path.display()
         );
         for d in dirs {
-            out.push(read_metrics(&d)?);
+            if seen.insert(d.canonicalize().unwrap_or_else(|_| d.clone())) {
+                let m = read_metrics(&d)?;
+                out.push((d, m));
+            }
         }
     }
-    Ok(out)
+    // Jobs of the same name from different folders (a job, and the same job in a test's or a
+    // reproduction's results below the same root) are told apart by their folder.
+    let mut count = std::collections::BTreeMap::new();
+    for (_, m) in &out {
+        *count.entry(m.job.clone()).or_insert(0usize) += 1;
+    }
+    Ok(out
+        .into_iter()
+        .map(|(dir, mut m)| {
+            if count[&m.job] > 1 {
+                m.job = format!("{} ({})", m.job, dir.display());
+            }
+            m
+        })
+        .collect())
 }
 
 /// How deep [`collect_metrics`] looks: a results folder holds jobs, a sweep's folder its
