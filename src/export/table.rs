@@ -436,8 +436,15 @@ pub fn detail_tables(m: &Metrics) -> Vec<DetailTable> {
 /// The sentence on units and missing values under a job's Table-1 row.
 pub fn units_note(m: &Metrics) -> String {
     format!(
-        "Lengths in {}; stresses in the unit of the material's Young's modulus. n/a: not computed by this job's stages (the design optimisation gives Opt. Time, Tgt. Fit., Final En. and Final Obj.).",
-        m.units
+        "Lengths in {}; stresses in the unit of the material's Young's modulus. n/a: not computed by this job's stages (the design optimisation gives Opt. Time, Tgt. Fit., Final En. and Final Obj.). \
+         In plain words: #J, #R = joints and rods (beams); n_q = the design variables the optimiser changes (joint positions, curve offsets, after any symmetry); \
+         Sim. Time = the wall time of the initial design's deployment, Opt. Time = of the whole optimisation; \
+         Tgt. Fit. = the largest distance of the deployed beams to the target surface after optimising, in % of that distance before; \
+         Final En. = the deployed elastic energy after optimising, in % of before; Final Obj. = the optimiser's objective J after, in % of before (lower is better for all three); \
+         μ = the deployed shell's stiffness against its softest deformation, the smallest eigenvalue of H v = μ M v (H the energy Hessian, M the beams' lumped mass at unit density), in the Young's modulus unit per squared length unit ({}: the squared angular frequency of that mode; larger is stiffer); \
+         σ_vM = von Mises stress; Tgt. dev. = distance of the deployed beams to the target surface, mean and largest, in % of the target's bounding-box diagonal.",
+        m.units,
+        format_args!("here per {}²", m.units)
     )
 }
 

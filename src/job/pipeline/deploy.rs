@@ -295,14 +295,19 @@ pub fn write_deployed_state(
         .in_stage_bare(Stage::Optimise)
 }
 
-/// Distances of the deployed joints and centreline vertices to the target mesh.
-pub fn deployed_deviation(linkage: &Linkage, mesh: &TriMesh) -> Option<TargetDeviation> {
+/// Distances of the deployed joints and centreline vertices to the target mesh; `which` names
+/// the state in the log (the initial design's, the optimised one, a free opening).
+pub fn deployed_deviation(
+    linkage: &Linkage,
+    mesh: &TriMesh,
+    which: &str,
+) -> Option<TargetDeviation> {
     let tree = ClosestPointTree::new(mesh.clone());
     let d = target_deviation(linkage, &tree)?;
     tracing::info!(
         mean_percent = d.all_percent.mean,
         max_percent = d.all_percent.max,
-        "target deviation of the deployed state"
+        "target deviation of {which}"
     );
     Some(d)
 }

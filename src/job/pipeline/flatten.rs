@@ -71,7 +71,11 @@ pub fn run_flatten(job: &Job, observer: &dyn StageObserver) -> Result<Flattened,
         );
     }
     if !p.status.is_converged() {
-        tracing::warn!(status = ?p.status, "the planarisation stopped before converging; its figures are in metrics.json");
+        tracing::warn!(
+            status = ?p.status,
+            "{}: the planarisation stopped before converging (raise flatten.max_iterations or loosen flatten.ftol); a run records its figures in metrics.json → flatten",
+            job.file.display()
+        );
     }
     Ok(flattened)
 }

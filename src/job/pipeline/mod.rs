@@ -496,9 +496,17 @@ fn optimised_states(
     results.optimisation = Some(chain.metrics);
     if let Some(mesh) = &target_mesh {
         results.target_deviation = clock.time("target deviation", || {
-            Ok(deploy::deployed_deviation(&chain.result.deployed, mesh))
+            Ok(deploy::deployed_deviation(
+                &chain.result.deployed,
+                mesh,
+                "the optimised deployed state",
+            ))
         })?;
-        results.initial_target_deviation = deploy::deployed_deviation(&chain.initial.linkage, mesh);
+        results.initial_target_deviation = deploy::deployed_deviation(
+            &chain.initial.linkage,
+            mesh,
+            "the initial design's deployed state",
+        );
     }
     out.initial_deployed = Some(chain.initial.linkage.clone());
     out.states.push((StressState::Flat, chain.flat_state));
@@ -556,7 +564,11 @@ fn deployed_states(
         }
         if let Some(mesh) = &target_mesh {
             results.target_deviation = clock.time("target deviation", || {
-                Ok(deploy::deployed_deviation(&result.linkage, mesh))
+                Ok(deploy::deployed_deviation(
+                    &result.linkage,
+                    mesh,
+                    "the deployed state",
+                ))
             })?;
         }
         out.states.push((StressState::Deployed, result.linkage));

@@ -532,7 +532,7 @@ fn free_opening(
         observer,
     )?;
     let (max, mean) = redeployment_differences_percent(optimised, &free.linkage);
-    let deviation = deployed_deviation(&free.linkage, mesh);
+    let deviation = deployed_deviation(&free.linkage, mesh, "the optimised design's free opening");
     let opening = FreeOpeningMetrics {
         energy: free.elastic_energy.total(),
         difference_percent: max,
