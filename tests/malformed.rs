@@ -288,6 +288,22 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "surface.degree_u",
         ),
         (
+            "mobius_pole_inside_the_layout",
+            format!(
+                "name = \"x\"\n{MATERIAL}[layout]\nsource = \"grid\"\nrows = 3\ncolumns = 3\nspacing = 5.0\n\
+                 [layout.mobius]\na = [1.0, 0.0]\nb = [0.0, 0.0]\nc = [1.0, 0.0]\nd = [-5.0, 0.0]\n"
+            ),
+            "layout.mobius",
+        ),
+        (
+            "material_missing_young_modulus",
+            format!(
+                "name = \"x\"\n{}{INLINE_LAYOUT}",
+                MATERIAL.replace("young_modulus = 2100.0\n", "")
+            ),
+            "material.young_modulus",
+        ),
+        (
             "cut_sheet_not_a_pair",
             format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}\n[cut]\nsheet = [600.0]\n"),
             "cut.sheet",

@@ -29,7 +29,14 @@ pub enum LayoutError {
     NotStraight { segment: usize },
     #[error("Möbius map is singular (ad − bc = 0) or not finite")]
     SingularMobius,
-    #[error("the pole of the Möbius map is {distance} from the layout's bounding disk; at least {required} (10% of its radius) is required")]
+    #[error(
+        "the pole of the Möbius map (−d/c) lies {}; it must lie at least {required:.4} (10 % of the disk's radius) outside that disk: change c or d",
+        if *distance < 0.0 {
+            format!("{:.4} inside the layout's bounding disk", -distance)
+        } else {
+            format!("only {distance:.4} outside the layout's bounding disk")
+        }
+    )]
     PoleTooClose { distance: f64, required: f64 },
     #[error(
         "no control point on the curve of segment {segment} matches the chord fraction {lambda}"

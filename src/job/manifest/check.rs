@@ -25,7 +25,10 @@ impl Ctx<'_> {
         let segments: Vec<&str> = key.split('.').collect();
         for (i, seg) in segments.iter().enumerate() {
             let (name, index) = split_index(seg);
-            let (k, v) = table.iter().find(|(k, _)| k.get_ref().as_ref() == name)?;
+            // A missing key is located at its closest existing parent (the section's line).
+            let Some((k, v)) = table.iter().find(|(k, _)| k.get_ref().as_ref() == name) else {
+                break;
+            };
             best = Some(k.span().start);
             let mut value = v;
             if let Some(idx) = index {
@@ -166,3 +169,24 @@ pub(super) fn forbid(ctx: &Ctx, key: &str, present: bool, context: &str) -> Resu
 }
 
 pub(super) const MAX_COUNT: i64 = 1_000_000;
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::Ctx;
+
+    /// A key that is there is located at itself; a missing one at its closest existing parent
+    /// (the section's header), and a missing section at nothing.
+    #[test]
+    fn a_missing_key_is_located_at_its_section() {
+        let text = "name = \"x\"\n[deploy]\nsteps = 30\n";
+        let ctx = Ctx {
+            file: Path::new("x.toml"),
+            text,
+        };
+        assert_eq!(ctx.locate("deploy.steps"), Some((3, 1)));
+        assert_eq!(ctx.locate("deploy.target_angle"), Some((2, 2)));
+        assert_eq!(ctx.locate("optimise.w_T"), None);
+    }
+}

@@ -111,13 +111,16 @@ fn planar_design(
                 angle: angle_deg.to_radians(),
                 interior_control_points: *interior_control_points,
             })
-            .in_stage_bare(Stage::Layout)?;
+            .in_stage(Stage::Layout, || {
+                format!("{}: keys `layout.rows`, `layout.columns`, `layout.spacing`, `layout.angle_deg`", job.file.display())
+            })?;
             let design = match mobius {
                 Some(m) => {
                     let c = |v: [f64; 2]| nalgebra::Complex::new(v[0], v[1]);
+                    let at_keys = || format!("{}: key `layout.mobius`", job.file.display());
                     let map = layout::MobiusMap::new(c(m.a), c(m.b), c(m.c), c(m.d))
-                        .in_stage_bare(Stage::Layout)?;
-                    layout::mobius_transform(&grid, &map).in_stage_bare(Stage::Layout)?
+                        .in_stage(Stage::Layout, at_keys)?;
+                    layout::mobius_transform(&grid, &map).in_stage(Stage::Layout, at_keys)?
                 }
                 None => grid,
             };
@@ -136,7 +139,9 @@ fn planar_design(
                 spacing_y: *spacing,
                 interior_control_points: *interior_control_points,
             })
-            .in_stage_bare(Stage::Layout)?,
+            .in_stage(Stage::Layout, || {
+                format!("{}: keys `layout.rows`, `layout.columns`, `layout.spacing`", job.file.display())
+            })?,
             None,
             None,
         ),
@@ -155,7 +160,12 @@ fn planar_design(
                 twist: 0.0,
                 interior_control_points: *interior_control_points,
             })
-            .in_stage_bare(Stage::Layout)?,
+            .in_stage(Stage::Layout, || {
+                format!(
+                    "{}: keys `layout.spokes`, `layout.rings`, `layout.inner_radius`, `layout.outer_radius`",
+                    job.file.display()
+                )
+            })?,
             None,
             None,
         ),
