@@ -241,6 +241,10 @@ fn default_job_runs_and_writes_complete_results() {
         );
     }
     assert!(report.contains("<td>dome02</td><td>56</td><td>16</td><td>304</td>"));
+    // The cut sheets are shown as thumbnails, and the key numbers in plain words.
+    assert!(report.contains("<h2>Cut sheets</h2>"));
+    assert!(report.contains("<img src=\"cut_sheet_01.svg\""));
+    assert!(report.contains("Tgt. Fit. = the largest distance"));
     assert_eq!(metrics["num_joints"], 56);
     assert_eq!(metrics["num_rods"], 16);
     assert_eq!(metrics["num_segments"], 96);

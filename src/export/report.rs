@@ -86,6 +86,18 @@ pub fn report_html(
         }
         s.push_str("</table>\n");
     }
+    if let Some(c) = &m.cut {
+        // Thumbnails of what goes to the laser cutter, each a link to its SVG.
+        s.push_str("<h2>Cut sheets</h2>\n<div>\n");
+        for f in c.files.iter().filter(|f| f.ends_with(".svg")) {
+            let f = html_escape(f);
+            let _ = writeln!(
+                s,
+                "<figure style=\"display:inline-block;margin:0.5em\"><a href=\"{f}\"><img src=\"{f}\" alt=\"{f}\" style=\"width:260px\"></a><figcaption><code>{f}</code></figcaption></figure>"
+            );
+        }
+        s.push_str("</div>\n");
+    }
     if !plots.is_empty() {
         s.push_str("<h2>Plots</h2>\n");
         figures(&mut s, plots);
