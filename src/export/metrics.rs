@@ -194,23 +194,9 @@ pub struct OptimisationMetrics {
     /// accepted design deployed again from flat.
     #[serde(default)]
     pub branch: String,
+    /// Each check as the stage recorded it.
     #[serde(default)]
-    pub branch_checks: Vec<BranchCheckMetrics>,
-}
-
-/// One branch check of the optimisation (`optimise.branch`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct BranchCheckMetrics {
-    /// Outer iterations before the check.
-    pub iteration: usize,
-    /// Largest joint distance of the redeployed state from the tracked one (% of the bounding
-    /// box); absent when the redeployment failed.
-    pub difference_percent: Option<f64>,
-    pub tracked_energy: f64,
-    pub redeployed_energy: Option<f64>,
-    /// The redeployed state became the tracked one.
-    pub adopted: bool,
-    pub failure: Option<String>,
+    pub branch_checks: Vec<crate::stages::optimise::BranchSync>,
 }
 
 /// The plain opening of an optimised design, beside its guided re-deployment.

@@ -73,16 +73,6 @@ pub enum OptimiseMethod {
     Sqp,
 }
 
-impl OptimiseMethod {
-    /// The job-file spelling.
-    pub fn name(self) -> &'static str {
-        match self {
-            OptimiseMethod::LbfgsAugmentedLagrangian => "lbfgs-al",
-            OptimiseMethod::Sqp => "sqp",
-        }
-    }
-}
-
 impl OptimiseOptions {
     pub const DEFAULT_MAX_ITERATIONS: usize = 5000;
     /// 1e−3 of the initial projected gradient (MATH.md §8.9 suggests 1e−2). Measured: with 1e−2

@@ -101,11 +101,7 @@ impl TrackedEquilibrium {
         map: &RestLengthMap,
         snapshot: &LinkageSnapshot,
     ) -> Result<(), LinkageError> {
-        self.accepted.restore_snapshot(map, snapshot)?;
-        self.problem_holds_candidate = false;
-        self.solver_holds_candidate = false;
-        self.problem.restore(&self.accepted)?;
-        self.problem_is_accepted = true;
+        self.adopt_accepted(map, snapshot)?;
         // The uninterrupted run had this factorisation for its next prediction; without it the
         // resumed run would differ.
         match self

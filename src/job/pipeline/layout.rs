@@ -172,11 +172,6 @@ fn planar_design(
     })
 }
 
-/// The layout stage with its file inputs: the flat design of the job.
-pub fn build_flat_design(job: &Job) -> Result<FlatDesign, JobFailure> {
-    Ok(build_layout(job)?.flat)
-}
-
 /// The layout stage; for reference layouts also the imported linkage itself. A flatten layout
 /// is planarised here.
 pub fn build_layout(job: &Job) -> Result<LayoutInput, JobFailure> {

@@ -22,7 +22,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
-pub use self::layout::{build_flat_design, build_layout, build_layout_with, LayoutInput};
+pub use self::layout::{build_layout, build_layout_with, LayoutInput};
 pub use self::optimise::checkpoint_path;
 use crate::export::atomic::write_json_atomic;
 use crate::export::metrics::{

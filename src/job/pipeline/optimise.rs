@@ -11,9 +11,7 @@ use crate::design::optimise::TargetTerm;
 use crate::design::spline_map::SplineMapOptions;
 use crate::export::atomic::write_json_atomic;
 use crate::export::cshell::{write_cshell_design, CShellExtras};
-use crate::export::metrics::{
-    AttractionStageMetrics, BranchCheckMetrics, FreeOpeningMetrics, OptimisationMetrics,
-};
+use crate::export::metrics::{AttractionStageMetrics, FreeOpeningMetrics, OptimisationMetrics};
 use crate::geom::mesh::TriMesh;
 use crate::geom::network::PlanarDesign;
 use crate::job::manifest::{option_key, symmetry_name, DeploySpec, Job, OptimiseSpec, RigidMode};
@@ -604,18 +602,7 @@ fn optimisation_metrics(
             })
             .collect(),
         branch: spec.options.branch.name().to_string(),
-        branch_checks: r
-            .branch_syncs
-            .iter()
-            .map(|b| BranchCheckMetrics {
-                iteration: b.iteration,
-                difference_percent: b.difference_percent,
-                tracked_energy: b.tracked_energy,
-                redeployed_energy: b.redeployed_energy,
-                adopted: b.adopted,
-                failure: b.failure.clone(),
-            })
-            .collect(),
+        branch_checks: r.branch_syncs.clone(),
     }
 }
 
