@@ -71,6 +71,19 @@ pub(crate) fn acrylic_material() -> crate::rod::material::Material {
     .unwrap()
 }
 
+/// The default job's material (jobs/dome02.toml): E 2100, ν 0.35, a 1.0 × 0.2 rectangle.
+pub(crate) fn dome02_material() -> crate::rod::material::Material {
+    crate::rod::material::Material::new(
+        2100.0,
+        0.35,
+        &crate::rod::section::SectionShape::Rectangle {
+            width: 1.0,
+            thickness: 0.2,
+        },
+    )
+    .unwrap()
+}
+
 /// A fixture's path: `rel` below the repository's `tests/data/`.
 pub(crate) fn test_data(rel: &str) -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -294,6 +294,30 @@ pub enum DeployError {
     },
 }
 
+#[cfg(test)]
+impl DeployOptions {
+    /// The reference deployments' settings (docs/design/VALIDATION.md §6) to `target_angle` in
+    /// `steps` steps: pinned at the central joint, gradTol 1e−5 per step and final, 500 / 1000
+    /// Newton iterations, first-order prediction, no pop, no perturbation.
+    pub(crate) fn reference_pinned(target_angle: f64, steps: usize) -> Self {
+        DeployOptions {
+            target_angle,
+            steps,
+            rigid: RigidHandling::PinCentralJoint,
+            grad_tol: 1e-5,
+            grad_tol_final: 1e-5,
+            newton_iters_per_step: 500,
+            newton_iters_final: 1000,
+            prediction: Prediction::FirstOrder,
+            pop_weight: None,
+            settle_through: Vec::new(),
+            z_perturbation: 0.0,
+            perturbation_seed: Self::DEFAULT_PERTURBATION_SEED,
+            stiffness: false,
+        }
+    }
+}
+
 /// Floor of the persistent Hessian shift `β` in deployment solves (see [`deploy_newton_options`]).
 const DEPLOY_SHIFT_FLOOR: f64 = 1e-13;
 
@@ -894,21 +918,7 @@ mod tests {
             .unwrap()
             .average_actuated_joint_angle;
         let linkage = flat.to_linkage().unwrap();
-        let opts = DeployOptions {
-            target_angle: target,
-            steps: 30,
-            rigid: RigidHandling::PinCentralJoint,
-            grad_tol: 1e-5,
-            grad_tol_final: 1e-5,
-            newton_iters_per_step: 500,
-            newton_iters_final: 1000,
-            prediction: Prediction::FirstOrder,
-            pop_weight: None,
-            settle_through: Vec::new(),
-            z_perturbation: 0.0,
-            perturbation_seed: crate::stages::deploy::DeployOptions::DEFAULT_PERTURBATION_SEED,
-            stiffness: false,
-        };
+        let opts = DeployOptions::reference_pinned(target, 30);
         let mut records = 0;
         let result = deploy(linkage, &opts, &mut |r| {
             records += 1;
@@ -952,19 +962,9 @@ mod tests {
         let run = |amplitude: f64, seed: u64| {
             let linkage = flat.to_linkage().unwrap();
             let opts = DeployOptions {
-                target_angle: target,
-                steps: 6,
-                rigid: RigidHandling::PinCentralJoint,
-                grad_tol: 1e-5,
-                grad_tol_final: 1e-5,
-                newton_iters_per_step: 500,
-                newton_iters_final: 1000,
-                prediction: Prediction::FirstOrder,
-                pop_weight: None,
-                settle_through: Vec::new(),
                 z_perturbation: amplitude,
                 perturbation_seed: seed,
-                stiffness: false,
+                ..DeployOptions::reference_pinned(target, 6)
             };
             let mut records = Vec::new();
             let result = deploy(linkage, &opts, &mut |r| records.push(r.energy.to_bits())).unwrap();
@@ -979,21 +979,7 @@ mod tests {
         assert_ne!(a.0, other.0, "another seed gives another path");
         let negative = DeployOptions {
             z_perturbation: -1.0,
-            ..DeployOptions {
-                target_angle: 1.0,
-                steps: 1,
-                rigid: RigidHandling::PinCentralJoint,
-                grad_tol: 1e-5,
-                grad_tol_final: 1e-5,
-                newton_iters_per_step: 1,
-                newton_iters_final: 1,
-                prediction: Prediction::None,
-                pop_weight: None,
-                settle_through: Vec::new(),
-                z_perturbation: 0.0,
-                perturbation_seed: 1,
-                stiffness: false,
-            }
+            ..DeployOptions::reference_pinned(1.0, 1)
         };
         assert_eq!(negative.validate().unwrap_err().option, "z_perturbation");
     }
@@ -1038,31 +1024,9 @@ mod tests {
             },
         )
         .unwrap();
-        let material = Material::new(
-            2100.0,
-            0.35,
-            &crate::rod::section::SectionShape::Rectangle {
-                width: 1.0,
-                thickness: 0.2,
-            },
-        )
-        .unwrap();
+        let material = crate::testing::dome02_material();
         let linkage = linkage_from_design(&flat, &material).unwrap();
-        let opts = DeployOptions {
-            target_angle: file.alpha_target,
-            steps: 30,
-            rigid: RigidHandling::PinCentralJoint,
-            grad_tol: 1e-5,
-            grad_tol_final: 1e-5,
-            newton_iters_per_step: 500,
-            newton_iters_final: 1000,
-            prediction: Prediction::FirstOrder,
-            pop_weight: None,
-            settle_through: Vec::new(),
-            z_perturbation: 0.0,
-            perturbation_seed: crate::stages::deploy::DeployOptions::DEFAULT_PERTURBATION_SEED,
-            stiffness: false,
-        };
+        let opts = DeployOptions::reference_pinned(file.alpha_target, 30);
         let result = deploy(linkage, &opts, &mut |_| {}).unwrap();
         // Our FEM GJ differs from the stored one by 7.7e−6 (docs/design/VALIDATION.md §2), which
         // moves the flat energy by a similar relative amount.

@@ -27,8 +27,6 @@ pub(crate) struct Dome02 {
 
 pub(crate) fn dome02_inputs() -> Dome02 {
     use crate::design::spline_map::SplineMapOptions;
-    use crate::rod::material::Material;
-    use crate::solve::continuation::Prediction;
     use crate::stages::deploy::{deploy, flat_equilibrium, linkage_from_design, DeployOptions};
     use crate::stages::layout::{flat_design_from_planar, LayoutOptions};
     let file =
@@ -45,32 +43,10 @@ pub(crate) fn dome02_inputs() -> Dome02 {
         },
     )
     .unwrap();
-    let material = Material::new(
-        2100.0,
-        0.35,
-        &crate::rod::section::SectionShape::Rectangle {
-            width: 1.0,
-            thickness: 0.2,
-        },
-    )
-    .unwrap();
+    let material = crate::testing::dome02_material();
     let (flat_linkage, _) =
         flat_equilibrium(linkage_from_design(&flat, &material).unwrap()).unwrap();
-    let opts = DeployOptions {
-        target_angle: file.alpha_target,
-        steps: 30,
-        rigid: crate::stages::deploy::RigidHandling::PinCentralJoint,
-        grad_tol: 1e-5,
-        grad_tol_final: 1e-5,
-        newton_iters_per_step: 500,
-        newton_iters_final: 1000,
-        prediction: Prediction::FirstOrder,
-        pop_weight: None,
-        settle_through: Vec::new(),
-        z_perturbation: 0.0,
-        perturbation_seed: crate::stages::deploy::DeployOptions::DEFAULT_PERTURBATION_SEED,
-        stiffness: false,
-    };
+    let opts = DeployOptions::reference_pinned(file.alpha_target, 30);
     let deployed = deploy(flat_linkage.clone(), &opts, &mut |_| {}).unwrap();
     let mesh = file.target_mesh.as_ref().unwrap();
     let target = TargetTerm {

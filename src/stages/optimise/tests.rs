@@ -281,20 +281,18 @@ fn run_with(
 /// steps), for a design and target angle: a redeployment whose rigid placement differs from
 /// the optimiser's attracted state, so that a branch check adopts it.
 fn dome02_redeployment() -> Box<Redeploy<'static>> {
-    use crate::rod::material::Material;
-    use crate::rod::section::SectionShape;
-    use crate::solve::continuation::Prediction;
-    use crate::stages::deploy::{deploy, linkage_from_design, DeployOptions, RigidHandling};
-    let material = Material::new(
-        2100.0,
-        0.35,
-        &SectionShape::Rectangle {
-            width: 1.0,
-            thickness: 0.2,
-        },
-    )
+    use crate::design::spline_map::SplineMapOptions;
+    use crate::stages::deploy::{deploy, linkage_from_design, DeployOptions};
+    let material = crate::testing::dome02_material();
+    // The design file's spline settings (dome02_inputs would deploy the design once more).
+    let file = crate::import::cshell::read_cshell_design(&crate::testing::test_data(
+        "dome02/cshell_initial.json.gz",
+    ))
     .unwrap();
-    let spline = dome02_inputs().spline;
+    let spline = SplineMapOptions {
+        subdivision: file.subdivision,
+        mult: file.mult,
+    };
     Box::new(move |design: &PlanarDesign, angle: f64| {
         let flat = flat_design_from_planar(
             design.clone(),
@@ -305,21 +303,7 @@ fn dome02_redeployment() -> Box<Redeploy<'static>> {
         )
         .map_err(|e| e.to_string())?;
         let linkage = linkage_from_design(&flat, &material).map_err(|e| e.to_string())?;
-        let opts = DeployOptions {
-            target_angle: angle,
-            steps: 30,
-            rigid: RigidHandling::PinCentralJoint,
-            grad_tol: 1e-5,
-            grad_tol_final: 1e-5,
-            newton_iters_per_step: 500,
-            newton_iters_final: 1000,
-            prediction: Prediction::FirstOrder,
-            pop_weight: None,
-            settle_through: Vec::new(),
-            z_perturbation: 0.0,
-            perturbation_seed: crate::stages::deploy::DeployOptions::DEFAULT_PERTURBATION_SEED,
-            stiffness: false,
-        };
+        let opts = DeployOptions::reference_pinned(angle, 30);
         deploy(linkage, &opts, &mut |_| {})
             .map(|r| r.linkage)
             .map_err(|e| e.to_string())
