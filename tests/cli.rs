@@ -1483,3 +1483,71 @@ fn an_optimisation_whose_redeployment_lands_elsewhere_ends_done_with_warnings() 
     let report = std::fs::read_to_string(dir.join("report.html")).unwrap();
     assert!(report.contains("<h2>Warnings</h2>"));
 }
+
+/// A job file in `dir` named `name.toml` with an acrylic section and the given layout and
+/// target angle.
+fn generated_layout_job(dir: &Path, name: &str, layout: &str, target_angle: f64) -> PathBuf {
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &path,
+        format!(
+            "name = \"{name}\"\nunits = \"cm\"\n\n[material]\nyoung_modulus = 2100.0\n\
+             poisson_ratio = 0.35\n\
+             cross_section = {{ shape = \"rectangle\", width = 1.0, thickness = 0.2 }}\n\n\
+             [layout]\n{layout}\n\n[deploy]\ntarget_angle = {target_angle}\nsteps = 10\n"
+        ),
+    )
+    .unwrap();
+    path
+}
+
+/// A straight grid (a compatible scissor linkage) deploys, flat, and says why it stays flat;
+/// so does a rhombus; a radial layout buckles into a shell and gets no such warning.
+#[test]
+fn a_planar_deployment_warns_and_names_why() {
+    let tmp = tempfile::tempdir().unwrap();
+    let grid = generated_layout_job(
+        tmp.path(),
+        "grid",
+        "source = \"grid\"\nrows = 5\ncolumns = 5\nspacing = 5.0",
+        1.2,
+    );
+    let rhombus = generated_layout_job(
+        tmp.path(),
+        "rhombus",
+        "source = \"rhombus\"\nrows = 5\ncolumns = 5\nspacing = 5.0",
+        1.8,
+    );
+    let radial = generated_layout_job(
+        tmp.path(),
+        "radial",
+        "source = \"radial\"\nspokes = 8\nrings = 4\ninner_radius = 5.0\nouter_radius = 20.0",
+        1.7,
+    );
+    let out = tmp.path().join("results");
+    let o = run(
+        &[
+            "run",
+            grid.to_str().unwrap(),
+            rhombus.to_str().unwrap(),
+            radial.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Path::new(ROOT),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let status = |job: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(out.join(job).join("status.json")).unwrap()).unwrap()
+    };
+    for job in ["grid", "rhombus"] {
+        let s = status(job);
+        assert_eq!(s["status"], "done with warnings", "{job}: {s}");
+        let warning = s["warnings"][0].as_str().unwrap();
+        assert!(
+            warning.contains("planar") && warning.contains("compatible linkage"),
+            "{job}: {warning}"
+        );
+    }
+    assert_eq!(status("radial")["status"], "done", "{}", status("radial"));
+}

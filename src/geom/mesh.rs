@@ -234,6 +234,33 @@ pub fn bbox_diagonal(points: &[Vector3<f64>]) -> f64 {
     (hi - lo).norm()
 }
 
+/// Thickness of a point cloud across its best-fitting plane: the extent of the points along
+/// the direction of least variance (the smallest principal axis of their covariance), so it
+/// does not depend on how the cloud is oriented. 0 for fewer than three points.
+pub fn out_of_plane_extent(points: &[Vector3<f64>]) -> f64 {
+    if points.len() < 3 {
+        return 0.0;
+    }
+    let centre = points.iter().sum::<Vector3<f64>>() / points.len() as f64;
+    let covariance = points
+        .iter()
+        .map(|p| (p - centre) * (p - centre).transpose())
+        .sum::<Matrix3<f64>>();
+    let eigen = covariance.symmetric_eigen();
+    let (least, _) = eigen
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .expect("three eigenvalues");
+    let normal = eigen.eigenvectors.column(least).into_owned();
+    let (lo, hi) = points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+        let h = (p - centre).dot(&normal);
+        (lo.min(h), hi.max(h))
+    });
+    hi - lo
+}
+
 /// Region from barycentric coordinates: a zero coordinate puts the point on the opposite edge,
 /// two zeros on the remaining vertex (§6.3: "a barycentric coordinate equal to zero").
 fn region_from_barycentric(tri: &[usize; 3], bary: &[f64; 3]) -> Region {
@@ -627,6 +654,25 @@ mod tests {
             vec![[0, 1, 2]],
         )
         .unwrap()
+    }
+
+    /// A tilted square of side 2 lifted by ±0.25 at alternate corners: thickness 0.5 along the
+    /// tilted normal, whatever the rotation; a flat cloud has none.
+    #[test]
+    fn out_of_plane_extent_is_rotation_free() {
+        let rotation = nalgebra::Rotation3::from_euler_angles(0.3, -0.7, 1.1);
+        let square = [(-1.0, -1.0, 0.25), (1.0, -1.0, -0.25), (1.0, 1.0, 0.25), (-1.0, 1.0, -0.25)];
+        let lifted: Vec<_> = square
+            .iter()
+            .map(|&(x, y, z)| rotation * Vector3::new(x, y, z))
+            .collect();
+        assert!((out_of_plane_extent(&lifted) - 0.5).abs() < 1e-12);
+        let flat: Vec<_> = square
+            .iter()
+            .map(|&(x, y, _)| rotation * Vector3::new(x, y, 0.0))
+            .collect();
+        assert!(out_of_plane_extent(&flat) < 1e-12);
+        assert_eq!(out_of_plane_extent(&flat[..2]), 0.0);
     }
 
     #[test]

@@ -506,6 +506,10 @@ impl<'a> Deployment<'a> {
         // indefiniteness) says the state is no starting point.
         let stop = match presolve.status {
             _ if presolve.converged() => None,
+            // A flat linkage with a zero-energy mechanism (straight beams in a compatible
+            // scissor grid) has a singular flat Hessian: its gradient is below the tolerance,
+            // so it rests, and the opening steps (the mean angle held) pin the mechanism.
+            NewtonStatus::UnderConstrained if self.mode != SolveMode::Attracted => None,
             NewtonStatus::IterationLimit => {
                 let stop = PresolveStop {
                     iterations: presolve.iterations,

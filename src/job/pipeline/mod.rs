@@ -468,6 +468,7 @@ fn optimised_states(
     results.deployment_series = Some(series(&chain.redeployed));
     results.stiffness = stiffness_metrics("redeployed", &chain.redeployed);
     push_presolve_warning(&mut results.warnings, "initial deployment", &chain.initial);
+    push_planar_warning(&mut results.warnings, "initial deployment", &chain.initial);
     push_presolve_warning(&mut results.warnings, "re-deployment", &chain.redeployed);
     results
         .warnings
@@ -556,6 +557,7 @@ fn deployed_states(
         results.deployment_series = Some(series(&result));
         results.stiffness = stiffness_metrics("deployed", &result);
         push_presolve_warning(&mut results.warnings, "deployment", &result);
+        push_planar_warning(&mut results.warnings, "deployment", &result);
         if job.output.meshes {
             out.stiffness_mode = result
                 .stiffness
@@ -695,6 +697,56 @@ fn deviation_metrics(state: &str, d: &TargetDeviation) -> DeviationMetrics {
         absolute: d.all,
         percent: d.all_percent,
         joints_only: d.joints,
+    }
+}
+
+/// A deployed state whose joints lie within this share of their bounding-box diagonal of
+/// their best plane counts as planar: a shell of 0.1 % rise is no shell.
+const PLANAR_EXTENT_SHARE: f64 = 1e-3;
+
+/// Records a deployment that opened in its plane instead of buckling into a shell, with why:
+/// the elastic energy its opening cost (a compatible linkage opens as a mechanism, for free).
+fn push_planar_warning(
+    warnings: &mut Vec<String>,
+    which: &str,
+    result: &crate::stages::deploy::DeployResult,
+) {
+    // The joint centres, not the centrelines: the two families' beams lie on layers a beam
+    // thickness apart even in a flat linkage.
+    let points: Vec<nalgebra::Vector3<f64>> = result
+        .joint_positions
+        .iter()
+        .map(|p| nalgebra::Vector3::from(*p))
+        .collect();
+    let diagonal = crate::geom::mesh::bbox_diagonal(&points);
+    let extent = crate::geom::mesh::out_of_plane_extent(&points);
+    if diagonal > 0.0 && extent < PLANAR_EXTENT_SHARE * diagonal {
+        // Why it stays flat: an opening that costs (next to) nothing is a mechanism; one that
+        // costs energy bent the beams in their plane. The scale is the energy of bending every
+        // beam, about its weaker axis, to a curvature of one over the diagonal.
+        let linkage = &result.linkage;
+        let section = linkage.section();
+        let bending_scale = section.young_modulus
+            * section.inertia[0].min(section.inertia[1])
+            * linkage.total_segment_rest_length()
+            / (diagonal * diagonal);
+        let energy = result.elastic_energy.total();
+        let why = if energy < 1e-6 * bending_scale {
+            "the layout is a compatible linkage, a mechanism that opens in its plane without \
+             bending its beams, as straight beams in a grid or rhombus layout are; curved beams \
+             buckle into a shell (curve offsets, a Möbius-warped grid, the radial generator or a \
+             flattened surface; docs/jobs.md)"
+        } else {
+            "its beams bent in their plane without buckling out of it: open it further (a \
+             larger deploy.target_angle) or curve the beams more"
+        };
+        let message = format!(
+            "{which}: the deployed state is planar (its joints out of their plane by {:.2e} of \
+             their bounding box; elastic energy {energy:.2e}): {why}",
+            extent / diagonal,
+        );
+        tracing::warn!("{message}");
+        warnings.push(message);
     }
 }
 
