@@ -1414,8 +1414,15 @@ fn a_sheet_too_small_for_the_beams_fails_before_the_deployment() {
     let o = run(&args, Path::new(ROOT));
     assert!(!o.status.success());
     let err = stderr(&o);
+    let sheet_line = std::fs::read_to_string(Path::new(ROOT).join("jobs/dome02.toml"))
+        .unwrap()
+        .lines()
+        .position(|l| l.starts_with("sheet"))
+        .unwrap()
+        + 1;
     assert!(
-        err.contains("key `cut`") && err.contains("does not fit"),
+        err.contains(&format!("jobs/dome02.toml:{sheet_line}:1: key `cut.sheet`"))
+            && err.contains("does not fit"),
         "{err}"
     );
     let out = tmp.path().join("results");

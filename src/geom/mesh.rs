@@ -254,10 +254,12 @@ pub fn out_of_plane_extent(points: &[Vector3<f64>]) -> f64 {
         .min_by(|a, b| a.1.total_cmp(b.1))
         .expect("three eigenvalues");
     let normal = eigen.eigenvectors.column(least).into_owned();
-    let (lo, hi) = points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-        let h = (p - centre).dot(&normal);
-        (lo.min(h), hi.max(h))
-    });
+    let (lo, hi) = points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            let h = (p - centre).dot(&normal);
+            (lo.min(h), hi.max(h))
+        });
     hi - lo
 }
 
@@ -661,7 +663,12 @@ mod tests {
     #[test]
     fn out_of_plane_extent_is_rotation_free() {
         let rotation = nalgebra::Rotation3::from_euler_angles(0.3, -0.7, 1.1);
-        let square = [(-1.0, -1.0, 0.25), (1.0, -1.0, -0.25), (1.0, 1.0, 0.25), (-1.0, 1.0, -0.25)];
+        let square = [
+            (-1.0, -1.0, 0.25),
+            (1.0, -1.0, -0.25),
+            (1.0, 1.0, 0.25),
+            (-1.0, 1.0, -0.25),
+        ];
         let lifted: Vec<_> = square
             .iter()
             .map(|&(x, y, z)| rotation * Vector3::new(x, y, z))

@@ -135,6 +135,42 @@ pub struct Job {
     pub sweep: Option<SweepPoint>,
 }
 
+impl Job {
+    /// `FILE:LINE:COL` of a dotted key in the job file as it stands on disk (the key's line, or
+    /// its section's when the key is not written), for a problem found after parsing; the file
+    /// alone when it cannot be read. The file, not `text`: a sweep variant's or an overridden
+    /// job's text is rebuilt, and its lines are not the file's.
+    pub fn place_of(&self, key: &str) -> String {
+        let location = std::fs::read_to_string(&self.file).ok().and_then(|text| {
+            Ctx {
+                file: &self.file,
+                text: &text,
+            }
+            .locate(key)
+        });
+        match location {
+            Some((line, col)) => format!("{}:{line}:{col}", self.file.display()),
+            None => self.file.display().to_string(),
+        }
+    }
+
+    /// `FILE:LINE:COL: key `KEY`` for an error about one key found after parsing.
+    pub fn at_key(&self, key: &str) -> String {
+        format!("{}: key `{key}`", self.place_of(key))
+    }
+
+    /// `FILE:LINE:COL: keys `A`, `B`, …` for an error about several keys of one section, placed
+    /// at the first of them.
+    pub fn at_keys(&self, keys: &[&str]) -> String {
+        let listed: Vec<String> = keys.iter().map(|k| format!("`{k}`")).collect();
+        format!(
+            "{}: keys {}",
+            self.place_of(keys.first().copied().unwrap_or("")),
+            listed.join(", ")
+        )
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Parsing
 // ---------------------------------------------------------------------------------------------

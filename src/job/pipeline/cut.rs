@@ -28,8 +28,8 @@ pub fn check_sheet_fits(
         Err(e @ (CutError::TooLarge { .. } | CutError::HoleTooLarge { .. })) => {
             Err(e).in_stage(Stage::Cut, || {
                 format!(
-                    "{}: key `cut` (checked on the design as given, before its deployment)",
-                    job.file.display()
+                    "{}: key `cut.sheet` (checked on the design as given, before its deployment)",
+                    job.place_of("cut.sheet")
                 )
             })
         }
@@ -78,8 +78,7 @@ pub fn write_cut_sheets(
 ) -> Result<CutMetrics, JobFailure> {
     let options = cut_options(job, material);
     let (spec, beam_width) = (&job.cut, options.beam_width);
-    let layout = cut_layout(linkage, rods, &options)
-        .in_stage(Stage::Cut, || format!("{}: key `cut`", job.file.display()))?;
+    let layout = cut_layout(linkage, rods, &options).in_stage(Stage::Cut, || job.at_key("cut"))?;
     let files = crate::export::cut_svg::write_cut_files(dir, &layout, &job.name)
         .in_stage_bare(Stage::Cut)?;
     tracing::info!(

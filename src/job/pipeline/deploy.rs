@@ -79,8 +79,8 @@ pub fn read_joint_positions(
     path: &Path,
     stage: Stage,
 ) -> Result<Vec<nalgebra::Vector3<f64>>, JobFailure> {
-    let linkage = crate::import::linkage::read_reference_linkage(path)
-        .in_stage(stage, || format!("{}: key `{key}`", job.file.display()))?;
+    let linkage =
+        crate::import::linkage::read_reference_linkage(path).in_stage(stage, || job.at_key(key))?;
     Ok(linkage
         .joints
         .iter()
@@ -95,7 +95,6 @@ fn deploy_options(
     target_mesh: Option<TriMesh>,
     run: &DeployRun<'_>,
 ) -> Result<DeployOptions, JobFailure> {
-    let file = job.file.display();
     let rigid = match spec.rigid {
         RigidMode::PinCentralJoint => RigidHandling::PinCentralJoint,
         RigidMode::Attract => {
@@ -103,7 +102,7 @@ fn deploy_options(
                 JobFailure::stage_bare(
                     Stage::Deploy,
                     StageError::Invalid(format!(
-                        "{file}: key `deploy.rigid`: \"attract\" needs a target surface: add a [surface] section or use a layout file that stores one"
+                        "{}: \"attract\" needs a target surface: add a [surface] section or use a layout file that stores one", job.at_key("deploy.rigid")
                     )),
                 )
             })?;
@@ -163,9 +162,7 @@ pub fn deploy_quietly(
     run: &DeployRun<'_>,
 ) -> Result<DeployResult, JobFailure> {
     let opts = deploy_options(job, spec, target_mesh, run)?;
-    deploy(linkage, &opts, &mut |_| {}).in_stage(Stage::Deploy, || {
-        format!("{}: key `deploy`", job.file.display())
-    })
+    deploy(linkage, &opts, &mut |_| {}).in_stage(Stage::Deploy, || job.at_key("deploy"))
 }
 
 /// The deploy stage with its outputs (`deployed.json`, `deployment.csv`).
@@ -206,9 +203,7 @@ pub fn run_deploy(
             "continuation step"
         );
     })
-    .in_stage(Stage::Deploy, || {
-        format!("{}: key `deploy`", job.file.display())
-    })?;
+    .in_stage(Stage::Deploy, || job.at_key("deploy"))?;
     tracing::info!(
         iterations = result.newton_iterations,
         wall_time_s = result.wall_time_s,

@@ -65,20 +65,22 @@ pub fn build_linkage(
     reference: Option<&ReferenceLinkage>,
     material: &Material,
 ) -> Result<Linkage, JobFailure> {
-    let file = job.file.display();
     let linkage = match reference {
         Some(r) => r.to_linkage().in_stage(Stage::Linkage, || {
-            format!("{file}: key `layout.path`: cannot build the linkage")
+            format!("{}: cannot build the linkage", job.at_key("layout.path"))
         })?,
         None => linkage_from_design(flat, material).in_stage(Stage::Linkage, || {
-            format!("{file}: key `layout`: cannot build the linkage")
+            format!("{}: cannot build the linkage", job.at_key("layout"))
         })?,
     };
     if !job.layout.clean_rest_state {
         return Ok(linkage);
     }
     let (clean, iterations) = stress_free_flat(linkage).in_stage(Stage::Linkage, || {
-        format!("{file}: key `layout.rest_state`: the clean flat state is not an equilibrium")
+        format!(
+            "{}: the clean flat state is not an equilibrium",
+            job.at_key("layout.rest_state")
+        )
     })?;
     tracing::info!(
         iterations,
@@ -94,13 +96,12 @@ pub fn target_mesh(
     surface: Option<TriMesh>,
     reference: Option<&ReferenceLinkage>,
 ) -> Result<Option<TriMesh>, JobFailure> {
-    let file = job.file.display();
     Ok(match (surface, reference, &job.layout.source) {
         (Some(m), _, _) => Some(m),
         (None, Some(r), _) => Some(
             TriMesh::from_arrays(&r.target_surface.vertices, &r.target_surface.faces)
                 .in_stage(Stage::Surface, || {
-                    format!("{file}: key `layout.path`: the target surface")
+                    format!("{}: the target surface", job.at_key("layout.path"))
                 })?,
         ),
         (None, None, LayoutSource::CurvesFile { path }) => {
@@ -110,7 +111,7 @@ pub fn target_mesh(
             {
                 Some(m) => Some(
                     TriMesh::from_arrays(&m.vertices, &m.faces).in_stage(Stage::Surface, || {
-                        format!("{file}: key `layout.path`: the target mesh")
+                        format!("{}: the target mesh", job.at_key("layout.path"))
                     })?,
                 ),
                 None => None,

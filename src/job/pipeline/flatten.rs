@@ -42,7 +42,7 @@ pub fn run_flatten(job: &Job, observer: &dyn StageObserver) -> Result<Flattened,
             "flatten" => "flatten".to_string(),
             option => format!("flatten.{option}"),
         };
-        JobFailure::stage(Stage::Flatten, format!("{file}: key `{key}`"), e)
+        JobFailure::stage(Stage::Flatten, job.at_key(&key), e)
     })?;
     let p = &flattened.planarisation;
     if p.rows.is_empty() {

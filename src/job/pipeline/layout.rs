@@ -50,9 +50,7 @@ fn planar_design(
         }
         LayoutSource::CurvesFile { path } => {
             let file = crate::import::cshell::read_cshell_design(path)
-                .in_stage(Stage::Layout, || {
-                    format!("{}: key `layout.path`", job.file.display())
-                })?;
+                .in_stage(Stage::Layout, || job.at_key("layout.path"))?;
             (file.design, Some(file.subdivision), Some(file.mult))
         }
         LayoutSource::InlineCurves {
@@ -81,8 +79,8 @@ fn planar_design(
                     return Err(JobFailure::stage_bare(
                         Stage::Layout,
                         StageError::Invalid(format!(
-                            "{}: key `layout.offsets`: expected {m} offsets (one per interior control point), found {}",
-                            job.file.display(),
+                            "{}: expected {m} offsets (one per interior control point), found {}",
+                            job.at_key("layout.offsets"),
                             o.len()
                         )),
                     ))
@@ -90,9 +88,8 @@ fn planar_design(
                 Some(o) => q.extend_from_slice(o),
                 None => q.extend(std::iter::repeat_n(0.0, m)),
             }
-            let design = PlanarDesign::new(network, q).in_stage(Stage::Layout, || {
-                format!("{}: key `layout.curves`", job.file.display())
-            })?;
+            let design = PlanarDesign::new(network, q)
+                .in_stage(Stage::Layout, || job.at_key("layout.curves"))?;
             (design, None, None)
         }
         LayoutSource::Grid {
@@ -112,12 +109,17 @@ fn planar_design(
                 interior_control_points: *interior_control_points,
             })
             .in_stage(Stage::Layout, || {
-                format!("{}: keys `layout.rows`, `layout.columns`, `layout.spacing`, `layout.angle_deg`", job.file.display())
+                job.at_keys(&[
+                    "layout.rows",
+                    "layout.columns",
+                    "layout.spacing",
+                    "layout.angle_deg",
+                ])
             })?;
             let design = match mobius {
                 Some(m) => {
                     let c = |v: [f64; 2]| nalgebra::Complex::new(v[0], v[1]);
-                    let at_keys = || format!("{}: key `layout.mobius`", job.file.display());
+                    let at_keys = || job.at_key("layout.mobius");
                     let map = layout::MobiusMap::new(c(m.a), c(m.b), c(m.c), c(m.d))
                         .in_stage(Stage::Layout, at_keys)?;
                     layout::mobius_transform(&grid, &map).in_stage(Stage::Layout, at_keys)?
@@ -140,7 +142,7 @@ fn planar_design(
                 interior_control_points: *interior_control_points,
             })
             .in_stage(Stage::Layout, || {
-                format!("{}: keys `layout.rows`, `layout.columns`, `layout.spacing`", job.file.display())
+                job.at_keys(&["layout.rows", "layout.columns", "layout.spacing"])
             })?,
             None,
             None,
@@ -161,10 +163,12 @@ fn planar_design(
                 interior_control_points: *interior_control_points,
             })
             .in_stage(Stage::Layout, || {
-                format!(
-                    "{}: keys `layout.spokes`, `layout.rings`, `layout.inner_radius`, `layout.outer_radius`",
-                    job.file.display()
-                )
+                job.at_keys(&[
+                    "layout.spokes",
+                    "layout.rings",
+                    "layout.inner_radius",
+                    "layout.outer_radius",
+                ])
             })?,
             None,
             None,
@@ -186,9 +190,7 @@ pub fn build_layout_with(
 ) -> Result<LayoutInput, JobFailure> {
     if let LayoutSource::Reference { path, fit } = &job.layout.source {
         let linkage = crate::import::linkage::read_reference_linkage(path)
-            .in_stage(Stage::Layout, || {
-                format!("{}: key `layout.path`", job.file.display())
-            })?;
+            .in_stage(Stage::Layout, || job.at_key("layout.path"))?;
         let stored = linkage.to_flat_design();
         let Some(interior_control_points) = *fit else {
             return Ok(LayoutInput {
@@ -217,9 +219,8 @@ pub fn build_layout_with(
         },
         check_intersections: job.layout.check_intersections,
     };
-    let flat = flat_design_from_planar(design, &options).in_stage(Stage::Layout, || {
-        format!("{}: key `layout`", job.file.display())
-    })?;
+    let flat = flat_design_from_planar(design, &options)
+        .in_stage(Stage::Layout, || job.at_key("layout"))?;
     Ok(LayoutInput {
         flat,
         reference: None,
@@ -234,7 +235,7 @@ fn fitted_design(
     stored: &FlatDesign,
     interior_control_points: usize,
 ) -> Result<(FlatDesign, FitMetrics), JobFailure> {
-    let context = || format!("{}: key `layout.design`", job.file.display());
+    let context = || job.at_key("layout.design");
     let options = FitOptions {
         interior_control_points,
         spline: SplineMapOptions {

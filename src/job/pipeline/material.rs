@@ -11,12 +11,12 @@ pub fn build_material_with_section(
     job: &Job,
     section: &SectionShape,
 ) -> Result<Material, JobFailure> {
-    let file = job.file.display();
     let spec = job.material.as_ref().ok_or_else(|| {
         JobFailure::stage_bare(
             Stage::Material,
             StageError::Invalid(format!(
-                "{file}: key `flatten.cross_section`: needs [material]"
+                "{}: needs [material]",
+                job.at_key("flatten.cross_section")
             )),
         )
     })?;
@@ -30,7 +30,7 @@ pub fn build_material_with_section(
         },
     )
     .in_stage(Stage::Material, || {
-        format!("{file}: key `flatten.cross_section`")
+        format!("{}", job.at_key("flatten.cross_section"))
     })
 }
 
@@ -46,14 +46,15 @@ pub fn build_material(job: &Job, stored: Option<&StoredMaterial>) -> Result<Mate
                 ..SectionOptions::default()
             },
         )
-        .in_stage(Stage::Material, || format!("{file}: key `material`"))?,
+        .in_stage(Stage::Material, || format!("{}", job.at_key("material")))?,
         (None, Some(stored)) => Material::from_stored(stored)
             .in_stage(Stage::Material, || format!("{file}: the stored material"))?,
         (None, None) => {
             return Err(JobFailure::stage_bare(
                 Stage::Material,
                 StageError::Invalid(format!(
-                    "{file}: key `material`: missing; this layout source stores no material"
+                    "{}: missing; this layout source stores no material",
+                    job.at_key("material")
                 )),
             ))
         }

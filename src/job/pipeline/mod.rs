@@ -236,8 +236,8 @@ pub fn execute(
                     JobFailure::stage_bare(
                         Stage::Deploy,
                         StageError::Invalid(format!(
-                            "{}: key `deploy.target_angle`: missing; expected the average opening angle to reach, in radians",
-                            job.file.display()
+                            "{}: missing; expected the average opening angle to reach, in radians",
+                            job.at_key("deploy.target_angle")
                         )),
                     )
                 })?,

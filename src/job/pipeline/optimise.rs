@@ -71,7 +71,7 @@ pub struct ChainInputs<'a> {
 fn invalid(job: &Job, key: &str, message: impl std::fmt::Display) -> JobFailure {
     JobFailure::stage_bare(
         Stage::Optimise,
-        StageError::Invalid(format!("{}: key `{key}`: {message}", job.file.display())),
+        StageError::Invalid(format!("{}: {message}", job.at_key(key))),
     )
 }
 
@@ -399,7 +399,7 @@ fn run_optimisation(
         let key = error_key(&e);
         JobFailure::StageFailed {
             stage: Stage::Optimise,
-            context: Some(format!("{}: key `{key}`", job.file.display())),
+            context: Some(job.at_key(&key)),
             source: e.into(),
         }
     })
@@ -426,9 +426,8 @@ fn fabricated_design(
             job.file.display()
         )
     })?;
-    let linkage = linkage_from_design(&flat, material).in_stage(Stage::Optimise, || {
-        format!("{}: key `optimise`", job.file.display())
-    })?;
+    let linkage = linkage_from_design(&flat, material)
+        .in_stage(Stage::Optimise, || job.at_key("optimise"))?;
     let (flat_state, _) =
         flat_equilibrium(linkage.clone()).in_stage(Stage::FlatEquilibrium, || {
             format!(

@@ -48,9 +48,7 @@ pub fn build_surface(job: &Job, spec: &SurfaceSpec) -> Result<BSplineSurface, Jo
     let (points, n_u, n_v) = match &spec.net {
         SurfaceNet::File(path) => {
             let net = crate::import::surface::read_control_net(path)
-                .in_stage(Stage::Surface, || {
-                    format!("{}: key `surface.path`", job.file.display())
-                })?;
+                .in_stage(Stage::Surface, || job.at_key("surface.path"))?;
             (net.points, net.n_u, net.n_v)
         }
         SurfaceNet::Inline {
@@ -79,10 +77,9 @@ pub fn build_surface(job: &Job, spec: &SurfaceSpec) -> Result<BSplineSurface, Jo
     } else {
         points
     };
-    let file = job.file.display();
     let fail = |e: BSplineError| {
         let key = surface_error_key(spec, &e);
-        JobFailure::stage(Stage::Surface, format!("{file}: key `{key}`"), e)
+        JobFailure::stage(Stage::Surface, job.at_key(&key), e)
     };
     let knots = |given: &Option<Vec<f64>>, n: usize, p: usize| -> Result<Vec<f64>, JobFailure> {
         match given {
@@ -115,7 +112,7 @@ pub fn build_surface(job: &Job, spec: &SurfaceSpec) -> Result<BSplineSurface, Jo
         let key = net_key(spec);
         return Err(JobFailure::stage(
             Stage::Surface,
-            format!("{file}: key `{key}`"),
+            job.at_key(&key),
             StageError::Invalid(format!(
                 "the control net is degenerate: its surface has no area (area {area:.3e}, bounding-box diagonal {diagonal:.3e})"
             )),
@@ -129,9 +126,7 @@ pub fn build_target_surface(job: &Job, spec: &SurfaceSpec) -> Result<TriMesh, Jo
     let surface = build_surface(job, spec)?;
     surface
         .tessellate(spec.tessellation, spec.tessellation)
-        .in_stage(Stage::Surface, || {
-            format!("{}: key `surface.tessellation`", job.file.display())
-        })
+        .in_stage(Stage::Surface, || job.at_key("surface.tessellation"))
 }
 
 /// The surface stage: tessellates the surface and writes `target_surface.json`.
