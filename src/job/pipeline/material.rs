@@ -29,9 +29,7 @@ pub fn build_material_with_section(
             ..SectionOptions::default()
         },
     )
-    .in_stage(Stage::Material, || {
-        format!("{}", job.at_key("flatten.cross_section"))
-    })
+    .in_stage(Stage::Material, || job.at_key("flatten.cross_section"))
 }
 
 pub fn build_material(job: &Job, stored: Option<&StoredMaterial>) -> Result<Material, JobFailure> {
@@ -46,7 +44,7 @@ pub fn build_material(job: &Job, stored: Option<&StoredMaterial>) -> Result<Mate
                 ..SectionOptions::default()
             },
         )
-        .in_stage(Stage::Material, || format!("{}", job.at_key("material")))?,
+        .in_stage(Stage::Material, || job.at_key("material"))?,
         (None, Some(stored)) => Material::from_stored(stored)
             .in_stage(Stage::Material, || format!("{file}: the stored material"))?,
         (None, None) => {

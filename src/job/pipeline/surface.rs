@@ -112,7 +112,7 @@ pub fn build_surface(job: &Job, spec: &SurfaceSpec) -> Result<BSplineSurface, Jo
         let key = net_key(spec);
         return Err(JobFailure::stage(
             Stage::Surface,
-            job.at_key(&key),
+            job.at_key(key),
             StageError::Invalid(format!(
                 "the control net is degenerate: its surface has no area (area {area:.3e}, bounding-box diagonal {diagonal:.3e})"
             )),
