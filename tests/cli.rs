@@ -241,6 +241,33 @@ fn default_job_runs_and_writes_complete_results() {
         );
     }
     assert!(report.contains("<td>dome02</td><td>56</td><td>16</td><td>304</td>"));
+    // The stage table adds up: the optimise stage's parts (the initial deployment, holding
+    // Sim. Time, and the optimisation, holding Opt. Time) within it, the stages within the
+    // job's wall time.
+    let stages = metrics["stages"].as_object().unwrap();
+    let optimise = &stages["optimise"];
+    let parts = optimise["parts"].as_array().unwrap();
+    let part = |name: &str| {
+        parts
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap_or_else(|| panic!("no part {name}: {parts:?}"))["wall_time_s"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(part("initial deployment") >= metrics["sim_time_s"].as_f64().unwrap());
+    assert!(part("optimisation") >= metrics["opt_time_s"].as_f64().unwrap());
+    let parts_sum: f64 = parts
+        .iter()
+        .map(|p| p["wall_time_s"].as_f64().unwrap())
+        .sum();
+    assert!(parts_sum <= optimise["wall_time_s"].as_f64().unwrap());
+    let stages_sum: f64 = stages
+        .values()
+        .map(|s| s["wall_time_s"].as_f64().unwrap())
+        .sum();
+    assert!(stages_sum <= metrics["wall_time_s"].as_f64().unwrap());
+    assert!(report.contains("the job's wall time"));
     // The cut sheets are shown as thumbnails, and the key numbers in plain words.
     assert!(report.contains("<h2>Cut sheets</h2>"));
     assert!(report.contains("<img src=\"cut_sheet_01.svg\""));

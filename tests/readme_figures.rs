@@ -46,7 +46,9 @@ fn rows_after(text: &str, header: &str) -> Vec<Vec<String>> {
 
 /// A percentage cell rounded as the README quotes it.
 fn rounded(cell: &str, decimals: usize) -> String {
-    let value: f64 = cell.parse().unwrap_or_else(|_| panic!("not a number: {cell}"));
+    let value: f64 = cell
+        .parse()
+        .unwrap_or_else(|_| panic!("not a number: {cell}"));
     format!("{value:.decimals$}")
 }
 
@@ -101,12 +103,17 @@ fn expected_phrases() -> Vec<String> {
         .map(|r| format!("{} {} s vs {} s", r[0], seconds(&r[3]), seconds(&r[2])))
         .collect();
     phrases.push(format!("(idle: {};", idle_phrase.join(", ")));
-    let latest_header = "| model | mode | Newton its | ms/it | time (s) | ref. time (s) | speed-up |";
+    let latest_header =
+        "| model | mode | Newton its | ms/it | time (s) | ref. time (s) | speed-up |";
     let latest_start = validation
         .rfind(latest_header)
         .expect("validation.md has a deployment re-measurement");
     let latest = rows_after(&validation[latest_start..], latest_header);
-    assert_eq!(latest.len(), 4, "the latest speed table has the four models");
+    assert_eq!(
+        latest.len(),
+        4,
+        "the latest speed table has the four models"
+    );
     let latest_phrase: Vec<String> = latest
         .iter()
         .map(|r| format!("{} {}", r[0], r[6]))
@@ -123,7 +130,9 @@ fn expected_phrases() -> Vec<String> {
         .collect();
     let (lo, hi) = speed_ups
         .iter()
-        .fold((f64::INFINITY, 0.0f64), |(lo, hi), &s| (lo.min(s), hi.max(s)));
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), &s| {
+            (lo.min(s), hi.max(s))
+        });
     phrases.push(format!("{lo:.1}–{hi:.1}× faster"));
     phrases
 }

@@ -13,6 +13,20 @@ pub const METRICS_FORMAT: &str = "cshell-batch-metrics/1";
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct StageMetrics {
     pub wall_time_s: f64,
+    /// When the stage began, in seconds from the job's start (orders the report's table).
+    #[serde(default)]
+    pub started_s: f64,
+    /// Where a composite stage's time went (the optimise stage: the initial deployment, the
+    /// optimisation, the redeployments); what the parts leave is the stage's own work.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub parts: Vec<StagePart>,
+}
+
+/// One timed part of a stage.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct StagePart {
+    pub name: String,
+    pub wall_time_s: f64,
 }
 
 /// The tessellated target surface.

@@ -420,17 +420,57 @@ pub fn detail_tables(m: &Metrics) -> Vec<DetailTable> {
             rows: c.files.iter().map(|f| vec![f.clone()]).collect(),
         });
     }
-    tables.push(DetailTable {
-        title: "Stage times".to_string(),
-        note: None,
-        header: vec!["stage", "wall time (s)"],
-        rows: m
-            .stages
-            .iter()
-            .map(|(stage, t)| vec![stage.clone(), f4(t.wall_time_s)])
-            .collect(),
-    });
+    tables.push(stage_time_table(m));
     tables
+}
+
+/// The stages in the order they ran, a composite stage's parts under it (with the rest of its
+/// time as its own row, so that the parts add up to it), then the stages' sum, the time outside
+/// them and the job's wall time: every column adds up.
+fn stage_time_table(m: &Metrics) -> DetailTable {
+    let f4 = |v: f64| format!("{v:.4}");
+    let mut stages: Vec<_> = m.stages.iter().collect();
+    stages.sort_by(|a, b| a.1.started_s.total_cmp(&b.1.started_s));
+    let mut rows = Vec::new();
+    let mut sum = 0.0;
+    for (stage, t) in &stages {
+        sum += t.wall_time_s;
+        rows.push(vec![stage.to_string(), f4(t.wall_time_s)]);
+        if t.parts.is_empty() {
+            continue;
+        }
+        let mut parts_sum = 0.0;
+        for part in &t.parts {
+            parts_sum += part.wall_time_s;
+            rows.push(vec![format!("  · {}", part.name), f4(part.wall_time_s)]);
+        }
+        rows.push(vec![
+            format!("  · the rest of {stage} (building the optimised design, writing its files)"),
+            f4((t.wall_time_s - parts_sum).max(0.0)),
+        ]);
+    }
+    rows.push(vec!["all stages".to_string(), f4(sum)]);
+    rows.push(vec![
+        "outside the stages (reading the job, writing the records and this report)".to_string(),
+        f4((m.wall_time_s - sum).max(0.0)),
+    ]);
+    rows.push(vec!["the job's wall time".to_string(), f4(m.wall_time_s)]);
+    let sim_time = m.sim_time_s.map(|t| {
+        format!(
+            " Sim. Time ({} s) is the initial deployment's continuation alone (its opening steps \
+             and final solve), without its set-up and flat pre-solve; Opt. Time is the optimisation.",
+            f4(t)
+        )
+    });
+    DetailTable {
+        title: "Stage times".to_string(),
+        note: Some(format!(
+            "Wall times in the order the stages ran; a stage's parts (·) add up to it.{}",
+            sim_time.unwrap_or_default()
+        )),
+        header: vec!["stage", "wall time (s)"],
+        rows,
+    }
 }
 
 /// The sentence on units and missing values under a job's Table-1 row.

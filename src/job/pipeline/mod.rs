@@ -27,7 +27,7 @@ pub use self::optimise::checkpoint_path;
 use crate::export::atomic::write_json_atomic;
 use crate::export::metrics::{
     CutMetrics, DeviationMetrics, FitMetrics, FlattenMetrics, Machine, Metrics,
-    OptimisationMetrics, StageMetrics, StiffnessMetrics, StressMetrics, SurfaceMetrics,
+    OptimisationMetrics, StageMetrics, StagePart, StiffnessMetrics, StressMetrics, SurfaceMetrics,
     SweepMetrics, METRICS_FORMAT,
 };
 use crate::geom::mesh::TriMesh;
@@ -129,12 +129,19 @@ fn optimisation_warnings(o: &crate::export::metrics::OptimisationMetrics) -> Vec
 }
 
 /// Wall time of every finished stage, for `metrics.json`.
-#[derive(Default)]
 struct StageClock {
+    job_started: Instant,
     stages: BTreeMap<String, StageMetrics>,
 }
 
 impl StageClock {
+    fn new(job_started: Instant) -> Self {
+        StageClock {
+            job_started,
+            stages: BTreeMap::new(),
+        }
+    }
+
     /// Runs `stage`, recording its wall time under `name` when it succeeds.
     fn time<T>(
         &mut self,
@@ -147,9 +154,18 @@ impl StageClock {
             name.to_string(),
             StageMetrics {
                 wall_time_s: started.elapsed().as_secs_f64(),
+                started_s: started.duration_since(self.job_started).as_secs_f64(),
+                parts: Vec::new(),
             },
         );
         Ok(value)
+    }
+
+    /// Records where the time of the finished stage `name` went.
+    fn set_parts(&mut self, name: &str, parts: Vec<StagePart>) {
+        if let Some(stage) = self.stages.get_mut(name) {
+            stage.parts = parts;
+        }
     }
 }
 
@@ -211,7 +227,7 @@ pub fn execute(
     observer: &dyn StageObserver,
 ) -> Result<Metrics, JobFailure> {
     let started = Instant::now();
-    let mut clock = StageClock::default();
+    let mut clock = StageClock::new(started);
     let mut results = JobResults::default();
 
     write_file(dir, "job.toml", job.text.as_bytes())?;
@@ -461,6 +477,7 @@ fn optimised_states(
             observer,
         )
     })?;
+    clock.set_parts("optimise", chain.stage_parts.clone());
     if job.output.flat_json {
         flat::write_flat_json(job, &chain.flat, material, dir, "flat.json")?;
     }

@@ -4,6 +4,7 @@
 //! state and deployment — the states the stress, mesh and cut outputs then describe.
 
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use nalgebra::Vector3;
 
@@ -11,7 +12,9 @@ use crate::design::optimise::TargetTerm;
 use crate::design::spline_map::SplineMapOptions;
 use crate::export::atomic::write_json_atomic;
 use crate::export::cshell::{write_cshell_design, CShellExtras};
-use crate::export::metrics::{AttractionStageMetrics, FreeOpeningMetrics, OptimisationMetrics};
+use crate::export::metrics::{
+    AttractionStageMetrics, FreeOpeningMetrics, OptimisationMetrics, StagePart,
+};
 use crate::geom::mesh::TriMesh;
 use crate::geom::network::PlanarDesign;
 use crate::job::manifest::{option_key, symmetry_name, DeploySpec, Job, OptimiseSpec, RigidMode};
@@ -51,6 +54,9 @@ pub struct OptimisedDesign {
     pub initial: DeployResult,
     pub metrics: OptimisationMetrics,
     pub result: OptimiseResult,
+    /// Where the chain's time went: the initial deployment (set-up, flat pre-solve and the
+    /// continuation whose time is Sim. Time), the optimisation (Opt. Time), the redeployments.
+    pub stage_parts: Vec<StagePart>,
 }
 
 /// Everything the chain needs from the pipeline.
@@ -161,8 +167,17 @@ pub fn run_optimise_chain(
         mult: flat.mult.unwrap_or(SplineMapOptions::default().mult),
     };
 
+    let mut stage_parts = Vec::new();
+    let mut timed_part = |name: &str, since: Instant| {
+        stage_parts.push(StagePart {
+            name: name.to_string(),
+            wall_time_s: since.elapsed().as_secs_f64(),
+        })
+    };
+    let part_started = Instant::now();
     let (flat_state, initial, target) =
         initial_deployment(job, &inputs, linkage, &mesh, dir, observer)?;
+    timed_part("initial deployment", part_started);
     let joints = target.joints.clone();
     let stage_weights = spec.options.stage_weights();
     let through = stage_weights[..stage_weights.len() - 1].to_vec();
@@ -186,7 +201,9 @@ pub fn run_optimise_chain(
         check_intersections: job.layout.check_intersections,
         redeploy,
     };
+    let part_started = Instant::now();
     let result = run_optimisation(job, spec, input, checkpoint, job_hash, observer)?;
+    timed_part("optimisation", part_started);
     tracing::info!(
         status = ?result.status,
         iterations = result.iterations,
@@ -240,6 +257,7 @@ pub fn run_optimise_chain(
         pull: Pull::Guided(through),
         ..DeployRun::to_angle(result.target_angle)
     };
+    let part_started = Instant::now();
     let redeployed = run_deploy(
         job,
         deploy,
@@ -249,6 +267,7 @@ pub fn run_optimise_chain(
         dir,
         observer,
     )?;
+    timed_part("redeployment (guided)", part_started);
     let (difference, mean_difference) =
         redeployment_differences_percent(&result.deployed, &redeployed.linkage);
     if difference > REDEPLOYMENT_TOLERANCE_PERCENT {
@@ -259,6 +278,7 @@ pub fn run_optimise_chain(
             "the optimised design deployed from its flat state with the optimiser's pull reaches another equilibrium than the optimiser's (joints differ by more than 1 % of the bounding box); the outputs describe the optimiser's, redeployed.json the other"
         );
     }
+    let part_started = Instant::now();
     let free_opening = match free_linkage {
         Some(linkage) => Some(free_opening(
             job,
@@ -272,6 +292,9 @@ pub fn run_optimise_chain(
         )?),
         None => None,
     };
+    if free_opening.is_some() {
+        timed_part("free opening", part_started);
+    }
     write_deployed_state(
         job,
         &TrackedState {
@@ -304,6 +327,7 @@ pub fn run_optimise_chain(
         initial,
         metrics,
         result,
+        stage_parts,
     })
 }
 
