@@ -268,6 +268,13 @@ fn default_job_runs_and_writes_complete_results() {
         .sum();
     assert!(stages_sum <= metrics["wall_time_s"].as_f64().unwrap());
     assert!(report.contains("the job's wall time"));
+    // dome02 deploys as a bowl in its coordinates (its rim above its middle): the views and
+    // the 3D viewer show it standing on its rim, as the shell stands.
+    let models = std::fs::read_to_string(dir.join("viewer_models.js")).unwrap();
+    assert!(
+        models.contains("\"turnedOver\":true"),
+        "dome02 is not turned over"
+    );
     // The cut sheets are shown as thumbnails, and the key numbers in plain words.
     assert!(report.contains("<h2>Cut sheets</h2>"));
     assert!(report.contains("<img src=\"cut_sheet_01.svg\""));

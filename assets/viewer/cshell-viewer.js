@@ -98,6 +98,9 @@
         "",
         (gltf) => {
           const entry = { root: gltf.scene, beams: [], surfaces: [], model: model };
+          // A shell computed as a bowl stands on its rim: half a turn about x, as the static
+          // views draw it (glTF's y is the project's z).
+          if (model.turnedOver) gltf.scene.rotation.x = Math.PI;
           gltf.scene.traverse((o) => {
             if (!o.isMesh) return;
             if (o.geometry.attributes.color) {

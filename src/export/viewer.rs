@@ -67,6 +67,9 @@ pub struct ViewerModel {
     pub file: String,
     pub glb: Vec<u8>,
     pub fields: Vec<ViewerField>,
+    /// Shown turned over (half a turn about x), as the static views draw a shell computed as
+    /// a bowl: standing on its rim.
+    pub turned_over: bool,
 }
 
 /// The name under which three.js's glTF loader exposes the custom attribute `_<name>`: it
@@ -102,6 +105,7 @@ pub fn models_script(models: &[ViewerModel]) -> String {
                     "max": f.max,
                 })).collect::<Vec<_>>(),
                 "glb": base64(&m.glb),
+                "turnedOver": m.turned_over,
             })
         })
         .collect();
@@ -210,6 +214,7 @@ mod tests {
             label: "deployed".into(),
             file: "beams_deployed.glb".into(),
             glb: b"glTF".to_vec(),
+            turned_over: true,
             fields: vec![ViewerField {
                 key: "stress",
                 attribute: loader_attribute("VON_MISES"),
@@ -229,6 +234,7 @@ mod tests {
             .trim_end_matches(';');
         let v: serde_json::Value = serde_json::from_str(json).unwrap();
         assert_eq!(v["models"][0]["glb"], "Z2xURg==");
+        assert_eq!(v["models"][0]["turnedOver"], true);
         assert_eq!(v["models"][0]["fields"][0]["map"], "viridis");
         assert_eq!(v["models"][0]["fields"][0]["max"], 12.5);
         assert_eq!(v["maps"]["viridis"][0], serde_json::json!([68, 1, 84]));

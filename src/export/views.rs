@@ -77,6 +77,64 @@ pub struct Panel<'a> {
     pub projection: Projection,
     /// Panels with the same frame group share scale and centre.
     pub frame: usize,
+    /// The scene turned over (half a turn about the x axis) before it is projected: a shell
+    /// computed as a bowl is drawn standing on its rim ([`stands_turned_over`]).
+    pub turned_over: bool,
+}
+
+impl Panel<'_> {
+    /// A point of the scene on the screen: (x, y up, depth).
+    fn project(&self, p: [f64; 3]) -> [f64; 3] {
+        let p = if self.turned_over {
+            [p[0], -p[1], -p[2]]
+        } else {
+            p
+        };
+        self.projection.project(p)
+    }
+}
+
+/// Whether a state with z up stands upside down, as a bowl: all round, its rim (the points in
+/// the outer fifth of the horizontal distance from the centroid) lies above its middle (the
+/// inner half) by a tenth of its height, in at least six of eight sectors around the centroid.
+/// A C-shell's deployment may buckle either way, and a dome stands on its rim; a saddle, whose
+/// rim rises on two sides only, or a level state is left as it is.
+pub fn stands_turned_over(points: &[[f64; 3]]) -> bool {
+    const SECTORS: usize = 8;
+    if points.is_empty() {
+        return false;
+    }
+    let n = points.len() as f64;
+    let (cx, cy) = points
+        .iter()
+        .fold((0.0, 0.0), |(x, y), p| (x + p[0] / n, y + p[1] / n));
+    let radius = |p: &[f64; 3]| (p[0] - cx).hypot(p[1] - cy);
+    let r_max = points.iter().map(radius).fold(0.0, f64::max);
+    let (z_lo, z_hi) = points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p[2]), hi.max(p[2]))
+        });
+    let (middle_sum, middle_count) = points
+        .iter()
+        .filter(|p| radius(p) <= 0.5 * r_max)
+        .fold((0.0, 0usize), |(s, c), p| (s + p[2], c + 1));
+    if middle_count == 0 || r_max == 0.0 {
+        return false;
+    }
+    let middle = middle_sum / middle_count as f64;
+    let mut rim = [(0.0, 0usize); SECTORS];
+    for p in points.iter().filter(|p| radius(p) >= 0.8 * r_max) {
+        let angle = (p[1] - cy).atan2(p[0] - cx) + std::f64::consts::PI;
+        let sector = ((angle / std::f64::consts::TAU * SECTORS as f64) as usize).min(SECTORS - 1);
+        rim[sector].0 += p[2];
+        rim[sector].1 += 1;
+    }
+    let raised = rim
+        .iter()
+        .filter(|(sum, count)| *count > 0 && sum / *count as f64 - middle > 0.1 * (z_hi - z_lo))
+        .count();
+    raised >= SECTORS * 3 / 4
 }
 
 /// What the figure's legend explains.
@@ -183,7 +241,7 @@ fn frame_boxes(fig: &Figure) -> Vec<((usize, Projection), Frame)> {
             .chain(scene.joints.iter().copied())
             .chain(surface_points)
         {
-            let q = panel.projection.project(p);
+            let q = panel.project(p);
             if q[0].is_finite() && q[1].is_finite() {
                 b[0] = b[0].min(q[0]);
                 b[1] = b[1].min(q[1]);
@@ -234,7 +292,7 @@ fn draw_panel(s: &mut String, panel: &Panel, legend: &Legend, frame: Frame, x0: 
         for f in mesh.faces() {
             let mut pts = f.map(|i| {
                 let v = mesh.vertices()[i];
-                to_screen(panel.projection.project([v.x, v.y, v.z]))
+                to_screen(panel.project([v.x, v.y, v.z]))
             });
             let area = (pts[1].0 - pts[0].0) * (pts[2].1 - pts[0].1)
                 - (pts[2].0 - pts[0].0) * (pts[1].1 - pts[0].1);
@@ -259,7 +317,7 @@ fn draw_panel(s: &mut String, panel: &Panel, legend: &Legend, frame: Frame, x0: 
     // Runs of consecutive edges of one colour, drawn far to near.
     let mut runs: Vec<Run> = Vec::new();
     for (k, line) in scene.polylines.iter().enumerate() {
-        let projected: Vec<[f64; 3]> = line.iter().map(|&p| panel.projection.project(p)).collect();
+        let projected: Vec<[f64; 3]> = line.iter().map(|&p| panel.project(p)).collect();
         let mut current: Option<(Rgb, Vec<usize>)> = None;
         for e in 0..projected.len().saturating_sub(1) {
             let colour = edge_colour(&scene.colouring, legend, k, e);
@@ -292,7 +350,7 @@ fn draw_panel(s: &mut String, panel: &Panel, legend: &Legend, frame: Frame, x0: 
     }
     s.push_str("</g>\n");
     for &j in &scene.joints {
-        let (x, y) = to_screen(panel.projection.project(j));
+        let (x, y) = to_screen(panel.project(j));
         if x.is_finite() && y.is_finite() {
             let _ = writeln!(
                 s,
@@ -511,6 +569,7 @@ mod tests {
                     scene: &scene,
                     projection: p,
                     frame: 0,
+                    turned_over: false,
                 })
                 .collect()],
             legend: Legend::Scale(scale.clone()),
@@ -577,12 +636,14 @@ mod tests {
                         scene: &small,
                         projection: Projection::Top,
                         frame: frame_small,
+                        turned_over: false,
                     }],
                     vec![Panel {
                         caption: "big".into(),
                         scene: &big,
                         projection: Projection::Top,
                         frame: 0,
+                        turned_over: false,
                     }],
                 ],
                 legend: Legend::Families,
@@ -614,12 +675,57 @@ mod tests {
                 scene: &scene,
                 projection: Projection::Top,
                 frame: 0,
+                turned_over: false,
             }]],
             legend: Legend::Families,
         };
         let svg = figure_svg(&fig);
         assert_eq!(svg.matches(&hex(FAMILY_COLOURS[0])).count(), 2 + 1);
         assert_eq!(svg.matches(&hex(FAMILY_COLOURS[1])).count(), 2 + 1);
+    }
+
+    /// A grid of points on z = f(x, y) over the unit disk.
+    fn sampled(f: impl Fn(f64, f64) -> f64) -> Vec<[f64; 3]> {
+        let mut points = Vec::new();
+        for i in -10..=10 {
+            for j in -10..=10 {
+                let (x, y) = (i as f64 / 10.0, j as f64 / 10.0);
+                if x * x + y * y <= 1.0 {
+                    points.push([x, y, f(x, y)]);
+                }
+            }
+        }
+        points
+    }
+
+    /// A bowl is turned over, a dome and a saddle (whose rim is level with its middle on
+    /// average) are not, nor is a flat state or a lifted dome.
+    #[test]
+    fn only_a_bowl_is_turned_over() {
+        assert!(stands_turned_over(&sampled(|x, y| x * x + y * y)));
+        assert!(!stands_turned_over(&sampled(|x, y| 1.0 - x * x - y * y)));
+        assert!(!stands_turned_over(&sampled(|x, y| 5.0 - x * x - y * y)));
+        assert!(!stands_turned_over(&sampled(|x, y| x * x - y * y)));
+        assert!(!stands_turned_over(&sampled(|_, _| 0.0)));
+        assert!(!stands_turned_over(&[]));
+    }
+
+    /// Turned over, a panel draws the scene rotated half a turn about x: from the front, the
+    /// top of the scene is at the bottom of the screen, and x stays where it was.
+    #[test]
+    fn a_turned_over_panel_rotates_about_x() {
+        let scene = square_scene(None);
+        let panel = |turned_over| Panel {
+            caption: String::new(),
+            scene: &scene,
+            projection: Projection::Front,
+            frame: 0,
+            turned_over,
+        };
+        let p = [1.0, 2.0, 3.0];
+        assert_eq!(panel(false).project(p)[..2], [1.0, 3.0]);
+        let q = panel(true).project(p);
+        assert!((q[0] - 1.0).abs() < 1e-12 && (q[1] + 3.0).abs() < 1e-12);
     }
 
     #[test]

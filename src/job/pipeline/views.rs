@@ -13,7 +13,9 @@ use crate::export::mesh::{beam_mesh, BeamFields};
 use crate::export::viewer::{
     loader_attribute, models_script, ViewerField, ViewerModel, MODELS_SCRIPT, VIEWER_ASSETS,
 };
-use crate::export::views::{figure_svg, BeamColouring, Figure, Legend, Panel, Projection, Scene};
+use crate::export::views::{
+    figure_svg, stands_turned_over, BeamColouring, Figure, Legend, Panel, Projection, Scene,
+};
 use crate::geom::mesh::TriMesh;
 use crate::job::manifest::{Job, StressState};
 use crate::job::outcome::{InStage, IoContext, JobFailure, Stage, StageError};
@@ -144,8 +146,14 @@ fn write_design_views(
     dir: &Path,
 ) -> Result<DesignViews, JobFailure> {
     let mut out = DesignViews::default();
+    // Every 3D view of the job, static or interactive, shows the shell the way its deployed
+    // state stands.
+    let turned_over = states
+        .iter()
+        .find(|v| v.state == ViewState::Deployed)
+        .is_some_and(|d| stands_turned_over(&joints(d.linkage)));
     if job.output.plots {
-        for (file, caption, svg) in figures(job, states, context) {
+        for (file, caption, svg) in figures(job, states, context, turned_over) {
             write_file(dir, &file, svg.as_bytes())?;
             out.figures.push((file, caption));
         }
@@ -189,7 +197,10 @@ fn write_design_views(
             optimised,
         )?;
         write_file(dir, &model.file, &model.glb)?;
-        models.push(model);
+        models.push(ViewerModel {
+            turned_over: turned_over && state != ViewState::Flat,
+            ..model
+        });
     }
     if job.output.report && job.output.viewer && !models.is_empty() {
         for (file, bytes) in VIEWER_ASSETS {
@@ -267,7 +278,12 @@ const VIEWS: [Projection; 3] = [Projection::Top, Projection::Front, Projection::
 type FigureFile = (String, String, String);
 
 /// The SVG figures the states allow: `(file, caption, svg)`.
-fn figures(job: &Job, states: &[StateView], context: &ViewContext) -> Vec<FigureFile> {
+fn figures(
+    job: &Job,
+    states: &[StateView],
+    context: &ViewContext,
+    turned_over: bool,
+) -> Vec<FigureFile> {
     let find = |s: ViewState| states.iter().find(|v| v.state == s);
     let (flat, deployed, initial) = (
         find(ViewState::Flat),
@@ -277,24 +293,35 @@ fn figures(job: &Job, states: &[StateView], context: &ViewContext) -> Vec<Figure
     let optimised = initial.is_some();
     let mut out = Vec::new();
     if let Some(d) = deployed {
-        deployed_figures(job, d, optimised, context, &mut out);
+        deployed_figures(job, d, optimised, context, turned_over, &mut out);
     }
     if let Some(f) = flat {
         out.push(flat_figure(&job.name, f));
     }
     if let (Some(i), Some(d)) = (initial, deployed) {
-        optimisation_figures(job, [i, d], context, &mut out);
+        optimisation_figures(job, [i, d], context, turned_over, &mut out);
     }
     if let (Some(targets), Some(surface), Some(f), Some(d)) =
         (context.flatten_targets, context.target, flat, deployed)
     {
-        out.push(flatten_figure(&job.name, targets, surface, [f, d]));
+        out.push(flatten_figure(
+            &job.name,
+            targets,
+            surface,
+            [f, d],
+            turned_over,
+        ));
     }
     out
 }
 
 /// A figure with one row per `(label, scene)`, each in the top, front and oblique views.
-fn three_views(title: String, rows: Vec<(&str, &Scene)>, legend: Legend) -> String {
+fn three_views(
+    title: String,
+    rows: Vec<(&str, &Scene)>,
+    legend: Legend,
+    turned_over: bool,
+) -> String {
     figure_svg(&Figure {
         title,
         rows: rows
@@ -312,6 +339,7 @@ fn three_views(title: String, rows: Vec<(&str, &Scene)>, legend: Legend) -> Stri
                         scene,
                         projection: p,
                         frame: c,
+                        turned_over,
                     })
                     .collect()
             })
@@ -349,6 +377,7 @@ fn deployed_figures(
     d: &StateView,
     optimised: bool,
     context: &ViewContext,
+    turned_over: bool,
     out: &mut Vec<FigureFile>,
 ) {
     let name = &job.name;
@@ -364,6 +393,7 @@ fn deployed_figures(
             format!("{name}: {} state, von Mises stress", d.state.label(optimised)),
             vec![("", &scene)],
             Legend::Scale(scale),
+            turned_over,
         ),
     ));
     if let Some(scene) = distance_scene(d, context) {
@@ -377,6 +407,7 @@ fn deployed_figures(
                 format!("{name}: {} state, distance to the target", d.state.label(optimised)),
                 vec![("", &scene)],
                 Legend::Scale(distance_scale(job, [d])),
+                turned_over,
             ),
         ));
     }
@@ -398,6 +429,7 @@ fn flat_figure(name: &str, f: &StateView) -> FigureFile {
             scene: &scene,
             projection: Projection::Top,
             frame: 0,
+            turned_over: false,
         }]],
         legend: Legend::Families,
     });
@@ -414,6 +446,7 @@ fn optimisation_figures(
     job: &Job,
     [i, d]: [&StateView; 2],
     context: &ViewContext,
+    turned_over: bool,
     out: &mut Vec<FigureFile>,
 ) {
     let name = &job.name;
@@ -426,6 +459,7 @@ fn optimisation_figures(
             format!("{name}: initial and optimised design, von Mises stress"),
             vec![("initial", &si), ("optimised", &sd)],
             Legend::Scale(scale),
+            turned_over,
         ),
     ));
     if let (Some(si), Some(sd)) = (distance_scene(i, context), distance_scene(d, context)) {
@@ -436,6 +470,7 @@ fn optimisation_figures(
                 format!("{name}: initial and optimised design, distance to the target"),
                 vec![("initial", &si), ("optimised", &sd)],
                 Legend::Scale(distance_scale(job, [i, d])),
+                turned_over,
             ),
         ));
     }
@@ -448,6 +483,7 @@ fn flatten_figure(
     targets: &[Vector3<f64>],
     surface: &TriMesh,
     [f, d]: [&StateView; 2],
+    turned_over: bool,
 ) -> FigureFile {
     let surface_scene = Scene {
         polylines: Vec::new(),
@@ -478,18 +514,21 @@ fn flatten_figure(
                 scene: &surface_scene,
                 projection: Projection::Oblique,
                 frame: 0,
+                turned_over,
             },
             Panel {
                 caption: "planarised layout, top".to_string(),
                 scene: &flat_scene,
                 projection: Projection::Top,
                 frame: 1,
+                turned_over: false,
             },
             Panel {
                 caption: "deployed, oblique".to_string(),
                 scene: &deployed_scene,
                 projection: Projection::Oblique,
                 frame: 0,
+                turned_over,
             },
         ]],
         legend: Legend::Families,
@@ -621,5 +660,6 @@ fn state_model(
         file: format!("beams_{}.glb", view.state.key()),
         glb,
         fields: viewer_fields,
+        turned_over: false,
     })
 }
