@@ -529,6 +529,7 @@ pub fn flatten(
     let optimiser = OptimiserOptions {
         max_iterations: options.max_iterations,
         ftol: options.ftol,
+        ftol_against_start: true,
         ftol_iters: options.ftol_iterations,
         pgtol_relative: 1e-7,
         memory: 30,

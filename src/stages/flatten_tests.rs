@@ -82,6 +82,26 @@ fn saddle_rhombus_flattens_with_the_default_weights() {
     assert_eq!(f.design.network.num_joints, 21);
 }
 
+/// Given the iterations, the rhombus planarisation settles on its own ftol rule (measured: at
+/// 1822 iterations, length error 0.0054 %): its objective falls towards zero, so the change is
+/// measured against the starting objective too; relative to the current value alone it never
+/// settled within 20000 iterations.
+#[test]
+fn saddle_rhombus_settles_on_its_ftol_given_the_iterations() {
+    let mut options = FlattenOptions::new(FlattenTopology::Rhombus, [7, 7]);
+    options.max_iterations = 5000;
+    let f = flatten(&saddle(), &acrylic(), &options, &mut |_, _| {}).unwrap();
+    report("saddle rhombus, 5000 iterations", &f);
+    assert_flattened(&f);
+    let p = &f.planarisation;
+    assert!(p.status.is_converged(), "{:?}", p.status);
+    assert!(
+        p.iterations > 1000 && p.iterations < 5000,
+        "{}",
+        p.iterations
+    );
+}
+
 /// Double bumps 8 × 5 with the highest joint's uv pinned and w_eq 1e−1 (the shipped job's
 /// settings; with the default 1e−2 E_eq falls only 5.4×, recorded in docs/validation.md).
 #[test]

@@ -73,8 +73,10 @@ pub fn run_flatten(job: &Job, observer: &dyn StageObserver) -> Result<Flattened,
     if !p.status.is_converged() {
         tracing::warn!(
             status = ?p.status,
-            "{}: the planarisation stopped before converging (raise flatten.max_iterations or loosen flatten.ftol); a run records its figures in metrics.json → flatten",
-            job.file.display()
+            length_error_percent = 100.0 * last.geometric.mean_relative_length_error,
+            "{}: the planarisation stopped at {} iterations before its objective settled; the layout is usable if its length error is small (the figures: the log's line above, a run's metrics.json → flatten); to run it until it settles raise flatten.max_iterations (the shipped surfaces settle after 1600–3200)",
+            job.place_of("flatten.max_iterations"),
+            p.iterations
         );
     }
     Ok(flattened)

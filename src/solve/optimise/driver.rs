@@ -509,7 +509,17 @@ impl Optimiser {
         std::mem::swap(&mut st.merit_gradient, &mut ws.gm);
         st.objective = trial.objective;
         st.merit = trial.merit;
-        if relative_change(trial.objective, previous_objective) < opts.ftol {
+        let change = if opts.ftol_against_start {
+            let scale = trial
+                .objective
+                .abs()
+                .max(previous_objective.abs())
+                .max(st.initial_objective.abs());
+            (trial.objective - previous_objective).abs() / scale
+        } else {
+            relative_change(trial.objective, previous_objective)
+        };
+        if change < opts.ftol {
             st.ftol_streak += 1;
             st.streak_rejections += failures;
         } else {

@@ -67,6 +67,11 @@ pub struct OptimiserOptions {
     /// Relative objective change `|Jₖ − Jₖ₋₁| / max(|Jₖ|, |Jₖ₋₁|)` below which an iteration
     /// counts toward the `ftol` streak; 0 disables the rule.
     pub ftol: f64,
+    /// Measure the objective change against the start's objective as well:
+    /// `|Jₖ − Jₖ₋₁| / max(|Jₖ|, |Jₖ₋₁|, |J₀|)`. For objectives that fall towards zero (the
+    /// planarisation's residuals), whose change relative to the current value stays large while
+    /// the iterate creeps; false keeps the plain relative rule.
+    pub ftol_against_start: bool,
     /// Number of consecutive iterations below `ftol` that end a round (the run, once feasible);
     /// the streak restarts after every multiplier update.
     pub ftol_iters: usize,
@@ -117,6 +122,7 @@ impl Default for OptimiserOptions {
             memory: 10,
             max_iterations: 1000,
             ftol: 1e-5,
+            ftol_against_start: false,
             ftol_iters: 3,
             pgtol: 0.0,
             pgtol_relative: 1e-2,
