@@ -218,7 +218,7 @@ fn check(args: &[PathBuf], overrides: &[KeyOverride]) -> ExitCode {
                     flat.num_rods,
                     flat.segments.len()
                 );
-                if let Some(line) = opening_angle_line(&job, checked.flat_mean_angle) {
+                if let Some(line) = opening_angle_line(&job, checked.opening) {
                     println!("        {line}");
                 }
             }
@@ -241,17 +241,28 @@ fn check(args: &[PathBuf], overrides: &[KeyOverride]) -> ExitCode {
 }
 
 /// What `check` says of the opening: the flat layout's mean angle, the range of
-/// `deploy.target_angle` that opens it, and whether the job's target lies in it.
-fn opening_angle_line(job: &cshell_batch::job::manifest::Job, flat: Option<f64>) -> Option<String> {
-    let flat = flat?;
-    // Where the beams lock on the way to π is not computed here: the deployment finds it.
+/// `deploy.target_angle` that opens it (to where its beams would lock), and whether the job's
+/// target lies in it.
+fn opening_angle_line(
+    job: &cshell_batch::job::manifest::Job,
+    opening: Option<cshell_batch::job::pipeline::OpeningRange>,
+) -> Option<String> {
+    let o = opening?;
+    let unit = job.units.name();
     let range = format!(
-        "flat mean opening angle {flat:.4} rad: a deploy.target_angle above it opens the linkage (up to where its beams lock, below π), one below it closes it"
+        "flat mean opening angle {:.4} rad: a deploy.target_angle between it and about {:.4} rad opens the linkage (there the beams of one family, {:.3} {unit} wide, would touch across the shortest segment, {:.3} {unit}, if it opened evenly); one below {:.4} closes it",
+        o.flat, o.locks_at, o.beam_width, o.shortest_segment, o.flat
     );
     let target = job.deploy.as_ref().and_then(|d| d.target_angle);
     Some(match target {
-        Some(t) if t < flat => format!("{range}; this job's {t:.4} closes it"),
-        Some(t) => format!("{range}; this job's {t:.4} opens it by {:.4} rad", t - flat),
+        Some(t) if t < o.flat => format!("{range}; this job's {t:.4} closes it"),
+        Some(t) if t > o.locks_at => format!(
+            "{range}; this job's {t:.4} lies beyond it: its beams would lock before it is reached"
+        ),
+        Some(t) => format!(
+            "{range}; this job's {t:.4} opens it by {:.4} rad",
+            t - o.flat
+        ),
         None => range,
     })
 }

@@ -1420,6 +1420,29 @@ fn check_prints_the_flat_angle_and_whether_the_target_opens_the_linkage() {
     let out = stdout(&o);
     assert!(out.contains("flat mean opening angle 0."), "{out}");
     assert!(out.contains("opens it by"), "{out}");
+    // The range's upper end: where the 1 cm wide beams would touch across the shortest
+    // segment, π − asin(w/ℓ).
+    let upper: f64 = out
+        .split("between it and about ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no upper end of the range: {out}"));
+    assert!(upper > 2.5 && upper < std::f64::consts::PI, "{upper}");
+    let o = run(
+        &[
+            "check",
+            "jobs/dome02.toml",
+            "--set",
+            "deploy.target_angle=3.1",
+        ],
+        Path::new(ROOT),
+    );
+    assert!(
+        stdout(&o).contains("its beams would lock before it is reached"),
+        "{}",
+        stdout(&o)
+    );
     let o = run(
         &[
             "check",

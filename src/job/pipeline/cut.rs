@@ -37,17 +37,22 @@ pub fn check_sheet_fits(
     }
 }
 
-/// The cut stage's options from `[cut]`, the job's units and the section's width.
-fn cut_options(job: &Job, material: &Material) -> CutOptions {
-    let mm_per_unit = job.units.to_mm();
-    // d2 is the joint normal, so the section's extent along d1 lies in the flat plane.
+/// The beams' width in the flat plane (job units): d2 is the joint normal, so the section's
+/// extent along d1.
+pub fn beam_width_in_plane(material: &Material) -> f64 {
     let (lo, hi) = material
         .boundary_points
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
             (lo.min(p.x), hi.max(p.x))
         });
-    let beam_width = (hi - lo) * mm_per_unit;
+    hi - lo
+}
+
+/// The cut stage's options from `[cut]`, the job's units and the section's width.
+fn cut_options(job: &Job, material: &Material) -> CutOptions {
+    let mm_per_unit = job.units.to_mm();
+    let beam_width = beam_width_in_plane(material) * mm_per_unit;
     let spec = &job.cut;
     CutOptions {
         mm_per_unit,

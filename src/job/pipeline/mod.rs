@@ -69,28 +69,45 @@ pub fn check_inputs(job: &Job) -> Result<CheckedJob, JobFailure> {
         deploy::read_joint_positions(job, "optimise.target_joints", path, Stage::Optimise)?;
     }
     let layout = layout::build_layout(job)?;
-    let flat_mean_angle = if needs_linkage(job) {
-        Some(flat_mean_angle(job, &layout)?)
+    let opening = if needs_linkage(job) {
+        Some(opening_range(job, &layout)?)
     } else {
         None
     };
     Ok(CheckedJob {
         flat: layout.flat,
-        flat_mean_angle,
+        opening,
     })
 }
 
 /// What `check` learns of a job without running its stages.
 pub struct CheckedJob {
     pub flat: FlatDesign,
-    /// The mean opening angle of the flat linkage as built (rad): a deployment opens it when
-    /// `deploy.target_angle` lies above, and closes it below (`None` without a linkage).
-    pub flat_mean_angle: Option<f64>,
+    /// Where the flat linkage as built can be opened to (`None` without a linkage).
+    pub opening: Option<OpeningRange>,
 }
 
-/// The average-angle variable of the job's flat linkage as the layout builds it; on the way the
-/// sheet is checked against its beams ([`cut::check_sheet_fits`]).
-fn flat_mean_angle(job: &Job, layout: &LayoutInput) -> Result<f64, JobFailure> {
+/// The admissible range of `deploy.target_angle` for a flat linkage: above its flat mean
+/// opening angle (below it the linkage closes), and below the angle where two neighbouring
+/// beams of one family touch. In a cell of the grid two beams of one family lie `ℓ·sin α`
+/// apart, `ℓ` the other family's segment between them; at the shortest segment they touch when
+/// that falls to the beam width, at `α = π − asin(w/ℓ)`. An estimate for an even opening: a
+/// deployment opens its cells unevenly, and the deployment finds where it really locks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OpeningRange {
+    /// The flat linkage's mean opening angle (rad).
+    pub flat: f64,
+    /// Where neighbouring beams of one family would touch (rad).
+    pub locks_at: f64,
+    /// The shortest segment's rest length and the beams' width in the plane (job units).
+    pub shortest_segment: f64,
+    pub beam_width: f64,
+}
+
+/// The opening range of the job's flat linkage as the layout builds it (its average-angle
+/// variable and where its beams lock); on the way the sheet is checked against its beams
+/// ([`cut::check_sheet_fits`]).
+fn opening_range(job: &Job, layout: &LayoutInput) -> Result<OpeningRange, JobFailure> {
     let stored_material = layout.reference.as_ref().map(|r| &r.homogeneous_material);
     let material = material::build_material(job, stored_material)?;
     let stored = match layout.fit {
@@ -100,10 +117,19 @@ fn flat_mean_angle(job: &Job, layout: &LayoutInput) -> Result<f64, JobFailure> {
     let linkage = flat::build_linkage(job, &layout.flat, stored, &material)?;
     let rods: Vec<usize> = layout.flat.segments.iter().map(|s| s.rod).collect();
     cut::check_sheet_fits(job, &material, &rods, &linkage)?;
+    let shortest_segment = linkage.min_segment_rest_length();
+    let beam_width = cut::beam_width_in_plane(&material);
     let problem = crate::linkage::problem::LinkageProblem::new(linkage, &[], None)
         .map_err(|e| JobFailure::stage_bare(Stage::Layout, StageError::Invalid(e.to_string())))?;
     use crate::solve::problem::Problem;
-    Ok(problem.vars()[problem.average_angle_system().average_angle_dof()])
+    let flat = problem.vars()[problem.average_angle_system().average_angle_dof()];
+    let locks_at = std::f64::consts::PI - (beam_width / shortest_segment).min(1.0).asin();
+    Ok(OpeningRange {
+        flat,
+        locks_at,
+        shortest_segment,
+        beam_width,
+    })
 }
 
 /// What a finished optimisation must tell its user in words: a design worse than the one it
