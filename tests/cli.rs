@@ -1615,3 +1615,134 @@ fn a_planar_deployment_warns_and_names_why() {
     }
     assert_eq!(status("radial")["status"], "done", "{}", status("radial"));
 }
+
+/// `[surface] mesh`: a target given as a triangle mesh (OBJ, PLY), no parametric surface. Made of
+/// the same triangles as the tessellated saddle (written with every digit), it gives the same
+/// deployment and the same optimised design as the parametric surface, bit for bit; a mesh in
+/// another unit is scaled into the job's; flatten, which needs a parametric surface, refuses it.
+#[test]
+fn a_meshed_target_gives_the_same_design_as_its_surface() {
+    let tmp = tempfile::tempdir().unwrap();
+    let job = |name: &str, surface: &str| {
+        let path = tmp.path().join(format!("{name}.toml"));
+        std::fs::write(
+            &path,
+            format!(
+                "name = \"{name}\"\nunits = \"cm\"\n[material]\nyoung_modulus = 2100.0\n\
+                 poisson_ratio = 0.35\n\
+                 cross_section = {{ shape = \"rectangle\", width = 1.0, thickness = 0.2 }}\n\
+                 [surface]\n{surface}\n[layout]\nsource = \"radial\"\nspokes = 8\nrings = 4\n\
+                 inner_radius = 5.0\nouter_radius = 20.0\n[deploy]\ntarget_angle = 1.8\n\
+                 steps = 10\nrigid = \"attract\"\n[optimise]\nmax_iterations = 3\n\
+                 free_opening = false\n"
+            ),
+        )
+        .unwrap();
+        path
+    };
+    let out = tmp.path().join("results");
+    let run_job = |path: &Path| {
+        let o = run(
+            &[
+                "run",
+                path.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            tmp.path(),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+    };
+    run_job(&job(
+        "parametric",
+        &format!(
+            "path = \"{}\"\npreprocess = \"saddle\"",
+            data("saddle/surface_control_points.json.gz")
+        ),
+    ));
+    let surface: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("parametric/target_surface.json")).unwrap())
+            .unwrap();
+    let vertices: Vec<[f64; 3]> = serde_json::from_value(surface["V"].clone()).unwrap();
+    let faces: Vec<[usize; 3]> = serde_json::from_value(surface["F"].clone()).unwrap();
+    let mut obj = String::from("# the saddle's tessellation\n");
+    let mut obj_mm = String::new();
+    let mut ply = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty double x\nproperty double y\n\
+         property double z\nelement face {}\nproperty list uchar int vertex_indices\nend_header\n",
+        vertices.len(),
+        faces.len()
+    );
+    for v in &vertices {
+        obj.push_str(&format!("v {:?} {:?} {:?}\n", v[0], v[1], v[2]));
+        obj_mm.push_str(&format!(
+            "v {:?} {:?} {:?}\n",
+            10.0 * v[0],
+            10.0 * v[1],
+            10.0 * v[2]
+        ));
+        ply.push_str(&format!("{:?} {:?} {:?}\n", v[0], v[1], v[2]));
+    }
+    for f in &faces {
+        let face = format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
+        obj.push_str(&face);
+        obj_mm.push_str(&face);
+        ply.push_str(&format!("3 {} {} {}\n", f[0], f[1], f[2]));
+    }
+    std::fs::write(tmp.path().join("saddle.obj"), obj).unwrap();
+    std::fs::write(tmp.path().join("saddle-mm.obj"), obj_mm).unwrap();
+    std::fs::write(tmp.path().join("saddle.ply"), ply).unwrap();
+    run_job(&job("obj", "mesh = \"saddle.obj\""));
+    run_job(&job("ply", "mesh = \"saddle.ply\""));
+    let read = |job: &str, file: &str| std::fs::read(out.join(job).join(file)).unwrap();
+    for meshed in ["obj", "ply"] {
+        assert!(
+            read("parametric", "optimised_design.json") == read(meshed, "optimised_design.json"),
+            "{meshed}: another optimised design"
+        );
+        let deployed = |job: &str| {
+            let mut v: serde_json::Value =
+                serde_json::from_slice(&read(job, "deployed.json")).unwrap();
+            v.as_object_mut().unwrap().remove("wall_time_s");
+            v
+        };
+        assert_eq!(deployed("parametric"), deployed(meshed), "{meshed}");
+    }
+    // In millimetres, declared: the same surface in cm to round-off.
+    let o = run(
+        &[
+            "run",
+            job("mm", "mesh = \"saddle-mm.obj\"\nunits = \"mm\"")
+                .to_str()
+                .unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--set",
+            "optimise.max_iterations=0",
+        ],
+        tmp.path(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let diagonal = |job: &str| {
+        let m: serde_json::Value = serde_json::from_slice(&read(job, "metrics.json")).unwrap();
+        m["target_surface"]["bbox_diagonal"].as_f64().unwrap()
+    };
+    assert!((diagonal("mm") / diagonal("parametric") - 1.0).abs() < 1e-12);
+    // flatten needs a parametric surface.
+    let flatten = tmp.path().join("flatten.toml");
+    std::fs::write(
+        &flatten,
+        "name = \"f\"\n[material]\nyoung_modulus = 2100.0\npoisson_ratio = 0.35\n\
+         cross_section = { shape = \"rectangle\", width = 1.0, thickness = 0.2 }\n\
+         [surface]\nmesh = \"saddle.obj\"\n[layout]\nsource = \"flatten\"\n[flatten]\n\
+         topology = \"square\"\ngrid = [5, 5]\n",
+    )
+    .unwrap();
+    let o = run(&["check", flatten.to_str().unwrap()], tmp.path());
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("key `surface.mesh`") && stderr(&o).contains("parametric surface"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -627,12 +627,92 @@ fn malformed_data_files(tmp: &Path) -> Vec<(&'static str, String, &'static str)>
             "deploy.target_joints",
         ),
     ];
-    cases
+    let mut out: Vec<(&'static str, String, &'static str)> = cases
         .into_iter()
         .map(|(name, bytes, job, needle)| {
             let file = tmp.join(format!("{name}.json.gz"));
             std::fs::write(&file, bytes).unwrap();
             (name, job(&file), needle)
+        })
+        .collect();
+    out.extend(malformed_mesh_files(tmp));
+    out
+}
+
+/// Broken target meshes (`[surface] mesh`): (file name with its extension, contents, text the
+/// error line must contain).
+fn malformed_mesh_files(tmp: &Path) -> Vec<(&'static str, String, &'static str)> {
+    let ply_header = |vertices: &str, faces: bool| {
+        format!(
+            "ply\nformat ascii 1.0\nelement vertex {vertices}\nproperty double x\nproperty double y\nproperty double z\n{}end_header\n0 0 0\n1 0 0\n1 1 0\n{}",
+            if faces { "element face 1\nproperty list uchar int vertex_indices\n" } else { "" },
+            if faces { "3 0 1 2\n" } else { "" }
+        )
+    };
+    let mut binary_stl = vec![0u8; 80];
+    binary_stl.extend_from_slice(&1000u32.to_le_bytes());
+    binary_stl.extend_from_slice(&[0xffu8; 50]);
+    let cases: Vec<(&'static str, &'static str, Vec<u8>, &'static str)> = vec![
+        ("mesh_obj_empty", "obj", Vec::new(), "no triangles"),
+        (
+            "mesh_obj_truncated_face",
+            "obj",
+            b"v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2".to_vec(),
+            "at least 3 corners",
+        ),
+        (
+            "mesh_obj_nan",
+            "obj",
+            b"v 0 0 0\nv NaN 0 0\nv 1 1 0\nf 1 2 3\n".to_vec(),
+            "non-finite",
+        ),
+        (
+            "mesh_obj_corner_out_of_range",
+            "obj",
+            b"v 0 0 0\nv 1 0 0\nf 1 2 9\n".to_vec(),
+            "names no vertex",
+        ),
+        (
+            "mesh_ply_huge_count",
+            "ply",
+            ply_header("4000000000", true).into_bytes(),
+            "not a readable PLY",
+        ),
+        (
+            "mesh_ply_no_faces",
+            "ply",
+            ply_header("3", false).into_bytes(),
+            "no triangles",
+        ),
+        (
+            "mesh_stl_truncated_binary",
+            "stl",
+            binary_stl,
+            "neither a binary STL",
+        ),
+        (
+            "mesh_stl_open_facet",
+            "stl",
+            b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\n".to_vec(),
+            "ends inside a facet",
+        ),
+        (
+            "mesh_wrong_extension",
+            "stp",
+            b"ISO-10303-21;\n".to_vec(),
+            "expected a file ending in .obj",
+        ),
+    ];
+    cases
+        .into_iter()
+        .map(|(name, extension, bytes, needle)| {
+            let file = tmp.join(format!("{name}.{extension}"));
+            std::fs::write(&file, bytes).unwrap();
+            let job = format!(
+                "name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}[surface]\nmesh = \"{}\"\n",
+                file.display()
+            );
+            (name, job, needle)
         })
         .collect()
 }

@@ -4,6 +4,7 @@
 
 pub mod cshell;
 pub mod linkage;
+pub mod mesh_file;
 pub mod surface;
 
 use std::io::Read;

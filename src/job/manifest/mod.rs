@@ -253,7 +253,7 @@ fn validate(ctx: &Ctx, raw: RawJob) -> Result<Job, JobError> {
     let surface = raw
         .surface
         .as_ref()
-        .map(|s| validate_surface(ctx, s, &mut inputs))
+        .map(|s| validate_surface(ctx, s, units, flattened, &mut inputs))
         .transpose()?;
 
     let flatten_cross_section = match (&raw.flatten, flattened) {
@@ -361,12 +361,20 @@ fn check_optimisable_layout(ctx: &Ctx, layout: &LayoutSpec) -> Result<(), JobErr
 
 fn validate_units(ctx: &Ctx, units: Option<&str>) -> Result<LengthUnit, JobError> {
     Ok(match units {
-        None | Some("cm") => LengthUnit::Cm,
-        Some("mm") => LengthUnit::Mm,
-        Some("m") => LengthUnit::M,
-        Some(other) => {
+        None => LengthUnit::Cm,
+        Some(name) => parse_length_unit(ctx, "units", name)?,
+    })
+}
+
+/// A length unit by its name, for the key `key`.
+fn parse_length_unit(ctx: &Ctx, key: &str, name: &str) -> Result<LengthUnit, JobError> {
+    Ok(match name {
+        "cm" => LengthUnit::Cm,
+        "mm" => LengthUnit::Mm,
+        "m" => LengthUnit::M,
+        other => {
             return Err(ctx.err(
-                "units",
+                key,
                 format!("expected \"mm\", \"cm\" or \"m\", found \"{other}\""),
             ))
         }

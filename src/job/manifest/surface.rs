@@ -23,6 +23,10 @@ pub struct RawSurface {
     pub weights: Option<Vec<f64>>,
     pub preprocess: Option<String>,
     pub tessellation: Option<i64>,
+    /// A target mesh (OBJ, PLY or STL) instead of a parametric surface.
+    pub mesh: Option<String>,
+    /// The length unit of the mesh file's coordinates (default: the job's).
+    pub units: Option<String>,
 }
 
 /// Where a target surface's control net comes from.
@@ -38,6 +42,9 @@ pub enum SurfaceNet {
     },
     /// A named surface of the authors' examples, generated (docs/design/MATH.md §9.2).
     Generator(SurfaceGenerator),
+    /// No parametric surface: a triangle mesh (OBJ, PLY or STL), its coordinates multiplied by
+    /// `scale` into the job's units. A target for the deployment and the optimisation only.
+    Mesh { path: PathBuf, scale: f64 },
 }
 
 /// The named surfaces `[surface] generator` knows.
@@ -69,8 +76,19 @@ pub struct SurfaceSpec {
 pub(super) fn validate_surface(
     ctx: &Ctx,
     s: &RawSurface,
+    job_units: super::LengthUnit,
+    flattened: bool,
     inputs: &mut Vec<PathBuf>,
 ) -> Result<SurfaceSpec, JobError> {
+    if let Some(mesh) = &s.mesh {
+        return validate_mesh(ctx, s, mesh, job_units, flattened, inputs);
+    }
+    forbid(
+        ctx,
+        "surface.units",
+        s.units.is_some(),
+        "without a `mesh` (a control net is in the job's units)",
+    )?;
     if let Some(name) = &s.generator {
         let conflicting = [
             ("surface.path", s.path.is_some()),
@@ -210,6 +228,70 @@ pub(super) fn validate_surface(
         weights: s.weights.clone(),
         preprocess_saddle,
         tessellation,
+    })
+}
+
+/// `[surface] mesh`: a target mesh file, alone in its section but for its `units`.
+fn validate_mesh(
+    ctx: &Ctx,
+    s: &RawSurface,
+    mesh: &str,
+    job_units: super::LengthUnit,
+    flattened: bool,
+    inputs: &mut Vec<PathBuf>,
+) -> Result<SurfaceSpec, JobError> {
+    if flattened {
+        return Err(ctx.err(
+            "surface.mesh",
+            "layout.source = \"flatten\" needs a parametric surface (a control net: `path`, `control_points` or a `generator`); a mesh can be a target of the deployment and the optimisation only",
+        ));
+    }
+    let conflicting = [
+        ("surface.path", s.path.is_some()),
+        ("surface.generator", s.generator.is_some()),
+        ("surface.control_points", s.control_points.is_some()),
+        ("surface.size_u", s.size_u.is_some()),
+        ("surface.size_v", s.size_v.is_some()),
+        ("surface.degree_u", s.degree_u.is_some()),
+        ("surface.degree_v", s.degree_v.is_some()),
+        ("surface.knots_u", s.knots_u.is_some()),
+        ("surface.knots_v", s.knots_v.is_some()),
+        ("surface.weights", s.weights.is_some()),
+        ("surface.preprocess", s.preprocess.is_some()),
+        ("surface.tessellation", s.tessellation.is_some()),
+    ];
+    for (key, present) in conflicting {
+        forbid(
+            ctx,
+            key,
+            present,
+            "with a `mesh` (the mesh is the whole target)",
+        )?;
+    }
+    let path = ctx.resolve_path("surface.mesh", mesh)?;
+    if crate::import::mesh_file::MeshFormat::of_path(&path).is_none() {
+        return Err(ctx.err(
+            "surface.mesh",
+            format!("expected a file ending in .obj, .ply or .stl, found \"{mesh}\""),
+        ));
+    }
+    inputs.push(path.clone());
+    let file_units = match &s.units {
+        Some(name) => super::parse_length_unit(ctx, "surface.units", name)?,
+        None => job_units,
+    };
+    Ok(SurfaceSpec {
+        net: SurfaceNet::Mesh {
+            path,
+            scale: file_units.to_mm() / job_units.to_mm(),
+        },
+        degree_u: 1,
+        degree_v: 1,
+        knots_u: None,
+        knots_v: None,
+        weights: None,
+        preprocess_saddle: false,
+        tessellation: 0,
     })
 }
 

@@ -19,6 +19,7 @@ fn net_key(spec: &SurfaceSpec) -> &'static str {
         SurfaceNet::File(_) => "surface.path",
         SurfaceNet::Inline { .. } => "surface.control_points",
         SurfaceNet::Generator(_) => "surface.generator",
+        SurfaceNet::Mesh { .. } => "surface.mesh",
     }
 }
 
@@ -70,6 +71,15 @@ pub fn build_surface(job: &Job, spec: &SurfaceSpec) -> Result<BSplineSurface, Jo
         SurfaceNet::Generator(SurfaceGenerator::ThreeBumps) => {
             let (n_u, n_v) = THREE_BUMPS_NET;
             (three_bumps_net(), n_u, n_v)
+        }
+        SurfaceNet::Mesh { .. } => {
+            return Err(JobFailure::stage_bare(
+                Stage::Surface,
+                StageError::Invalid(format!(
+                    "{}: a target mesh is no parametric surface; this stage needs a control net",
+                    job.at_key("surface.mesh")
+                )),
+            ))
         }
     };
     let points = if spec.preprocess_saddle {
@@ -123,10 +133,22 @@ pub fn build_surface(job: &Job, spec: &SurfaceSpec) -> Result<BSplineSurface, Jo
 
 /// Builds and tessellates a job's target surface.
 pub fn build_target_surface(job: &Job, spec: &SurfaceSpec) -> Result<TriMesh, JobFailure> {
+    if let SurfaceNet::Mesh { path, scale } = &spec.net {
+        return read_target_mesh(job, path, *scale);
+    }
     let surface = build_surface(job, spec)?;
     surface
         .tessellate(spec.tessellation, spec.tessellation)
         .in_stage(Stage::Surface, || job.at_key("surface.tessellation"))
+}
+
+/// A target mesh file, scaled into the job's units.
+fn read_target_mesh(job: &Job, path: &Path, scale: f64) -> Result<TriMesh, JobFailure> {
+    let file = crate::import::mesh_file::read_mesh_file(path)
+        .in_stage(Stage::Surface, || job.at_key("surface.mesh"))?;
+    let vertices: Vec<[f64; 3]> = file.vertices.iter().map(|v| v.map(|c| c * scale)).collect();
+    TriMesh::from_arrays(&vertices, &file.triangles)
+        .in_stage(Stage::Surface, || job.at_key("surface.mesh"))
 }
 
 /// The surface stage: tessellates the surface and writes `target_surface.json`.
