@@ -1614,6 +1614,32 @@ fn a_planar_deployment_warns_and_names_why() {
         );
     }
     assert_eq!(status("radial")["status"], "done", "{}", status("radial"));
+    // A target below the flat angle closes the linkage: said in words.
+    let closing = generated_layout_job(
+        tmp.path(),
+        "closing",
+        "source = \"radial\"\nspokes = 8\nrings = 4\ninner_radius = 5.0\nouter_radius = 20.0",
+        1.0,
+    );
+    let o = run(
+        &[
+            "run",
+            closing.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Path::new(ROOT),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = status("closing");
+    assert_eq!(s["status"], "done with warnings", "{s}");
+    assert!(
+        s["warnings"][0]
+            .as_str()
+            .unwrap()
+            .contains("closed the linkage"),
+        "{s}"
+    );
 }
 
 /// `[surface] mesh`: a target given as a triangle mesh (OBJ, PLY), no parametric surface. Made of

@@ -16,6 +16,16 @@ fn malformed_jobs() -> Vec<(&'static str, String, &'static str)> {
             "colour",
         ),
         (
+            "attract_without_target",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}[deploy]\ntarget_angle = 1.2\nrigid = \"attract\"\n"),
+            "needs a target surface",
+        ),
+        (
+            "section_given_twice",
+            format!("name = \"x\"\n{MATERIAL}{INLINE_LAYOUT}[material]\nyoung_modulus = 1.0\n"),
+            "key `material`: duplicate key",
+        ),
+        (
             "unknown_material_key",
             format!("name = \"x\"\n{}\nhardness = 3\n{INLINE_LAYOUT}", MATERIAL.trim_end()),
             "hardness",

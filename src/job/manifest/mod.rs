@@ -183,10 +183,20 @@ pub fn parse_job(file: &Path, text: &str) -> Result<Job, JobError> {
         let mut err = JobError::new(file, e.message().to_string());
         if let Some(span) = e.span() {
             err.location = Some(line_col(text, span.start));
-            // serde's type errors do not say which key they are about: find it from the span.
-            if !e.message().contains("unknown field") {
-                err.key = ctx.key_at(span.start);
-            }
+            // serde's errors do not say which key they are about: find it from the span (for
+            // an unknown field, the span is that key's).
+            err.key = ctx.key_at(span.start).or_else(|| {
+                // A document with a key given twice does not parse, so it has no keys to walk;
+                // the span is then that key itself.
+                if !e.message().contains("duplicate key") {
+                    return None;
+                }
+                let token = text
+                    .get(span.clone())?
+                    .trim()
+                    .trim_matches(['[', ']', '"', '\'']);
+                (!token.is_empty() && !token.contains('\n')).then(|| token.to_string())
+            });
         }
         err
     })?;

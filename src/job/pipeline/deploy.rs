@@ -88,6 +88,18 @@ pub fn read_joint_positions(
         .collect())
 }
 
+/// The failure of an attracted deployment without a target surface (found by `check` as well
+/// as by the deploy stage).
+pub fn attraction_without_target(job: &Job) -> JobFailure {
+    JobFailure::stage_bare(
+        Stage::Deploy,
+        StageError::Invalid(format!(
+            "{}: \"attract\" needs a target surface: add a [surface] section or use a layout file that stores one",
+            job.at_key("deploy.rigid")
+        )),
+    )
+}
+
 /// The deploy stage's options from the job's `[deploy]` section (reads the target joints).
 fn deploy_options(
     job: &Job,
@@ -98,14 +110,7 @@ fn deploy_options(
     let rigid = match spec.rigid {
         RigidMode::PinCentralJoint => RigidHandling::PinCentralJoint,
         RigidMode::Attract => {
-            let mesh = target_mesh.ok_or_else(|| {
-                JobFailure::stage_bare(
-                    Stage::Deploy,
-                    StageError::Invalid(format!(
-                        "{}: \"attract\" needs a target surface: add a [surface] section or use a layout file that stores one", job.at_key("deploy.rigid")
-                    )),
-                )
-            })?;
+            let mesh = target_mesh.ok_or_else(|| attraction_without_target(job))?;
             let targets = match (&run.target_joints, &spec.target_joints) {
                 (Some(t), _) => Some(t.clone()),
                 (None, Some(path)) => Some(read_joint_positions(

@@ -69,6 +69,18 @@ pub fn check_inputs(job: &Job) -> Result<CheckedJob, JobFailure> {
         deploy::read_joint_positions(job, "optimise.target_joints", path, Stage::Optimise)?;
     }
     let layout = layout::build_layout(job)?;
+    // An attracted deployment needs a target: the job's surface (or flattened surface), or one
+    // its layout file stores.
+    let attracted = job
+        .deploy
+        .as_ref()
+        .is_some_and(|d| d.rigid == crate::job::manifest::RigidMode::Attract);
+    if attracted
+        && job.surface.is_none()
+        && flat::target_mesh(job, None, layout.reference.as_ref())?.is_none()
+    {
+        return Err(deploy::attraction_without_target(job));
+    }
     let opening = if needs_linkage(job) {
         Some(opening_range(job, &layout)?)
     } else {
@@ -512,6 +524,7 @@ fn optimised_states(
     results.stiffness = stiffness_metrics("redeployed", &chain.redeployed);
     push_presolve_warning(&mut results.warnings, "initial deployment", &chain.initial);
     push_planar_warning(&mut results.warnings, "initial deployment", &chain.initial);
+    push_closing_warning(&mut results.warnings, "initial deployment", &chain.initial);
     push_presolve_warning(&mut results.warnings, "re-deployment", &chain.redeployed);
     results
         .warnings
@@ -601,6 +614,7 @@ fn deployed_states(
         results.stiffness = stiffness_metrics("deployed", &result);
         push_presolve_warning(&mut results.warnings, "deployment", &result);
         push_planar_warning(&mut results.warnings, "deployment", &result);
+        push_closing_warning(&mut results.warnings, "deployment", &result);
         if job.output.meshes {
             out.stiffness_mode = result
                 .stiffness
@@ -787,6 +801,23 @@ fn push_planar_warning(
             "{which}: the deployed state is planar (its joints out of their plane by {:.2e} of \
              their bounding box; elastic energy {energy:.2e}): {why}",
             extent / diagonal,
+        );
+        tracing::warn!("{message}");
+        warnings.push(message);
+    }
+}
+
+/// Records a deployment that closed its linkage instead of opening it: a target angle below the
+/// flat mean angle folds the beams together (`check` prints the admissible range).
+fn push_closing_warning(
+    warnings: &mut Vec<String>,
+    which: &str,
+    result: &crate::stages::deploy::DeployResult,
+) {
+    if result.average_angle < result.initial_average_angle {
+        let message = format!(
+            "{which}: deploy.target_angle {:.4} lies below the flat mean opening angle {:.4}, so the deployment closed the linkage instead of opening it; choose a target above it (`cshell-batch check` prints the range)",
+            result.average_angle, result.initial_average_angle
         );
         tracing::warn!("{message}");
         warnings.push(message);
