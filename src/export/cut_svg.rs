@@ -17,12 +17,14 @@ use crate::stages::cut::{CutLayout, CutPiece};
 /// Stroke width of the cut paths: 0.025 mm, the "hairline" most laser drivers expect.
 const HAIRLINE_MM: f64 = 0.025;
 
+/// A closed path; coordinates carry six decimals (a nanometre), so that the DXF files beside
+/// the SVGs equal them to 1e−6 mm.
 fn path_data(loop_: &[[f64; 2]]) -> String {
     let mut d = String::with_capacity(loop_.len() * 20);
     for (i, p) in loop_.iter().enumerate() {
         let _ = write!(
             d,
-            "{}{:.4},{:.4} ",
+            "{}{:.6},{:.6} ",
             if i == 0 { "M" } else { "L" },
             p[0],
             p[1]
@@ -45,7 +47,7 @@ fn document(
     s.push_str("<?xml version=\"1.0\" encoding=\"UTF-8\" standalone=\"no\"?>\n");
     let _ = writeln!(
         s,
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" xmlns:inkscape=\"http://www.inkscape.org/namespaces/inkscape\" version=\"1.1\" width=\"{w:.3}mm\" height=\"{h:.3}mm\" viewBox=\"{x:.3} {y:.3} {w:.3} {h:.3}\">",
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" xmlns:inkscape=\"http://www.inkscape.org/namespaces/inkscape\" version=\"1.1\" width=\"{w:.6}mm\" height=\"{h:.6}mm\" viewBox=\"{x:.6} {y:.6} {w:.6} {h:.6}\">",
         w = size[0],
         h = size[1],
         x = origin[0],
@@ -81,7 +83,7 @@ fn document(
         for (c, j) in &p.holes {
             let _ = writeln!(
                 s,
-                "      <circle id=\"beam-{r}-hole-j{j}\" cx=\"{x:.4}\" cy=\"{y:.4}\" r=\"{rad:.4}\"/>",
+                "      <circle id=\"beam-{r}-hole-j{j}\" cx=\"{x:.6}\" cy=\"{y:.6}\" r=\"{rad:.6}\"/>",
                 r = p.rod,
                 x = c[0],
                 y = c[1],

@@ -318,7 +318,8 @@ pub struct CutMetrics {
     pub sheet_mm: [f64; 2],
     /// In-plane beam width in mm.
     pub beam_width_mm: f64,
-    /// The SVG files, sheets first, then the assembled layout.
+    /// The SVG files, sheets first, then the assembled layout; then, with `cut_dxf`, the DXF
+    /// files in the same order.
     pub files: Vec<String>,
 }
 

@@ -8,6 +8,7 @@ pub mod atomic;
 pub mod colour;
 pub mod compare;
 pub mod cshell;
+pub mod cut_dxf;
 pub mod cut_svg;
 pub mod design_json;
 pub mod glb;

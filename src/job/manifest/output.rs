@@ -12,6 +12,7 @@ pub struct RawOutput {
     pub pretty: Option<bool>,
     pub meshes: Option<bool>,
     pub cut_sheets: Option<bool>,
+    pub cut_dxf: Option<bool>,
     pub plots: Option<bool>,
     pub report: Option<bool>,
     pub viewer: Option<bool>,
@@ -28,6 +29,8 @@ pub struct OutputSpec {
     pub ply_ascii: bool,
     /// Write the laser-cut SVG sheets and the assembled layout SVG of the flat state.
     pub cut_sheets: bool,
+    /// Write the same sheets and layout as DXF drawings too (with `cut_sheets`).
+    pub cut_dxf: bool,
     /// Write the SVG plots (deployment curves, histograms).
     pub plots: bool,
     /// Write `report.html`.
@@ -50,6 +53,7 @@ pub(super) fn validate_output(
         // Cutting files only where asked for: a design larger than the default sheet is no
         // reason to fail a job that does not want them.
         cut_sheets: output.and_then(|o| o.cut_sheets).unwrap_or(has_cut),
+        cut_dxf: output.and_then(|o| o.cut_dxf).unwrap_or(false),
         plots: output.and_then(|o| o.plots).unwrap_or(true),
         report: output.and_then(|o| o.report).unwrap_or(true),
         viewer: output.and_then(|o| o.viewer).unwrap_or(true),

@@ -84,8 +84,13 @@ pub fn write_cut_sheets(
     let options = cut_options(job, material);
     let (spec, beam_width) = (&job.cut, options.beam_width);
     let layout = cut_layout(linkage, rods, &options).in_stage(Stage::Cut, || job.at_key("cut"))?;
-    let files = crate::export::cut_svg::write_cut_files(dir, &layout, &job.name)
+    let mut files = crate::export::cut_svg::write_cut_files(dir, &layout, &job.name)
         .in_stage_bare(Stage::Cut)?;
+    if job.output.cut_dxf {
+        files.extend(
+            crate::export::cut_dxf::write_cut_dxf_files(dir, &layout).in_stage_bare(Stage::Cut)?,
+        );
+    }
     tracing::info!(
         sheets = layout.sheets.len(),
         beams = layout.assembled.len(),
