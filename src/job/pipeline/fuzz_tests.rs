@@ -229,7 +229,13 @@ impl Valid {
 fn check_error(message: &str, file: &Path, job: Option<&Path>) -> Result<(), TestCaseError> {
     prop_assert!(!message.contains('\n'), "more than one line: {message}");
     let names_file = message.contains(&file.display().to_string());
-    let names_key = job.is_some_and(|j| message.starts_with(&format!("{}: key `", j.display())));
+    // `JOB:LINE:COL: key `…`` (or `JOB: key `…`` where the key has no line).
+    let names_key = job.is_some_and(|j| {
+        message
+            .strip_prefix(&j.display().to_string())
+            .and_then(|rest| rest.split_once(": key `"))
+            .is_some_and(|(place, _)| place.chars().all(|c| c == ':' || c.is_ascii_digit()))
+    });
     prop_assert!(
         names_file || names_key,
         "the error does not name {}: {message}",
