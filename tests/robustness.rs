@@ -188,16 +188,15 @@ fn run_with_threads(args: &[&str], threads: &str) {
     assert!(o.status.success(), "{threads} threads: {}", stderr(&o));
 }
 
-/// A JSON result with the measured times taken out (every key ending in `time_s`, the
-/// optimiser's per-phase times and milliseconds per evaluation, and the machine record), so
-/// that only computed figures are compared.
+/// A JSON result with the measured times taken out (every key ending in `_s`, as `compare`
+/// has it: wall times, the stages' start times, the optimiser's per-phase times; milliseconds
+/// per evaluation, and the machine record), so that only computed figures are compared.
 fn computed(path: &Path) -> serde_json::Value {
     fn strip(v: &mut serde_json::Value) {
         match v {
             serde_json::Value::Object(map) => {
                 map.retain(|k, _| {
-                    !k.ends_with("time_s")
-                        && !["machine", "phase_s", "ms_per_evaluation"].contains(&k.as_str())
+                    !k.ends_with("_s") && !["machine", "ms_per_evaluation"].contains(&k.as_str())
                 });
                 map.values_mut().for_each(strip);
             }
