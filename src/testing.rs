@@ -58,30 +58,43 @@ pub(crate) fn saddle_surface() -> crate::geom::bspline::BSplineSurface {
     crate::geom::bspline::BSplineSurface::bicubic(net.n_u, net.n_v, points).unwrap()
 }
 
-/// The authors' examples' material: E 2100, ν 0.35, a 1.2 × 0.2 rectangle.
-pub(crate) fn acrylic_material() -> crate::rod::material::Material {
+/// Laser-cut acrylic (E 2100 MPa, ν 0.35) of a `width` × 0.2 rectangle.
+fn acrylic_rectangle(width: f64) -> crate::rod::material::Material {
     crate::rod::material::Material::new(
         2100.0,
         0.35,
         &crate::rod::section::SectionShape::Rectangle {
-            width: 1.2,
+            width,
             thickness: 0.2,
         },
     )
     .unwrap()
 }
 
+/// The authors' examples' material: E 2100, ν 0.35, a 1.2 × 0.2 rectangle.
+pub(crate) fn acrylic_material() -> crate::rod::material::Material {
+    acrylic_rectangle(1.2)
+}
+
 /// The default job's material (jobs/dome02.toml): E 2100, ν 0.35, a 1.0 × 0.2 rectangle.
 pub(crate) fn dome02_material() -> crate::rod::material::Material {
-    crate::rod::material::Material::new(
-        2100.0,
-        0.35,
-        &crate::rod::section::SectionShape::Rectangle {
-            width: 1.0,
-            thickness: 0.2,
-        },
-    )
-    .unwrap()
+    acrylic_rectangle(1.0)
+}
+
+/// Cut options of a job in cm with 1 cm wide beams (10 mm) on the default 600 × 400 mm sheet,
+/// skyline nesting, 4 mm labels.
+pub(crate) fn cut_options_cm() -> crate::stages::cut::CutOptions {
+    crate::stages::cut::CutOptions {
+        mm_per_unit: 10.0,
+        beam_width: 10.0,
+        joint_widening: 1.6,
+        hole_diameter: 3.0,
+        sheet: [600.0, 400.0],
+        margin: 5.0,
+        spacing: 3.0,
+        label_height: 4.0,
+        nesting: crate::stages::cut::Nesting::Skyline,
+    }
 }
 
 /// A fixture's path: `rel` below the repository's `tests/data/`.

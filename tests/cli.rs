@@ -1555,10 +1555,7 @@ fn generated_layout_job(dir: &Path, name: &str, layout: &str, target_angle: f64)
     std::fs::write(
         &path,
         format!(
-            "name = \"{name}\"\nunits = \"cm\"\n\n[material]\nyoung_modulus = 2100.0\n\
-             poisson_ratio = 0.35\n\
-             cross_section = {{ shape = \"rectangle\", width = 1.0, thickness = 0.2 }}\n\n\
-             [layout]\n{layout}\n\n[deploy]\ntarget_angle = {target_angle}\nsteps = 10\n"
+            "name = \"{name}\"\nunits = \"cm\"\n{MATERIAL}\n[layout]\n{layout}\n\n[deploy]\ntarget_angle = {target_angle}\nsteps = 10\n"
         ),
     )
     .unwrap();
@@ -1654,10 +1651,7 @@ fn a_meshed_target_gives_the_same_design_as_its_surface() {
         std::fs::write(
             &path,
             format!(
-                "name = \"{name}\"\nunits = \"cm\"\n[material]\nyoung_modulus = 2100.0\n\
-                 poisson_ratio = 0.35\n\
-                 cross_section = {{ shape = \"rectangle\", width = 1.0, thickness = 0.2 }}\n\
-                 [surface]\n{surface}\n[layout]\nsource = \"radial\"\nspokes = 8\nrings = 4\n\
+                "name = \"{name}\"\nunits = \"cm\"\n{MATERIAL}[surface]\n{surface}\n[layout]\nsource = \"radial\"\nspokes = 8\nrings = 4\n\
                  inner_radius = 5.0\nouter_radius = 20.0\n[deploy]\ntarget_angle = 1.8\n\
                  steps = 10\nrigid = \"attract\"\n[optimise]\nmax_iterations = 3\n\
                  free_opening = false\n"
@@ -1758,10 +1752,10 @@ fn a_meshed_target_gives_the_same_design_as_its_surface() {
     let flatten = tmp.path().join("flatten.toml");
     std::fs::write(
         &flatten,
-        "name = \"f\"\n[material]\nyoung_modulus = 2100.0\npoisson_ratio = 0.35\n\
-         cross_section = { shape = \"rectangle\", width = 1.0, thickness = 0.2 }\n\
-         [surface]\nmesh = \"saddle.obj\"\n[layout]\nsource = \"flatten\"\n[flatten]\n\
-         topology = \"square\"\ngrid = [5, 5]\n",
+        format!(
+            "name = \"f\"\n{MATERIAL}[surface]\nmesh = \"saddle.obj\"\n[layout]\nsource = \"flatten\"\n[flatten]\n\
+         topology = \"square\"\ngrid = [5, 5]\n"
+        ),
     )
     .unwrap();
     let o = run(&["check", flatten.to_str().unwrap()], tmp.path());

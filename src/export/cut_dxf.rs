@@ -139,7 +139,7 @@ pub fn write_cut_dxf_files(dir: &Path, layout: &CutLayout) -> Result<Vec<PathBuf
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stages::cut::{CutOptions, Label, Nesting};
+    use crate::stages::cut::Label;
 
     /// A sheet with one beam: an outline of awkward coordinates, two holes, two labels.
     fn layout() -> CutLayout {
@@ -170,17 +170,7 @@ mod tests {
         CutLayout {
             assembled: vec![piece.clone()],
             sheets: vec![vec![piece]],
-            options: CutOptions {
-                mm_per_unit: 10.0,
-                beam_width: 10.0,
-                joint_widening: 1.6,
-                hole_diameter: 3.0,
-                sheet: [600.0, 400.0],
-                margin: 5.0,
-                spacing: 3.0,
-                label_height: 4.0,
-                nesting: Nesting::Skyline,
-            },
+            options: crate::testing::cut_options_cm(),
         }
     }
 

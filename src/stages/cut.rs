@@ -641,17 +641,7 @@ mod tests {
     use crate::linkage::model::tests::load;
 
     fn options() -> CutOptions {
-        CutOptions {
-            mm_per_unit: 10.0,
-            beam_width: 10.0,
-            joint_widening: 1.6,
-            hole_diameter: 3.0,
-            sheet: [600.0, 400.0],
-            margin: 5.0,
-            spacing: 3.0,
-            label_height: 4.0,
-            nesting: Nesting::Skyline,
-        }
+        crate::testing::cut_options_cm()
     }
 
     /// dome02's stored flat state (cm, 1 cm wide beams): one piece per rod, every joint of a

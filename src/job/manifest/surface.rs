@@ -90,19 +90,7 @@ pub(super) fn validate_surface(
         "without a `mesh` (a control net is in the job's units)",
     )?;
     if let Some(name) = &s.generator {
-        let conflicting = [
-            ("surface.path", s.path.is_some()),
-            ("surface.control_points", s.control_points.is_some()),
-            ("surface.size_u", s.size_u.is_some()),
-            ("surface.size_v", s.size_v.is_some()),
-            ("surface.degree_u", s.degree_u.is_some()),
-            ("surface.degree_v", s.degree_v.is_some()),
-            ("surface.knots_u", s.knots_u.is_some()),
-            ("surface.knots_v", s.knots_v.is_some()),
-            ("surface.weights", s.weights.is_some()),
-            ("surface.preprocess", s.preprocess.is_some()),
-        ];
-        for (key, present) in conflicting {
+        for (key, present) in net_keys_given(s) {
             forbid(
                 ctx,
                 key,
@@ -231,6 +219,23 @@ pub(super) fn validate_surface(
     })
 }
 
+/// The keys that describe a control net, with whether each is given: a `generator` or a
+/// `mesh` stands for the whole net and takes none of them.
+fn net_keys_given(s: &RawSurface) -> [(&'static str, bool); 10] {
+    [
+        ("surface.path", s.path.is_some()),
+        ("surface.control_points", s.control_points.is_some()),
+        ("surface.size_u", s.size_u.is_some()),
+        ("surface.size_v", s.size_v.is_some()),
+        ("surface.degree_u", s.degree_u.is_some()),
+        ("surface.degree_v", s.degree_v.is_some()),
+        ("surface.knots_u", s.knots_u.is_some()),
+        ("surface.knots_v", s.knots_v.is_some()),
+        ("surface.weights", s.weights.is_some()),
+        ("surface.preprocess", s.preprocess.is_some()),
+    ]
+}
+
 /// `[surface] mesh`: a target mesh file, alone in its section but for its `units`.
 fn validate_mesh(
     ctx: &Ctx,
@@ -246,21 +251,11 @@ fn validate_mesh(
             "layout.source = \"flatten\" needs a parametric surface (a control net: `path`, `control_points` or a `generator`); a mesh can be a target of the deployment and the optimisation only",
         ));
     }
-    let conflicting = [
-        ("surface.path", s.path.is_some()),
+    let also = [
         ("surface.generator", s.generator.is_some()),
-        ("surface.control_points", s.control_points.is_some()),
-        ("surface.size_u", s.size_u.is_some()),
-        ("surface.size_v", s.size_v.is_some()),
-        ("surface.degree_u", s.degree_u.is_some()),
-        ("surface.degree_v", s.degree_v.is_some()),
-        ("surface.knots_u", s.knots_u.is_some()),
-        ("surface.knots_v", s.knots_v.is_some()),
-        ("surface.weights", s.weights.is_some()),
-        ("surface.preprocess", s.preprocess.is_some()),
         ("surface.tessellation", s.tessellation.is_some()),
     ];
-    for (key, present) in conflicting {
+    for (key, present) in net_keys_given(s).into_iter().chain(also) {
         forbid(
             ctx,
             key,

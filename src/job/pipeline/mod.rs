@@ -522,9 +522,7 @@ fn optimised_states(
     results.sim_time_s = Some(chain.initial.wall_time_s);
     results.deployment_series = Some(series(&chain.redeployed));
     results.stiffness = stiffness_metrics("redeployed", &chain.redeployed);
-    push_presolve_warning(&mut results.warnings, "initial deployment", &chain.initial);
-    push_planar_warning(&mut results.warnings, "initial deployment", &chain.initial);
-    push_closing_warning(&mut results.warnings, "initial deployment", &chain.initial);
+    push_deployment_warnings(&mut results.warnings, "initial deployment", &chain.initial);
     push_presolve_warning(&mut results.warnings, "re-deployment", &chain.redeployed);
     results
         .warnings
@@ -612,9 +610,7 @@ fn deployed_states(
         results.sim_time_s = Some(result.wall_time_s);
         results.deployment_series = Some(series(&result));
         results.stiffness = stiffness_metrics("deployed", &result);
-        push_presolve_warning(&mut results.warnings, "deployment", &result);
-        push_planar_warning(&mut results.warnings, "deployment", &result);
-        push_closing_warning(&mut results.warnings, "deployment", &result);
+        push_deployment_warnings(&mut results.warnings, "deployment", &result);
         if job.output.meshes {
             out.stiffness_mode = result
                 .stiffness
@@ -755,6 +751,18 @@ fn deviation_metrics(state: &str, d: &TargetDeviation) -> DeviationMetrics {
         percent: d.all_percent,
         joints_only: d.joints,
     }
+}
+
+/// What a deployment from flat of the job's design must tell in words: a pre-solve stopped at
+/// its cap, a state that stayed planar, a linkage closed instead of opened.
+fn push_deployment_warnings(
+    warnings: &mut Vec<String>,
+    which: &str,
+    result: &crate::stages::deploy::DeployResult,
+) {
+    push_presolve_warning(warnings, which, result);
+    push_planar_warning(warnings, which, result);
+    push_closing_warning(warnings, which, result);
 }
 
 /// A deployed state whose joints lie within this share of their bounding-box diagonal of
