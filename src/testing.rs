@@ -81,22 +81,6 @@ pub(crate) fn dome02_material() -> crate::rod::material::Material {
     acrylic_rectangle(1.0)
 }
 
-/// Cut options of a job in cm with 1 cm wide beams (10 mm) on the default 600 × 400 mm sheet,
-/// skyline nesting, 4 mm labels.
-pub(crate) fn cut_options_cm() -> crate::stages::cut::CutOptions {
-    crate::stages::cut::CutOptions {
-        mm_per_unit: 10.0,
-        beam_width: 10.0,
-        joint_widening: 1.6,
-        hole_diameter: 3.0,
-        sheet: [600.0, 400.0],
-        margin: 5.0,
-        spacing: 3.0,
-        label_height: 4.0,
-        nesting: crate::stages::cut::Nesting::Skyline,
-    }
-}
-
 /// A fixture's path: `rel` below the repository's `tests/data/`.
 pub(crate) fn test_data(rel: &str) -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -170,7 +170,7 @@ mod tests {
         CutLayout {
             assembled: vec![piece.clone()],
             sheets: vec![vec![piece]],
-            options: crate::testing::cut_options_cm(),
+            options: crate::stages::cut::test_options_cm(),
         }
     }
 

@@ -634,6 +634,23 @@ fn rotate_to_origin(piece: &CutPiece, angle: f64) -> CutPiece {
     rotated.map(&|p| [p[0] - lo[0], p[1] - lo[1]], 0.0)
 }
 
+/// Cut options of a job in cm with 1 cm wide beams (10 mm) on the default 600 × 400 mm sheet,
+/// skyline nesting, 4 mm labels: the fixture of this module's and the exporters' tests.
+#[cfg(test)]
+pub(crate) fn test_options_cm() -> CutOptions {
+    CutOptions {
+        mm_per_unit: 10.0,
+        beam_width: 10.0,
+        joint_widening: 1.6,
+        hole_diameter: 3.0,
+        sheet: [600.0, 400.0],
+        margin: 5.0,
+        spacing: 3.0,
+        label_height: 4.0,
+        nesting: Nesting::Skyline,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -641,7 +658,7 @@ mod tests {
     use crate::linkage::model::tests::load;
 
     fn options() -> CutOptions {
-        crate::testing::cut_options_cm()
+        test_options_cm()
     }
 
     /// dome02's stored flat state (cm, 1 cm wide beams): one piece per rod, every joint of a
